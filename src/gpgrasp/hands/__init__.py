@@ -5,6 +5,7 @@ execution. Built-in hands: ``barrett`` (BH8-282, 4 DOF) and ``allegro`` (16 DOF)
 comes from an MJCF or URDF model and a spec file (:meth:`Hand.from_files`).
 """
 
+from .grasp_like import GraspLike, pad_opposition
 from .hand import BUILTIN_HANDS, Hand, HandSamples, HandSurface
 from .spec import CouplingSpec, FingerSpec, HandSpec, load_spec
 
@@ -12,9 +13,11 @@ __all__ = [
     "BUILTIN_HANDS",
     "CouplingSpec",
     "FingerSpec",
+    "GraspLike",
     "Hand",
     "HandSamples",
     "HandSpec",
     "HandSurface",
     "load_spec",
+    "pad_opposition",
 ]

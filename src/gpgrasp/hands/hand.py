@@ -666,14 +666,29 @@ class Hand:
         pairs = self._checker(0.0).contacts(self.qpos(q)[0])
         return [(m.geom(a).name or str(a), m.geom(b).name or str(b), d) for a, b, d in pairs]
 
-    def sample(self, n: int, rng, progress: bool = True) -> HandSamples:
+    def sample(self, n: int, rng, progress: bool = True, grasp_like=None) -> HandSamples:
         """``n`` configurations uniform in the actuated joint space, self-colliding ones rejected.
 
         ``rng`` is a ``numpy.random.Generator`` (or an int seed, recorded as ``seed``). The
         paper samples 10^6 per hand (Sec. 6.3). Rejection sampling: draws continue until ``n``
         are kept; ``meta["rejected_fraction"]`` is rejected / drawn up to the n-th kept one.
+
+        ``grasp_like`` (a :class:`~gpgrasp.hands.grasp_like.GraspLike`) also rejects the draws
+        that are not grasp-like (the fingertip test before self-collision, it is cheaper; the
+        room-to-hold test after); the samples are then uniform over the joint-space region that
+        passes all tests, ``meta["grasp_like"]`` records the test and
+        ``meta["grasp_like_fraction"]`` the fraction of draws that passed its fingertip part.
         """
         n = check_int("n", n, minimum=1)
+        test_fingers = None
+        if grasp_like is not None:
+            from .grasp_like import GraspLike
+
+            if not isinstance(grasp_like, GraspLike):
+                raise ValueError(f"grasp_like must be a GraspLike, got {grasp_like!r}")
+            test_fingers = grasp_like.fingers or self.contact_fingers
+            for f in test_fingers:
+                self._check_finger(f)
         seed = None
         if isinstance(rng, int | np.integer) and not isinstance(rng, bool):
             seed = int(rng)
@@ -686,8 +701,10 @@ class Hand:
         lo, hi = self.joint_limits[:, 0], self.joint_limits[:, 1]
         checker = self._checker(0.0)
         kept, count, drawn, accept = [], 0, 0, 0.7
+        passed_test, tested = 0, 0
         t0 = time.perf_counter()
-        with tqdm(total=n, desc=f"sampling {self.name}", unit="cfg", disable=not progress) as bar:
+        desc = f"sampling {self.name}" + (" (grasp-like)" if grasp_like is not None else "")
+        with tqdm(total=n, desc=desc, unit="cfg", disable=not progress) as bar:
 
             def tick(_start, flags):
                 bar.update(min(int(np.count_nonzero(~flags)), n - bar.n))
@@ -695,7 +712,19 @@ class Hand:
             while count < n:
                 m = int(min(max((n - count) / accept * 1.05, 1024), 262_144))
                 q = lo + (hi - lo) * rng.random((m, self.dof))
-                ok = np.flatnonzero(~checker.check(self.qpos(q), callback=tick))
+                if grasp_like is None:
+                    ok = np.flatnonzero(~checker.check(self.qpos(q), callback=tick))
+                else:
+                    tips_t, nrm_t = self.fk(q, test_fingers)
+                    cand = np.flatnonzero(grasp_like.accept(tips_t, nrm_t))
+                    tested += m
+                    passed_test += len(cand)
+                    free = np.ones(len(cand), dtype=bool)
+                    if len(cand):
+                        free = ~checker.check(self.qpos(q[cand]), callback=tick)
+                    ok = cand[free]
+                    if grasp_like.hold_fraction is not None and len(ok):
+                        ok = ok[grasp_like.holds(self, q[ok], test_fingers)]
                 need = n - count
                 if len(ok) >= need:
                     drawn += int(ok[need - 1]) + 1
@@ -705,10 +734,16 @@ class Hand:
                 kept.append(q[ok])
                 count += len(ok)
                 accept = max(count / drawn, 1e-3)
-                if count == 0 and drawn >= 100_000:
+                if count == 0 and drawn >= 100_000 and grasp_like is None:
                     raise ValueError(
                         f"all of the first {drawn} samples of {self.name} self-collide: check the "
                         "collision geometry and the excluded pairs of the model"
+                    )
+                if count == 0 and drawn >= 1_000_000:
+                    raise ValueError(
+                        f"none of the first {drawn} samples of {self.name} is both grasp-like "
+                        f"({grasp_like.to_dict()}; {passed_test} passed that test) and free of "
+                        "self-collision: loosen the test"
                     )
         joints = np.vstack(kept)
         tips, normals = self.fk(joints)
@@ -721,6 +756,9 @@ class Hand:
             "joint_limits": self.joint_limits.tolist(),
             "spec": str(self.spec.path) if self.spec.path else None,
         }
+        if grasp_like is not None:
+            meta["grasp_like"] = {**grasp_like.to_dict(), "fingers": list(test_fingers)}
+            meta["grasp_like_fraction"] = passed_test / max(tested, 1)
         return HandSamples(self.name, self.joint_names, self.fingers, joints, tips, normals, seed, meta)
 
     # -- surfaces, actuators, summary -----------------------------------------------------

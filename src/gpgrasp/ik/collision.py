@@ -14,7 +14,7 @@ import numpy as np
 
 from .._validation import check_nonnegative, check_positive
 
-__all__ = ["SurfaceCollision"]
+__all__ = ["HandClearance", "SignedDistanceGrid", "SurfaceCollision"]
 
 
 class SurfaceCollision:
@@ -73,3 +73,185 @@ class SurfaceCollision:
         """True if the hand at ``joints`` and ``hand2obj`` intersects the surface (see the module)."""
         other, pad = self.depth(joints, hand2obj, contact_fingers)
         return bool(other > self.tolerance_m or pad > self.pad_depth_m)
+
+
+# ----------------------------------------------------------------------------- the GP's signed distance
+class SignedDistanceGrid:
+    """A signed distance (metres, negative inside) sampled on a regular grid, trilinear in between.
+
+    ``values_m`` (nx, ny, nz) at the points ``origin_m + spacing_m * (i, j, k)`` of the object
+    frame. Off the grid a point is outside, at ``outside_m``, with a zero gradient. Build one from
+    a GP with :meth:`from_gp`.
+    """
+
+    def __init__(self, values_m, origin_m, spacing_m: float, *, outside_m: float = 0.1):
+        v = np.asarray(values_m, dtype=np.float64)
+        if v.ndim != 3 or min(v.shape) < 2:
+            raise ValueError(f"values_m must be a 3-D grid of at least 2 points a side, got {v.shape}")
+        if not np.isfinite(v).all():
+            raise ValueError("values_m must be finite")
+        o = np.asarray(origin_m, dtype=np.float64)
+        if o.shape != (3,) or not np.isfinite(o).all():
+            raise ValueError(f"origin_m must be a finite (3,), got {np.shape(origin_m)}")
+        self.values_m = v
+        self.origin_m = o
+        self.spacing_m = check_positive("spacing_m", spacing_m)
+        self.outside_m = float(outside_m)
+        self._shape = np.array(v.shape)
+        self._flat = v.ravel()
+        self._strides = np.array([v.shape[1] * v.shape[2], v.shape[2], 1], dtype=np.int64)
+        corners = np.stack(np.meshgrid([0, 1], [0, 1], [0, 1], indexing="ij"), axis=-1).reshape(8, 3)
+        self._corners = corners @ self._strides  # (8,) in the order (a, b, e) of c[:, a, b, e]
+
+    @classmethod
+    def from_gp(
+        cls, gp, spacing_m: float = 0.003, radius_n: float = 1.2, *, keep_largest: bool = True
+    ) -> SignedDistanceGrid:
+        """The GP's signed distance on a grid over the ball of ``radius_n`` (normalized frame).
+
+        The sign is that of f_d (what the planner calls inside). Near the surface (within about a
+        cell) the value is the first-order distance f_d / |f_w| (times ``gp.scale_``, metres);
+        farther away it is the Euclidean distance to the nearest grid point of the other sign
+        (a distance transform of the inside), so that its gradient points out of the object
+        however deep a point is. Points beyond ``radius_n`` count as outside: the GP is trained
+        to d = +1 on the sphere of radius 1.2 and is not meant to be used beyond it. With
+        ``keep_largest`` only the largest connected piece of the inside counts, as in the GP's
+        surface mesh (:func:`gpgrasp.shape.meshing.surface_mesh`): a GP fitted to a partial view
+        can hold small separate bubbles of f_d < 0 away from the object.
+        """
+        from scipy.ndimage import distance_transform_edt, label
+
+        gp._check_fitted()
+        h = check_positive("spacing_m", spacing_m)
+        r_m = check_positive("radius_n", radius_n) * gp.scale_
+        n = int(np.ceil(2 * r_m / h)) + 1
+        origin = gp.center_ - 0.5 * (n - 1) * h
+        axis = np.arange(n) * h
+        G = origin + np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), axis=-1).reshape(-1, 3)
+        pred = gp.predict(G, cov=False)
+        w = np.maximum(np.linalg.norm(pred.w, axis=1), 1e-12)
+        first = pred.d / w * gp.scale_
+        ball = np.linalg.norm(G - gp.center_, axis=1) <= r_m
+        inside = ((pred.d < 0) & ball).reshape(n, n, n)
+        first = np.where(ball, first, np.inf).reshape(n, n, n)
+        if not inside.any():
+            raise ValueError("the GP has no inside on the grid: nothing to keep the hand out of")
+        if keep_largest:
+            lab, count = label(inside)
+            if count > 1:
+                sizes = np.bincount(lab.ravel())[1:]
+                dropped = (lab > 0) & (lab != 1 + int(np.argmax(sizes)))
+                inside &= ~dropped
+                first = np.where(dropped, np.abs(first), first)  # a dropped bubble is outside
+        far_out = distance_transform_edt(~inside, sampling=h) - 0.5 * h  # outside: to the inside
+        far_in = distance_transform_edt(inside, sampling=h) - 0.5 * h  # inside: to the outside
+        far = np.where(inside, -far_in, far_out)
+        # blend: the first-order value within a cell of the surface, the transform beyond two
+        t = np.clip(np.abs(far) / h - 1.0, 0.0, 1.0)
+        near_ok = np.isfinite(first) & (np.sign(first) == np.where(inside, -1.0, 1.0))
+        vals = np.where(near_ok, (1 - t) * np.where(near_ok, first, 0.0) + t * far, far)
+        return cls(vals, origin, h)
+
+    def __call__(self, points_m, grad: bool = False):
+        """Signed distance (n,) at ``points_m`` (n, 3); with ``grad`` also its gradient (n, 3)."""
+        X = np.asarray(points_m, dtype=np.float64)
+        if X.ndim != 2 or X.shape[1] != 3:
+            raise ValueError(f"points_m must be (n, 3), got {X.shape}")
+        u = (X - self.origin_m) / self.spacing_m
+        i0 = np.floor(u).astype(np.int64)
+        on = np.all((i0 >= 0) & (i0 < self._shape - 1), axis=1)
+        d = np.full(len(X), self.outside_m)
+        g = np.zeros((len(X), 3)) if grad else None
+        if on.any():
+            i, f = i0[on], u[on] - i0[on]
+            c = self._flat[(i @ self._strides)[:, None] + self._corners].reshape(-1, 2, 2, 2)
+            fx, fy, fz = f[:, 0], f[:, 1], f[:, 2]
+            cx = c[:, 0] * (1 - fx)[:, None, None] + c[:, 1] * fx[:, None, None]  # (m, 2, 2)
+            cxy = cx[:, 0] * (1 - fy)[:, None] + cx[:, 1] * fy[:, None]  # (m, 2)
+            d[on] = cxy[:, 0] * (1 - fz) + cxy[:, 1] * fz
+            if grad:
+                dz = cxy[:, 1] - cxy[:, 0]
+                dcx_y = cx[:, 1] - cx[:, 0]  # (m, 2) along y, at z = 0, 1
+                dy = dcx_y[:, 0] * (1 - fz) + dcx_y[:, 1] * fz
+                dxc = c[:, 1] - c[:, 0]  # (m, 2, 2)
+                dxy = dxc[:, 0] * (1 - fy)[:, None] + dxc[:, 1] * fy[:, None]
+                dx = dxy[:, 0] * (1 - fz) + dxy[:, 1] * fz
+                g[on] = np.column_stack([dx, dy, dz]) / self.spacing_m
+        return (d, g) if grad else d
+
+
+class HandClearance:
+    """The hand against the object as the planner knows it (a signed distance) and a table.
+
+    A configuration collides when a point of the hand's surface (``Hand.surface_points``, in the
+    object frame by ``hand2obj``) lies deeper than ``tolerance_m`` inside the object, or below the
+    table plane ``z = table_z_obj`` (object frame) by more than ``tolerance_m``. The pads of the
+    fingers on contacts may sink up to ``pad_depth_m`` into the object (not into the table).
+
+    Parameters
+    ----------
+    hand : Hand
+    signed_distance : callable or None
+        ``points (n, 3) -> (n,)`` metres, negative inside, e.g. a :class:`SignedDistanceGrid`;
+        None leaves only the table.
+    table_z_obj : float or None
+        The table's height in the object frame (the built-in objects stand on z = 0).
+    spacing_m, tolerance_m, pad_depth_m : float
+        As for :class:`SurfaceCollision`.
+    """
+
+    def __init__(
+        self,
+        hand,
+        signed_distance=None,
+        table_z_obj: float | None = None,
+        *,
+        spacing_m: float = 0.004,
+        tolerance_m: float = 0.001,
+        pad_depth_m: float = 0.01,
+    ):
+        if signed_distance is None and table_z_obj is None:
+            raise ValueError("the clearance needs a signed distance, a table height or both")
+        if signed_distance is not None and not callable(signed_distance):
+            raise ValueError(f"signed_distance must be callable, got {type(signed_distance).__name__}")
+        self.hand = hand
+        self.signed_distance = signed_distance
+        self.table_z_obj = None if table_z_obj is None else _finite("table_z_obj", table_z_obj)
+        self.spacing_m = check_positive("spacing_m", spacing_m)
+        self.tolerance_m = check_nonnegative("tolerance_m", tolerance_m)
+        self.pad_depth_m = check_nonnegative("pad_depth_m", pad_depth_m)
+
+    def depth(self, joints, hand2obj, contact_fingers=()) -> tuple[float, float, float]:
+        """``(other, pad, table)`` deepest penetrations (metres, 0 if none) of one configuration:
+        of the points other than the contact pads into the object, of the contact pads into it,
+        and of any point below the table."""
+        surf = self.hand.surface_points(joints, self.spacing_m)
+        T = np.asarray(hand2obj, dtype=np.float64)
+        pts = surf.points[0] @ T[:3, :3].T + T[:3, 3]
+        fidx = [self.hand.fingers.index(f) for f in contact_fingers]
+        pad = surf.on_pad & np.isin(surf.finger, fidx)
+        other = pad_d = table = 0.0
+        if self.signed_distance is not None:
+            s = np.asarray(self.signed_distance(pts), dtype=np.float64)
+            if (~pad).any():
+                other = max(0.0, float(-s[~pad].min()))
+            if pad.any():
+                pad_d = max(0.0, float(-s[pad].min()))
+        if self.table_z_obj is not None:
+            table = max(0.0, float(self.table_z_obj - pts[:, 2].min()))
+        return other, pad_d, table
+
+    def collides(self, joints, hand2obj, contact_fingers=()) -> bool:
+        """True if the configuration enters the object or the table (see the class)."""
+        other, pad, table = self.depth(joints, hand2obj, contact_fingers)
+        return bool(other > self.tolerance_m or pad > self.pad_depth_m or table > self.tolerance_m)
+
+
+def _finite(name: str, value) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if not np.isfinite(v):
+        raise ValueError(f"{name} must be finite, got {v}")
+    return v

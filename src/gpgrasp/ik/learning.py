@@ -134,6 +134,11 @@ class MixtureRegression:
         self._A = np.einsum("mij,mjk->mik", S_yx, P)  # S_yx S_xx^-1
         log_det_half = np.log(np.diagonal(C, axis1=1, axis2=2)).sum(axis=1)
         self._log_norm = np.log(np.maximum(w, 1e-300)) - log_det_half - 0.5 * (D - h) * _LOG_2PI
+        # the conditional covariance of y given x, S_yy - S_yx S_xx^-1 S_xy, for sampling
+        S_c = S[:, :h, :h] - np.einsum("mij,mkj->mik", self._A, S_yx)
+        S_c = 0.5 * (S_c + np.swapaxes(S_c, 1, 2))
+        ev, V = np.linalg.eigh(S_c)
+        self._cond_sqrt = V * np.sqrt(np.maximum(ev, 0.0))[:, None, :]  # (m, h, h): L L^T = S_c
 
     def _as_x(self, x) -> np.ndarray:
         a = np.asarray(x, dtype=np.float64)
@@ -173,6 +178,28 @@ class MixtureRegression:
             f_min[sl] = f.min(axis=1)
             logp[sl] = (top + np.log(tot))[:, 0]
         return y, f_min, logp
+
+    def sample(self, x, n: int, rng) -> np.ndarray:
+        """``n`` draws (n, n_out) of y from the conditional mixture p(y | x) of one input ``x``.
+
+        p(y | x) = sum_i h_i(x) N(y | mu_y,i + S_yx,i S_xx,i^-1 (x - mu_x,i), S_y|x,i): the
+        distribution whose mean eq. (23) gives. A component is drawn by its posterior h_i, then
+        y from its conditional Gaussian. ``rng`` is a ``numpy.random.Generator``.
+        """
+        x = self._as_x(x)
+        if x.shape[0] != 1:
+            raise ValueError(f"sample takes one input, got {x.shape[0]}")
+        n = check_int("n", n, minimum=0)
+        if not isinstance(rng, np.random.Generator):
+            raise ValueError(f"rng must be a numpy.random.Generator, got {rng!r}")
+        d = x[0][None, :] - self._mu_x  # (m, n_in)
+        z = np.einsum("mij,mj->mi", self._Cinv, d)
+        logn = self._log_norm - 0.5 * np.einsum("mi,mi->m", z, z)
+        resp = np.exp(logn - logn.max())
+        resp /= resp.sum()
+        comp = rng.choice(self.n_components, size=n, p=resp)
+        mean = self._mu_y[comp] + np.einsum("nhp,np->nh", self._A[comp], d[comp])
+        return mean + np.einsum("nij,nj->ni", self._cond_sqrt[comp], rng.standard_normal((n, self.n_out)))
 
 
 # ----------------------------------------------------------------------------- the model
@@ -256,9 +283,25 @@ class IKModel:
         """Joints (B, h) by Gaussian mixture regression (eq. 23)."""
         return self.query(q)[0]
 
+    def sample_joints(self, q, n: int, rng) -> np.ndarray:
+        """``n`` joint vectors (n, h) drawn from p(Theta | L, N) at one query ``q`` (|q|,), the
+        conditional mixture whose expectation is eq. (23) (see :meth:`MixtureRegression.sample`);
+        not clipped into the limits."""
+        return self._gmr.sample(self._as_q(q), n, rng)
+
     def feasible(self, q) -> np.ndarray:
         """(B,) True where some component has f_i < 2 (eqs. 21-22)."""
         return self.query(q)[1] < FEASIBLE_F
+
+    @property
+    def grasp_like(self):
+        """The grasp-like test the training data passed (a ``GraspLike``), None if uniform."""
+        s = self.meta.get("sampling") or {}
+        if s.get("kind") != "grasp-like":
+            return None
+        from ..hands.grasp_like import GraspLike
+
+        return GraspLike.from_dict(s["test"])
 
     # -- hand ---------------------------------------------------------------------------
     def check_hand(self, hand) -> None:
@@ -344,7 +387,17 @@ class IKModel:
 
     def summary(self) -> dict:
         """A JSON-ready description (no arrays)."""
-        keep = ("command", "seed", "samples", "n_train", "n_test", "components", "mae_rad", "seconds")
+        keep = (
+            "command",
+            "seed",
+            "samples",
+            "sampling",
+            "n_train",
+            "n_test",
+            "components",
+            "mae_rad",
+            "seconds",
+        )
         return {
             "hand": self.hand,
             "fingers": list(self.fingers),
@@ -480,6 +533,7 @@ def train_ik(
     progress: bool = True,
     command: str | None = None,
     data=None,
+    grasp_like=None,
 ) -> IKModel:
     """Train the hand IK mixture of ``hand`` for ``fingers`` (paper Sec. 6.3).
 
@@ -502,7 +556,12 @@ def train_ik(
         The command line that made the model, recorded in its metadata.
     data : HandSamples, optional
         Use these samples instead of drawing them (``samples`` and ``seed`` are then recorded as
-        given, for provenance).
+        given, for provenance; a ``grasp_like`` test recorded in their meta is taken over).
+    grasp_like : GraspLike, optional
+        Draw grasp-like configurations only (:class:`~gpgrasp.hands.grasp_like.GraspLike`: the
+        contact fingers' pads face each other, the fingertips span an object's size), the
+        guided sampling the paper's Sec. 6.3 suggests; the test is recorded in the model
+        (``meta["sampling"]``). The held-out test set comes from the same distribution.
     """
     from tqdm import tqdm
 
@@ -531,11 +590,31 @@ def train_ik(
     grid = [m for m in grid if m * 2 <= bic_samples] or [min(grid)]
 
     t0 = time.perf_counter()
+    if grasp_like is not None:
+        from ..hands.grasp_like import GraspLike
+
+        if not isinstance(grasp_like, GraspLike):
+            raise ValueError(f"grasp_like must be a GraspLike, got {grasp_like!r}")
+        if grasp_like.fingers is None:
+            grasp_like = GraspLike(grasp_like.max_pad_angle_deg, grasp_like.max_radius_m, fingers)
     if data is None:
-        data = hand.sample(samples, np.random.default_rng(seed), progress=progress)
+        data = hand.sample(samples, np.random.default_rng(seed), progress=progress, grasp_like=grasp_like)
     elif len(data) != samples:
         raise ValueError(f"data holds {len(data)} samples, not {samples}")
+    elif grasp_like is not None and data.meta.get("grasp_like") != grasp_like.to_dict():
+        raise ValueError(
+            f"data were not drawn with the grasp-like test {grasp_like.to_dict()} "
+            f"(their meta: {data.meta.get('grasp_like')})"
+        )
     t_sample = time.perf_counter() - t0
+    sampling = {"kind": "uniform", "self_collision_free": True}
+    if data.meta.get("grasp_like") is not None:
+        sampling = {
+            "kind": "grasp-like",
+            "self_collision_free": True,
+            "test": data.meta["grasp_like"],
+            "passed_fraction": data.meta.get("grasp_like_fraction"),
+        }
     G = training_data(hand, data, fingers)
     G_train, G_test = G[:n_train], G[n_train:]
     Z_all, mean, scale = _standardize(G_train)
@@ -615,6 +694,7 @@ def train_ik(
         "reg_covar": reg_covar,
         "seed": seed,
         "fingers": list(fingers),
+        "grasp_like": None if grasp_like is None else grasp_like.to_dict(),
     }
     meta = {
         "gpgrasp_version": __version__,
@@ -637,6 +717,7 @@ def train_ik(
         "em_converged": bool(gm.converged_),
         "standardization": {"mean": mean.tolist(), "scale": scale.tolist()},
         "rejected_fraction": data.rejected_fraction,
+        "sampling": sampling,
         "seconds": {
             "total": seconds,
             "sampling": t_sample,

@@ -26,18 +26,30 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from .._validation import as_transform, check_int, check_positive
+from .._validation import as_transform, as_unit_vectors, check_int, check_nonnegative, check_positive
+from .kinematics import HandKinematics
 
 __all__ = [
+    "ALIGN_WEIGHT_M",
+    "CLEARANCE_M",
+    "CLEARANCE_WEIGHT",
+    "PAD_DEPTH_M",
     "POSITION_SCALE_M",
+    "SPACING_M",
     "FingertipKinematics",
     "RefineResult",
+    "RefinementProblem",
     "refine_configuration",
     "residual_jacobian",
     "rotation_matrix",
 ]
 
 POSITION_SCALE_M = 0.05  # metres of hand translation per unit of the optimizer's variable
+ALIGN_WEIGHT_M = 0.0086  # metres per unit of |pad + n|: 10 degrees of misalignment weigh 1.5 mm
+CLEARANCE_WEIGHT = 1.0  # a millimetre inside the object weighs a millimetre of fingertip error
+CLEARANCE_M = 0.001  # the gap the refinement keeps between the hand and the object or table
+PAD_DEPTH_M = 0.01  # how deep the contact fingers' pads may sink before the clearance counts
+SPACING_M = 0.01  # spacing of the hand's surface points the clearance uses (metres)
 _METHODS = ("cobyla", "lm")
 
 
@@ -118,12 +130,21 @@ def refine_configuration(
     contacts_m,
     fingers,
     *,
+    normals=None,
+    signed_distance=None,
+    table_z_obj: float | None = None,
     joint_index=None,
     method: str = "lm",
     rhobeg: float = 0.1,
     tol: float = 1e-4,
     maxiter: int | None = None,
-    kinematics: FingertipKinematics | None = None,
+    kinematics=None,
+    align_weight_m: float = ALIGN_WEIGHT_M,
+    clearance_weight: float = CLEARANCE_WEIGHT,
+    clearance_m: float = CLEARANCE_M,
+    pad_depth_m: float = PAD_DEPTH_M,
+    spacing_m: float = SPACING_M,
+    self_margin_m: float | None = None,
 ) -> RefineResult:
     """Refine ``joints`` and ``hand2obj`` so that the fingertips reach ``contacts_m``.
 
@@ -139,18 +160,35 @@ def refine_configuration(
         Contacts in the object frame (metres).
     fingers : sequence of str
         ``fingers[i]`` is the finger placed on contact i.
+    normals : array (k, 3), optional
+        The contacts' unit outward normals: adds the pad alignment residual (``lm`` only).
+    signed_distance : callable, optional
+        ``(points (n, 3), grad=False) -> s (n,)`` or ``(s, grad (n, 3))``, metres, negative inside
+        (a :class:`~gpgrasp.ik.collision.SignedDistanceGrid`): adds the clearance residual of
+        the hand's surface points (``lm`` only).
+    table_z_obj : float, optional
+        Height of the table plane in the object frame: adds the table residual (``lm`` only).
     joint_index : array of int, optional
         The joints that may move (default: those of ``fingers``); the others stay.
     method : {"lm", "cobyla"}
-        See the module docstring; ``"cobyla"`` is the paper's.
+        See the module docstring; ``"cobyla"`` is the paper's (fingertip distances only).
     rhobeg, tol : float
         COBYLA's initial and final trust-region radius (in the scaled variables: radians, and
         units of :data:`POSITION_SCALE_M`); for ``lm``, ``tol`` is the step size (same units)
         below which it stops.
     maxiter : int, optional
         Most function evaluations (COBYLA, default 300 (6 + h)) or iterations (LM, default 100).
-    kinematics : FingertipKinematics, optional
-        A prepared fast kinematics for ``fingers`` (saves its setup when refining many).
+    kinematics : HandKinematics or FingertipKinematics, optional
+        Prepared kinematics for ``fingers`` (saves their setup when refining many): a
+        :class:`~gpgrasp.ik.kinematics.HandKinematics` for ``lm``, either for ``cobyla``.
+    align_weight_m, clearance_weight, clearance_m, pad_depth_m, spacing_m : float
+        The weights and margins of :class:`RefinementProblem`, and the spacing of the hand's
+        surface points the clearance uses.
+    self_margin_m : float, optional
+        Keep the hand's links this far apart (the self-contact residual; ``lm`` only).
+
+    The result is kept only if it lowers the cost the method minimizes (``lm``: every residual
+    it was given; ``cobyla``: the summed fingertip distance).
     """
     if method not in _METHODS:
         raise ValueError(f"method must be one of {list(_METHODS)}, got {method!r}")
@@ -162,30 +200,75 @@ def refine_configuration(
         raise ValueError(
             f"contacts_m must be finite ({len(fingers)}, 3) for fingers {list(fingers)}, got {P.shape}"
         )
+    N = None
+    if normals is not None:
+        N = as_unit_vectors("normals", normals, count=len(fingers))
+    if signed_distance is not None and not callable(signed_distance):
+        raise ValueError(f"signed_distance must be callable, got {type(signed_distance).__name__}")
+    if table_z_obj is not None:
+        table_z_obj = float(table_z_obj)
+        if not np.isfinite(table_z_obj):
+            raise ValueError(f"table_z_obj must be finite, got {table_z_obj}")
     if joint_index is None:
         joint_index = sorted({int(i) for f in fingers for i in hand.finger_joint_indices(f)})
     idx = np.asarray(joint_index, dtype=int)
     check_positive("rhobeg", rhobeg)
     check_positive("tol", tol)
-    if kinematics is None or kinematics.fingers != fingers or kinematics.hand is not hand:
-        kinematics = FingertipKinematics(hand, fingers)
     lo, hi = hand.joint_limits[idx, 0], hand.joint_limits[idx, 1]
     c = P.mean(axis=0)
 
+    if method == "cobyla":
+        if (
+            not isinstance(kinematics, FingertipKinematics)
+            or kinematics.fingers != fingers
+            or (kinematics.hand is not hand)
+        ):
+            kinematics = FingertipKinematics(hand, fingers)
+
+        def errors(q, T):
+            tips = kinematics.tips(q)
+            return np.linalg.norm(tips @ T[:3, :3].T + T[:3, 3] - P, axis=1)
+
+        err0 = errors(q0, T0)
+        q1, T1, n_eval = _cobyla(kinematics, q0, T0, P, c, idx, lo, hi, rhobeg, tol, maxiter)
+        err1 = errors(q1, T1)
+        improved = bool(err1.sum() < err0.sum())
+        if not improved:
+            q1, T1, err1 = q0, T0, err0
+        return RefineResult(q1, T1, err0, err1, int(n_eval), improved, method)
+
+    if (
+        not isinstance(kinematics, HandKinematics)
+        or kinematics.fingers != fingers
+        or kinematics.hand is not hand
+        or kinematics.spacing_m != spacing_m
+    ):
+        kinematics = HandKinematics(hand, fingers, spacing_m)
+    problem = RefinementProblem(
+        kinematics,
+        P,
+        idx,
+        normals=N,
+        signed_distance=signed_distance,
+        table_z_obj=table_z_obj,
+        align_weight_m=align_weight_m,
+        clearance_weight=clearance_weight,
+        clearance_m=clearance_m,
+        pad_depth_m=pad_depth_m,
+        self_margin_m=self_margin_m,
+    )
+
     def errors(q, T):
-        tips = kinematics.tips(q)
+        tips = kinematics.state(q, surface=False).tips
         return np.linalg.norm(tips @ T[:3, :3].T + T[:3, 3] - P, axis=1)
 
     err0 = errors(q0, T0)
-    if method == "cobyla":
-        q1, T1, n_eval = _cobyla(kinematics, q0, T0, P, c, idx, lo, hi, rhobeg, tol, maxiter)
-    else:
-        q1, T1, n_eval = _lm(hand, kinematics, q0, T0, P, c, idx, lo, hi, tol, maxiter, fingers)
-    err1 = errors(q1, T1)
-    improved = bool(err1.sum() < err0.sum())
+    cost0 = problem.cost(q0, T0)
+    q1, T1, n_eval = _lm(problem, q0, T0, lo, hi, tol, maxiter)
+    improved = bool(problem.cost(q1, T1) < cost0)
     if not improved:
-        q1, T1, err1 = q0, T0, err0
-    return RefineResult(q1, T1, err0, err1, int(n_eval), improved, method)
+        q1, T1 = q0, T0
+    return RefineResult(q1, T1, err0, errors(q1, T1), int(n_eval), improved, method)
 
 
 def _cobyla(kin, q0, T0, P, c, idx, lo, hi, rhobeg, tol, maxiter):
@@ -244,16 +327,186 @@ def _step(T, q, c, idx, lo, hi, dx):
     return q_new, _pose(T, c, POSITION_SCALE_M * dx[:3], dx[3:6])
 
 
-def _lm(hand, kin, q0, T0, P, c, idx, lo, hi, tol, maxiter, fingers):
-    """Levenberg-Marquardt on the fingertip residuals, re-linearized at every accepted step.
+def _skew_rows(v: np.ndarray) -> np.ndarray:
+    """-[v]x for rows v (n, 3): d(Rot(w) v)/dw at w = 0, (n, 3, 3)."""
+    n = len(v)
+    S = np.zeros((n, 3, 3))
+    S[:, 0, 1], S[:, 0, 2] = v[:, 2], -v[:, 1]
+    S[:, 1, 0], S[:, 1, 2] = -v[:, 2], v[:, 0]
+    S[:, 2, 0], S[:, 2, 1] = v[:, 1], -v[:, 0]
+    return S
+
+
+class RefinementProblem:
+    """The least-squares refinement of one configuration (the ``lm`` method; see the module).
+
+    Residuals, all in metres (or metres' worth):
+
+    * fingertips: ``tip_i - contact_i`` (3k);
+    * alignment (with ``normals``): ``align_weight_m * (pad_i + n_i)`` (3k), ``pad_i`` the pad
+      normal in the object frame and ``n_i`` the contact's outward normal: zero when the pad faces
+      straight into the surface; its length is 2 sin(angle / 2), so 10 degrees weighs
+      ``0.175 align_weight_m`` (1.5 mm with the default);
+    * clearance (with ``signed_distance``): ``clearance_weight * (clearance_m - s(x))`` for every
+      hand surface point ``x`` closer than ``clearance_m`` to the object (signed distance s),
+      except the contact fingers' pads, which may sink ``pad_depth_m`` before they count;
+    * table (with ``table_z_obj``): ``clearance_weight * (clearance_m - (z - table_z_obj))`` for
+      every surface point closer than ``clearance_m`` to the table plane;
+    * self-contact (with ``self_margin_m``): ``clearance_weight * (self_margin_m - dist)`` for
+      every pair of the hand's links closer than ``self_margin_m`` (MuJoCo's contacts, the pairs
+      ``Hand.self_collision`` tests).
+
+    The variables are the local step ``dx`` of :func:`residual_jacobian`: a translation in units
+    of :data:`POSITION_SCALE_M`, a rotation vector about the contacts' centroid and the joints
+    ``joint_index``.
+    """
+
+    def __init__(
+        self,
+        kinematics,
+        contacts_m,
+        joint_index,
+        *,
+        normals=None,
+        signed_distance=None,
+        table_z_obj=None,
+        align_weight_m: float = ALIGN_WEIGHT_M,
+        clearance_weight: float = CLEARANCE_WEIGHT,
+        clearance_m: float = CLEARANCE_M,
+        pad_depth_m: float = PAD_DEPTH_M,
+        self_margin_m: float | None = None,
+    ):
+        self.kin = kinematics
+        self.P = np.asarray(contacts_m, dtype=np.float64)
+        self.c = self.P.mean(axis=0)
+        self.idx = np.asarray(joint_index, dtype=int)
+        self.N = None if normals is None else np.asarray(normals, dtype=np.float64)
+        self.sd = signed_distance
+        self.table_z = table_z_obj
+        self.w_a = check_nonnegative("align_weight_m", align_weight_m)
+        self.w_c = check_nonnegative("clearance_weight", clearance_weight)
+        self.clear_m = check_nonnegative("clearance_m", clearance_m)
+        self.pad_m = check_nonnegative("pad_depth_m", pad_depth_m)
+        self.self_m = None if self_margin_m is None else check_nonnegative("self_margin_m", self_margin_m)
+        self.surface = signed_distance is not None or table_z_obj is not None
+        hand = kinematics.hand
+        fidx = [hand.fingers.index(f) for f in kinematics.fingers]
+        pad = kinematics.point_on_pad & np.isin(kinematics.point_finger, fidx)
+        # the clearance each surface point must keep from the object (pads: minus their sink)
+        self._target_obj = np.where(pad, -self.pad_m, self.clear_m)
+
+    # -- the pieces ------------------------------------------------------------------------
+    def _parts(self, q, T, jac: bool):
+        st = self.kin.state(q, surface=self.surface)
+        R, t = T[:3, :3], T[:3, 3]
+        k, h = len(self.P), len(self.idx)
+        tips = st.tips @ R.T + t
+        rs, Js = [(tips - self.P).reshape(-1)], []
+        if jac:
+            J = np.zeros((k, 3, 6 + h))
+            J[:, :, 0:3] = np.eye(3) * POSITION_SCALE_M
+            J[:, :, 3:6] = _skew_rows(tips - self.c)
+            J[:, :, 6:] = np.einsum("ij,kjn->kin", R, st.J_tips[:, :, self.idx])
+            Js.append(J.reshape(3 * k, 6 + h))
+        if self.N is not None and self.w_a > 0:
+            pads = st.normals @ R.T
+            rs.append(self.w_a * (pads + self.N).reshape(-1))
+            if jac:
+                J = np.zeros((k, 3, 6 + h))
+                J[:, :, 3:6] = _skew_rows(pads)
+                J[:, :, 6:] = np.einsum("ij,kjn->kin", R, st.J_normals[:, :, self.idx])
+                Js.append(self.w_a * J.reshape(3 * k, 6 + h))
+        if self.surface and self.w_c > 0:
+            y = st.points @ R.T + t
+            rows, grads = [], []
+            if self.sd is not None:
+                if jac:
+                    s, g = self.sd(y, grad=True)
+                else:
+                    s, g = self.sd(y), None
+                gap = self._target_obj - s
+                act = np.flatnonzero(gap > 0)
+                rs.append(self.w_c * gap[act])
+                rows.append(act)
+                if jac:
+                    grads.append(g[act])
+            if self.table_z is not None:
+                gap = self.clear_m - (y[:, 2] - self.table_z)
+                act = np.flatnonzero(gap > 0)
+                rs.append(self.w_c * gap[act])
+                rows.append(act)
+                if jac:
+                    grads.append(np.tile([0.0, 0.0, 1.0], (len(act), 1)))
+            if jac:
+                act = np.concatenate(rows)
+                if len(act):
+                    g = np.vstack(grads)
+                    uniq, inv = np.unique(act, return_inverse=True)
+                    Jq = np.einsum("ij,kjn->kin", R, st.point_jacobian(uniq)[:, :, self.idx])[inv]
+                    Jy = np.zeros((len(act), 3, 6 + h))
+                    Jy[:, :, 0:3] = np.eye(3) * POSITION_SCALE_M
+                    Jy[:, :, 3:6] = _skew_rows(y[act] - self.c)
+                    Jy[:, :, 6:] = Jq
+                    Js.append(-self.w_c * np.einsum("pi,pin->pn", g, Jy))
+                else:
+                    Js.append(np.zeros((0, 6 + h)))
+        if self.self_m is not None and self.w_c > 0:
+            dist, Jd = self.kin.self_contacts(q, self.self_m)
+            rs.append(self.w_c * (self.self_m - dist))
+            if jac:
+                J = np.zeros((len(dist), 6 + h))
+                J[:, 6:] = -self.w_c * Jd[:, self.idx]
+                Js.append(J)
+        r = np.concatenate(rs)
+        return (r, np.vstack(Js)) if jac else r
+
+    def residual(self, q, T) -> np.ndarray:
+        """The residual vector at joints ``q`` (dof,) and pose ``T`` (4, 4)."""
+        return self._parts(q, T, jac=False)
+
+    def residual_jacobian(self, q, T) -> tuple[np.ndarray, np.ndarray]:
+        """The residuals and their Jacobian (n, 6 + h) with respect to the local step at zero.
+
+        Where a hinge (clearance) residual is active the Jacobian is that of the active piece;
+        the set of active points is that of ``(q, T)``.
+        """
+        return self._parts(q, T, jac=True)
+
+    def cost(self, q, T) -> float:
+        r = self.residual(q, T)
+        return float(r @ r)
+
+    def terms(self, q, T) -> dict:
+        """The summed squares of each kind of residual (m^2), for reports and tests."""
+        st = self.kin.state(q, surface=self.surface)
+        R, t = T[:3, :3], T[:3, 3]
+        out = {"tips": float(np.sum((st.tips @ R.T + t - self.P) ** 2))}
+        if self.N is not None:
+            out["alignment"] = float(np.sum((self.w_a * (st.normals @ R.T + self.N)) ** 2))
+        if self.surface:
+            y = st.points @ R.T + t
+            if self.sd is not None:
+                out["object"] = float(np.sum((self.w_c * np.maximum(self._target_obj - self.sd(y), 0)) ** 2))
+            if self.table_z is not None:
+                gap = np.maximum(self.clear_m - (y[:, 2] - self.table_z), 0)
+                out["table"] = float(np.sum((self.w_c * gap) ** 2))
+        if self.self_m is not None:
+            dist, _ = self.kin.self_contacts(q, self.self_m)
+            out["self"] = float(np.sum((self.w_c * (self.self_m - dist)) ** 2))
+        return out
+
+
+def _lm(problem: RefinementProblem, q0, T0, lo, hi, tol, maxiter):
+    """Levenberg-Marquardt on the problem's residuals, re-linearized at every accepted step.
 
     Joints at a bound whose gradient points outward are held there for the step (a projected
     step); the others move freely and are clipped into their limits.
     """
     maxiter = 100 if maxiter is None else check_int("maxiter", maxiter, minimum=1)
+    idx, c = problem.idx, problem.c
     h = len(idx)
     q, T = q0.copy(), T0.copy()
-    r, J = residual_jacobian(hand, kin, q, T, P, c, idx, fingers)
+    r, J = problem.residual_jacobian(q, T)
     cost = float(r @ r)
     lam = 1e-3
     it = 0
@@ -272,9 +525,7 @@ def _lm(hand, kin, q0, T0, P, c, idx, lo, hi, tol, maxiter, fingers):
             rhs = np.where(blocked, 0.0, -g)
             dx = np.linalg.solve(A, rhs)
             q_new, T_new = _step(T, q, c, idx, lo, hi, dx)
-            tips = kin.tips(q_new)
-            r_new = (tips @ T_new[:3, :3].T + T_new[:3, 3] - P).reshape(-1)
-            cost_new = float(r_new @ r_new)
+            cost_new = problem.cost(q_new, T_new)
             if cost_new < cost:
                 q, T, cost = q_new, T_new, cost_new
                 lam = max(lam / 3.0, 1e-9)
@@ -283,5 +534,5 @@ def _lm(hand, kin, q0, T0, P, c, idx, lo, hi, tol, maxiter, fingers):
             lam *= 10.0
         if not accepted or float(np.abs(dx).max()) < tol or np.sqrt(cost) < 1e-7:
             break
-        r, J = residual_jacobian(hand, kin, q, T, P, c, idx, fingers)
+        r, J = problem.residual_jacobian(q, T)
     return q, T, it

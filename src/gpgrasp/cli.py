@@ -413,6 +413,32 @@ def _add_train_ik(sub) -> None:
         "--cv", type=int, default=0, metavar="K", help="K-fold cross-validation among the best by BIC"
     )
     p.add_argument("--fingers", default=None, help="comma-separated contact fingers (default: the hand's)")
+    p.add_argument(
+        "--grasp-like",
+        action="store_true",
+        help="sample only grasp-like configurations: the contact pads face each other (paper Sec. 6.3)",
+    )
+    p.add_argument(
+        "--pad-angle",
+        type=float,
+        default=90.0,
+        metavar="DEG",
+        help="grasp-like: largest angle of a pad normal from the direction to the fingertips' centroid",
+    )
+    p.add_argument(
+        "--max-radius",
+        type=float,
+        default=0.08,
+        metavar="M",
+        help="grasp-like: largest fingertip distance from their centroid, metres (0: no limit)",
+    )
+    p.add_argument(
+        "--hold-fraction",
+        type=float,
+        default=0.8,
+        metavar="F",
+        help="grasp-like: a ball of F x the smallest fingertip-centroid distance must fit (0: no test)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, metavar="IK.npz", help="model file to write")
     p.add_argument("--figure", metavar="BIC.png", help="BIC plot (default: beside --out, *-bic.png)")
@@ -467,6 +493,17 @@ def _run_train_ik(args) -> int:
         argv += ["--cv", args.cv]
     if args.fingers:
         argv += ["--fingers", args.fingers]
+    grasp_like = None
+    if args.grasp_like:
+        from .hands.grasp_like import GraspLike
+
+        grasp_like = GraspLike(
+            max_pad_angle_deg=args.pad_angle,
+            max_radius_m=args.max_radius or None,
+            hold_fraction=args.hold_fraction or None,
+        )
+        argv += ["--grasp-like", "--pad-angle", args.pad_angle, "--max-radius", args.max_radius]
+        argv += ["--hold-fraction", args.hold_fraction]
     argv += ["--seed", args.seed, "--out", args.out]
     model = train_ik(
         hand,
@@ -481,6 +518,7 @@ def _run_train_ik(args) -> int:
         fingers=args.fingers,
         progress=True,
         command=command_line(argv),
+        grasp_like=grasp_like,
     )
     model.save(out)
     plot_bic(model, fig)
@@ -499,6 +537,9 @@ def _run_train_ik(args) -> int:
         f"{hand.name}: m = {model.n_components} Gaussians over G = (Theta, L, N) of "
         f"{', '.join(model.fingers)}"
     )
+    samp = meta.get("sampling") or {}
+    if samp.get("kind") == "grasp-like":
+        print(f"  grasp-like sampling {samp['test']}: {samp['passed_fraction']:.3f} of the draws passed")
     print(
         f"  data: {meta['samples']} samples, {meta['n_train']} train "
         f"({meta['fit_samples']} in the final fit), "
@@ -521,8 +562,9 @@ def _add_ik(sub) -> None:
         help="hand configurations for planned grasps (stage 3)",
         description=(
             "For every grasp of GRASPS.json query the learned hand IK for all assignments of "
-            "contacts to fingers (paper Sec. 4.2), refine the feasible ones, drop those that "
-            "collide with the GP surface, and write CONFIGS.json."
+            "contacts to fingers (paper Sec. 4.2), draw candidate postures from the learned "
+            "p(Theta | L, N), refine the best (fingertips, pad alignment, clearance from the GP's "
+            "object and the table), keep those that fit and do not collide, and write CONFIGS.json."
         ),
     )
     p.add_argument("grasps", metavar="GRASPS.json", help="planned grasps (the planner's output)")
@@ -537,6 +579,25 @@ def _add_ik(sub) -> None:
         "--keep-colliding",
         action="store_true",
         help="also list the configurations that hit the GP surface (collision: true), after the others",
+    )
+    p.add_argument(
+        "--table-z",
+        type=float,
+        default=None,
+        metavar="Z",
+        help="height of the table in the object frame (metres): the hand stays above it",
+    )
+    p.add_argument(
+        "--samples",
+        type=int,
+        default=64,
+        help="joint vectors drawn from p(Theta | L, N) per assignment (default 64)",
+    )
+    p.add_argument("--candidates", type=int, default=12, help="most refinements per grasp (default 12)")
+    p.add_argument(
+        "--paper",
+        action="store_true",
+        help="the paper's query only: feasible assignments (f < 2), the mean of eq. 23, no draws",
     )
     p.add_argument("--figure", metavar="F.png", help="draw the hand on the GP surface (Figs. 11-12)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -584,6 +645,10 @@ def _run_ik(args) -> int:
         refine=None if args.refine == "none" else args.refine,
         keep_colliding=args.keep_colliding,
         progress=not args.json,
+        table_z_obj=args.table_z,
+        samples=0 if args.paper else args.samples,
+        candidates=args.candidates,
+        infeasible="skip" if args.paper else "refine",
     )
     ik_path = args.ik if args.ik else f"built-in ({hand.name})"
     document = configurations_document(

@@ -51,14 +51,15 @@ def random_transform():
 
 @pytest.fixture
 def synthetic_grasp(random_transform):
-    """``synthetic_grasp(hand, fingers, seed, offset_m)``: a GraspCandidate whose contacts are the
-    fingertips (and outward normals the flipped pad normals) of a sampled configuration, moved by
-    a random rotation and ``offset_m``; returns ``(grasp, joints, hand2obj)``."""
+    """``synthetic_grasp(hand, fingers, seed, offset_m, grasp_like=None)``: a GraspCandidate whose
+    contacts are the fingertips (and outward normals the flipped pad normals) of a sampled
+    configuration (grasp-like with a ``GraspLike``), moved by a random rotation and ``offset_m``;
+    returns ``(grasp, joints, hand2obj)``."""
     from gpgrasp.planning.planner import GraspCandidate
 
-    def make(hand, fingers, seed: int, offset_m=(0.0, 0.0, 0.0)):
+    def make(hand, fingers, seed: int, offset_m=(0.0, 0.0, 0.0), grasp_like=None):
         rng = np.random.default_rng(seed)
-        s = hand.sample(1, rng, progress=False)
+        s = hand.sample(1, rng, progress=False, grasp_like=grasp_like)
         cols = [s.fingers.index(f) for f in fingers]
         T = random_transform(rng, shift_m=0.0)
         T[:3, 3] = offset_m

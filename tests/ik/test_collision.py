@@ -50,3 +50,102 @@ def test_bad_arguments(barrett, ball):
         SurfaceCollision(barrett, ball, spacing_m=0)
     with pytest.raises(ValueError, match="no faces"):
         SurfaceCollision(barrett, trimesh.Trimesh())
+
+
+# ----------------------------------------------------------------------------- signed distances
+def _grid(fn, lo=-0.1, hi=0.1, h=0.005):
+    from gpgrasp.ik.collision import SignedDistanceGrid
+
+    ax = np.arange(lo, hi + 1e-12, h)
+    G = np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), axis=-1)
+    return SignedDistanceGrid(fn(G.reshape(-1, 3)).reshape(G.shape[:3]), np.full(3, lo), h)
+
+
+def test_grid_is_exact_for_a_plane_and_its_gradient_is_the_finite_difference(rng):
+    normal = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    sd = _grid(lambda x: x @ normal - 0.01)
+    X = rng.uniform(-0.09, 0.09, (500, 3))
+    d, g = sd(X, grad=True)
+    np.testing.assert_allclose(d, X @ normal - 0.01, atol=1e-12)  # trilinear is exact on planes
+    np.testing.assert_allclose(g, np.tile(normal, (500, 1)), atol=1e-10)
+    ball = _grid(lambda x: np.linalg.norm(x, axis=1) - 0.05)
+    # inside a cell the trilinear gradient is the derivative of the interpolant
+    u = (X - ball.origin_m) / ball.spacing_m
+    X = X[np.all(np.abs(u - np.round(u)) > 0.01, axis=1)]
+    _, g = ball(X, grad=True)
+    eps = 1e-7
+    g_fd = np.column_stack([(ball(X + eps * e) - ball(X - eps * e)) / (2 * eps) for e in np.eye(3)])
+    np.testing.assert_allclose(g, g_fd, atol=1e-5)
+    # off the grid: outside, flat
+    d, g = ball(np.array([[0.5, 0.0, 0.0]]), grad=True)
+    assert d[0] == ball.outside_m and not g.any()
+    with pytest.raises(ValueError, match=r"points_m must be \(n, 3\)"):
+        ball(np.zeros((3, 2)))
+
+
+def test_grid_from_a_mesh(ball):
+    from gpgrasp.ik.collision import SignedDistanceGrid
+
+    sd = SignedDistanceGrid.from_mesh(ball, spacing_m=0.003)
+    X = np.random.default_rng(0).uniform(-0.09, 0.09, (2000, 3))
+    r = np.linalg.norm(X, axis=1)
+    X = X[r < 0.1]
+    np.testing.assert_allclose(sd(X), np.linalg.norm(X, axis=1) - 0.05, atol=0.003)  # half a cell
+
+
+def test_grid_from_the_gp_follows_f_d():
+    """On the cylinder's GP: the sign of f_d near the seen surface, metres off it, and the largest
+    piece kept (never more inside than all of f_d < 0)."""
+    from gpgrasp.ik.collision import SignedDistanceGrid
+    from gpgrasp.objects import load_object
+    from gpgrasp.shape.modeling import ViewSpec, model_from_mesh
+
+    gp = model_from_mesh(
+        load_object("cylinder").mesh, ViewSpec(view="partial"), rng=np.random.default_rng(0), evaluate=False
+    ).gp
+    sd = SignedDistanceGrid.from_gp(gp)
+    P = gp.surface_points_m
+    N = gp.normals_
+    for off in (-0.006, 0.006):
+        X = P + off * N
+        assert np.mean(np.sign(sd(X)) == np.sign(off)) > 0.95
+        np.testing.assert_allclose(np.median(sd(X)), off, atol=0.0015)
+    ax = np.arange(0, sd.values_m.shape[0], 3) * sd.spacing_m
+    G = sd.origin_m + np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), axis=-1).reshape(-1, 3)
+    every = SignedDistanceGrid.from_gp(gp, keep_largest=False)
+    assert np.all((sd(G) < 0) <= (every(G) < 0))
+
+
+# ----------------------------------------------------------------------------- the clearance
+def test_table_plane(allegro):
+    from gpgrasp.ik.collision import HandClearance
+
+    chk = HandClearance(allegro, table_z_obj=0.0, tolerance_m=0.001)
+    q = allegro.zero_pose
+    surf = allegro.surface_points(q, chk.spacing_m)
+    low = surf.points[0, :, 2].min()  # the lowest point of the hand in the palm frame
+    for lift, hit in ((0.002, False), (-0.0005, False), (-0.003, True)):
+        T = _at([0.0, 0.0, lift - low])
+        other, pad, table = chk.depth(q, T)
+        assert table == pytest.approx(max(0.0, -lift), abs=1e-9) and other == pad == 0.0
+        assert chk.collides(q, T) == hit
+    # the pads of the contact fingers may sink into the object, not into the table
+    assert chk.collides(q, _at([0.0, 0.0, -0.01 - low]), contact_fingers=allegro.contact_fingers)
+    with pytest.raises(ValueError, match="needs a signed distance, a table height or both"):
+        HandClearance(allegro)
+    with pytest.raises(ValueError, match="table_z_obj must be finite"):
+        HandClearance(allegro, table_z_obj=float("nan"))
+
+
+def test_clearance_agrees_with_the_mesh_test(allegro, ball):
+    """The signed-distance test and SurfaceCollision (mesh containment) flag the same poses."""
+    from gpgrasp.ik.collision import HandClearance, SignedDistanceGrid
+
+    grid = HandClearance(allegro, SignedDistanceGrid.from_mesh(ball, 0.002))
+    mesh = SurfaceCollision(allegro, ball)
+    q = allegro.zero_pose
+    for z in (-0.2, -0.08, -0.06, -0.052, -0.045, 0.0):
+        T = _at([0.0, 0.0, z])  # the palm's face moves towards, then into, the ball
+        a, b = grid.depth(q, T), mesh.depth(q, T)
+        assert a[0] == pytest.approx(b[0], abs=0.002)
+        assert grid.collides(q, T) == mesh.collides(q, T) or abs(b[0] - 0.001) < 0.002

@@ -32,60 +32,122 @@ def planned(tmp_path_factory):
 
 
 def _far_grasps(hand, fingers, synthetic_grasp, n=3):
-    """Grasps the hand can realise exactly (its own fingertips), 1 m away from the cylinder."""
-    return [synthetic_grasp(hand, fingers, seed, offset_m=(1.0, 0.0, 0.5))[0] for seed in range(n)]
+    """Grasps the hand can realise exactly (its own grasp-like fingertips), 1 m away from the
+    cylinder."""
+    from gpgrasp.hands import GraspLike
+
+    test = GraspLike(fingers=tuple(fingers))
+    far = (1.0, 0.0, 0.5)
+    return [synthetic_grasp(hand, fingers, seed, offset_m=far, grasp_like=test)[0] for seed in range(n)]
+
+
+def _counts_add_up(r) -> bool:
+    """Every refined candidate is kept or dropped for one reason (see GraspConfigurations)."""
+    kept = sum(not c.collision for c in r.configurations)
+    dropped = r.colliding + r.self_colliding + r.inaccurate + r.misaligned + r.duplicates
+    return r.refined == kept + dropped
 
 
 def test_configure_grasps_finds_and_sorts_configurations(allegro, planned, synthetic_grasp):
     _, gp, _ = planned
     grasps = _far_grasps(allegro, allegro.contact_fingers, synthetic_grasp, n=6)
-    results = configure_grasps(grasps, allegro, gp)
-    found = [r for r in results if r.configurations]
-    assert len(found) >= 2
-    for r in results:
-        assert r.assignments == 6
-        assert r.feasible_assignments == len(r.configurations) + r.colliding + r.self_colliding
-        assert r.feasible == (r.feasible_assignments > 0)
-        errs = [c.error_after_m.sum() for c in r.configurations]
-        assert errs == sorted(errs)
-        for c in r.configurations:
-            assert isinstance(c, HandConfiguration) and not c.collision and c.grasp_index == r.index
-            assert c.min_mahalanobis < 2.0 and c.likelihood > 0
-            assert c.error_after_m.sum() <= c.error_before_m.sum()
-            allegro.check_joints(c.joints)
-            tips, _ = allegro.fk(c.joints, c.fingers)
-            tips_obj = tips[0] @ c.hand2obj[:3, :3].T + c.hand2obj[:3, 3]
-            np.testing.assert_allclose(
-                np.linalg.norm(tips_obj - r.grasp.contacts_m, axis=1), c.error_after_m, atol=1e-9
-            )
-    assert np.median([r.best.error_after_m.max() for r in found]) < 1e-3
+    for infeasible in ("skip", "refine"):
+        results = configure_grasps(grasps, allegro, gp, infeasible=infeasible, candidates=4)
+        found = [r for r in results if r.configurations]
+        # the paper's test (f < 2) passes about half of the hand's own configurations
+        assert len(found) >= (5 if infeasible == "refine" else 2)
+        for r in results:
+            assert r.assignments == 6 and _counts_add_up(r) and r.refined <= 4
+            assert r.feasible == (r.feasible_assignments > 0)
+            if infeasible == "skip" and not r.feasible:
+                assert r.refined == 0
+            ranks = [float(np.sum(c.error_after_m**2)) for c in r.configurations]
+            assert len(ranks) <= 3  # max_configurations
+            for c in r.configurations:
+                assert isinstance(c, HandConfiguration) and not c.collision and c.grasp_index == r.index
+                assert c.likelihood > 0 and c.depth_m == 0.0
+                if infeasible == "skip":
+                    assert c.min_mahalanobis < 2.0
+                assert c.error_after_m.max() <= 0.005 and c.pad_angle_deg.max() <= 60.0
+                allegro.check_joints(c.joints)
+                tips, pads = allegro.fk(c.joints, c.fingers)
+                tips_obj = tips[0] @ c.hand2obj[:3, :3].T + c.hand2obj[:3, 3]
+                np.testing.assert_allclose(
+                    np.linalg.norm(tips_obj - r.grasp.contacts_m, axis=1), c.error_after_m, atol=1e-9
+                )
+                cos = -np.sum((pads[0] @ c.hand2obj[:3, :3].T) * r.grasp.normals, axis=1)
+                np.testing.assert_allclose(np.cos(np.radians(c.pad_angle_deg)), cos, atol=1e-9)
+        assert np.median([r.best.error_after_m.max() for r in found]) < 1e-3
 
 
 def test_colliding_configurations_are_dropped_or_kept_flagged(allegro, planned):
-    """On the planner's grasps of the cylinder most feasible configurations hit the GP surface."""
+    """On the planner's grasps of the cylinder the poses of eq. (24), unrefined, mostly hit the
+    GP's object."""
     _, gp, plan = planned
-    dropped = configure_grasps(plan.grasps, allegro, gp, feasible_f=8.0)
-    kept = configure_grasps(plan.grasps, allegro, gp, feasible_f=8.0, keep_colliding=True)
+    grasps = plan.grasps[:6]
+    opts = {"candidates": 4, "samples": 16, "refine": None, "max_error_m": None, "max_pad_angle_deg": None}
+    dropped = configure_grasps(grasps, allegro, gp, **opts)
+    kept = configure_grasps(grasps, allegro, gp, keep_colliding=True, **opts)
     assert sum(r.colliding for r in dropped) > 0
     for a, b in zip(dropped, kept, strict=True):
-        assert a.colliding == b.colliding and a.feasible_assignments == b.feasible_assignments
+        assert a.colliding == b.colliding and a.refined == b.refined
+        assert _counts_add_up(a) and _counts_add_up(b)
         assert all(not c.collision for c in a.configurations)
         assert sum(c.collision for c in b.configurations) == b.colliding
+        assert all(c.depth_m > 0 for c in b.configurations if c.collision)
         flags = [c.collision for c in b.configurations]
         assert flags == sorted(flags)  # the colliding ones come last
         assert (a.best is None) == (b.best is None)
-        assert a.collision == (a.feasible_assignments > 0 and a.best is None and a.colliding > 0)
-    unchecked = configure_grasps(plan.grasps[:3], allegro, check_collision=False, feasible_f=8.0)
+        assert a.collision == (a.best is None and a.colliding > 0)
+    unchecked = configure_grasps(grasps[:2], allegro, check_collision=False, **opts)
     assert all(r.colliding == 0 for r in unchecked)
+    assert all(c.depth_m is None for r in unchecked for c in r.configurations)
+
+
+def test_table_plane_rejects_configurations_below_it(allegro, synthetic_grasp):
+    """Exactly reachable grasps: found with the table below them, none with it above the contacts."""
+    grasps = _far_grasps(allegro, allegro.contact_fingers, synthetic_grasp, n=4)
+    top = max(float(g.contacts_m[:, 2].max()) for g in grasps)
+    low = min(float(g.contacts_m[:, 2].min()) for g in grasps)
+    opts = {"check_collision": False, "candidates": 4, "samples": 16}
+    below = configure_grasps(grasps, allegro, table_z_obj=low - 0.3, **opts)
+    above = configure_grasps(grasps, allegro, table_z_obj=top + 0.01, keep_colliding=True, **opts)
+    assert sum(r.best is not None for r in below) >= 3
+    for r in above:
+        assert r.best is None
+        assert all(c.collision and c.depth_m > 0.01 for c in r.configurations)
+    with pytest.raises(ValueError, match="table_z_obj must be finite"):
+        configure_grasps(grasps, allegro, table_z_obj=float("inf"), **opts)
+
+
+def test_a_planned_cylinder_grasp_gets_a_collision_free_allegro_configuration(allegro, planned):
+    """End to end on the planner's grasps of the cylinder (partial view), checked independently:
+    the fingertips on the contacts, the pads facing into the surface, the hand out of the GP's
+    object (its signed distance) and above the table the cylinder stands on."""
+    from gpgrasp.ik.collision import HandClearance, SignedDistanceGrid
+
+    _, gp, plan = planned
+    results = configure_grasps(plan.grasps[:10], allegro, gp, table_z_obj=0.0, max_configurations=1)
+    found = [r for r in results if r.best is not None]
+    assert found
+    check = HandClearance(allegro, SignedDistanceGrid.from_gp(gp), 0.0, spacing_m=0.003)
+    for r in found:
+        c = r.best
+        assert c.error_after_m.max() <= 0.005 and c.pad_angle_deg.max() <= 60.0
+        other, pad, table = check.depth(c.joints, c.hand2obj, c.fingers)
+        assert other <= 0.0015 and pad <= 0.01 and table <= 0.0015
+        assert not allegro.self_collision(c.joints)[0]
 
 
 def test_cli_ik_writes_the_contract(tmp_path, capsys, planned, allegro, synthetic_grasp):
     folder, _, _ = planned
     doc = read_json(folder / "grasps.json")
+    doc["grasps"] = doc["grasps"][:4]
     doc["grasps"] += [g.to_dict() for g in _far_grasps(allegro, allegro.contact_fingers, synthetic_grasp)]
     write_json(tmp_path / "grasps.json", doc)
     out, fig = tmp_path / "configs.json", tmp_path / "f.png"
     argv = ["ik", str(tmp_path / "grasps.json"), "--hand", "allegro", "--model", str(folder / "model.npz")]
+    argv += ["--samples", "8", "--candidates", "2", "--table-z", "0.0"]
     rc = main([*argv, "--out", str(out), "--figure", str(fig), "--json"])
     printed = json.loads(capsys.readouterr().out)
     assert rc == 0 and fig.stat().st_size > 10_000

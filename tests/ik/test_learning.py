@@ -17,13 +17,16 @@ HELD_OUT = 3000  # fresh configurations (another seed than any training run) to 
 
 @pytest.fixture(scope="module")
 def fresh():
-    """G of fresh samples per hand, drawn with a seed no model was trained with."""
+    """G of fresh samples per hand, drawn with a seed no model was trained with, from the shipped
+    model's own distribution (its grasp-like test)."""
     from gpgrasp.hands import Hand
 
     out = {}
     for name in ("barrett", "allegro"):
         hand = Hand.load(name)
-        out[name] = training_data(hand, hand.sample(HELD_OUT, np.random.default_rng(2024), progress=False))
+        test = IKModel.for_hand(hand).grasp_like
+        s = hand.sample(HELD_OUT, np.random.default_rng(2024), progress=False, grasp_like=test)
+        out[name] = training_data(hand, s)
     return out
 
 
@@ -49,6 +52,10 @@ def test_shipped_models_load_with_their_provenance(hand_ik):
     )
     assert args.fit_samples == recipe["fit_samples"] and args.train_fraction == recipe["train_fraction"]
     assert args.out.endswith(f"ik/models/{hand.name}.npz")
+    # the shipped models learned from grasp-like configurations (Sec. 6.3's guided sampling)
+    assert meta["sampling"]["kind"] == "grasp-like" and args.grasp_like
+    assert model.grasp_like.to_dict() == {**meta["sampling"]["test"]}
+    assert recipe["grasp_like"]["max_pad_angle_deg"] == args.pad_angle
 
 
 def test_recorded_errors_hold_on_fresh_data(hand_ik, fresh):
@@ -72,6 +79,7 @@ def test_the_recipe_reproduces_the_quality_on_a_small_sample(hand_ik, fresh):
         seed=r["seed"],
         fingers=r["fingers"],
         progress=False,
+        grasp_like=model.grasp_like,
     )
     G = fresh[hand.name]
     shipped, _ = _mae(model, G)

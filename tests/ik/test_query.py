@@ -12,9 +12,10 @@ N_QUERIES = 60
 
 
 def held_out(hand, model, n, seed, random_transform):
-    """Contacts and outward normals (object frame) of n fresh samples, with their joints."""
+    """Contacts and outward normals (object frame) of n fresh samples of the model's training
+    distribution, with their joints."""
     rng = np.random.default_rng(seed)
-    s = hand.sample(n, rng, progress=False)
+    s = hand.sample(n, rng, progress=False, grasp_like=model.grasp_like)
     cols = [s.fingers.index(f) for f in model.fingers]
     out = []
     for b in range(n):

@@ -721,10 +721,11 @@ class Hand:
                     passed_test += len(cand)
                     free = np.ones(len(cand), dtype=bool)
                     if len(cand):
-                        free = ~checker.check(self.qpos(q[cand]), callback=tick)
+                        free = ~checker.check(self.qpos(q[cand]))
                     ok = cand[free]
                     if grasp_like.hold_fraction is not None and len(ok):
                         ok = ok[grasp_like.holds(self, q[ok], test_fingers)]
+                    bar.update(min(len(ok), n - bar.n))
                 need = n - count
                 if len(ok) >= need:
                     drawn += int(ok[need - 1]) + 1

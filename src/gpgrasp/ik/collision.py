@@ -105,7 +105,13 @@ class SignedDistanceGrid:
 
     @classmethod
     def from_gp(
-        cls, gp, spacing_m: float = 0.003, radius_n: float = 1.2, *, keep_largest: bool = True
+        cls,
+        gp,
+        spacing_m: float = 0.003,
+        radius_n: float = 1.2,
+        *,
+        keep_largest: bool = True,
+        kappa: float = 0.0,
     ) -> SignedDistanceGrid:
         """The GP's signed distance on a grid over the ball of ``radius_n`` (normalized frame).
 
@@ -117,7 +123,10 @@ class SignedDistanceGrid:
         to d = +1 on the sphere of radius 1.2 and is not meant to be used beyond it. With
         ``keep_largest`` only the largest connected piece of the inside counts, as in the GP's
         surface mesh (:func:`gpgrasp.shape.meshing.surface_mesh`): a GP fitted to a partial view
-        can hold small separate bubbles of f_d < 0 away from the object.
+        can hold small separate bubbles of f_d < 0 away from the object. ``kappa`` shifts f_d by
+        ``kappa`` standard deviations of the GP, ``f_d + kappa sqrt(f_cov)``: above 0 the object
+        shrinks where the GP is unsure (its extrapolation off the seen surface), below 0 it grows
+        there (a conservative margin).
         """
         from scipy.ndimage import distance_transform_edt, label
 
@@ -128,11 +137,12 @@ class SignedDistanceGrid:
         origin = gp.center_ - 0.5 * (n - 1) * h
         axis = np.arange(n) * h
         G = origin + np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), axis=-1).reshape(-1, 3)
-        pred = gp.predict(G, cov=False)
+        pred = gp.predict(G, cov=kappa != 0)
+        f_d = pred.d if kappa == 0 else pred.d + float(kappa) * np.sqrt(np.maximum(pred.cov, 0.0))
         w = np.maximum(np.linalg.norm(pred.w, axis=1), 1e-12)
-        first = pred.d / w * gp.scale_
+        first = f_d / w * gp.scale_
         ball = np.linalg.norm(G - gp.center_, axis=1) <= r_m
-        inside = ((pred.d < 0) & ball).reshape(n, n, n)
+        inside = ((f_d < 0) & ball).reshape(n, n, n)
         first = np.where(ball, first, np.inf).reshape(n, n, n)
         if not inside.any():
             raise ValueError("the GP has no inside on the grid: nothing to keep the hand out of")
@@ -151,6 +161,33 @@ class SignedDistanceGrid:
         near_ok = np.isfinite(first) & (np.sign(first) == np.where(inside, -1.0, 1.0))
         vals = np.where(near_ok, (1 - t) * np.where(near_ok, first, 0.0) + t * far, far)
         return cls(vals, origin, h)
+
+    @classmethod
+    def from_mesh(cls, mesh, spacing_m: float = 0.003, pad_m: float = 0.06) -> SignedDistanceGrid:
+        """The signed distance of a closed mesh (metres) on a grid over its bounds plus ``pad_m``.
+
+        Inside by ``mesh.contains``, the distance by a distance transform of the inside (to
+        within half a cell).
+        """
+        from scipy.ndimage import distance_transform_edt
+
+        h = check_positive("spacing_m", spacing_m)
+        pad = check_positive("pad_m", pad_m)
+        if len(mesh.faces) == 0:
+            raise ValueError("the surface mesh has no faces")
+        lo, hi = mesh.bounds[0] - pad, mesh.bounds[1] + pad
+        n = np.ceil((hi - lo) / h).astype(int) + 1
+        axes = [lo[i] + h * np.arange(n[i]) for i in range(3)]
+        G = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
+        inside = mesh.contains(G.reshape(-1, 3)).reshape(G.shape[:3])
+        if not inside.any():
+            raise ValueError("the mesh contains no grid point: it is not closed, or thinner than a cell")
+        vals = np.where(
+            inside,
+            -(distance_transform_edt(inside, sampling=h) - 0.5 * h),
+            distance_transform_edt(~inside, sampling=h) - 0.5 * h,
+        )
+        return cls(vals, lo, h)
 
     def __call__(self, points_m, grad: bool = False):
         """Signed distance (n,) at ``points_m`` (n, 3); with ``grad`` also its gradient (n, 3)."""

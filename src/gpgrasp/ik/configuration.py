@@ -21,7 +21,10 @@ class HandConfiguration:
     the mixture density of the query (eq. 19) and ``min_mahalanobis`` the smallest f_i of eq. (21)
     (feasible when below 2). ``error_before_m`` / ``error_after_m`` are the fingertip-to-contact
     distances (k,) from regression and eq. (24) alone, and after refinement; ``collision`` says
-    whether the hand intersects the object as the planner knows it (the GP surface).
+    whether the hand intersects the object as the planner knows it (the GP surface) or the
+    table. ``pad_angle_deg`` (k,) is the angle between each pad normal and its contact's inward
+    normal, ``depth_m`` the deepest penetration of the hand (other than the contact pads) into
+    the object or the table (0 when clear; None where not tested).
     """
 
     hand: str
@@ -34,6 +37,8 @@ class HandConfiguration:
     error_after_m: np.ndarray
     collision: bool
     grasp_index: int = -1
+    pad_angle_deg: np.ndarray | None = None
+    depth_m: float | None = None
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -57,9 +62,19 @@ class HandConfiguration:
                 error_after_m=np.asarray(d["error_after_m"], dtype=np.float64),
                 collision=bool(d["collision"]),
                 grasp_index=int(d.get("grasp_index", -1)),
+                pad_angle_deg=_optional_array(d.get("pad_angle_deg")),
+                depth_m=None if d.get("depth_m") is None else float(d["depth_m"]),
             )
         except (KeyError, TypeError) as exc:
             raise ValueError(f"not a hand configuration record: {exc}") from None
-        if cfg.joints.ndim != 1 or len(cfg.error_after_m) != len(cfg.fingers):
+        if (
+            cfg.joints.ndim != 1
+            or len(cfg.error_after_m) != len(cfg.fingers)
+            or (cfg.pad_angle_deg is not None and cfg.pad_angle_deg.shape != (len(cfg.fingers),))
+        ):
             raise ValueError("hand configuration record has inconsistent arrays")
         return cfg
+
+
+def _optional_array(v) -> np.ndarray | None:
+    return None if v is None else np.asarray(v, dtype=np.float64)

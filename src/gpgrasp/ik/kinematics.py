@@ -125,7 +125,10 @@ class HandKinematics:
     def self_contacts(self, q, margin_m: float) -> tuple[np.ndarray, np.ndarray]:
         """Pairs of the hand's links closer than ``margin_m`` at joints ``q`` (dof,):
         ``(dist (c,), d dist / d q (c, dof))``, MuJoCo's collision detection and filters (the
-        pairs ``Hand.self_collision`` tests). ``dist`` < 0 is penetration."""
+        pairs ``Hand.self_collision`` tests). ``dist`` < 0 is penetration. The derivative is
+        that of the distance between the witness points along the contact normal; for pairs of
+        boxes MuJoCo's distance is not always the Euclidean one, and it is then a linearization
+        only (the refinement evaluates every step's cost exactly)."""
         import copy
 
         margin_m = float(margin_m)
@@ -155,8 +158,9 @@ class HandKinematics:
         axis_w, anchor_w = cd.xaxis[self._jid].copy(), cd.xanchor[self._jid].copy()
         m1 = np.array([self._moves(int(b)) for b in b1])
         m2 = np.array([self._moves(int(b)) for b in b2])
-        J1 = self._move_points(pos, m1, axis_w, anchor_w)
-        J2 = self._move_points(pos, m2, axis_w, anchor_w)
+        # the witness points on each geom: MuJoCo's contact point is their midpoint
+        J1 = self._move_points(pos - 0.5 * dist[:, None] * normal, m1, axis_w, anchor_w)
+        J2 = self._move_points(pos + 0.5 * dist[:, None] * normal, m2, axis_w, anchor_w)
         J = np.einsum("ci,cin->cn", normal, J2 - J1) @ self._A
         return dist, J
 

@@ -28,7 +28,7 @@ from .._validation import as_points, as_unit_vectors, check_positive
 from .learning import FEASIBLE_F, IKModel
 from .virtual_frame import encode_query, virtual_frame
 
-__all__ = ["COINCIDE_TOL_M", "QueryResult", "check_contacts", "hand_pose", "query_hand"]
+__all__ = ["COINCIDE_TOL_M", "QueryResult", "check_contacts", "hand_pose", "pose_candidates", "query_hand"]
 
 COINCIDE_TOL_M = 1e-4  # two contacts closer than this (metres) are the same point
 
@@ -43,6 +43,9 @@ class QueryResult:
     threshold (2, eqs. 21-22). ``joints``
     (dof,) is the hand's whole actuated vector (GMR for the contact fingers, eq. 23), ``hand2obj``
     the pose of eq. (24) and ``error_m`` (k,) the distance of each contact's fingertip to it.
+    ``pad_angle_deg`` (k,) is the angle between each contact's pad normal at that pose and the
+    contact's inward normal (0: the pad faces straight into the surface; above 90: it faces
+    away, the hand is on the wrong side, which (L, N) cannot tell).
     """
 
     assignment: tuple[int, ...]
@@ -54,6 +57,7 @@ class QueryResult:
     joints: np.ndarray
     hand2obj: np.ndarray
     error_m: np.ndarray
+    pad_angle_deg: np.ndarray
 
 
 def check_contacts(contacts_m, normals, k: int | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -125,7 +129,7 @@ def query_hand(
     """
     model.check_hand(hand)
     P, Nrm = check_contacts(contacts_m, normals, model.k)
-    check_positive("feasible_f", feasible_f)
+    check_positive("feasible_f", feasible_f, allow_inf=True)
     if assignments not in ("all", "identity"):
         raise ValueError(f"assignments must be 'all' or 'identity', got {assignments!r}")
     perms = _assignments(model.k) if assignments == "all" else np.arange(model.k)[None]
@@ -138,6 +142,8 @@ def query_hand(
             fingers[c] = model.fingers[j]
         err = np.empty(model.k)
         err[perm] = out["error"][r]
+        ang = np.empty(model.k)
+        ang[perm] = out["pad_angle_deg"][r]
         results.append(
             QueryResult(
                 assignment=tuple(int(c) for c in perm),
@@ -149,6 +155,7 @@ def query_hand(
                 joints=out["joints"][r],
                 hand2obj=out["hand2obj"][r],
                 error_m=err,
+                pad_angle_deg=ang,
             )
         )
     return results
@@ -165,12 +172,39 @@ def _query_batch(model: IKModel, hand, P: np.ndarray, Nrm: np.ndarray, rest: np.
     lo, hi = model.joint_limits[:, 0], model.joint_limits[:, 1]
     joints = np.tile(rest, (P.shape[0], 1))
     joints[:, model.joint_index] = np.clip(theta, lo, hi)
-    tips, _ = hand.fk(joints, model.fingers)
-    hand2obj = hand_pose(tips, P)
-    tips_obj = np.einsum("bij,bkj->bki", hand2obj[:, :3, :3], tips) + hand2obj[:, None, :3, 3]
+    hand2obj, err, ang = pose_candidates(hand, model.fingers, joints, P, Nrm)
+    return {
+        "q": q,
+        "f_min": f_min,
+        "log_density": logp,
+        "joints": joints,
+        "hand2obj": hand2obj,
+        "error": err,
+        "pad_angle_deg": ang,
+    }
+
+
+def pose_candidates(hand, fingers, joints, contacts_m, normals) -> tuple[np.ndarray, ...]:
+    """Eq. (24) for a batch: ``(hand2obj (B, 4, 4), error_m (B, k), pad_angle_deg (B, k))``.
+
+    ``joints`` (B, dof); ``contacts_m`` and outward ``normals`` (B, k, 3) or (k, 3), in the order
+    of ``fingers``. The error is each fingertip's distance to its contact at the pose, the angle
+    that between its pad normal and the contact's inward normal. Degenerate fingertip frames
+    give NaN poses, infinite errors and angles of 180.
+    """
+    B = len(joints)
+    P = np.broadcast_to(np.asarray(contacts_m, dtype=np.float64), (B, len(fingers), 3))
+    Nrm = np.broadcast_to(np.asarray(normals, dtype=np.float64), P.shape)
+    tips, pads = hand.fk(joints, fingers)
+    hand2obj = hand_pose(tips, P)  # eq. (24)
+    R = hand2obj[:, :3, :3]
+    tips_obj = np.einsum("bij,bkj->bki", R, tips) + hand2obj[:, None, :3, 3]
     err = np.linalg.norm(tips_obj - P, axis=2)
-    err[~np.isfinite(err)] = np.inf
-    return {"q": q, "f_min": f_min, "log_density": logp, "joints": joints, "hand2obj": hand2obj, "error": err}
+    cos = -np.einsum("bij,bkj,bki->bk", R, pads, Nrm)
+    ang = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+    bad = ~np.isfinite(err)
+    err[bad], ang[bad] = np.inf, 180.0
+    return hand2obj, err, ang
 
 
 def hand_pose(tips_hand, contacts_obj) -> np.ndarray:

@@ -6,17 +6,31 @@ minimizing the summed fingertip-to-contact distance, within the joint limits.
 
 Variables (both methods): a translation t (3) and a rotation vector w (3) that move the hand
 about the contacts' centroid c, ``hand2obj = Trans(c + t) Rot(w) Trans(-c) hand2obj_0``, and the
-joints of the contact fingers (bounded by their limits). Translations are scaled by
+joints ``joint_index`` (bounded by their limits). Translations are scaled by
 :data:`POSITION_SCALE_M` so that a unit step of every variable moves a fingertip by a comparable
 amount (a few centimetres).
 
 ``method="cobyla"`` is the paper's: scipy's COBYLA on sum_i |tip_i - contact_i|, joint limits as
 bounds. It is derivative-free; scipy >= 1.16 runs it in pure Python (PRIMA), about 1-3 ms of
 overhead per function evaluation, so one refinement takes on the order of a second.
-``method="lm"`` minimizes the sum of squared distances by Levenberg-Marquardt with the hand's
-analytic fingertip Jacobians (box-projected joint steps); it reaches the same minimum (zero
-where the contacts are reachable) in a few milliseconds. Either way the result is kept only if
-its summed distance is not larger than the start's, so refinement never increases the error.
+
+``method="lm"`` (the default) is Levenberg-Marquardt with analytic Jacobians (box-projected joint
+steps) on the residuals of :class:`RefinementProblem`: the fingertip offsets (the paper's
+objective, squared) and, where given, what the paper leaves to a collision check afterwards:
+
+* **pad alignment** with the contacts' outward normals (``normals``), weighted by
+  :data:`ALIGN_WEIGHT_M` so that 10 degrees weigh like 1.5 mm of fingertip error;
+* **clearance** of the hand's surface points (``Hand.surface_points``, :data:`SPACING_M` apart)
+  from the object as the planner knows it (``signed_distance``, e.g. the GP's on a grid),
+  :data:`CLEARANCE_M` at least, the contact pads allowed to sink :data:`PAD_DEPTH_M`;
+* the same clearance above a **table** plane (``table_z_obj``, object frame);
+* **self-contact**: the hand's links kept ``self_margin_m`` apart.
+
+The clearance terms are one-sided (zero where the hand is clear), weighted by
+:data:`CLEARANCE_WEIGHT`: a millimetre inside weighs a millimetre of fingertip error. Without
+``normals``, ``signed_distance``, ``table_z_obj`` and ``self_margin_m`` it is the paper's
+objective squared, and reachable contacts are met to a micrometre in a few milliseconds.
+Either way the result is kept only if it lowers the cost the method minimizes.
 """
 
 from __future__ import annotations

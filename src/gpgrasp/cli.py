@@ -252,6 +252,7 @@ def _pipeline_from_args(args):
         view=args.view,
         s_thresh=args.s_thresh,
         controller=args.controller,
+        select=args.select,
         seed=args.seed,
         quick=args.quick,
         starts=args.starts,
@@ -301,6 +302,13 @@ def _add_pipeline_args(p: argparse.ArgumentParser, *, quick_default: bool) -> No
         choices=("uncertainty", "position", "both"),
         default="both",
         help="finger-closing controller(s) to execute with (default both)",
+    )
+    p.add_argument(
+        "--select",
+        choices=("confident", "variance"),
+        default="confident",
+        help="which planned grasps to execute: the smallest summed variance first (default) or, as the "
+        "paper's Tables 6 and 7, the largest",
     )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(

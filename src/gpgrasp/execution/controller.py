@@ -32,8 +32,8 @@ The position baseline (Sec. 6.5) drives every fingertip to ``x_d`` with one isot
 stops a finger for good once its contact force reaches ``stop_force_n`` or it is within
 ``reach_tol_m`` of ``x_d``. The grip regulator that holds the object while it is lifted and
 shaken (shared by both controllers, standing in for the object-level impedance controller of the
-paper's [6]) is the force term alone, squeezing only: ``C_F max(f_d - f_c, 0)`` for fingers in
-contact.
+paper's [6]) is the force term alone, squeezing only: ``grip_gain max(f_d - f_c, 0)`` along the
+push direction for fingers in contact.
 """
 
 from __future__ import annotations
@@ -87,6 +87,10 @@ class ControllerParams:
     ``alpha_p / position_sigma_m^2``. ``stop_force_n`` and ``reach_tol_m`` stop the baseline's
     fingers (Sec. 6.5: 0.5 N). ``max_tip_speed`` (m/s) caps every commanded fingertip velocity,
     ``max_joint_speed`` (rad/s) every joint's; ``damping`` (m) is the damped pseudo-inverse's.
+    ``grip_gain`` (m/(N s)) is the grip regulator's (lift, hold, disturbances), one scalar: a
+    grip must reach its f_d within a fraction of a second whatever the force's variance, which
+    eq. (28)'s C_F, meant for the closing, does not give where f_d is uncertain (1 N short
+    presses on at 2 cm/s).
     """
 
     alpha_p: float = 1.5e-4
@@ -99,9 +103,10 @@ class ControllerParams:
     max_tip_speed: float = 0.1
     max_joint_speed: float = 1.5
     damping: float = 0.01
+    grip_gain: float = 0.02
 
     def __post_init__(self):
-        for name in ("alpha_p", "alpha_f", "position_sigma_m", "stop_force_n", "reach_tol_m"):
+        for name in ("alpha_p", "alpha_f", "position_sigma_m", "stop_force_n", "reach_tol_m", "grip_gain"):
             check_positive(name, getattr(self, name))
         for name in ("max_tip_speed", "max_joint_speed", "damping"):
             check_positive(name, getattr(self, name))
@@ -205,14 +210,15 @@ def uncertainty_velocity(x_d, x_c, f_d, f_c, push_dirs, K_P, C_F, sigma_cov) -> 
     return v, lam
 
 
-def grip_velocity(f_d, f_c, push_dirs, C_F, in_contact) -> np.ndarray:
+def grip_velocity(f_d, f_c, push_dirs, gain, in_contact) -> np.ndarray:
     """The grip regulator (k, 3) m/s: the force term, squeezing only, for fingers ``in_contact``.
 
-    A finger below its f_d presses on at ``C_F (f_d - f_c)``; one above it holds (a grip that
+    A finger below its f_d presses on at ``gain (f_d - f_c)`` along its push direction (``gain``
+    in m/(N s), a scalar or per axis); one above it holds (a grip that
     relaxes while the object is lifted can lose it), and fingers out of contact hold.
     """
     df = np.maximum(np.asarray(f_d, dtype=np.float64) - np.asarray(f_c, dtype=np.float64), 0.0).reshape(-1, 1)
-    v = C_F * (df * push_dirs)
+    v = gain * (df * push_dirs)
     return np.where(np.asarray(in_contact, dtype=bool)[:, None], v, 0.0)
 
 
@@ -466,7 +472,7 @@ class _Closing:
     def grip_step(self, f_c, in_contact, J, dof, dt) -> np.ndarray:
         """The shared grip regulator (lift, hold, disturbances)."""
         t = self.targets
-        v = grip_velocity(t.f_d, f_c, t.push, t.C_F, in_contact)
+        v = grip_velocity(t.f_d, f_c, t.push, self.params.grip_gain, in_contact)
         return self.joint_step(v, J, dof, dt)
 
 

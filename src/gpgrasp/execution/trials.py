@@ -10,8 +10,11 @@ deterministic, and everything a trial changes in the cached model is set again a
 The sequence, all in simulated time:
 
 1. *settle* (0.2 s): the object, placed at its perturbed pose, comes to rest; the hand waits at the
-   pre-grasp pose, backed off 10 cm along its approach direction (the palm's z axis) from the
-   planned pose, with every contact fingertip opened 3 cm along the contact normal.
+   pre-grasp pose, 10 cm back from the planned pose, the contact fingertips opened along their
+   contact normals: the configuration's pre-grasp planned on the GP
+   (:func:`~gpgrasp.ik.approach.plan_approach`, the direction whose sweep stays clear of the
+   object as the robot knows it and of the table), or without one 5 cm open and backed off along
+   the palm axis tilted off the contacts (:func:`~gpgrasp.ik.approach.backoff_direction`).
 2. *approach* (0.8 s): the hand moves in a straight line (minimum-jerk timing) to the planned pose.
    The robot believes the object is at its nominal pose: the hand pose is ``obj2world_nominal @
    hand2obj``; the perturbation is what it does not know.
@@ -43,6 +46,7 @@ import numpy as np
 from .._io import read_json
 from .._validation import check_choice, check_int, check_nonnegative, check_positive
 from ..hands import Hand
+from ..ik.approach import backoff_direction, exclusive_joints, open_pose
 from ..ik.configuration import HandConfiguration
 from ..objects import load_object
 from ..planning.planner import GraspCandidate
@@ -88,7 +92,9 @@ class TrialSettings:
     finger must stay settled), ``lift_m`` in ``lift_s``, ``hold_s``, ``disturb_s`` per direction
     (``disturbance`` switches the test off). ``control_dt`` is the closing controller's period,
     ``grip_dt`` the grip regulator's (lift, hold, disturbances). Pre-grasp:
-    ``backoff_m`` along the approach direction, and with ``pregrasp="normals"`` (the default) the
+    ``backoff_m`` along the approach direction; with ``pregrasp="planned"`` (the default) the
+    configuration's own pre-grasp (``HandConfiguration.approach``, planned on the GP by
+    :func:`~gpgrasp.ik.approach.plan_approach`) where it has one, else as ``"normals"``: the
     fingertips ``open_m`` off along the contact normals and the way back tilted to leave every
     contact (:func:`backoff_direction`); with ``"open"`` the contact fingers' own joints at the
     hand's zero pose (the open hand) and the way back straight along the palm axis.
@@ -113,7 +119,7 @@ class TrialSettings:
     disturb_s: float = 0.5
     backoff_m: float = 0.10
     open_m: float = 0.05
-    pregrasp: str = "normals"
+    pregrasp: str = "planned"
     max_shift_m: float = 0.02
     max_turn_deg: float = 15.0
     pose_noise_m: float = 0.005
@@ -163,7 +169,7 @@ class TrialSettings:
         ):
             check_nonnegative(name, getattr(self, name))
         check_positive("safety", self.safety)
-        check_choice("pregrasp", self.pregrasp, ("normals", "open"))
+        check_choice("pregrasp", self.pregrasp, ("planned", "normals", "open"))
         if self.friction_rel >= 1:
             raise ValueError(f"friction_rel must be < 1, got {self.friction_rel}")
         if self.mass_kg is not None and not (isinstance(self.mass_kg, int | float) and self.mass_kg > 0):
@@ -267,72 +273,6 @@ def _relative_motion(rel0: np.ndarray, rel1: np.ndarray, com_obj: np.ndarray) ->
     dR = rel0[:3, :3].T @ rel1[:3, :3]
     cosang = np.clip((np.trace(dR) - 1.0) / 2.0, -1.0, 1.0)
     return float(np.linalg.norm(c1 - c0)), float(np.degrees(np.arccos(cosang)))
-
-
-def backoff_direction(approach, normals, min_clearance: float = 0.2) -> np.ndarray:
-    """Unit direction (object frame) from the planned hand pose back to the pre-grasp pose.
-
-    The reverse of the approach direction (the palm's z axis), tilted towards the contacts' mean
-    outward normal until it leaves every contact by at least ``min_clearance`` (the cosine with its
-    normal) where that is possible: straight back along the palm axis would otherwise sweep an
-    opened fingertip across the object on the way in whenever the axis has a component into a
-    contact (a grasp from above on one side of a cylinder).
-    """
-    a = np.asarray(approach, dtype=np.float64)
-    a = a / np.linalg.norm(a)
-    n = np.asarray(normals, dtype=np.float64)
-    m = n.mean(axis=0)
-    b = -a
-    for lam in (0.0, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0):
-        c = -a + lam * m
-        if np.linalg.norm(c) < 1e-9:
-            continue
-        c = c / np.linalg.norm(c)
-        if (n @ c).min() >= min_clearance or lam == 8.0:
-            b = c if (n @ c).min() > (n @ b).min() else b
-            break
-    return b
-
-
-def exclusive_joints(hand: Hand, fingers: Sequence[str]) -> list[np.ndarray]:
-    """Per finger, the actuated joints that move that finger's tip and no other finger's.
-
-    Joints shared by several fingers (the Barrett's spread) hold their planned value.
-    """
-    sets = {f: set(hand.finger_joint_indices(f).tolist()) for f in hand.fingers}
-    out = []
-    for f in fingers:
-        others = set().union(*(sets[g] for g in hand.fingers if g != f)) if len(hand.fingers) > 1 else set()
-        out.append(np.array(sorted(sets[f] - others), dtype=int))
-    return out
-
-
-def open_pose(hand: Hand, q: np.ndarray, fingers: Sequence[str], push_dirs: np.ndarray, open_m: float):
-    """Joints with every finger's tip backed off ``open_m`` against its push direction (hand frame).
-
-    Damped least squares on each finger's own joints, starting from ``q``; limits respected.
-    """
-    q = np.asarray(q, dtype=np.float64).copy()
-    if open_m <= 0:
-        return q
-    lo, hi = hand.joint_limits[:, 0], hand.joint_limits[:, 1]
-    tips0, _ = hand.fk(q, fingers)
-    goal = tips0[0] - open_m * np.asarray(push_dirs)
-    cols = exclusive_joints(hand, fingers)
-    from .controller import damped_pinv
-
-    for _ in range(30):
-        tips, _ = hand.fk(q, fingers)
-        err = goal - tips[0]
-        if np.abs(err).max() < 1e-4:
-            break
-        for i, f in enumerate(fingers):
-            if len(cols[i]) == 0:
-                continue
-            J = hand.jacobian(q, f)[0][:, cols[i]]
-            q[cols[i]] += damped_pinv(J, 0.02) @ err[i]
-        q = np.clip(q, lo, hi)
-    return q
 
 
 # ----------------------------------------------------------------------------- per-process caches
@@ -513,13 +453,16 @@ class _Trial:
         obj2world[:3, :3] = _rot_z(yaw)
         obj2world[:2, 3] += dxy
         hand2world = obj2world_nom @ cfg.hand2obj
-        if s.pregrasp == "normals":
+        planned = s.pregrasp == "planned" and cfg.approach is not None
+        if planned:
+            back = cfg.approach.direction
+        elif s.pregrasp in ("normals", "planned"):
             back = backoff_direction(cfg.hand2obj[:3, 2], grasp.normals)
         else:
             back = -cfg.hand2obj[:3, 2]
         back_world = obj2world_nom[:3, :3] @ back
         pre = hand2world.copy()
-        pre[:3, 3] += s.backoff_m * back_world
+        pre[:3, 3] += (cfg.approach.distance_m if planned else s.backoff_m) * back_world
 
         # desired forces and the controller's targets, from what the robot knows
         scale_m, centre_m = _gp_scale_and_centre(grasp)
@@ -541,7 +484,9 @@ class _Trial:
         )
         ctl = CONTROLLERS[self.controller_name](targets, s.controller, exclusive_joints(hand, self.fingers))
         q_plan = cfg.joints
-        if s.pregrasp == "normals":
+        if planned:
+            q_open = cfg.approach.open_joints.copy()
+        elif s.pregrasp in ("normals", "planned"):
             q_open = open_pose(hand, q_plan, self.fingers, targets.push, s.open_m)
         else:  # the open hand: the contact fingers' own joints at the zero pose (clipped)
             q_open = q_plan.copy()

@@ -15,7 +15,7 @@ import os
 import shutil
 import tempfile
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +24,9 @@ from .._io import write_json
 from .._validation import check_choice, check_int, check_positive
 
 __all__ = ["PROFILES", "Pipeline", "PipelineResult"]
+
+#: Grasps configured at a time (stage 3 stops once enough are realizable).
+CONFIGURE_GROUP = 8
 
 #: Per-stage effort: ``quick`` is the demo and the CI's profile, ``full`` the paper's.
 PROFILES = {
@@ -34,7 +37,13 @@ PROFILES = {
 
 @dataclass(frozen=True)
 class Pipeline:
-    """Settings of a run (see ``gpgrasp run --help``); ``quick`` picks :data:`PROFILES`."""
+    """Settings of a run (see ``gpgrasp run --help``); ``quick`` picks :data:`PROFILES`.
+
+    ``select`` orders the planned grasps for stage 3 and execution: ``"confident"`` (the default)
+    the smallest summed variance first, the grasps most likely to hold; ``"variance"`` the
+    largest first, the paper's choice for Tables 6 and 7 (Sec. 6.5), which stresses the
+    controllers with the least certain contacts.
+    """
 
     hand: str = "allegro"
     view: str = "partial"
@@ -46,6 +55,7 @@ class Pipeline:
     s_thresh: float = 0.03
     mu: float = 0.8
     controller: str = "both"
+    select: str = "confident"
     seed: int = 0
     quick: bool = False
     starts: int | None = None
@@ -56,6 +66,7 @@ class Pipeline:
     def __post_init__(self):
         check_choice("view", self.view, ("full", "partial"))
         check_choice("controller", self.controller, ("uncertainty", "position", "both"))
+        check_choice("select", self.select, ("confident", "variance"))
         check_positive("s_thresh", self.s_thresh)
         check_positive("mu", self.mu)
         check_int("points", self.points, minimum=3)
@@ -237,22 +248,41 @@ class _Stages:
 
     def configure(self) -> None:
         from ..ik import configure_grasps
+        from ..ik.collision import SignedDistanceGrid
         from ..ik.configure import configurations_document
         from ..ik.figure import plot_configurations
 
         cfg = self.cfg
-        self._say(f"[3/4] {self.hand.name} configurations for {len(self.plan_result.grasps)} grasps")
+        grasps = self.plan_result.grasps
+        self._say(f"[3/4] {self.hand.name} configurations for up to {len(grasps)} grasps")
         t0 = time.perf_counter()
-        results = configure_grasps(
-            self.plan_result.grasps, self.hand, self.gp, surface=self.surface, **self._ik_options()
-        )
+        # "variance": the paper's order (Sec. 6.5), the largest summed variance first (a stress test);
+        # "confident": the smallest first (what a user who wants the object lifted picks). In small
+        # groups, stopping once cfg.grasps are realizable (the rest would not be executed).
+        sign = -1.0 if cfg.select == "variance" else 1.0
+        order = sorted(range(len(grasps)), key=lambda i: (sign * float(grasps[i].variances.sum()), i))
+        sd = SignedDistanceGrid.from_gp(self.gp)
+        results = []
+        for start in range(0, len(order), CONFIGURE_GROUP):
+            idx = order[start : start + CONFIGURE_GROUP]
+            part = configure_grasps(
+                [grasps[i] for i in idx],
+                self.hand,
+                self.gp,
+                signed_distance=sd,
+                seed=cfg.seed,
+                **self._ik_options(),
+            )
+            results += [replace(r, index=i) for i, r in zip(idx, part, strict=True)]
+            if sum(r.best is not None for r in results) >= cfg.grasps:
+                break
         doc = configurations_document(results, self.hand, model_path="model.npz", grasps_file="grasps.json")
         write_json(self.dir / "configs.json", doc)
         self.configs = results
         realizable = [r for r in results if r.best is not None]
         plot_configurations(
             self.hand,
-            results,
+            realizable or results,
             self.dir / "hand.png",
             surface=self.surface,
             title=f"{self.obj.name}: {self.hand.name} configurations",
@@ -271,20 +301,13 @@ class _Stages:
         if not realizable:
             raise ValueError(
                 f"no planned grasp on {self.obj.name} has a collision-free {self.hand.name} configuration "
-                f"({len(results)} grasps tried)"
+                f"({len(results)} grasps tried); try more starts (--starts) or another view"
             )
-        # the paper's choice (Sec. 6.5): the grasps with the largest summed variance
-        self.selected = sorted(realizable, key=lambda r: -float(r.grasp.variances.sum()))[: cfg.grasps]
+        self.selected = realizable[: cfg.grasps]  # already in the chosen order
 
     def _ik_options(self) -> dict:
         """Stage-3 options the pipeline knows: the table under the object (the mesh's lowest point)."""
-        import inspect
-
-        from ..ik import configure_grasps
-
-        if "table_z_obj" in inspect.signature(configure_grasps).parameters:
-            return {"table_z_obj": float(self.obj.mesh.bounds[0, 2])}
-        return {}
+        return {"table_z_obj": float(self.obj.mesh.bounds[0, 2])}
 
     def execute(self) -> None:
         from ..execution import simulate_grasps

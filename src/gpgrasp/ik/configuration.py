@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from .._validation import as_transform
+from .approach import Approach
 
 __all__ = ["HandConfiguration"]
 
@@ -24,7 +25,8 @@ class HandConfiguration:
     whether the hand intersects the object as the planner knows it (the GP surface) or the
     table. ``pad_angle_deg`` (k,) is the angle between each pad normal and its contact's inward
     normal, ``depth_m`` the deepest penetration of the hand (other than the contact pads) into
-    the object or the table (0 when clear; None where not tested).
+    the object or the table (0 when clear; None where not tested). ``approach`` is the pre-grasp
+    planned for it (:func:`~gpgrasp.ik.approach.plan_approach`; None where not planned).
     """
 
     hand: str
@@ -39,6 +41,7 @@ class HandConfiguration:
     grasp_index: int = -1
     pad_angle_deg: np.ndarray | None = None
     depth_m: float | None = None
+    approach: Approach | None = None
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -46,6 +49,7 @@ class HandConfiguration:
             if isinstance(val, np.ndarray):
                 d[key] = val.tolist()
         d["fingers"] = list(self.fingers)
+        d["approach"] = None if self.approach is None else self.approach.to_dict()
         return d
 
     @classmethod
@@ -64,6 +68,7 @@ class HandConfiguration:
                 grasp_index=int(d.get("grasp_index", -1)),
                 pad_angle_deg=_optional_array(d.get("pad_angle_deg")),
                 depth_m=None if d.get("depth_m") is None else float(d["depth_m"]),
+                approach=None if d.get("approach") is None else Approach.from_dict(d["approach"]),
             )
         except (KeyError, TypeError) as exc:
             raise ValueError(f"not a hand configuration record: {exc}") from None
@@ -71,6 +76,7 @@ class HandConfiguration:
             cfg.joints.ndim != 1
             or len(cfg.error_after_m) != len(cfg.fingers)
             or (cfg.pad_angle_deg is not None and cfg.pad_angle_deg.shape != (len(cfg.fingers),))
+            or (cfg.approach is not None and cfg.approach.open_joints.shape != cfg.joints.shape)
         ):
             raise ValueError("hand configuration record has inconsistent arrays")
         return cfg

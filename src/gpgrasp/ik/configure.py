@@ -61,6 +61,7 @@ import numpy as np
 from .._io import read_json
 from .._validation import check_int, check_positive
 from ..planning.planner import GraspCandidate
+from .approach import plan_approach
 from .collision import HandClearance, SignedDistanceGrid
 from .configuration import HandConfiguration
 from .kinematics import HandKinematics
@@ -250,6 +251,8 @@ def configure_grasps(
     max_pad_angle_deg: float | None = MAX_PAD_ANGLE_DEG,
     move_other_fingers: bool = True,
     infeasible: str = "refine",
+    approach: bool = True,
+    approach_options: dict | None = None,
     seed: int = 0,
 ) -> list[GraspConfigurations]:
     """Hand configurations for planned grasps (the stage's entry point; see the module).
@@ -317,6 +320,11 @@ def configure_grasps(
         (None: no test); the others are counted (``inaccurate``, ``misaligned``).
     move_other_fingers : bool
         Let the refinement move the fingers not in contact too (out of the object's way).
+    approach : bool
+        Plan the pre-grasp and approach on the same geometry
+        (:func:`~gpgrasp.ik.approach.plan_approach`, ``approach_options`` passed to it), for the
+        collision-free configurations in rank order until one has a clear sweep, which then goes
+        first; needs the collision geometry or ``table_z_obj``.
     seed : int
         Seed of the draws (grasp ``i`` uses ``numpy.random.default_rng([seed, i])``).
 
@@ -469,6 +477,8 @@ def configure_grasps(
                 )
             )
         kept.sort(key=lambda c: (c.collision, _rank(c)))
+        if approach and checker is not None:
+            kept = _with_approach(kept, hand, g, sd, table_z_obj, approach_options or {})
         out.append(
             GraspConfigurations(
                 index=gi,
@@ -486,6 +496,22 @@ def configure_grasps(
                 duplicates=counts["duplicates"],
             )
         )
+    return out
+
+
+def _with_approach(kept, hand, grasp, sd, table_z_obj, options) -> list:
+    """Plan pre-grasps in rank order until one is clear; that configuration goes first."""
+    from dataclasses import replace
+
+    out = list(kept)
+    for i, c in enumerate(out):
+        if c.collision:
+            break
+        pre = plan_approach(hand, c.joints, c.hand2obj, c.fingers, grasp.normals, sd, table_z_obj, **options)
+        out[i] = replace(c, approach=pre)
+        if pre.clear:
+            out.insert(0, out.pop(i))
+            break
     return out
 
 

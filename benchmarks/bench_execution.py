@@ -17,9 +17,11 @@ each executed ``--trials`` times with the uncertainty-aware and the position con
 is the percentage of stable grasps of the uncertainty-aware controller per S_thresh, Table 7 the
 two controllers at S_thresh 0.03 (the grasps of Table 6's first row), with the paper's values
 (real Allegro hand) beside. A last Table 7 row repeats the cylinder from a full view (no unseen
-side), a diagnostic of what the partial view costs. The configurations come from the STAND-IN solver of
-``gpgrasp.execution._standin_ik``, not from the paper's virtual-frame IK (stage 3 is not merged
-yet); the output says so.
+side), a diagnostic of what the partial view costs. The configurations come from stage 3
+(``gpgrasp.ik.configure_grasps``: the virtual-frame GMM, the refinement and the planned
+approach). For the throughput the Barrett hand's configuration is the IK's closest one with the
+acceptance tests off (its pads cannot face the cylinder's side at mid-height): the figure is the
+simulator's speed, not a grasp's quality.
 """
 
 from __future__ import annotations
@@ -32,8 +34,11 @@ import numpy as np
 
 from _common import emit, machine, parser, shared_objects
 from gpgrasp.execution import TrialSettings, run_tables, simulate_grasps
-from gpgrasp.execution._standin_ik import standin_configurations, standin_provider
 from gpgrasp.hands import Hand
+from gpgrasp.ik import configure_grasps
+from gpgrasp.ik.collision import SignedDistanceGrid
+from gpgrasp.ik.configure import configuration_provider
+from gpgrasp.objects import load_object
 from gpgrasp.planning.planner import GraspCandidate
 
 PAPER_T6 = {  # uncertainty-aware controller, real Allegro hand, % of 30 trials
@@ -42,7 +47,7 @@ PAPER_T6 = {  # uncertainty-aware controller, real Allegro hand, % of 30 trials
     "jug": {0.03: 56.7, 0.06: 30.0, 0.10: 23.3},
 }
 PAPER_T7 = {"cylinder": (40.0, 16.7), "spray_bottle": (63.3, 10.0), "jug": (56.7, 13.3)}
-THROUGHPUT_GRASPS = {"barrett": ([60.0, -60.0, 180.0], 0.06), "allegro": ([180.0, 40.0, -40.0], 0.06)}
+THROUGHPUT_GRASPS = {"barrett": ([60.0, -60.0, 180.0], 0.06), "allegro": ([180.0, 50.0, -50.0], 0.06)}
 
 
 def _cylinder_grasp(angles_deg, z_m):
@@ -67,18 +72,18 @@ def _cylinder_grasp(angles_deg, z_m):
     )
 
 
-def _cylinder_sd(points):
-    p = np.asarray(points).reshape(-1, 3)
-    dr = np.linalg.norm(p[:, :2], axis=1) - 0.035
-    dz = np.maximum(-p[:, 2], p[:, 2] - 0.12)
-    return np.where((dr < 0) & (dz < 0), np.maximum(dr, dz), np.hypot(np.maximum(dr, 0), np.maximum(dz, 0)))
-
-
 def throughput(hand_name: str, trials: int, workers: int) -> dict:
     hand = Hand.load(hand_name)
     angles, z = THROUGHPUT_GRASPS[hand_name]
     grasp = _cylinder_grasp(angles, z)
-    cfg = standin_configurations(hand, grasp, signed_distance=_cylinder_sd, table_z_obj=0.0)[0]
+    sd = SignedDistanceGrid.from_mesh(load_object("cylinder").mesh)
+    relaxed = {} if hand_name == "allegro" else {"max_error_m": None, "max_pad_angle_deg": None}
+    (r,) = configure_grasps(
+        [grasp], hand, signed_distance=sd, table_z_obj=0.0, keep_colliding=True, **relaxed
+    )
+    if r.best is None:
+        return {"hand": hand_name, "trials": 0, "note": "no configuration for the throughput grasp"}
+    cfg = r.best
     settings = TrialSettings()
     simulate_grasps(
         hand_name, "cylinder", [(0, grasp, [cfg])], trials=1, workers=1, settings=settings
@@ -96,6 +101,7 @@ def throughput(hand_name: str, trials: int, workers: int) -> dict:
         "workers": workers,
         "trials_per_s": len(sim.trials) / wall,
         "s_per_trial_1_process": single,
+        "relaxed_ik": bool(relaxed),
         "target_trials_per_s": 4.0,
         "stable_unc_%": rates.get("uncertainty"),
         "stable_pos_%": rates.get("position"),
@@ -137,7 +143,7 @@ def main() -> int:
     thr = [throughput(h, max(10, args.trials), args.workers) for h in args.hands]
     out = {"throughput": thr}
     t6, t7 = [], []
-    provider = standin_provider()
+    provider = configuration_provider()
     if not args.throughput_only:
         res = run_tables(
             objects,

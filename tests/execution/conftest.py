@@ -1,12 +1,14 @@
-"""Fixtures for the execution tests: hand-made cylinder grasps and configurations found for them."""
+"""Fixtures for the execution tests: hand-made cylinder grasps and their configurations (stage 3)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from gpgrasp.execution._standin_ik import standin_configurations
 from gpgrasp.hands import Hand
+from gpgrasp.ik import configure_grasps
+from gpgrasp.ik.collision import SignedDistanceGrid
+from gpgrasp.objects import load_object
 from gpgrasp.planning.planner import GraspCandidate
 
 RADIUS_M, HEIGHT_M = 0.035, 0.12  # the built-in cylinder
@@ -56,9 +58,17 @@ def barrett() -> Hand:
 
 
 @pytest.fixture(scope="session")
-def barrett_grasp(barrett):
-    """A well-placed symmetric Barrett grasp: f1 and f2 at +-60 degrees, f3 opposite, mid-height."""
-    g = cylinder_grasp([60.0, -60.0, 180.0])
-    cfgs = standin_configurations(barrett, g, signed_distance=cylinder_signed_distance, table_z_obj=0.0)
-    assert cfgs and not cfgs[0].collision, "the stand-in IK found no configuration for the test grasp"
-    return g, cfgs[0]
+def allegro() -> Hand:
+    return Hand.load("allegro")
+
+
+@pytest.fixture(scope="session")
+def allegro_grasp(allegro):
+    """A well-placed Allegro grasp: thumb opposite index and middle at +-50 degrees, mid-height,
+    configured by the project's own inverse kinematics (the cylinder's mesh as the geometry)."""
+    g = cylinder_grasp([180.0, 50.0, -50.0])
+    sd = SignedDistanceGrid.from_mesh(load_object("cylinder").mesh)
+    (r,) = configure_grasps([g], allegro, signed_distance=sd, table_z_obj=0.0)
+    assert r.best is not None and not r.best.collision, "no configuration for the test grasp"
+    assert r.best.approach is not None and r.best.approach.clear
+    return g, r.best

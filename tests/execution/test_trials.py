@@ -18,14 +18,14 @@ from gpgrasp.execution import (
     simulate_grasps,
     trial_seed,
 )
-from gpgrasp.execution.trials import backoff_direction
+from gpgrasp.ik.approach import backoff_direction
 
 FAST = TrialSettings(disturbance=False, hold_s=1.0)
 
 
 def _cell(grasp, cfg, controller="uncertainty", seed=1, settings=FAST, **kw):
     return {
-        "hand": "barrett",
+        "hand": "allegro",
         "object": "cylinder",
         "grasp_index": 0,
         "grasp": grasp.to_dict(),
@@ -37,8 +37,8 @@ def _cell(grasp, cfg, controller="uncertainty", seed=1, settings=FAST, **kw):
     }
 
 
-def test_a_well_placed_symmetric_grasp_lifts_the_cylinder(barrett_grasp):
-    grasp, cfg = barrett_grasp
+def test_a_well_placed_symmetric_grasp_lifts_the_cylinder(allegro_grasp):
+    grasp, cfg = allegro_grasp
     r = run_trial(_cell(grasp, cfg, settings=TrialSettings()))  # with the disturbance test
     assert r.success and r.reason is None, r
     assert all(r.fingers_in_contact)
@@ -49,8 +49,8 @@ def test_a_well_placed_symmetric_grasp_lifts_the_cylinder(barrett_grasp):
     json.dumps(r.to_dict())  # JSON-ready
 
 
-def test_fingers_that_miss_the_object_fail(barrett_grasp):
-    grasp, cfg = barrett_grasp
+def test_fingers_that_miss_the_object_fail(allegro_grasp):
+    grasp, cfg = allegro_grasp
     moved = cfg.hand2obj.copy()
     moved[:3, 3] += [0.0, 0.2, 0.0]  # the whole hand 20 cm to the side: the fingers close on air
     bad = replace(cfg, hand2obj=moved)
@@ -61,8 +61,8 @@ def test_fingers_that_miss_the_object_fail(barrett_grasp):
         assert not any(r.fingers_in_contact)
 
 
-def test_the_same_seed_gives_the_same_trial(barrett_grasp):
-    grasp, cfg = barrett_grasp
+def test_the_same_seed_gives_the_same_trial(allegro_grasp):
+    grasp, cfg = allegro_grasp
     a = run_trial(_cell(grasp, cfg, "position", seed=7))
     b = run_trial(_cell(grasp, cfg, "position", seed=7))
     c = run_trial(_cell(grasp, cfg, "position", seed=8))
@@ -73,10 +73,10 @@ def test_the_same_seed_gives_the_same_trial(barrett_grasp):
     assert c.perturbation != a.perturbation
 
 
-def test_results_do_not_depend_on_the_number_of_workers(barrett_grasp):
-    grasp, cfg = barrett_grasp
+def test_results_do_not_depend_on_the_number_of_workers(allegro_grasp):
+    grasp, cfg = allegro_grasp
     cells = cells_for(
-        "barrett", "cylinder", [(3, grasp, cfg)], controllers=["position"], trials=2, settings=FAST
+        "allegro", "cylinder", [(3, grasp, cfg)], controllers=["position"], trials=2, settings=FAST
     )
     assert [c["seed"] for c in cells] == [trial_seed(0, 3, t) for t in range(2)]
     one = run_trials(cells, workers=1)
@@ -86,19 +86,19 @@ def test_results_do_not_depend_on_the_number_of_workers(barrett_grasp):
     assert all(isinstance(r, TrialResult) and r.grasp == 3 for r in one)
 
 
-def test_configurations_for_another_hand_are_refused(barrett_grasp):
-    grasp, cfg = barrett_grasp
-    other = replace(cfg, hand="allegro")
-    with pytest.raises(ValueError, match="configuration is for hand 'allegro', not 'barrett'"):
+def test_configurations_for_another_hand_are_refused(allegro_grasp):
+    grasp, cfg = allegro_grasp
+    other = replace(cfg, hand="barrett")
+    with pytest.raises(ValueError, match="configuration is for hand 'barrett', not 'allegro'"):
         run_trial(_cell(grasp, other))
-    with pytest.raises(ValueError, match="configuration is for hand 'allegro'"):
-        simulate_grasps("barrett", "cylinder", [(0, grasp, [other])], trials=1, settings=FAST, workers=1)
-    with pytest.raises(ValueError, match="has 3 joints; barrett has 4"):
-        run_trial(_cell(grasp, replace(cfg, joints=cfg.joints[:3])))
+    with pytest.raises(ValueError, match="configuration is for hand 'barrett'"):
+        simulate_grasps("allegro", "cylinder", [(0, grasp, [other])], trials=1, settings=FAST, workers=1)
+    with pytest.raises(ValueError, match="has 3 joints; allegro has 16"):
+        run_trial(_cell(grasp, replace(cfg, joints=cfg.joints[:3], approach=None)))
 
 
-def test_bad_settings_and_cells_are_refused(barrett_grasp):
-    grasp, cfg = barrett_grasp
+def test_bad_settings_and_cells_are_refused(allegro_grasp):
+    grasp, cfg = allegro_grasp
     with pytest.raises(ValueError, match="mass_kg must be > 0"):
         TrialSettings(mass_kg=0.0)
     with pytest.raises(ValueError, match="whole number of time steps"):
@@ -125,22 +125,22 @@ def test_backoff_leaves_every_contact():
     np.testing.assert_allclose(backoff_direction([0, 0, -1.0], n2), [0, 0, 1.0])
 
 
-def _configs_file(path, grasp, cfg, hand="barrett"):
+def _configs_file(path, grasp, cfg, hand="allegro"):
     g = grasp.to_dict()
     entries = [
         {"index": 0, "grasp": g, "feasible": True, "seconds": 0.1, "configurations": [cfg.to_dict()]},
         {"index": 1, "grasp": g, "feasible": False, "seconds": 0.1, "configurations": []},
     ]
-    data = {"schema": 1, "kind": "gpgrasp-configurations", "hand": hand, "model": "barrett.xml"}
+    data = {"schema": 1, "kind": "gpgrasp-configurations", "hand": hand, "model": "allegro.npz"}
     write_json(path, {**data, "grasps_file": "grasps.json", "grasps": entries})
 
 
-def test_simulate_command_json_and_animation(barrett_grasp, tmp_path, capsys):
-    grasp, cfg = barrett_grasp
+def test_simulate_command_json_and_animation(allegro_grasp, tmp_path, capsys):
+    grasp, cfg = allegro_grasp
     path = tmp_path / "configs.json"
     _configs_file(path, grasp, cfg)
     loaded = load_configurations(path)
-    assert loaded["hand"] == "barrett" and [len(c) for _, _, c in loaded["grasps"]] == [1, 0]
+    assert loaded["hand"] == "allegro" and [len(c) for _, _, c in loaded["grasps"]] == [1, 0]
     html = tmp_path / "replay.html"
     argv = [
         "simulate", str(path), "--object", "cylinder", "--controller", "position", "--trials", "1",
@@ -159,16 +159,16 @@ def test_simulate_command_json_and_animation(barrett_grasp, tmp_path, capsys):
     assert text.count('"name":"hand"') > 10  # the hand in frame after frame
 
 
-def test_simulate_command_refuses_bad_files(barrett_grasp, tmp_path, capsys):
-    grasp, cfg = barrett_grasp
+def test_simulate_command_refuses_bad_files(allegro_grasp, tmp_path, capsys):
+    grasp, cfg = allegro_grasp
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"kind": "gpgrasp-grasps", "schema": 1}))
     assert main(["simulate", str(bad), "--object", "cylinder"]) == 2
     assert "is not a gpgrasp configurations file" in capsys.readouterr().err
     other = tmp_path / "other.json"
-    _configs_file(other, grasp, cfg, hand="allegro")  # the file says allegro, its records barrett
+    _configs_file(other, grasp, cfg, hand="barrett")  # the file says barrett, its records allegro
     assert main(["simulate", str(other), "--object", "cylinder", "--trials", "1"]) == 2
-    assert "the configuration is for hand 'barrett', not 'allegro'" in capsys.readouterr().err
+    assert "the configuration is for hand 'allegro', not 'barrett'" in capsys.readouterr().err
     assert (
         main(["simulate", str(bad), "--object", "cylinder", "--animation", str(tmp_path / "no" / "a.html")])
         == 2

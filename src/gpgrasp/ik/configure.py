@@ -73,6 +73,7 @@ __all__ = [
     "CONFIGS_KIND",
     "CONFIGS_SCHEMA",
     "GraspConfigurations",
+    "configuration_provider",
     "configurations_document",
     "configure_grasps",
     "load_configurations",
@@ -497,6 +498,34 @@ def configure_grasps(
             )
         )
     return out
+
+
+def configuration_provider(**options):
+    """A configurations provider for :func:`~gpgrasp.execution.trials.run_tables`: this stage.
+
+    ``provider(hand, grasp, context)`` runs :func:`configure_grasps` on one grasp against the
+    context's ``gp`` (its signed distance on a grid, built once per GP) and ``table_z_obj`` and
+    returns the collision-free configurations, best first; ``options`` go to
+    :func:`configure_grasps`.
+    """
+    cache: dict = {}
+
+    def provider(hand, grasp, context: dict) -> list[HandConfiguration]:
+        gp = context.get("gp")
+        sd = options.get("signed_distance")
+        if sd is None and gp is not None:
+            if cache.get("gp") is not gp:
+                cache.clear()
+                cache["gp"], cache["sd"] = gp, SignedDistanceGrid.from_gp(gp)
+            sd = cache["sd"]
+        kw = {k: v for k, v in options.items() if k != "signed_distance"}
+        (r,) = configure_grasps(
+            [grasp], hand, gp, signed_distance=sd, table_z_obj=context.get("table_z_obj"), **kw
+        )
+        return [c for c in r.configurations if not c.collision]
+
+    provider.label = "gpgrasp.ik.configure_grasps (virtual-frame GMM, LM refinement, planned approach)"
+    return provider
 
 
 def _with_approach(kept, hand, grasp, sd, table_z_obj, options) -> list:

@@ -1,0 +1,125 @@
+"""Pre-grasp planning: the opened hand's sweep stays clear of the object and table; round trips; bad input."""
+
+import numpy as np
+import pytest
+
+from gpgrasp.hands import Hand
+from gpgrasp.ik import configure_grasps
+from gpgrasp.ik.approach import Approach, closing_reach, open_pose, plan_approach
+from gpgrasp.ik.collision import HandClearance, SignedDistanceGrid
+from gpgrasp.ik.configuration import HandConfiguration
+from gpgrasp.objects import load_object
+from gpgrasp.planning.planner import GraspCandidate
+
+
+def _side_grasp(angles_deg, z=0.06, r=0.035):
+    a = np.radians(angles_deg)
+    n = np.stack([np.cos(a), np.sin(a), np.zeros_like(a)], axis=1)
+    P = r * n + [0.0, 0.0, z]
+    return GraspCandidate(
+        contacts_m=P,
+        normals=n,
+        contacts_n=(P - [0, 0, 0.06]) / 0.07,
+        variances=np.zeros(len(a)),
+        Q_cm=0.0,
+        epsilon=0.1,
+        phi=np.full(8 * len(a), 1 / (8 * len(a))),
+        s_thresh=0.03,
+        mu=0.8,
+        start=0,
+        iterations=0,
+        seconds=0.0,
+        status="hand-made",
+        violation=0.0,
+    )
+
+
+@pytest.fixture(scope="module")
+def setup():
+    hand = Hand.load("allegro")
+    sd = SignedDistanceGrid.from_mesh(load_object("cylinder").mesh)
+    g = _side_grasp([180.0, 50.0, -50.0])
+    (r,) = configure_grasps([g], hand, signed_distance=sd, table_z_obj=0.0)
+    return hand, sd, g, r.best
+
+
+def test_the_planned_sweep_is_clear_of_the_object_and_the_table(setup):
+    hand, sd, g, cfg = setup
+    a = cfg.approach
+    assert a is not None and a.clear
+    assert np.linalg.norm(a.direction) == pytest.approx(1.0)
+    check = HandClearance(hand, sd, 0.0, spacing_m=0.006)
+    for s in np.linspace(0.02, a.distance_m, 6):  # the opened hand along the way in
+        T = cfg.hand2obj.copy()
+        T[:3, 3] += s * a.direction
+        other, _pad, table = check.depth(a.open_joints, T, ())
+        assert other <= 0.002 and table <= 0.002, (s, other, table)
+    # the opened fingertips are off the contacts, along the normals
+    tips, _ = hand.fk(a.open_joints, cfg.fingers)
+    P = tips[0] @ cfg.hand2obj[:3, :3].T + cfg.hand2obj[:3, 3]
+    off = np.einsum("ij,ij->i", P - g.contacts_m, g.normals)
+    assert (off > 0.5 * a.open_m - 1e-3).all()
+
+
+def test_an_approach_through_the_object_is_not_taken(setup):
+    hand, sd, g, cfg = setup
+    # forbid every direction but the one straight through the cylinder's axis: it is flagged
+    into = -g.normals.mean(axis=0)
+    T = cfg.hand2obj.copy()
+    T[:3, :3] = cfg.hand2obj[:3, :3]
+    a = plan_approach(hand, cfg.joints, T, cfg.fingers, g.normals, sd, 0.0, directions=0)
+    assert a.clear  # a preferred direction is clear for this grasp
+    bad = plan_approach(
+        hand, cfg.joints, T, cfg.fingers, g.normals, sd, 0.0, directions=0, backoff_m=0.1, margin_m=0.2
+    )
+    assert not bad.clear  # a margin no sweep can keep: the least bad is returned, flagged
+    assert into @ a.direction < 0.9
+
+
+def test_round_trip_with_the_configuration(setup):
+    _hand, _sd, _g, cfg = setup
+    back = HandConfiguration.from_dict(cfg.to_dict())
+    assert back.approach is not None
+    np.testing.assert_allclose(back.approach.open_joints, cfg.approach.open_joints)
+    np.testing.assert_allclose(back.approach.direction, cfg.approach.direction)
+    assert back.approach.clear == cfg.approach.clear
+    d = cfg.approach.to_dict()
+    d["direction"] = [0.0, 0.0, 2.0]
+    with pytest.raises(ValueError, match="unit vector"):
+        Approach.from_dict(d)
+    with pytest.raises(ValueError, match="not an approach record"):
+        Approach.from_dict({"direction": [0, 0, 1]})
+
+
+def test_open_pose_and_closing_reach(setup):
+    hand, _sd, g, cfg = setup
+    push = -(g.normals @ cfg.hand2obj[:3, :3])  # into the object, palm frame
+    q = open_pose(hand, cfg.joints, cfg.fingers, push, 0.03)
+    t0, _ = hand.fk(cfg.joints, cfg.fingers)
+    t1, _ = hand.fk(q, cfg.fingers)
+    moved = np.einsum("ij,ij->i", t0[0] - t1[0], push)
+    assert (moved <= 0.03 + 2e-3).all() and (moved >= 0.015).all()  # less only where a limit stops it
+    assert np.isclose(moved, 0.03, atol=2e-3).sum() >= 2
+    lo, hi = hand.joint_limits.T
+    assert (q >= lo - 1e-12).all() and (q <= hi + 1e-12).all()
+    reach = closing_reach(hand, cfg.joints, cfg.fingers, push, 0.02)
+    assert reach.shape == (3,) and (reach > 0.01).all() and (reach <= 0.02 + 1e-12).all()
+    # a finger stretched to its limits cannot close further along its own direction
+    stretched = cfg.joints.copy()
+    stretched[hand.finger_joint_indices("index")] = hand.joint_limits[hand.finger_joint_indices("index"), 1]
+    r2 = closing_reach(hand, stretched, ("index",), push[cfg.fingers.index("index")][None], 0.02)
+    assert r2[0] < 0.02
+
+
+def test_bad_input_is_refused(setup):
+    hand, sd, g, cfg = setup
+    with pytest.raises(ValueError, match="normals must be"):
+        plan_approach(hand, cfg.joints, cfg.hand2obj, cfg.fingers, g.normals[:2], sd, 0.0)
+    with pytest.raises(ValueError, match="signed distance of the object, a table height or both"):
+        plan_approach(hand, cfg.joints, cfg.hand2obj, cfg.fingers, g.normals)
+    with pytest.raises(ValueError, match="open_fractions"):
+        plan_approach(hand, cfg.joints, cfg.hand2obj, cfg.fingers, g.normals, sd, open_fractions=(1.5,))
+    with pytest.raises(ValueError, match="backoff_m"):
+        plan_approach(hand, cfg.joints, cfg.hand2obj, cfg.fingers, g.normals, sd, backoff_m=0.0)
+    with pytest.raises(ValueError, match="4x4"):
+        plan_approach(hand, cfg.joints, np.eye(3), cfg.fingers, g.normals, sd)

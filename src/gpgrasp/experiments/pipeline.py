@@ -148,9 +148,8 @@ def run_pipeline(cfg: Pipeline, obj_source, out, *, progress: bool = False) -> P
         stages.configure()
         stages.execute()
         stages.report()
-        result.files = sorted(p.name for p in tmp.iterdir())
+        result.files = sorted([p.name for p in tmp.iterdir()] + ["summary.json"])
         write_json(tmp / "summary.json", result.summary())
-        result.files = sorted(p.name for p in tmp.iterdir())
         _finish_out(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -1,0 +1,74 @@
+"""`gpgrasp run`: quick defaults lift the cylinder and write every file; a seed is a result; bad input."""
+
+import json
+
+import pytest
+
+from gpgrasp.cli import main
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    base = tmp_path_factory.mktemp("run")
+    out = []
+    for name in ("a", "b"):
+        folder = base / name
+        # capsys is function-scoped: read the printed summary from summary.json instead
+        assert main(["run", "cylinder", "--quick", "--out", str(folder), "--json"]) == 0
+        out.append((folder, json.loads((folder / "summary.json").read_text())))
+    return out
+
+
+def test_quick_run_lifts_the_cylinder_and_writes_every_file(runs):
+    folder, summary = runs[0]
+    assert summary["best_success_rate"] == pytest.approx(summary["best_grasp"]["success_rate"])
+    assert summary["best_success_rate"] > 0  # at least one trial lifted the object
+    listed = set(summary["files"])
+    expected = {
+        "model.npz", "surface.ply", "shape.png", "grasps.json", "grasps.png", "configs.json",
+        "hand.png", "trials.json", "animation.html", "report.html", "summary.json",
+    }  # fmt: skip
+    assert expected <= listed
+    assert listed == {p.name for p in folder.iterdir()}
+    for name in listed:
+        assert (folder / name).stat().st_size > 0, name
+    for stage in ("model", "plan", "configure", "execute"):
+        assert summary["stages"][stage]["seconds"] > 0
+    assert summary["stages"]["configure"]["realizable"] >= 1
+    trials = json.loads((folder / "trials.json").read_text())
+    assert {r["controller"] for r in trials["results"]} == {"uncertainty", "position"}
+    assert not list(folder.parent.glob(".*.tmp"))  # the temporary folder was renamed into place
+
+
+def _without_times(summary: dict) -> dict:
+    s = {k: v for k, v in summary.items() if k not in ("out", "stages")}
+    stages = summary["stages"].items()
+    s["stages"] = {name: {k: v for k, v in st.items() if "second" not in k} for name, st in stages}
+    return s
+
+
+def test_the_same_seed_gives_the_same_summary(runs):
+    (_, a), (_, b) = runs
+    assert _without_times(a) == _without_times(b)
+
+
+@pytest.mark.parametrize(
+    ("argv", "match"),
+    [
+        (["run", "no-such-object"], "no-such-object"),
+        (["run", "cylinder", "--s-thresh", "-1"], "s_thresh"),
+        (["run", "cylinder", "--hand", "no-hand"], "no-hand"),
+        (["run", "cylinder", "--starts", "0"], "starts"),
+    ],
+)
+def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys, argv, match):
+    out = tmp_path / "result"
+    assert main([*argv, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert match in err and len(err.splitlines()) == 1
+    assert not out.exists() and not list(tmp_path.iterdir())
+
+
+def test_an_unwritable_result_folder_is_refused(tmp_path, capsys):
+    assert main(["run", "cylinder", "--out", str(tmp_path / "missing" / "out")]) == 2
+    assert "does not exist" in capsys.readouterr().err

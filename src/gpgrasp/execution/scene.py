@@ -427,6 +427,13 @@ class Scene:
             self._finger_of_body[self.finger_body[f]] = fi
         # tips on the distal bodies, and d(full joints)/d(actuated joints) for the Jacobians
         self._tip_local = {f.name: np.asarray(f.tip_m, dtype=np.float64) for f in hand.spec.fingers}
+        # the centre of the fingertip's rounded pad: pad_radius_m behind the contact point
+        self._pad_centre_local = {
+            f.name: np.asarray(f.tip_m, dtype=np.float64)
+            - f.pad_radius_m * np.asarray(f.pad_normal, dtype=np.float64) / np.linalg.norm(f.pad_normal)
+            for f in hand.spec.fingers
+        }
+        self._pad_radius = {f.name: float(f.pad_radius_m) for f in hand.spec.fingers}
         b = hand.full_joints(np.zeros(hand.dof))[0]
         self._coupling = (hand.full_joints(np.eye(hand.dof)) - b).T  # (n_full, dof)
         self._jacp = np.zeros((3, m.nv))
@@ -513,11 +520,17 @@ class Scene:
         """The actuated joints as the encoders read them, (dof,)."""
         return self.data.qpos[self.joint_qadr].copy()
 
-    def finger_kinematics(self, fingers) -> tuple[np.ndarray, np.ndarray]:
+    def finger_kinematics(self, fingers, push_dirs=None) -> tuple[np.ndarray, np.ndarray]:
         """Fingertip contact points (k, 3) and their Jacobians (k, 3, dof) in the palm frame.
 
         The same quantities as ``Hand.fk`` and ``Hand.jacobian`` at the simulated joints, read
         from MuJoCo's kinematics (much faster than the batched NumPy path for one pose).
+
+        With ``push_dirs`` (k, 3), unit directions into the object in the palm frame, the point
+        of each rounded pad that touches a surface met along that direction: the pad's centre
+        plus ``pad_radius_m`` along it (the contact point itself where the pad faces that way),
+        with the Jacobian of the pad's centre. A pad tilted against its contact then still
+        reports the point that touches, not a point beside it.
         """
         m, d = self.model, self.data
         R_base = d.xmat[self.base_body].reshape(3, 3)
@@ -526,9 +539,12 @@ class Scene:
         J = np.empty((len(fingers), 3, self.hand.dof))
         for i, f in enumerate(fingers):
             b = self.finger_body[f]
-            p = d.xpos[b] + d.xmat[b].reshape(3, 3) @ self._tip_local[f]
+            local = self._tip_local[f] if push_dirs is None else self._pad_centre_local[f]
+            p = d.xpos[b] + d.xmat[b].reshape(3, 3) @ local
             mujoco.mj_jac(m, d, self._jacp, None, p, b)
             tips[i] = R_base.T @ (p - p_base)
+            if push_dirs is not None:
+                tips[i] += self._pad_radius[f] * np.asarray(push_dirs[i], dtype=np.float64)
             J[i] = R_base.T @ self._jacp[:, self.full_joint_vadr] @ self._coupling
         return tips, J
 

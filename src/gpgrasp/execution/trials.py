@@ -98,6 +98,10 @@ class TrialSettings:
     fingertips ``open_m`` off along the contact normals and the way back tilted to leave every
     contact (:func:`backoff_direction`); with ``"open"`` the contact fingers' own joints at the
     hand's zero pose (the open hand) and the way back straight along the palm axis.
+    ``rolling_contact``: the controllers' x_c is the point of the rounded pad that touches along
+    the push direction (:meth:`~gpgrasp.execution.scene.Scene.finger_kinematics`), not the pad's
+    nominal contact point, which sits beside the touching point whenever the pad is tilted
+    against its contact (the inverse kinematics keeps pads within 60 degrees, not aligned).
     Success: ``max_shift_m``, ``max_turn_deg``. Perturbations: ``pose_noise_m`` (uniform in x and
     y), ``yaw_noise_deg``, ``friction_rel`` (uniform, relative), ``sensor_noise_n`` (Gaussian, on
     every reading). Desired forces (:func:`~gpgrasp.execution.controller.force_distribution`):
@@ -120,6 +124,7 @@ class TrialSettings:
     backoff_m: float = 0.10
     open_m: float = 0.05
     pregrasp: str = "planned"
+    rolling_contact: bool = True
     max_shift_m: float = 0.02
     max_turn_deg: float = 15.0
     pose_noise_m: float = 0.005
@@ -375,6 +380,7 @@ class _Trial:
         self._finger_idx = [self.hand.fingers.index(f) for f in self.fingers]
         self.trace: list | None = [] if record else None
         self._next_frame = 0.0
+        self.push = None  # the planned push directions, once known (rolling contact)
 
     # -- recording --------------------------------------------------------------------------
     def _capture(self, phase: str) -> None:
@@ -402,7 +408,7 @@ class _Trial:
 
     # -- sensing ------------------------------------------------------------------------------
     def _read(self):
-        tips, J = self.scene.finger_kinematics(self.fingers)
+        tips, J = self.scene.finger_kinematics(self.fingers, self.push)
         f_c = self.scene.touch(self.fingers) + self.noise.normal(
             0.0, self.s.sensor_noise_n, len(self.fingers)
         )
@@ -483,6 +489,7 @@ class _Trial:
             grasp.contacts_m, grasp.normals, grasp.variances, cfg.hand2obj, scale_m, forces, s.controller
         )
         ctl = CONTROLLERS[self.controller_name](targets, s.controller, exclusive_joints(hand, self.fingers))
+        self.push = targets.push if s.rolling_contact else None
         q_plan = cfg.joints
         if planned:
             q_open = cfg.approach.open_joints.copy()

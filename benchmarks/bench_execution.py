@@ -47,7 +47,7 @@ PAPER_T6 = {  # uncertainty-aware controller, real Allegro hand, % of 30 trials
     "jug": {0.03: 56.7, 0.06: 30.0, 0.10: 23.3},
 }
 PAPER_T7 = {"cylinder": (40.0, 16.7), "spray_bottle": (63.3, 10.0), "jug": (56.7, 13.3)}
-THROUGHPUT_GRASPS = {"barrett": ([60.0, -60.0, 180.0], 0.06), "allegro": ([180.0, 50.0, -50.0], 0.06)}
+THROUGHPUT_GRASPS = {"barrett": ([60.0, -60.0, 180.0], 0.06), "allegro": ([180.0, 40.0, -40.0], 0.06)}
 
 
 def _cylinder_grasp(angles_deg, z_m):

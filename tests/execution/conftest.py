@@ -64,9 +64,9 @@ def allegro() -> Hand:
 
 @pytest.fixture(scope="session")
 def allegro_grasp(allegro):
-    """A well-placed Allegro grasp: thumb opposite index and middle at +-50 degrees, mid-height,
+    """A well-placed Allegro grasp: thumb opposite index and middle at +-40 degrees, mid-height,
     configured by the project's own inverse kinematics (the cylinder's mesh as the geometry)."""
-    g = cylinder_grasp([180.0, 50.0, -50.0])
+    g = cylinder_grasp([180.0, 40.0, -40.0])
     sd = SignedDistanceGrid.from_mesh(load_object("cylinder").mesh)
     (r,) = configure_grasps([g], allegro, signed_distance=sd, table_z_obj=0.0)
     assert r.best is not None and not r.best.collision, "no configuration for the test grasp"

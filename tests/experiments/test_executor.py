@@ -95,7 +95,7 @@ def _trial_cells():
     from gpgrasp.ik.collision import SignedDistanceGrid
     from gpgrasp.objects import load_object
 
-    g = cylinder_grasp([180.0, 50.0, -50.0])
+    g = cylinder_grasp([180.0, 40.0, -40.0])
     sd = SignedDistanceGrid.from_mesh(load_object("cylinder").mesh)
     (r,) = configure_grasps([g], "allegro", signed_distance=sd, table_z_obj=0.0)
     fast = TrialSettings(disturbance=False, hold_s=0.5)

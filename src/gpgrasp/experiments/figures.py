@@ -134,3 +134,69 @@ def figure_hand_grasps(
         _frame(ax, np.vstack(pts), f"{obj}: grasp {res.index}")
     fig.suptitle(title)
     _save(fig, path)
+
+
+def figure6(models: list[tuple[str, object]], path: str | os.PathLike) -> None:
+    """Fig. 6 b/d: the BIC over the number of Gaussians of each hand's model, m chosen marked."""
+    _, plt = _plt()
+    fig, axes = plt.subplots(1, len(models), figsize=(5.0 * len(models), 3.6), squeeze=False)
+    for ax, (name, model) in zip(axes[0], models, strict=True):
+        bic = {int(m): float(v) for m, v in model.meta.get("bic", {}).items()}
+        if bic:
+            ms = sorted(bic)
+            ax.plot(ms, [bic[m] for m in ms], "o-", color="tab:blue")
+            m = model.n_components
+            if m in bic:
+                ax.plot([m], [bic[m]], "o", color="crimson", ms=11, fillstyle="none", label=f"m = {m}")
+                ax.legend(fontsize=8)
+        else:
+            ax.text(0.5, 0.5, f"m = {model.n_components} (fixed)", ha="center", transform=ax.transAxes)
+        ax.set_title(f"{name}: BIC ({model.meta.get('bic_samples', '?')} samples)", fontsize=9)
+        ax.set_xlabel("number of Gaussians m")
+        ax.set_ylabel("BIC")
+    fig.suptitle("Fig. 6: choosing the number of Gaussians by BIC")
+    _save(fig, path)
+
+
+def figure7(hand, result: dict, path: str | os.PathLike) -> None:
+    """Fig. 7: four Barrett test cases, the true joints (solid) against the predicted (faint)."""
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    from ..hands.geometry import hand_link_meshes
+
+    _, plt = _plt()
+    cases = len(result["cases_truth"])
+    fig = plt.figure(figsize=(3.6 * cases, 3.6))
+    idx = np.asarray(result["joint_index"], dtype=int)
+    for c in range(cases):
+        ax = fig.add_subplot(1, cases, c + 1, projection="3d")
+        pts = []
+        for key, alpha, color in (
+            ("cases_truth", 0.85, "steelblue"),
+            ("cases_predicted", 0.25, "darkorange"),
+        ):
+            q = hand.zero_pose.copy()
+            q[idx] = result[key][c]
+            for _, mesh, _rgba in hand_link_meshes(hand, q, np.eye(4)):
+                ax.add_collection3d(
+                    Poly3DCollection(mesh.triangles, facecolor=color, alpha=alpha, edgecolor="none")
+                )
+                pts.append(mesh.vertices)
+        mae = float(np.mean(result["cases_mae_rad"][c]))
+        _frame(ax, np.vstack(pts), f"case {c + 1}: MAE {mae:.2f} rad")
+    fig.suptitle("Fig. 7: Barrett test cases, true joints (blue) and predicted (orange)")
+    _save(fig, path)
+
+
+def figure8(result: dict, path: str | os.PathLike) -> None:
+    """Fig. 8: the joint MAE (with its spread) of the Allegro model, per joint."""
+    _, plt = _plt()
+    fig, ax = plt.subplots(figsize=(7.5, 3.6))
+    names = result["joints"]
+    x = np.arange(len(names))
+    ax.bar(x, result["mae_rad"], yerr=result["mae_spread_rad"], color="tab:blue", capsize=3)
+    ax.set_xticks(x, names, rotation=60, ha="right", fontsize=7)
+    ax.set_ylabel("MAE (rad)")
+    ax.set_title(f"Fig. 8: Allegro joint prediction error ({result['test_samples']} test configurations)")
+    fig.tight_layout()
+    _save(fig, path)

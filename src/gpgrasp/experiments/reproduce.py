@@ -28,7 +28,16 @@ import numpy as np
 from .._io import read_json, write_json
 from .executor import LocalPool, run_cells
 
-__all__ = ["PROFILES", "ExperimentGrid", "Profile", "plan_cell", "select_cell", "shape_cell", "trial_cell"]
+__all__ = [
+    "PROFILES",
+    "ExperimentGrid",
+    "Profile",
+    "ik_cell",
+    "plan_cell",
+    "select_cell",
+    "shape_cell",
+    "trial_cell",
+]
 
 SHARED_OBJECTS = Path(__file__).resolve().parents[3].parent / "shared" / "objects"
 
@@ -146,6 +155,41 @@ def select_cell(cell: dict) -> dict:
     }
 
 
+def ik_cell(cell: dict) -> dict:
+    """Table 5 and Figs. 7-8: the shipped IK model of a hand against fresh test configurations.
+
+    ``n`` configurations sampled as the model's training data was (grasp-like where it was,
+    seeded), queried by their own (L, N); the joint MAE of Gaussian mixture regression per joint
+    (overall, with its spread over ten parts) and for the first four test cases.
+    """
+    from ..hands import Hand
+    from ..ik.learning import IKModel, _mae, training_data
+
+    hand = Hand.load(cell["hand"])
+    model = IKModel.for_hand(hand)
+    rng = np.random.default_rng([int(cell["seed"]), 5])
+    samples = hand.sample(int(cell["n"]), rng, progress=False, grasp_like=model.grasp_like)
+    G = training_data(hand, samples, model.fingers)
+    h = len(model.joint_index)
+    mae, spread = _mae(model, G)
+    lo, hi = model.joint_limits[:, 0], model.joint_limits[:, 1]
+    cases = G[:4]
+    pred = np.clip(model.predict(cases[:, h:]), lo, hi)
+    names = [hand.joint_names[j] for j in model.joint_index]
+    return {
+        "hand": hand.name,
+        "joints": names,
+        "test_samples": len(G),
+        "components": model.n_components,
+        "mae_rad": mae.tolist(),
+        "mae_spread_rad": spread.tolist(),
+        "cases_truth": cases[:, :h].tolist(),
+        "cases_predicted": pred.tolist(),
+        "cases_mae_rad": np.abs(pred - cases[:, :h]).tolist(),
+        "joint_index": [int(j) for j in model.joint_index],
+    }
+
+
 def trial_cell(cell: dict) -> dict:
     """One simulated execution (:func:`gpgrasp.execution.trials.run_trial`)."""
     from ..execution.trials import run_trial
@@ -249,7 +293,7 @@ class ExperimentGrid:
                 for hand in self.profile.hands:
                     path = self.work / "configs" / f"{label}-{s:g}-{hand}.json"
                     chosen = [
-                        (r.index, r.grasp, r.best) for r in load_configurations(path) if r.best is not None
+                        (r.index, r.grasp, r.best) for r in load_configurations(path)[1] if r.best is not None
                     ]
                     for c in cells_for(
                         hand,
@@ -269,7 +313,15 @@ class ExperimentGrid:
     def run_trials(self) -> dict:
         return self._run(trial_cell, self.trial_cells(), "trials")
 
+    def run_ik(self) -> dict:
+        cells = [
+            {"key": f"ik/{hand}", "hand": hand, "n": self.profile.ik_test, "seed": self.seed}
+            for hand in ("barrett", "allegro")
+        ]
+        return self._run(ik_cell, cells, "IK evaluation")
+
     def run_all(self) -> dict:
+        self.run_ik()
         self.run_shapes()
         self.run_plans()
         self.run_selections()
@@ -395,6 +447,35 @@ def table4(grid: ExperimentGrid):
     )
 
 
+def table5(grid: ExperimentGrid):
+    """Table 5: the joint MAE of the IK model (rad), four Barrett test cases and overall; the
+    Allegro's overall MAE (the paper's Fig. 8) beside."""
+    from .tables import PAPER, Table
+
+    b = _result(grid, "ik/barrett") or {}
+    a = _result(grid, "ik/allegro") or {}
+    rows = []
+    for j, name in enumerate(b.get("joints", [])):
+        row = {"joint": name}
+        for c in range(len(b["cases_mae_rad"])):
+            row[f"case {c + 1}"] = round(b["cases_mae_rad"][c][j], 3)
+        row["overall"] = f"{b['mae_rad'][j]:.3f} +- {b['mae_spread_rad'][j]:.3f}"
+        row["paper overall"] = PAPER["table5"].get(f"J{j + 1}", "-")
+        rows.append(row)
+    notes = [
+        f"Barrett: {b.get('test_samples')} fresh test configurations, m = {b.get('components')} "
+        "(the paper: 6 x 10^5 test configurations, m = 36)."
+    ]
+    if a:
+        mean = float(np.mean(a["mae_rad"]))
+        notes.append(
+            f"Allegro ({len(a['joints'])} joints, {a['test_samples']} test configurations, m = "
+            f"{a['components']}): mean joint MAE {mean:.3f} rad (the paper: about 0.2 rad, Fig. 8)."
+        )
+    title = "Table 5: joint MAE of the IK model (rad), Barrett hand"
+    return Table("table5", title, rows, seed=grid.seed, notes=notes)
+
+
 def table6(grid: ExperimentGrid):
     """Table 6: % stable grasps of the uncertainty-aware controller, by object and S_thresh."""
     from .tables import PAPER, Table
@@ -479,12 +560,13 @@ def _figures(grid: ExperimentGrid, out: Path) -> list[Path]:
         plans.append((label, gps[label], [GraspCandidate.from_dict(g) for g in doc["grasps"]]))
     figure5(plans, out / "fig5.png")
     paths.append(out / "fig5.png")
+    paths += _ik_figures(grid, out)
     for hand_name, fig in (("barrett", "fig11"), ("allegro", "fig12")):
         if hand_name not in grid.profile.hands:
             continue
         items = []
         for label, _ in grid.objects:
-            for r in load_configurations(grid.work / "configs" / f"{label}-{s:g}-{hand_name}.json"):
+            for r in load_configurations(grid.work / "configs" / f"{label}-{s:g}-{hand_name}.json")[1]:
                 if r.best is not None:
                     items.append((label, gps[label], r))
                     break
@@ -495,6 +577,25 @@ def _figures(grid: ExperimentGrid, out: Path) -> list[Path]:
             title=f"Fig. {fig[3:]}: grasps for the {hand_name} hand (S_thresh {s:g})",
         )
         paths.append(out / f"{fig}.png")
+    return paths
+
+
+def _ik_figures(grid: ExperimentGrid, out: Path) -> list[Path]:
+    """Fig. 6 (BIC of both hands' models), Fig. 7 (four Barrett cases), Fig. 8 (Allegro MAE)."""
+    from ..hands import Hand
+    from ..ik.learning import IKModel
+    from .figures import figure6, figure7, figure8
+
+    hands = {n: Hand.load(n) for n in ("barrett", "allegro")}
+    figure6([(n, IKModel.for_hand(h)) for n, h in hands.items()], out / "fig6.png")
+    paths = [out / "fig6.png"]
+    b, a = _result(grid, "ik/barrett"), _result(grid, "ik/allegro")
+    if b:
+        figure7(hands["barrett"], b, out / "fig7.png")
+        paths.append(out / "fig7.png")
+    if a:
+        figure8(a, out / "fig8.png")
+        paths.append(out / "fig8.png")
     return paths
 
 
@@ -523,6 +624,7 @@ def reproduce(
     t0 = time.perf_counter()
     timings = {}
     for name, stage in (
+        ("ik", grid.run_ik),
         ("shapes", grid.run_shapes),
         ("plans", grid.run_plans),
         ("selections", grid.run_selections),
@@ -531,7 +633,7 @@ def reproduce(
         t = time.perf_counter()
         stage()
         timings[name] = round(time.perf_counter() - t, 2)
-    tables = [table3(grid), table4(grid), table6(grid), table7(grid)]
+    tables = [table3(grid), table4(grid), table5(grid), table6(grid), table7(grid)]
     files = [p for t in tables for p in t.write(out)]
     files += _figures(grid, out)
     summary = {

@@ -250,6 +250,10 @@ def _pipeline_from_args(args):
     return Pipeline(
         hand=args.hand,
         view=args.view,
+        azimuth_deg=args.azimuth,
+        elevation_deg=args.elevation,
+        distance_m=args.distance,
+        noise_m=args.noise,
         s_thresh=args.s_thresh,
         controller=args.controller,
         select=args.select,
@@ -287,13 +291,19 @@ def _cmd_run(args) -> int:
     return 0
 
 
-def _add_pipeline_args(p: argparse.ArgumentParser, *, quick_default: bool) -> None:
+def _add_pipeline_args(p: argparse.ArgumentParser, *, quick_default: bool, azimuth: float = 30.0) -> None:
     p.add_argument(
         "--hand", default="allegro", help="allegro, barrett or a hand spec .toml (default allegro)"
     )
     p.add_argument(
         "--view", choices=("partial", "full"), default="partial", help="camera view (default partial)"
     )
+    p.add_argument(
+        "--azimuth", type=float, default=azimuth, help=f"camera azimuth, degrees (default {azimuth:g})"
+    )
+    p.add_argument("--elevation", type=float, default=20.0, help="camera elevation, degrees (default 20)")
+    p.add_argument("--distance", type=float, default=0.6, help="camera distance, metres (default 0.6)")
+    p.add_argument("--noise", type=float, default=0.0, help="depth noise std, metres (default 0)")
     p.add_argument(
         "--s-thresh", type=float, default=0.03, help="bound on f_cov at the contacts (default 0.03)"
     )
@@ -340,6 +350,9 @@ def _add_run(sub) -> None:
     p.set_defaults(func=_cmd_run)
 
 
+DEMO_AZIMUTH_DEG = 210.0
+
+
 def _cmd_demo(args) -> int:
     args.object = "jug"
     result = _pipeline_from_args(args).run("jug", args.out, progress=not args.json)
@@ -349,9 +362,15 @@ def _cmd_demo(args) -> int:
 
 @command("demo")
 def _add_demo(sub) -> None:
-    p = sub.add_parser("demo", help="gpgrasp run jug with the quick profile, into demo-output/")
+    p = sub.add_parser(
+        "demo",
+        help="gpgrasp run jug with the quick profile, the camera on the side away from the handle "
+        "(azimuth 210), into demo-output/",
+    )
     p.add_argument("--out", default="demo-output", help="output folder (default demo-output)")
-    _add_pipeline_args(p, quick_default=True)
+    # seen from the handle's side (the run default, azimuth 30) the contacts lie where the handle
+    # keeps the palm out: few planned grasps get a collision-free Allegro configuration
+    _add_pipeline_args(p, quick_default=True, azimuth=DEMO_AZIMUTH_DEG)
     p.set_defaults(func=_cmd_demo)
 
 

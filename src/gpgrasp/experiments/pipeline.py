@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from .._io import write_json
-from .._validation import check_choice, check_int, check_positive
+from .._validation import check_choice, check_int, check_nonnegative, check_positive
 
 __all__ = ["PROFILES", "Pipeline", "PipelineResult"]
 
@@ -69,6 +69,11 @@ class Pipeline:
         check_choice("select", self.select, ("confident", "variance"))
         check_positive("s_thresh", self.s_thresh)
         check_positive("mu", self.mu)
+        check_positive("distance_m", self.distance_m)
+        check_nonnegative("noise_m", self.noise_m)
+        for name in ("azimuth_deg", "elevation_deg"):
+            if not np.isfinite(getattr(self, name)):
+                raise ValueError(f"{name} must be finite, got {getattr(self, name)}")
         check_int("points", self.points, minimum=3)
         prof = PROFILES["quick" if self.quick else "full"]
         for name in ("starts", "grasps", "trials"):

@@ -31,7 +31,7 @@ def test_every_table_is_filled_and_written(reproduced):
 
 
 def test_every_figure_is_written(reproduced):
-    out, summary = reproduced
+    out, _summary = reproduced
     for fig in ("fig4", "fig5", "fig6", "fig7", "fig8", "fig12"):
         path = out / f"{fig}.png"
         assert path.stat().st_size > 5000, fig

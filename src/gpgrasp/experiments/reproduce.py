@@ -53,10 +53,11 @@ class Profile:
     s_thresholds: tuple[float, ...] = (0.03, 0.06, 0.10)
     ik_test: int = 20000
     shared: bool = True
+    max_tried: int | None = None  # grasps given to stage 3 per cell at most (None: all planned)
 
 
 PROFILES = {
-    "quick": Profile(starts=100, trials=3, hands=("allegro",), ik_test=3000, shared=False),
+    "quick": Profile(starts=100, trials=3, hands=("allegro",), ik_test=3000, shared=False, max_tried=32),
     "full": Profile(starts=1000, trials=10),
 }
 
@@ -125,6 +126,8 @@ def select_cell(cell: dict) -> dict:
     doc = read_json(cell["grasps"], what="grasps file")
     grasps = [GraspCandidate.from_dict(g) for g in doc["grasps"]]
     order = sorted(range(len(grasps)), key=lambda i: -float(np.sum(grasps[i].variances)))
+    if cell.get("max_tried"):
+        order = order[: int(cell["max_tried"])]
     table_z = float(load_object(cell["source"]).mesh.bounds[0, 2])
     surface = surface_mesh(gp, resolution=56)
     kw = {"table_z_obj": table_z} if _takes(configure_grasps, "table_z_obj") else {}
@@ -276,6 +279,7 @@ class ExperimentGrid:
                 "grasps": str(self.work / "grasps" / f"{label}-{s:g}.json"),
                 "configs": str(self.work / "configs" / f"{label}-{s:g}-{hand}.json"),
                 "grasps_per_cell": self.profile.grasps_per_cell,
+                "max_tried": self.profile.max_tried,
             }
             for label, src in self.objects
             for s in self.profile.s_thresholds
@@ -488,7 +492,7 @@ def table6(grid: ExperimentGrid):
             for hand in grid.profile.hands:
                 r = by.get((label, float(s), hand, "uncertainty"))
                 sel = _result(grid, f"select/{label}/{s:g}/{hand}") or {}
-                row[f"{hand} stable %"] = None if r is None else round(r["stable_percent"], 1)
+                row[f"{hand} stable %"] = "-" if r is None else round(r["stable_percent"], 1)
                 row[f"{hand} grasps x trials"] = f"{len(sel.get('chosen', []))} x {grid.profile.trials}"
             row["paper (real Allegro) %"] = PAPER["table6"].get(label, {}).get(s, "-")
             rows.append(row)
@@ -513,9 +517,9 @@ def table7(grid: ExperimentGrid):
         for hand in grid.profile.hands:
             for ctl, short in (("uncertainty", "unc."), ("position", "pos.")):
                 r = by.get((label, s, hand, ctl))
-                row[f"{hand} {short} %"] = None if r is None else round(r["stable_percent"], 1)
+                row[f"{hand} {short} %"] = "-" if r is None else round(r["stable_percent"], 1)
                 row[f"{hand} {short} disturbance %"] = (
-                    None if r is None else round(r["disturbance_percent"], 1)
+                    "-" if r is None else round(r["disturbance_percent"], 1)
                 )
         paper = PAPER["table7"].get(label)
         row["paper unc. %"], row["paper pos. %"] = paper if paper else ("-", "-")
@@ -527,7 +531,8 @@ def table7(grid: ExperimentGrid):
         seed=grid.seed,
         notes=[
             "Disturbance: the grasp also holds the object's weight applied along "
-            "+-x, +-y, +-z in turn (DexGraspBench style)."
+            "+-x, +-y, +-z in turn (DexGraspBench style).",
+            "'-': no planned grasp of the band had a collision-free configuration (see Table 6).",
         ],
     )
 

@@ -84,7 +84,7 @@ CONFIGS_KIND = "gpgrasp-configurations"
 CONFIGS_SCHEMA = 1
 
 DEFAULT_SAMPLES = 64  # draws from p(Theta | L, N) per assignment, besides eq. (23)'s mean
-DEFAULT_CANDIDATES = 12  # most refinements per grasp
+DEFAULT_CANDIDATES = 6  # most refinements per grasp (12 found no more on cylinder and jug grasps)
 DEFAULT_MAX_CONFIGURATIONS = 3  # collision-free configurations after which a grasp is done
 MAX_ERROR_M = 0.005  # largest fingertip error of a kept configuration
 MAX_PAD_ANGLE_DEG = 60.0  # largest angle between a pad and its contact's inward normal

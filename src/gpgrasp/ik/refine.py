@@ -65,6 +65,8 @@ CLEARANCE_M = 0.003  # the gap the refinement keeps between its (coarse) hand po
 PAD_DEPTH_M = 0.01  # how deep the contact fingers' pads may sink before the clearance counts
 SPACING_M = 0.01  # spacing of the hand's surface points the clearance uses (metres)
 _METHODS = ("cobyla", "lm")
+STALL_ITERATIONS = 10  # Levenberg-Marquardt stops when this many iterations ...
+STALL_DECREASE = 0.01  # ... lowered the cost by less than this fraction
 
 
 def rotation_matrix(w: np.ndarray) -> np.ndarray:
@@ -524,7 +526,8 @@ def _lm(problem: RefinementProblem, q0, T0, lo, hi, tol, maxiter):
     cost = float(r @ r)
     lam = 1e-3
     it = 0
-    for it in range(1, maxiter + 1):  # noqa: B007 (the count is returned)
+    checkpoint = cost
+    for it in range(1, maxiter + 1):
         g = J.T @ r
         H = J.T @ J
         x_q = q[idx]
@@ -548,5 +551,9 @@ def _lm(problem: RefinementProblem, q0, T0, lo, hi, tol, maxiter):
             lam *= 10.0
         if not accepted or float(np.abs(dx).max()) < tol or np.sqrt(cost) < 1e-7:
             break
+        if it % STALL_ITERATIONS == 0:  # stalled: under 1 % less cost over the last stretch
+            if cost > (1.0 - STALL_DECREASE) * checkpoint:
+                break
+            checkpoint = cost
         r, J = problem.residual_jacobian(q, T)
     return q, T, it

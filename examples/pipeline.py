@@ -8,7 +8,7 @@ import sys
 
 from gpgrasp import Pipeline
 
-obj = sys.argv[1] if len(sys.argv) > 1 else "jug"
+obj = sys.argv[1] if len(sys.argv) > 1 else "cylinder"
 out = sys.argv[2] if len(sys.argv) > 2 else "example-output"
 
 result = Pipeline(hand="allegro", view="partial", s_thresh=0.03, quick=True).run(obj, out, progress=True)

@@ -116,6 +116,8 @@ def figure_hand_grasps(
     _, plt = _plt()
     n = max(1, len(items))
     fig = plt.figure(figsize=(3.8 * n, 3.6))
+    if not items:
+        fig.text(0.5, 0.5, f"no planned grasp got a collision-free {hand.name} configuration", ha="center")
     for i, (obj, gp, res) in enumerate(items):
         ax = fig.add_subplot(1, n, i + 1, projection="3d")
         surf = surface_mesh(gp, resolution=40)

@@ -57,8 +57,8 @@ class Profile:
 
 
 PROFILES = {
-    "quick": Profile(starts=100, trials=3, hands=("allegro",), ik_test=3000, shared=False, max_tried=32),
-    "full": Profile(starts=1000, trials=10),
+    "quick": Profile(starts=100, trials=3, ik_test=3000, shared=False, max_tried=24),
+    "full": Profile(starts=1000, trials=10, max_tried=64),
 }
 
 

@@ -21,11 +21,13 @@ print(
     {k: v for k, v in plan.summary().items() if k in ("starts", "grasps", "seconds_per_trial_median")},
 )
 
-configs = configure_grasps(plan.grasps, "barrett", model.gp, table_z_obj=float(obj.mesh.bounds[0, 2]))
-usable = [(r.index, r.grasp, list(r.configurations)) for r in configs if r.best is not None][:2]
+# the 16 grasps with the smallest summed variance (the surest contacts)
+grasps = sorted(plan.grasps, key=lambda g: float(g.variances.sum()))[:16]
+configs = configure_grasps(grasps, "allegro", model.gp, table_z_obj=float(obj.mesh.bounds[0, 2]))
+usable = [(r.index, r.grasp, list(r.configurations)) for r in configs if r.best is not None]
 print("hand configurations:", len(usable), "grasps realizable of", len(configs))
 
 if usable:
-    sim, _ = simulate_grasps("barrett", "cylinder", usable, trials=3, seed=0)
+    sim, _ = simulate_grasps("allegro", "cylinder", usable[:2], trials=3, seed=0)
     for row in sim.results():
         print(f"grasp {row['grasp']} {row['controller']}: {row['successes']}/{row['trials']} stable")

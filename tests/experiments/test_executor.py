@@ -82,14 +82,7 @@ def test_pool_and_ray_give_the_same_results(tmp_path):
 
 
 def _trial_cells():
-    import importlib.util
-
-    path = HERE.parent / "execution" / "conftest.py"
-    spec = importlib.util.spec_from_file_location("execution_fixtures", path)
-    fixtures = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(fixtures)
-    cylinder_grasp = fixtures.cylinder_grasp
-
+    from cylinder_grasps import cylinder_grasp
     from gpgrasp.execution import TrialSettings, cells_for
     from gpgrasp.ik import configure_grasps
     from gpgrasp.ik.collision import SignedDistanceGrid

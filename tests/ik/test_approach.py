@@ -3,42 +3,20 @@
 import numpy as np
 import pytest
 
+from cylinder_grasps import cylinder_grasp
 from gpgrasp.hands import Hand
 from gpgrasp.ik import configure_grasps
 from gpgrasp.ik.approach import Approach, closing_reach, open_pose, plan_approach
 from gpgrasp.ik.collision import HandClearance, SignedDistanceGrid
 from gpgrasp.ik.configuration import HandConfiguration
 from gpgrasp.objects import load_object
-from gpgrasp.planning.planner import GraspCandidate
-
-
-def _side_grasp(angles_deg, z=0.06, r=0.035):
-    a = np.radians(angles_deg)
-    n = np.stack([np.cos(a), np.sin(a), np.zeros_like(a)], axis=1)
-    P = r * n + [0.0, 0.0, z]
-    return GraspCandidate(
-        contacts_m=P,
-        normals=n,
-        contacts_n=(P - [0, 0, 0.06]) / 0.07,
-        variances=np.zeros(len(a)),
-        Q_cm=0.0,
-        epsilon=0.1,
-        phi=np.full(8 * len(a), 1 / (8 * len(a))),
-        s_thresh=0.03,
-        mu=0.8,
-        start=0,
-        iterations=0,
-        seconds=0.0,
-        status="hand-made",
-        violation=0.0,
-    )
 
 
 @pytest.fixture(scope="module")
 def setup():
     hand = Hand.load("allegro")
     sd = SignedDistanceGrid.from_mesh(load_object("cylinder").mesh)
-    g = _side_grasp([180.0, 50.0, -50.0])
+    g = cylinder_grasp([180.0, 40.0, -40.0])
     (r,) = configure_grasps([g], hand, signed_distance=sd, table_z_obj=0.0)
     return hand, sd, g, r.best
 

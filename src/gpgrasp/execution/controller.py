@@ -75,11 +75,13 @@ class ControllerParams:
     gain ``alpha_p / s`` (1/s). ``alpha_f`` (N m/s) scales C_F of eq. (28): an axis with force
     variance ``v`` (N^2) gets ``alpha_f / v`` (m/(N s)). How they were chosen: ``alpha_p`` gives
     6 /s on an axis without shape uncertainty (``alpha_p / position_sigma_m^2``), a 3 cm gap closed
-    in about half a second; ``alpha_f`` makes the force term's speed ``C_F f_d`` about 0.1 m/s
-    for a desired force of 1 N with the default mass and friction uncertainties (variance 0.06 N^2
-    with the sensor's), so that where the two terms of eq. (25) balance, a finger whose contact is
-    certain still presses on about 1.5 ``position_sigma_m`` past x_d to find a surface the
-    perturbed object put there. ``position_sigma_m`` and ``force_sigma_n``
+    in about half a second; ``alpha_f`` makes the force term's speed ``C_F (f_d - f_c)`` 5 mm/s
+    per newton short on an axis whose desired force has a variance of 6 N^2 (a 10 N grip with the
+    default mass and friction uncertainties) and the ``max_tip_speed`` cap where f_d is small and
+    certain. A fifth of it (0.1 m/s for a certain 1 N) left fingers on uncertain contacts, whose
+    f_d is large and uncertain, creeping in at 1-3 mm/s until the closing timed out; measured on
+    the Allegro grasps of ``gpgrasp reproduce --quick`` (4 trials each): 27 % stable at 6e-3,
+    44 % at 3e-2 and at 0.1. ``position_sigma_m`` and ``force_sigma_n``
     are the floors described in the module docstring; ``force_sigma_n`` is also the standard
     deviation of the simulated sensor noise (the paper's BioTac calibration: about 0.1 N normal).
     ``k_iso`` (1/s) is the position baseline's isotropic gain; by default the gain the
@@ -94,7 +96,7 @@ class ControllerParams:
     """
 
     alpha_p: float = 1.5e-4
-    alpha_f: float = 6.0e-3
+    alpha_f: float = 3.0e-2
     position_sigma_m: float = 0.005
     force_sigma_n: float = 0.1
     k_iso: float | None = None

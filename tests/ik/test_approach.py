@@ -101,3 +101,18 @@ def test_bad_input_is_refused(setup):
         plan_approach(hand, cfg.joints, cfg.hand2obj, cfg.fingers, g.normals, sd, backoff_m=0.0)
     with pytest.raises(ValueError, match="4x4"):
         plan_approach(hand, cfg.joints, np.eye(3), cfg.fingers, g.normals, sd)
+
+
+def test_degenerate_planned_grasps_are_skipped_with_the_reason_when_asked(setup):
+    hand, sd, g, _cfg = setup
+    from dataclasses import replace as dc_replace
+
+    line = g.contacts_m.copy()
+    line[:, 1:] = line[0, 1:]  # three contacts on a line parallel to x
+    bad = dc_replace(g, contacts_m=line + np.array([[0.0, 0, 0], [0.02, 0, 0], [0.04, 0, 0]]))
+    with pytest.raises(ValueError, match=r"grasp 1: .*collinear"):
+        configure_grasps([g, bad], hand, signed_distance=sd, table_z_obj=0.0)
+    ok, skipped = configure_grasps([g, bad], hand, signed_distance=sd, table_z_obj=0.0, degenerate="skip")
+    assert ok.best is not None and ok.degenerate is None
+    assert skipped.best is None and not skipped.feasible and "collinear" in skipped.degenerate
+    assert type(skipped).from_dict(skipped.to_dict()).degenerate == skipped.degenerate

@@ -275,6 +275,7 @@ class _Stages:
                 self.gp,
                 signed_distance=sd,
                 seed=cfg.seed,
+                degenerate="skip",
                 **self._ik_options(),
             )
             results += [replace(r, index=i) for i, r in zip(idx, part, strict=True)]

@@ -135,7 +135,9 @@ def select_cell(cell: dict) -> dict:
     t0 = time.perf_counter()
     for start in range(0, len(order), 8):  # in small groups: stop once enough are realizable
         idx = order[start : start + 8]
-        results = configure_grasps([grasps[i] for i in idx], cell["hand"], gp, surface=surface, **kw)
+        results = configure_grasps(
+            [grasps[i] for i in idx], cell["hand"], gp, surface=surface, degenerate="skip", **kw
+        )
         for i, r in zip(idx, results, strict=True):
             r = replace(r, index=i)
             tried.append(r)

@@ -107,7 +107,9 @@ class GraspConfigurations:
     ``inaccurate`` (a fingertip too far from its contact), ``misaligned`` (a pad turned too far
     from its contact's inward normal) and ``duplicates`` (the same as one kept) were dropped, and
     ``colliding`` entered the object or the table (dropped unless kept flagged): ``refined`` is
-    their sum plus the kept. ``seconds`` is the time of the whole grasp.
+    their sum plus the kept. ``seconds`` is the time of the whole grasp. ``degenerate`` says why
+    a grasp was not queried at all (its contacts have no virtual frame, e.g. they are
+    collinear; only with ``degenerate="skip"``), else None.
     """
 
     index: int
@@ -123,6 +125,7 @@ class GraspConfigurations:
     inaccurate: int = 0
     misaligned: int = 0
     duplicates: int = 0
+    degenerate: str | None = None
 
     @property
     def best(self) -> HandConfiguration | None:
@@ -149,6 +152,7 @@ class GraspConfigurations:
             "inaccurate": self.inaccurate,
             "misaligned": self.misaligned,
             "duplicates": self.duplicates,
+            "degenerate": self.degenerate,
         }
 
     @classmethod
@@ -168,6 +172,7 @@ class GraspConfigurations:
                 inaccurate=int(d.get("inaccurate", 0)),
                 misaligned=int(d.get("misaligned", 0)),
                 duplicates=int(d.get("duplicates", 0)),
+                degenerate=None if d.get("degenerate") is None else str(d["degenerate"]),
             )
         except (KeyError, TypeError) as exc:
             raise ValueError(f"not a grasp configurations record: {exc}") from None
@@ -189,6 +194,7 @@ class GraspConfigurations:
             "pad_angle_deg_max": (
                 None if b is None or b.pad_angle_deg is None else float(b.pad_angle_deg.max())
             ),
+            "degenerate": self.degenerate,
             "seconds": self.seconds,
         }
 
@@ -254,6 +260,7 @@ def configure_grasps(
     infeasible: str = "refine",
     approach: bool = True,
     approach_options: dict | None = None,
+    degenerate: str = "raise",
     seed: int = 0,
 ) -> list[GraspConfigurations]:
     """Hand configurations for planned grasps (the stage's entry point; see the module).
@@ -326,6 +333,10 @@ def configure_grasps(
         (:func:`~gpgrasp.ik.approach.plan_approach`, ``approach_options`` passed to it), for the
         collision-free configurations in rank order until one has a clear sweep, which then goes
         first; needs the collision geometry or ``table_z_obj``.
+    degenerate : {"raise", "skip"}
+        What a grasp whose contacts have no virtual frame (coincident or collinear contacts, as
+        a planner can return) gets: a ``ValueError`` naming it, or an empty result with the
+        reason in ``degenerate`` (for batches of planned grasps).
     seed : int
         Seed of the draws (grasp ``i`` uses ``numpy.random.default_rng([seed, i])``).
 
@@ -345,6 +356,8 @@ def configure_grasps(
         raise ValueError(f"refine must be 'lm', 'cobyla' or None, got {refine!r}")
     if infeasible not in ("refine", "skip"):
         raise ValueError(f"infeasible must be 'refine' or 'skip', got {infeasible!r}")
+    if degenerate not in ("raise", "skip"):
+        raise ValueError(f"degenerate must be 'raise' or 'skip', got {degenerate!r}")
     if collision not in ("auto", "gp", "mesh"):
         raise ValueError(f"collision must be 'auto', 'gp' or 'mesh', got {collision!r}")
     check_positive("feasible_f", feasible_f, allow_inf=True)
@@ -403,7 +416,23 @@ def configure_grasps(
         try:
             results = query_hand(model, hand, g.contacts_m, g.normals, rest=base, feasible_f=feasible_f)
         except ValueError as exc:
-            raise ValueError(f"grasp {gi}: {exc}") from None
+            if degenerate == "raise":
+                raise ValueError(f"grasp {gi}: {exc}") from None
+            out.append(
+                GraspConfigurations(
+                    index=gi,
+                    grasp=g,
+                    feasible=False,
+                    seconds=time.perf_counter() - t0,
+                    configurations=(),
+                    assignments=0,
+                    feasible_assignments=0,
+                    colliding=0,
+                    self_colliding=0,
+                    degenerate=str(exc),
+                )
+            )
+            continue
         feasible = [r for r in results if r.feasible]
         rng = np.random.default_rng([int(seed), gi])
         tried = feasible if infeasible == "skip" else results
@@ -519,6 +548,7 @@ def configuration_provider(**options):
                 cache["gp"], cache["sd"] = gp, SignedDistanceGrid.from_gp(gp)
             sd = cache["sd"]
         kw = {k: v for k, v in options.items() if k != "signed_distance"}
+        kw.setdefault("degenerate", "skip")
         (r,) = configure_grasps(
             [grasp], hand, gp, signed_distance=sd, table_z_obj=context.get("table_z_obj"), **kw
         )

@@ -174,3 +174,12 @@ def test_simulate_command_refuses_bad_files(allegro_grasp, tmp_path, capsys):
         == 2
     )
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_a_grasp_whose_cones_cannot_hold_the_weight_runs_and_fails(allegro_grasp):
+    grasp, cfg = allegro_grasp
+    up = replace(grasp, normals=np.tile([0.0, 0.0, 1.0], (len(grasp.normals), 1)))  # every cone pushes down
+    r = run_trial(_cell(up, cfg, "uncertainty"))
+    assert not r.success and r.reason is not None
+    f = r.desired_forces_n
+    assert len(set(f)) == 1 and f[0] > 0.3  # the fallback: one friction-alone force for every finger

@@ -50,7 +50,7 @@ from ..ik.approach import backoff_direction, exclusive_joints, open_pose
 from ..ik.configuration import HandConfiguration
 from ..objects import load_object
 from ..planning.planner import GraspCandidate
-from .controller import CONTROLLERS, ControllerParams, finger_targets, force_distribution
+from .controller import CONTROLLERS, ControllerParams, ForceDistribution, finger_targets, force_distribution
 from .scene import Scene, SceneOptions, prepare_object
 
 __all__ = [
@@ -473,18 +473,21 @@ class _Trial:
         # desired forces and the controller's targets, from what the robot knows
         scale_m, centre_m = _gp_scale_and_centre(grasp)
         gravity_obj = obj2world_nom[:3, :3].T @ np.array([0.0, 0.0, -1.0])
-        forces = force_distribution(
-            grasp.contacts_m,
-            grasp.normals,
-            mass_kg=scene.obj.mass_kg,
-            mu=grasp.mu,
-            com_m=centre_m,
-            gravity_dir=gravity_obj,
-            safety=s.safety,
-            f_min_n=s.f_min_n,
-            mass_rel_sigma=s.mass_rel_sigma,
-            mu_rel_sigma=s.mu_rel_sigma,
-        )
+        try:
+            forces = force_distribution(
+                grasp.contacts_m,
+                grasp.normals,
+                mass_kg=scene.obj.mass_kg,
+                mu=grasp.mu,
+                com_m=centre_m,
+                gravity_dir=gravity_obj,
+                safety=s.safety,
+                f_min_n=s.f_min_n,
+                mass_rel_sigma=s.mass_rel_sigma,
+                mu_rel_sigma=s.mu_rel_sigma,
+            )
+        except ValueError:
+            forces = _fallback_forces(len(grasp.contacts_m), scene.obj.mass_kg, grasp.mu, s)
         targets = finger_targets(
             grasp.contacts_m, grasp.normals, grasp.variances, cfg.hand2obj, scale_m, forces, s.controller
         )
@@ -636,6 +639,24 @@ class _Trial:
 
 
 # ----------------------------------------------------------------------------- many trials
+def _fallback_forces(k: int, mass_kg: float, mu: float, s: TrialSettings) -> ForceDistribution:
+    """Desired forces where no distribution inside the cones holds the weight about the assumed
+    centre (a grasp in form closure on the model need not hold the mass): every finger the normal
+    force that would hold ``safety`` times the weight by friction alone, shared by the k contacts,
+    with the stated relative uncertainties; the simulation then judges the grasp."""
+    f = max(s.f_min_n, s.safety * mass_kg * 9.81 / (k * mu))
+    var = f**2 * (s.mass_rel_sigma**2 + s.mu_rel_sigma**2)
+    return ForceDistribution(
+        f_d=np.full(k, f),
+        variance=np.full(k, var),
+        mass_kg=mass_kg,
+        mu=mu,
+        safety=s.safety,
+        mass_rel_sigma=s.mass_rel_sigma,
+        mu_rel_sigma=s.mu_rel_sigma,
+    )
+
+
 def cells_for(
     hand: str,
     object: str,

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from gpgrasp.experiments.executor import LocalPool, RayPool, read_results, run_cells
+from gpgrasp.experiments.executor import LocalPool, read_results, run_cells
 
 HERE = Path(__file__).parent
 
@@ -67,18 +67,29 @@ def test_a_killed_run_rerun_completes_with_no_duplicate_and_no_missing_cell(tmp_
 
 def test_pool_and_ray_give_the_same_results(tmp_path):
     pytest.importorskip("ray")
-    from gpgrasp.experiments.reproduce import trial_cell
-
-    trials = _trial_cells()  # simulated trials: the same seeds give the same trials on either executor
-    pa = run_cells(trial_cell, trials, tmp_path / "pool-trials.jsonl", LocalPool(2))
-    ray_pool = RayPool(num_cpus=2)
-    try:
-        pb = run_cells(trial_cell, trials, tmp_path / "ray-trials.jsonl", ray_pool)
-    finally:
-        ray_pool.close()
-    strip = [{k: v for k, v in r["result"].items() if k != "wall_seconds"} for r in pa]
-    assert strip == [{k: v for k, v in r["result"].items() if k != "wall_seconds"} for r in pb]
-    assert len(strip) == 4 and {r["controller"] for r in strip} == {"uncertainty", "position"}
+    # in a process of its own: a process that has run Ray must not fork afterwards, and the rest
+    # of the suite forks worker pools
+    script = (
+        "import json, sys; sys.path.insert(0, sys.argv[1]);"
+        "from test_executor import _trial_cells;"
+        "from gpgrasp.experiments.executor import LocalPool, RayPool, run_cells;"
+        "from gpgrasp.experiments.reproduce import trial_cell;"
+        "cells = _trial_cells();"
+        "pa = run_cells(trial_cell, cells, sys.argv[2] + '/pool.jsonl', LocalPool(2));"
+        "ray = RayPool(num_cpus=2);"
+        "pb = run_cells(trial_cell, cells, sys.argv[2] + '/ray.jsonl', ray);"
+        "ray.close();"
+        "strip = lambda rs: [{k: v for k, v in r['result'].items() if k != 'wall_seconds'} for r in rs];"
+        "print(json.dumps([strip(pa), strip(pb)]))"
+    )
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(HERE.parent), os.environ.get("PYTHONPATH", "")])}
+    out = subprocess.run(
+        [sys.executable, "-c", script, str(HERE), str(tmp_path)],
+        capture_output=True, text=True, timeout=600, env=env, check=True,
+    ).stdout  # fmt: skip
+    pool, ray = json.loads(out.strip().splitlines()[-1])
+    assert pool == ray
+    assert len(pool) == 4 and {r["controller"] for r in pool} == {"uncertainty", "position"}
 
 
 def _trial_cells():

@@ -27,7 +27,8 @@ __all__ = ["LocalPool", "RayPool", "make_executor", "read_results", "run_cells"]
 
 
 class LocalPool:
-    """Worker processes on this machine (``fork`` where available); ``workers=1`` runs in-process."""
+    """Worker processes on this machine (``fork`` where available; ``spawn`` once Ray is loaded in
+    this process, whose threads do not survive a fork); ``workers=1`` runs in-process."""
 
     def __init__(self, workers: int | None = None):
         self.workers = max(1, int(workers or os.cpu_count() or 1))
@@ -39,8 +40,10 @@ class LocalPool:
                 yield cell, fn(cell)
             return
         import multiprocessing as mp
+        import sys
 
-        ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+        fork = "fork" in mp.get_all_start_methods() and "ray" not in sys.modules
+        ctx = mp.get_context("fork" if fork else "spawn")
         with ProcessPoolExecutor(min(self.workers, len(cells)), mp_context=ctx) as pool:
             pending = {pool.submit(fn, cell): cell for cell in cells}
             while pending:

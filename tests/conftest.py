@@ -7,6 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from gpgrasp.hands import Hand
+
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 SHARED_OBJECTS = SHARED / "objects"
 SHARED_HANDS = SHARED / "reference-hands"
@@ -28,3 +30,13 @@ def shared_object():
         return p
 
     return get
+
+
+@pytest.fixture(scope="session")
+def barrett() -> Hand:
+    return Hand.load("barrett")
+
+
+@pytest.fixture(scope="session")
+def allegro() -> Hand:
+    return Hand.load("allegro")

@@ -5,20 +5,9 @@ from __future__ import annotations
 import pytest
 
 from cylinder_grasps import cylinder_grasp
-from gpgrasp.hands import Hand
 from gpgrasp.ik import configure_grasps
 from gpgrasp.ik.collision import SignedDistanceGrid
 from gpgrasp.objects import load_object
-
-
-@pytest.fixture(scope="session")
-def barrett() -> Hand:
-    return Hand.load("barrett")
-
-
-@pytest.fixture(scope="session")
-def allegro() -> Hand:
-    return Hand.load("allegro")
 
 
 @pytest.fixture(scope="session")

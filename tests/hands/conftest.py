@@ -8,16 +8,6 @@ import pytest
 from gpgrasp.hands import Hand
 
 
-@pytest.fixture(scope="session")
-def barrett() -> Hand:
-    return Hand.load("barrett")
-
-
-@pytest.fixture(scope="session")
-def allegro() -> Hand:
-    return Hand.load("allegro")
-
-
 @pytest.fixture(scope="session", params=["barrett", "allegro"])
 def hand(request, barrett, allegro) -> Hand:
     return {"barrett": barrett, "allegro": allegro}[request.param]

@@ -5,18 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gpgrasp.hands import Hand
 from gpgrasp.ik.learning import IKModel
-
-
-@pytest.fixture(scope="session")
-def barrett() -> Hand:
-    return Hand.load("barrett")
-
-
-@pytest.fixture(scope="session")
-def allegro() -> Hand:
-    return Hand.load("allegro")
 
 
 @pytest.fixture(scope="session")

@@ -6,7 +6,7 @@ import pytest
 from cylinder_grasps import cylinder_grasp
 from gpgrasp.hands import Hand
 from gpgrasp.ik import configure_grasps
-from gpgrasp.ik.approach import Approach, closing_reach, open_pose, plan_approach
+from gpgrasp.ik.approach import Approach, open_pose, plan_approach
 from gpgrasp.ik.collision import HandClearance, SignedDistanceGrid
 from gpgrasp.ik.configuration import HandConfiguration
 from gpgrasp.objects import load_object
@@ -69,7 +69,7 @@ def test_round_trip_with_the_configuration(setup):
         Approach.from_dict({"direction": [0, 0, 1]})
 
 
-def test_open_pose_and_closing_reach(setup):
+def test_open_pose_backs_the_tips_off_within_the_limits(setup):
     hand, _sd, g, cfg = setup
     push = -(g.normals @ cfg.hand2obj[:3, :3])  # into the object, palm frame
     q = open_pose(hand, cfg.joints, cfg.fingers, push, 0.03)
@@ -80,13 +80,6 @@ def test_open_pose_and_closing_reach(setup):
     assert np.isclose(moved, 0.03, atol=2e-3).sum() >= 2
     lo, hi = hand.joint_limits.T
     assert (q >= lo - 1e-12).all() and (q <= hi + 1e-12).all()
-    reach = closing_reach(hand, cfg.joints, cfg.fingers, push, 0.02)
-    assert reach.shape == (3,) and (reach > 0.01).all() and (reach <= 0.02 + 1e-12).all()
-    # a finger stretched to its limits cannot close further along its own direction
-    stretched = cfg.joints.copy()
-    stretched[hand.finger_joint_indices("index")] = hand.joint_limits[hand.finger_joint_indices("index"), 1]
-    r2 = closing_reach(hand, stretched, ("index",), push[cfg.fingers.index("index")][None], 0.02)
-    assert r2[0] < 0.02
 
 
 def test_bad_input_is_refused(setup):

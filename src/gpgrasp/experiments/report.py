@@ -37,19 +37,19 @@ _ERROR_HOOK = (
 )
 
 
+def _mesh_arrays(mesh: trimesh.Trimesh) -> dict:
+    """A mesh's vertices and faces as plotly's Mesh3d arguments."""
+    v, f = mesh.vertices, mesh.faces
+    return {"x": v[:, 0], "y": v[:, 1], "z": v[:, 2], "i": f[:, 0], "j": f[:, 1], "k": f[:, 2]}
+
+
 def surface_trace(surface: trimesh.Trimesh, name: str = "GP surface"):
     """The GP surface as a plotly mesh, coloured by its per-vertex ``variance``."""
     import plotly.graph_objects as go
 
     var = surface.vertex_attributes.get("variance")
-    v, f = surface.vertices, surface.faces
     return go.Mesh3d(
-        x=v[:, 0],
-        y=v[:, 1],
-        z=v[:, 2],
-        i=f[:, 0],
-        j=f[:, 1],
-        k=f[:, 2],
+        **_mesh_arrays(surface),
         intensity=None if var is None else np.asarray(var),
         colorscale="Viridis",
         colorbar={"title": "f_cov", "len": 0.6},
@@ -64,14 +64,8 @@ def mesh_trace(mesh: trimesh.Trimesh, name: str, color: str = "lightgray", opaci
     """Any mesh (the true object, a hand link) in one colour."""
     import plotly.graph_objects as go
 
-    v, f = mesh.vertices, mesh.faces
     return go.Mesh3d(
-        x=v[:, 0],
-        y=v[:, 1],
-        z=v[:, 2],
-        i=f[:, 0],
-        j=f[:, 1],
-        k=f[:, 2],
+        **_mesh_arrays(mesh),
         color=color,
         opacity=opacity,
         name=name,

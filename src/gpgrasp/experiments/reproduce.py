@@ -116,11 +116,11 @@ def select_cell(cell: dict) -> dict:
     """Hand configurations for the planned grasps, taken in the paper's order (largest summed
     variance first) until ``grasps_per_cell`` are realizable; save and return them."""
     from ..ik import configure_grasps
+    from ..ik.collision import SignedDistanceGrid
     from ..ik.configure import configurations_document
     from ..objects import load_object
     from ..planning.planner import GraspCandidate
     from ..shape.gpis import GPIS
-    from ..shape.meshing import surface_mesh
 
     gp = GPIS.load(cell["model"])
     doc = read_json(cell["grasps"], what="grasps file")
@@ -129,14 +129,18 @@ def select_cell(cell: dict) -> dict:
     if cell.get("max_tried"):
         order = order[: int(cell["max_tried"])]
     table_z = float(load_object(cell["source"]).mesh.bounds[0, 2])
-    surface = surface_mesh(gp, resolution=56)
-    kw = {"table_z_obj": table_z} if _takes(configure_grasps, "table_z_obj") else {}
+    sd = SignedDistanceGrid.from_gp(gp)  # once for the cell, not per group
     chosen, tried = [], []
     t0 = time.perf_counter()
     for start in range(0, len(order), 8):  # in small groups: stop once enough are realizable
         idx = order[start : start + 8]
         results = configure_grasps(
-            [grasps[i] for i in idx], cell["hand"], gp, surface=surface, degenerate="skip", **kw
+            [grasps[i] for i in idx],
+            cell["hand"],
+            gp,
+            signed_distance=sd,
+            table_z_obj=table_z,
+            degenerate="skip",
         )
         for i, r in zip(idx, results, strict=True):
             r = replace(r, index=i)
@@ -200,12 +204,6 @@ def trial_cell(cell: dict) -> dict:
     from ..execution.trials import run_trial
 
     return run_trial(cell).to_dict()
-
-
-def _takes(fn, name: str) -> bool:
-    import inspect
-
-    return name in inspect.signature(fn).parameters
 
 
 # ------------------------------------------------------------------------------ the grid

@@ -32,7 +32,7 @@ import numpy as np
 
 from .._validation import check_int, check_nonnegative, check_positive
 
-__all__ = ["Approach", "backoff_direction", "closing_reach", "exclusive_joints", "open_pose", "plan_approach"]
+__all__ = ["Approach", "backoff_direction", "exclusive_joints", "open_pose", "plan_approach"]
 
 SWEEP_STEPS = 9  # poses checked along the approach, the planned pose included
 APPROACH_SPACING_M = 0.01  # spacing of the hand's surface points in the sweep test
@@ -150,23 +150,6 @@ def open_pose(hand, q: np.ndarray, fingers: Sequence[str], push_dirs: np.ndarray
             q[cols[i]] += J.T @ np.linalg.solve(J @ J.T + 0.02**2 * np.eye(3), err[i])
         q = np.clip(q, lo, hi)
     return q
-
-
-def closing_reach(hand, q, fingers: Sequence[str], push_dirs, reach_m: float = 0.02) -> np.ndarray:
-    """How far (k,) each fingertip can still move along its push direction (hand frame), metres.
-
-    The closing controllers (Sec. 5) move a fingertip past its planned contact, along the
-    contact's inward normal, when the object is not where the model put it; a configuration
-    with its fingers at their joint limits cannot. Damped least squares on each finger's own
-    joints towards ``reach_m`` beyond the tip, limits respected; the progress made, capped at
-    ``reach_m``.
-    """
-    q0 = np.asarray(q, dtype=np.float64)
-    u = np.asarray(push_dirs, dtype=np.float64)
-    tips0, _ = hand.fk(q0, fingers)
-    q1 = open_pose(hand, q0, fingers, u, -float(reach_m)) if reach_m > 0 else q0
-    tips1, _ = hand.fk(q1, fingers)
-    return np.clip(np.einsum("ij,ij->i", tips1[0] - tips0[0], u), 0.0, reach_m)
 
 
 def _sphere_directions(n: int) -> np.ndarray:

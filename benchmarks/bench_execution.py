@@ -119,6 +119,18 @@ def _cell(cells, obj, hand, s, ctl):
     )
 
 
+def _table7_row(cells, obj, label, hands) -> dict:
+    """Table 7's figures for one object at S_thresh 0.03: per hand and controller, % stable and
+    % passing the disturbances."""
+    row = {"object": label}
+    for h in hands:
+        for ctl, short in (("uncertainty", "unc"), ("position", "pos")):
+            c = _cell(cells, obj, h, 0.03, ctl)
+            row[f"{h}_{short}_%"] = None if c is None else c["stable_percent"]
+            row[f"{h}_{short}_disturb_%"] = None if c is None else c["disturbance_percent"]
+    return row
+
+
 def main() -> int:
     p = parser(__doc__.splitlines()[0])
     p.add_argument("--trials", type=int, default=10, help="trials per grasp and controller (default 10)")
@@ -167,14 +179,8 @@ def main() -> int:
                     row[f"{h}_grasps"] = None if c is None else c["grasps"]
                 row["paper_allegro_unc_%"] = PAPER_T6.get(label, {}).get(s)
                 t6.append(row)
-            row = {"object": label}
-            for h in args.hands:
-                for ctl, short in (("uncertainty", "unc"), ("position", "pos")):
-                    c = _cell(cells, label, h, 0.03, ctl)
-                    row[f"{h}_{short}_%"] = None if c is None else c["stable_percent"]
-                    row[f"{h}_{short}_disturb_%"] = None if c is None else c["disturbance_percent"]
-            paper = PAPER_T7.get(label, (None, None))
-            row["paper_unc_%"], row["paper_pos_%"] = paper
+            row = _table7_row(cells, label, label, args.hands)
+            row["paper_unc_%"], row["paper_pos_%"] = PAPER_T7.get(label, (None, None))
             t7.append(row)
         # diagnostic: the cylinder seen whole (no unseen side), S_thresh 0.03, the same trials
         diag = run_tables(
@@ -190,12 +196,7 @@ def main() -> int:
             provider_label=provider.label,
             view="full",
         )["cells"]
-        full = {"object": "cylinder (full view)"}
-        for h in args.hands:
-            for ctl, short in (("uncertainty", "unc"), ("position", "pos")):
-                c = _cell(diag, "cylinder", h, 0.03, ctl)
-                full[f"{h}_{short}_%"] = None if c is None else c["stable_percent"]
-                full[f"{h}_{short}_disturb_%"] = None if c is None else c["disturbance_percent"]
+        full = _table7_row(diag, "cylinder", "cylinder (full view)", args.hands)
         full["paper_unc_%"], full["paper_pos_%"] = None, None
         t7.append(full)
         cells = cells + [{**c, "object": "cylinder (full view)"} for c in diag]

@@ -37,16 +37,26 @@ def _cell(grasp, cfg, controller="uncertainty", seed=1, settings=FAST, **kw):
     }
 
 
+SEEDS = (0, 1, 2, 3, 4)  # five seeded perturbations (pose, yaw, friction, sensor noise) per claim
+
+
 def test_a_well_placed_symmetric_grasp_lifts_the_cylinder(allegro_grasp):
+    # Behaviour over seeds with stated margins, not one trial's exact outcome: which finger ends in
+    # contact and which step closing ends on change with a physics engine's minor release.
     grasp, cfg = allegro_grasp
-    r = run_trial(_cell(grasp, cfg, settings=TrialSettings()))  # with the disturbance test
-    assert r.success and r.reason is None, r
-    assert all(r.fingers_in_contact)
-    assert r.shift_m < 0.02 and r.turn_deg < 15.0
-    assert min(r.hold_forces_n) > 0.5
-    assert set(r.disturbance) == {"+x", "-x", "+y", "-y", "+z", "-z"}
-    assert r.disturbance_success
-    json.dumps(r.to_dict())  # JSON-ready
+    rs = [run_trial(_cell(grasp, cfg, seed=s, settings=TrialSettings())) for s in SEEDS]  # with disturbances
+    lifted = [r for r in rs if r.success]
+    assert len(lifted) >= 4, [r.reason for r in rs]  # at least 4 of 5 lift and hold
+    assert all(r.shift_m < 0.02 and r.turn_deg < 15.0 for r in lifted)
+    assert sum(r.disturbance_success for r in rs) >= 3  # at least 3 of 5 resist all six pushes
+    for r in rs:
+        assert set(r.disturbance) == {"+x", "-x", "+y", "-y", "+z", "-z"}
+        json.dumps(r.to_dict())  # JSON-ready
+    # the uncertainty-aware controller holds each finger near its desired force (eq. 28): the mean
+    # held force over the lifted trials within 30 % of f_d, finger by finger
+    held = np.mean([r.hold_forces_n for r in lifted], axis=0)
+    f_d = np.asarray(lifted[0].desired_forces_n)
+    np.testing.assert_array_less(np.abs(held - f_d), 0.3 * f_d)
 
 
 def test_fingers_that_miss_the_object_fail(allegro_grasp):
@@ -55,10 +65,11 @@ def test_fingers_that_miss_the_object_fail(allegro_grasp):
     moved[:3, 3] += [0.0, 0.2, 0.0]  # the whole hand 20 cm to the side: the fingers close on air
     bad = replace(cfg, hand2obj=moved)
     for controller in ("uncertainty", "position"):
-        r = run_trial(_cell(grasp, bad, controller))
-        assert not r.success
-        assert r.reason == "finger missed"
-        assert not any(r.fingers_in_contact)
+        for seed in SEEDS[:3]:
+            r = run_trial(_cell(grasp, bad, controller, seed=seed))
+            assert not r.success
+            assert r.reason == "finger missed"
+            assert not any(r.fingers_in_contact)
 
 
 def test_the_same_seed_gives_the_same_trial(allegro_grasp):
@@ -179,7 +190,8 @@ def test_simulate_command_refuses_bad_files(allegro_grasp, tmp_path, capsys):
 def test_a_grasp_whose_cones_cannot_hold_the_weight_runs_and_fails(allegro_grasp):
     grasp, cfg = allegro_grasp
     up = replace(grasp, normals=np.tile([0.0, 0.0, 1.0], (len(grasp.normals), 1)))  # every cone pushes down
-    r = run_trial(_cell(up, cfg, "uncertainty"))
-    assert not r.success and r.reason is not None
-    f = r.desired_forces_n
-    assert len(set(f)) == 1 and f[0] > 0.3  # the fallback: one friction-alone force for every finger
+    for seed in SEEDS[:3]:
+        r = run_trial(_cell(up, cfg, "uncertainty", seed=seed))
+        assert not r.success and r.reason is not None
+        f = r.desired_forces_n
+        assert len(set(f)) == 1 and f[0] > 0.3  # the fallback: one friction-alone force for every finger

@@ -65,6 +65,7 @@ def test_a_killed_run_rerun_completes_with_no_duplicate_and_no_missing_cell(tmp_
     assert [r["result"] for r in recs] == [slow_square({**c, "sleep": 0}) for c in _cells(12)]
 
 
+@pytest.mark.slow
 def test_pool_and_ray_give_the_same_results(tmp_path):
     pytest.importorskip("ray")
     # in a process of its own: a process that has run Ray must not fork afterwards, and the rest

@@ -6,6 +6,8 @@ import pytest
 
 from gpgrasp.cli import main
 
+pytestmark = pytest.mark.slow  # a module fixture runs a whole pipeline (make test-fast skips it)
+
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):

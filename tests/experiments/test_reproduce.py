@@ -7,6 +7,8 @@ import pytest
 from gpgrasp.experiments.executor import LocalPool
 from gpgrasp.experiments.reproduce import Profile, reproduce
 
+pytestmark = pytest.mark.slow  # a module fixture runs a whole pipeline (make test-fast skips it)
+
 TINY = Profile(starts=24, trials=1, hands=("allegro",), s_thresholds=(0.03,), ik_test=400, shared=False)
 
 

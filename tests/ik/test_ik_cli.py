@@ -48,6 +48,7 @@ def _counts_add_up(r) -> bool:
     return r.refined == kept + dropped
 
 
+@pytest.mark.slow
 def test_configure_grasps_finds_and_sorts_configurations(allegro, planned, synthetic_grasp):
     _, gp, _ = planned
     grasps = _far_grasps(allegro, allegro.contact_fingers, synthetic_grasp, n=6)
@@ -80,6 +81,7 @@ def test_configure_grasps_finds_and_sorts_configurations(allegro, planned, synth
         assert np.median([r.best.error_after_m.max() for r in found]) < 1e-3
 
 
+@pytest.mark.slow
 def test_colliding_configurations_are_dropped_or_kept_flagged(allegro, planned):
     """On the planner's grasps of the cylinder the poses of eq. (24), unrefined, mostly hit the
     GP's object."""
@@ -120,6 +122,7 @@ def test_table_plane_rejects_configurations_below_it(allegro, synthetic_grasp):
         configure_grasps(grasps, allegro, table_z_obj=float("inf"), **opts)
 
 
+@pytest.mark.slow
 def test_a_planned_cylinder_grasp_gets_a_collision_free_allegro_configuration(allegro, planned):
     """End to end on the planner's grasps of the cylinder (partial view), checked independently:
     the fingertips on the contacts, the pads facing into the surface, the hand out of the GP's
@@ -139,6 +142,7 @@ def test_a_planned_cylinder_grasp_gets_a_collision_free_allegro_configuration(al
         assert not allegro.self_collision(c.joints)[0]
 
 
+@pytest.mark.slow
 def test_cli_ik_writes_the_contract(tmp_path, capsys, planned, allegro, synthetic_grasp):
     folder, _, _ = planned
     doc = read_json(folder / "grasps.json")

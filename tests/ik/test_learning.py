@@ -65,6 +65,7 @@ def test_recorded_errors_hold_on_fresh_data(hand_ik, fresh):
     np.testing.assert_allclose(mae, recorded, rtol=0.15, atol=0.01)
 
 
+@pytest.mark.slow
 def test_the_recipe_reproduces_the_quality_on_a_small_sample(hand_ik, fresh):
     """A quick retrain with the recorded recipe (seed, split, regularization, the chosen m; 25,000
     samples instead of 10^6 and no BIC sweep) comes within 20 % of the shipped model's held-out MAE."""

@@ -40,7 +40,7 @@ test-latest:
 	rm -rf $(LATEST)
 	$(PYTHON) -m venv $(LATEST)
 	$(LATEST)/bin/python -m pip install -q --upgrade pip
-	$(LATEST)/bin/python -m pip install -q --upgrade --upgrade-strategy eager -e ".[test]"
+	$(LATEST)/bin/python -m pip install -q --upgrade --upgrade-strategy eager -e ".[test]" -r requirements/build.in
 	$(LATEST)/bin/python tools/lock_diff.py $(LOCK) | tee $(LATEST)/lock-diff.txt
 	$(LATEST)/bin/python -m pytest -q
 	@echo "test-latest passed with:"; cat $(LATEST)/lock-diff.txt

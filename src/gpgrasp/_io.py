@@ -19,12 +19,68 @@ import numpy as np
 
 __all__ = [
     "atomic_write",
+    "check_writable",
     "load_versioned_npz",
     "read_json",
     "save_versioned_npz",
     "to_json",
     "write_json",
 ]
+
+
+def _probe(folder: Path) -> str | None:
+    """Why no file can be created in ``folder``, or None if one can (created and removed again).
+
+    A real probe, since ``os.access`` answers yes to root everywhere, /proc included.
+    """
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".gpgrasp-probe-", dir=folder)
+    except OSError as exc:
+        return exc.strerror or type(exc).__name__
+    os.close(fd)
+    os.unlink(tmp)
+    return None
+
+
+def check_writable(
+    path: str | os.PathLike, *, what: str = "output", folder: bool = False, parents: bool = False
+) -> Path:
+    """Fail early, before any work, when ``path`` cannot be written; return it as a ``Path``.
+
+    Parameters
+    ----------
+    path : path
+        A file to write or, with ``folder``, a result folder to create or fill.
+    what : str
+        What ``path`` is, for the message (``"cannot write {what} {path}: ..."``).
+    folder : bool
+        ``path`` is a folder: an existing one must take a new file; a new one needs its parent to.
+    parents : bool
+        With ``folder``: missing parents are created later too, so the nearest existing ancestor
+        must take a new folder.
+
+    Raises ``ValueError`` naming the path and why: a missing or unwritable folder, a folder where a
+    file goes or a file where a folder goes. Nothing is left behind.
+    """
+    p = Path(path)
+    if folder and p.exists():
+        if not p.is_dir():
+            raise ValueError(f"cannot write {what} {p}: a file of that name exists")
+        parent = p
+    else:
+        if not folder and p.is_dir():
+            raise ValueError(f"cannot write {what} {p}: it is a folder")
+        parent = p.parent if str(p.parent) else Path(".")
+        if folder and parents:
+            while not parent.exists() and parent != parent.parent:
+                parent = parent.parent
+    if not parent.is_dir():
+        why = "is not a folder" if parent.exists() else "does not exist"
+        raise ValueError(f"cannot write {what} {p}: folder {parent} {why}")
+    why = _probe(parent)
+    if why is not None:
+        raise ValueError(f"cannot write {what} {p}: folder {parent} is not writable ({why})")
+    return p
 
 
 @contextlib.contextmanager

@@ -7,7 +7,6 @@ with status 2; nothing is written in that case.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
@@ -30,19 +29,16 @@ def _print_json(data) -> None:
     print(to_json(data))
 
 
-def _check_out(path, *, what: str = "output") -> Path | None:
-    """Fail early (before any work) when an output file cannot be written."""
+def _check_out(path, *, what: str = "output", folder: bool = False, parents: bool = False) -> Path | None:
+    """Fail early (before any work) when an output file or folder cannot be written; None passes.
+
+    Every command that writes checks its outputs here (:func:`gpgrasp._io.check_writable`).
+    """
     if path is None:
         return None
-    p = Path(path)
-    folder = p.parent if str(p.parent) else Path(".")
-    if not folder.is_dir():
-        raise ValueError(f"cannot write {what} {p}: folder {folder} does not exist")
-    if not os.access(folder, os.W_OK):
-        raise ValueError(f"cannot write {what} {p}: folder {folder} is not writable")
-    if p.is_dir():
-        raise ValueError(f"cannot write {what} {p}: it is a folder")
-    return p
+    from ._io import check_writable
+
+    return check_writable(path, what=what, folder=folder, parents=parents)
 
 
 # ----------------------------------------------------------------------------- model
@@ -284,9 +280,14 @@ def _print_run(result, as_json: bool) -> None:
 
 
 def _cmd_run(args) -> int:
-    result = _pipeline_from_args(args).run(
-        args.object, args.out or f"gpgrasp-output/{Path(args.object).stem}", progress=not args.json
-    )
+    default = args.out is None
+    out = Path(args.out or f"gpgrasp-output/{Path(args.object).stem}")
+    # the default gpgrasp-output/ is created on demand; a folder given must have its parent
+    _check_out(out, what="result folder", folder=True, parents=default)
+    pipeline = _pipeline_from_args(args)
+    if default:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    result = pipeline.run(args.object, out, progress=not args.json)
     _print_run(result, args.json)
     return 0
 
@@ -355,6 +356,7 @@ DEMO_AZIMUTH_DEG = 210.0
 
 def _cmd_demo(args) -> int:
     args.object = "jug"
+    _check_out(args.out, what="result folder", folder=True)
     result = _pipeline_from_args(args).run("jug", args.out, progress=not args.json)
     _print_run(result, args.json)
     return 0
@@ -478,6 +480,7 @@ def _executor(args):
 def _cmd_reproduce(args) -> int:
     from .experiments.reproduce import reproduce
 
+    _check_out(args.out, what="output folder", folder=True, parents=True)
     ex = _executor(args)
     try:
         summary = reproduce(args.out, quick=args.quick, executor=ex, seed=args.seed, progress=not args.json)
@@ -518,6 +521,7 @@ def _cmd_batch(args) -> int:
     from .experiments.reproduce import batch
 
     sources = _batch_sources(args.objects)
+    _check_out(args.out, what="output folder", folder=True, parents=True)
     ex = _executor(args)
     try:
         summary = batch(
@@ -603,7 +607,6 @@ def _add_hand(sub) -> None:
 
 
 def _run_hand(args) -> int:
-    from pathlib import Path
 
     import numpy as np
 
@@ -618,9 +621,8 @@ def _run_hand(args) -> int:
         raise ValueError("--pose goes with --figure FIG.png")
     if args.sample is not None and args.sample < 1:
         raise ValueError(f"--sample must be >= 1, got {args.sample}")
-    for opt, path in (("--out", args.out), ("--figure", args.figure)):
-        if path and not (Path(path).parent if str(Path(path).parent) else Path(".")).is_dir():
-            raise ValueError(f"{opt} {path}: folder {Path(path).parent} does not exist")
+    _check_out(args.out, what="samples file")
+    _check_out(args.figure, what="figure")
     hand = Hand.load(args.hand)
     result: dict = {"hand": hand.name}
     lines: list[str] = []

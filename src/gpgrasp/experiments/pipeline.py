@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._io import write_json
+from .._io import check_writable, write_json
 from .._validation import check_choice, check_int, check_nonnegative, check_positive
 
 __all__ = ["PROFILES", "Pipeline", "PipelineResult"]
@@ -115,13 +115,8 @@ class PipelineResult:
 
 def _prepare_out(out: Path) -> Path:
     """Check that ``out`` can be created or replaced; return a fresh temporary folder beside it."""
+    check_writable(out, what="the result folder", folder=True)
     parent = out.parent if str(out.parent) else Path(".")
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"cannot write the result folder {out}: a file of that name exists")
-    if not parent.is_dir():
-        raise ValueError(f"cannot write the result folder {out}: {parent} does not exist")
-    if not os.access(parent, os.W_OK):
-        raise ValueError(f"cannot write the result folder {out}: {parent} is not writable")
     return Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=parent))
 
 

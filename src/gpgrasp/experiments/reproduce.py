@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._io import read_json, write_json
+from .._io import check_writable, read_json, write_json
 from .executor import LocalPool, run_cells
 
 __all__ = [
@@ -619,12 +619,8 @@ def reproduce(
 
     profile = profile or PROFILES["quick" if quick else "full"]
     objects = objects or default_objects(profile.shared)
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"cannot write into {out}: it is a file")
+    out = check_writable(out, what="output folder", folder=True, parents=True)
     out.mkdir(parents=True, exist_ok=True)
-    if not os.access(out, os.W_OK):
-        raise ValueError(f"cannot write into {out}")
     grid = ExperimentGrid(objects, profile, out / "work", seed, executor=executor, progress=progress)
     t0 = time.perf_counter()
     timings = {}
@@ -683,7 +679,7 @@ def batch(
         stem = Path(src).stem if Path(src).suffix else str(src)
         labels[stem] = labels.get(stem, 0) + 1
         objects.append((stem if labels[stem] == 1 else f"{stem}-{labels[stem]}", str(src)))
-    out = Path(out)
+    out = check_writable(out, what="output folder", folder=True, parents=True)
     out.mkdir(parents=True, exist_ok=True)
     grid = ExperimentGrid(objects, profile, out / "work", seed, executor=executor, progress=progress)
     t0 = time.perf_counter()

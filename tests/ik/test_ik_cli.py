@@ -298,3 +298,40 @@ def test_cli_train_ik(tmp_path, capsys):
     assert rc == 2 and "--m-grid must be" in capsys.readouterr().err
     rc = main(["train-ik", "--hand", "barrett", "--out", str(tmp_path / "no" / "m.npz")])
     assert rc == 2 and "does not exist" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("flags", "expected"),
+    [
+        (["--pad-angle", "60"], {"max_pad_angle_deg": 60.0}),
+        (["--max-radius", "0.1"], {"max_radius_m": 0.1}),
+        (["--max-radius", "0"], {"max_radius_m": None}),
+        (["--hold-fraction", "0.5"], {"hold_fraction": 0.5}),
+        (["--hold-fraction", "0"], {"hold_fraction": None}),
+        (["--fingers", "thumb,index,ring"], {"fingers": ["thumb", "index", "ring"]}),
+    ],
+)
+def test_train_ik_records_every_grasp_like_flag_as_given(tmp_path, capsys, flags, expected):
+    """Tiny training sizes: what is checked is the recipe, not the model."""
+    import shlex
+
+    from gpgrasp.cli import build_parser
+    from gpgrasp.hands.grasp_like import GraspLike
+
+    out = tmp_path / "gl.npz"
+    hand = "allegro" if "--fingers" in flags else "barrett"
+    argv = ["train-ik", "--hand", hand, "--samples", "100", "--components", "2", "--bic-samples", "40"]
+    assert main([*argv, "--grasp-like", *flags, "--out", str(out), "--json"]) == 0
+    capsys.readouterr()
+    meta = IKModel.load(out).meta
+    default = ["thumb", "index", "middle"] if hand == "allegro" else ["f1", "f2", "f3"]
+    want = {**GraspLike().to_dict(), "fingers": default, **expected}
+    assert meta["recipe"]["grasp_like"] == want
+    assert meta["sampling"]["test"] == want  # the test the samples passed is the one asked for
+    # the recorded command line, parsed again, asks for the same test
+    args = build_parser().parse_args(shlex.split(meta["command"])[1:])
+    assert (args.pad_angle, args.max_radius or None, args.hold_fraction or None) == (
+        want["max_pad_angle_deg"],
+        want["max_radius_m"],
+        want["hold_fraction"],
+    )

@@ -25,7 +25,7 @@ import os
 import shlex
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -595,8 +595,8 @@ def train_ik(
 
         if not isinstance(grasp_like, GraspLike):
             raise ValueError(f"grasp_like must be a GraspLike, got {grasp_like!r}")
-        if grasp_like.fingers is None:
-            grasp_like = GraspLike(grasp_like.max_pad_angle_deg, grasp_like.max_radius_m, fingers)
+        if grasp_like.fingers is None:  # the other fields stay as given
+            grasp_like = replace(grasp_like, fingers=tuple(fingers))
     if data is None:
         data = hand.sample(samples, np.random.default_rng(seed), progress=progress, grasp_like=grasp_like)
     elif len(data) != samples:

@@ -34,16 +34,15 @@ The sequence, all in simulated time:
 from __future__ import annotations
 
 import math
-import multiprocessing as mp
 import os
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
 from .._io import read_json
+from .._pool import imap, worker_count
 from .._validation import check_choice, check_int, check_nonnegative, check_positive
 from ..hands import Hand
 from ..ik.approach import backoff_direction, exclusive_joints, open_pose
@@ -704,44 +703,13 @@ def run_trials(
     Each trial depends only on its cell, so the results are the same for any number of workers.
     """
     cells = list(cells)
-    n = len(cells)
-    n_workers = workers if workers is not None else (os.cpu_count() or 1)
-    n_workers = max(1, min(check_int("workers", n_workers, minimum=1), n))
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=n, desc="trials", unit="trial")
-    out: list[TrialResult] = []
-    try:
-        if n_workers == 1 or n <= 1:
-            from threadpoolctl import threadpool_limits
-
-            with threadpool_limits(1):
-                for c in cells:
-                    out.append(run_trial(c))
-                    if bar is not None:
-                        bar.update(1)
-        else:
-            # validate in this process first, so a bad cell is one clear error, not a pool traceback
-            for c in {(c["hand"], c["object"], repr(c.get("settings"))): c for c in cells}.values():
-                _get_scene(str(c["hand"]), str(c["object"]), TrialSettings.from_dict(c.get("settings")))
-            ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-            with ProcessPoolExecutor(n_workers, mp_context=ctx, initializer=_worker_init) as pool:
-                for r in pool.map(run_trial, cells, chunksize=1):
-                    out.append(r)
-                    if bar is not None:
-                        bar.update(1)
-    finally:
-        if bar is not None:
-            bar.close()
-    return out
-
-
-def _worker_init() -> None:
-    from threadpoolctl import threadpool_limits
-
-    threadpool_limits(1)
+    if worker_count(workers, len(cells)) > 1:
+        # validate in this process first, so a bad cell is one clear error, not a pool traceback
+        for c in {(c["hand"], c["object"], repr(c.get("settings"))): c for c in cells}.values():
+            _get_scene(str(c["hand"]), str(c["object"]), TrialSettings.from_dict(c.get("settings")))
+    return [
+        r for _, r in imap(run_trial, cells, workers=workers, progress=progress, desc="trials", unit="trial")
+    ]
 
 
 @dataclass

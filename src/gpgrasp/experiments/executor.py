@@ -18,39 +18,24 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 
 from .._io import to_json
+from .._pool import imap
 
 __all__ = ["LocalPool", "RayPool", "make_executor", "read_results", "run_cells"]
 
 
 class LocalPool:
-    """Worker processes on this machine (``fork`` where available; ``spawn`` once Ray is loaded in
-    this process, whose threads do not survive a fork); ``workers=1`` runs in-process."""
+    """Worker processes on this machine (:func:`gpgrasp._pool.imap`: ``fork`` where available,
+    ``spawn`` once Ray is loaded in this process, one BLAS thread per worker); ``workers=1`` runs
+    in-process."""
 
     def __init__(self, workers: int | None = None):
         self.workers = max(1, int(workers or os.cpu_count() or 1))
 
     def imap(self, fn: Callable[[dict], dict], cells: Iterable[dict]) -> Iterator[tuple[dict, dict]]:
-        cells = list(cells)
-        if self.workers == 1 or len(cells) <= 1:
-            for cell in cells:
-                yield cell, fn(cell)
-            return
-        import multiprocessing as mp
-        import sys
-
-        fork = "fork" in mp.get_all_start_methods() and "ray" not in sys.modules
-        ctx = mp.get_context("fork" if fork else "spawn")
-        with ProcessPoolExecutor(min(self.workers, len(cells)), mp_context=ctx) as pool:
-            pending = {pool.submit(fn, cell): cell for cell in cells}
-            while pending:
-                done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in done:
-                    cell = pending.pop(fut)
-                    yield cell, fut.result()
+        yield from imap(fn, cells, workers=self.workers, ordered=False)
 
     def close(self) -> None:
         pass

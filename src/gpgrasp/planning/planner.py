@@ -21,15 +21,15 @@ same grasps whatever the number of workers.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
-import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from .._pool import imap, worker_count
 from .._validation import check_choice, check_int, check_positive
 from ..shape.gpis import GPIS
 from .batched import STATUS, solve_batched
@@ -350,9 +350,6 @@ class _StartSolver:
 
 
 def _worker_init(state: dict, settings: dict) -> None:
-    from threadpoolctl import threadpool_limits
-
-    threadpool_limits(1)  # one BLAS thread per process: the problems are tiny
     _WORKER["solver"] = _StartSolver(_gp_from_state(state), settings)
 
 
@@ -463,14 +460,7 @@ def plan_grasps(
     rng = np.random.default_rng(seed)
     P0 = initial_contacts(gp, starts, contacts, rng, init, s_thresh)
     jobs = list(enumerate(P0))
-    n_workers = workers if workers is not None else (os.cpu_count() or 1)
-    n_workers = max(1, min(check_int("workers", n_workers, minimum=1), starts))
-    results: list = []
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=starts, desc="planning", unit="start")
+    n_workers = worker_count(workers, starts)
     # shares of the starts: the batched solver gains from large batches; IPOPT alone from small ones
     # (a live progress bar, even load)
     if solver == "batched":
@@ -478,30 +468,22 @@ def plan_grasps(
     else:
         size = max(1, math.ceil(starts / (n_workers * 8)))
     batches = [jobs[i : i + size] for i in range(0, starts, size)]
-    if n_workers == 1 or starts < PARALLEL_MIN_STARTS:
-        from threadpoolctl import threadpool_limits
-
-        solver = _StartSolver(gp, settings)
-        with threadpool_limits(1):
-            for batch in batches:
-                part = _run_batch(solver, batch)
-                results.extend(part)
-                if bar is not None:
-                    bar.update(len(part))
-    else:
-        import multiprocessing as mp
-
-        # fork where the platform has it (no main-module guard needed in user scripts), else spawn
-        ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-        with ProcessPoolExecutor(
-            n_workers, mp_context=ctx, initializer=_worker_init, initargs=(_gp_state(gp), settings)
-        ) as pool:
-            for part in pool.map(_worker_run, batches):
-                results.extend(part)
-                if bar is not None:
-                    bar.update(len(part))
-    if bar is not None:
-        bar.close()
+    here = functools.cache(lambda: _StartSolver(gp, settings))  # built only if used in this process
+    results: list = []
+    for _, part in imap(
+        _worker_run,
+        batches,
+        workers=1 if starts < PARALLEL_MIN_STARTS else n_workers,
+        initializer=_worker_init,
+        initargs=(_gp_state(gp), settings),
+        local=lambda batch: _run_batch(here(), batch),
+        progress=progress,
+        desc="planning",
+        unit="start",
+        total=starts,
+        weight=len,
+    ):
+        results.extend(part)
     records: list[StartRecord] = []
     grasps: list[GraspCandidate] = []
     tol_n = dedup_tol_m / gp.scale_

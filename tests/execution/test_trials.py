@@ -13,12 +13,14 @@ from gpgrasp.execution import (
     TrialSettings,
     cells_for,
     load_configurations,
+    realizable_grasps,
     run_trial,
     run_trials,
     simulate_grasps,
     trial_seed,
 )
 from gpgrasp.ik.approach import backoff_direction
+from gpgrasp.ik.configure import load_configurations as load_configuration_results
 
 FAST = TrialSettings(disturbance=False, hold_s=1.0)
 
@@ -157,6 +159,42 @@ def test_simulate_command_json_and_animation(allegro_grasp, tmp_path, capsys):
     text = html.read_text()
     assert "<html>" in text[:100] and "plotly" in text
     assert text.count('"name":"hand"') > 10  # the hand in frame after frame
+
+
+def test_simulate_runs_realizable_grasps_whatever_their_feasible_flag(allegro_grasp, tmp_path, capsys):
+    """As the pipeline does: a grasp whose assignments all failed the Mahalanobis test but whose
+    refinement found a collision-free configuration is executed; one whose configurations all
+    collide is not."""
+    grasp, cfg = allegro_grasp
+    g = grasp.to_dict()
+    entries = [
+        {"index": 0, "grasp": g, "feasible": False, "seconds": 0.1, "configurations": [cfg.to_dict()]},
+        {
+            "index": 1,
+            "grasp": g,
+            "feasible": True,
+            "seconds": 0.1,
+            "configurations": [replace(cfg, collision=True).to_dict()],
+            "colliding": 1,
+        },
+        {"index": 2, "grasp": g, "feasible": False, "seconds": 0.1, "configurations": []},
+    ]
+    path = tmp_path / "configs.json"
+    write_json(path, {"schema": 1, "kind": "gpgrasp-configurations", "hand": "allegro", "grasps": entries})
+    _, results = load_configuration_results(path)
+    assert [r.index for r in realizable_grasps(results)] == [0]
+    assert [r.index for r in realizable_grasps(results, 0)] == []
+    assert [len(c) for _, _, c in load_configurations(path)["grasps"]] == [1, 0, 0]
+    argv = [
+        "simulate", str(path), "--object", "cylinder", "--controller", "position", "--trials", "1",
+        "--no-disturbance", "--workers", "1", "--json",
+    ]  # fmt: skip
+    assert main(argv) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert [(r["grasp"], r["trials"]) for r in out["results"]] == [(0, 1)]
+    assert [s["grasp"] for s in out["skipped"]] == [1, 2]
+    with pytest.raises(ValueError, match="limit"):
+        realizable_grasps(results, -1)
 
 
 def test_simulate_command_refuses_bad_files(allegro_grasp, tmp_path, capsys):

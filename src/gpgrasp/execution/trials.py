@@ -41,7 +41,6 @@ from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
-from .._io import read_json
 from .._pool import imap, worker_count
 from .._validation import check_choice, check_int, check_nonnegative, check_positive
 from ..hands import Hand
@@ -62,6 +61,7 @@ __all__ = [
     "cells_for",
     "load_configurations",
     "open_pose",
+    "realizable_grasps",
     "resolve_hand",
     "run_tables",
     "run_trial",
@@ -80,7 +80,6 @@ _DIR_VEC = {
     "+z": (0, 0, 1),
     "-z": (0, 0, -1),
 }
-CONFIGS_KIND = "gpgrasp-configurations"
 
 
 @dataclass(frozen=True)
@@ -774,30 +773,34 @@ class SimulationResult:
         return d
 
 
+def realizable_grasps(results: Sequence, limit: int | None = None) -> list:
+    """The grasps to execute, as every stage picks them: of ``results``
+    (:class:`~gpgrasp.ik.configure.GraspConfigurations`, in the order of preference), those with a
+    collision-free configuration, the first ``limit`` of them.
+
+    The Mahalanobis ``feasible`` flag (eqs. 21-22) does not enter: a configuration refined from an
+    assignment that failed the test reaches the contacts as well as any, and is executed.
+    """
+    if limit is not None:
+        limit = check_int("limit", limit, minimum=0)
+    chosen = [r for r in results if r.best is not None]
+    return chosen if limit is None else chosen[:limit]
+
+
 def load_configurations(path) -> dict:
     """Read a CONFIGS.json of the IK stage; returns ``{"hand", "model", "grasps": [(index, grasp, [cfg])]}``.
 
-    Entries that are not feasible or have no configuration are kept with an empty list.
+    The grasps :func:`realizable_grasps` picks carry their configurations (best first), whatever
+    their ``feasible`` flag; the others are kept with an empty list.
     """
-    data = read_json(path, what="configurations file")
-    if not isinstance(data, dict) or data.get("kind") != CONFIGS_KIND:
-        raise ValueError(f"{path} is not a gpgrasp configurations file (kind {CONFIGS_KIND!r})")
-    if data.get("schema") != 1:
-        raise ValueError(
-            f"{path} has configurations schema {data.get('schema')!r}; this gpgrasp reads schema 1"
-        )
-    try:
-        entries = []
-        for e in data["grasps"]:
-            cfgs = (
-                [HandConfiguration.from_dict(c) for c in e.get("configurations", [])]
-                if e.get("feasible", True)
-                else []
-            )
-            entries.append((int(e["index"]), GraspCandidate.from_dict(e["grasp"]), cfgs))
-        return {"hand": str(data["hand"]), "model": data.get("model"), "grasps": entries}
-    except (KeyError, TypeError) as exc:
-        raise ValueError(f"{path} is not a valid configurations file: missing {exc}") from None
+    from ..ik.configure import load_configurations as load_document
+
+    header, results = load_document(path)
+    if "hand" not in header:
+        raise ValueError(f"{path} is not a valid configurations file: missing 'hand'")
+    chosen = {id(r) for r in realizable_grasps(results)}
+    entries = [(r.index, r.grasp, list(r.configurations) if id(r) in chosen else []) for r in results]
+    return {"hand": str(header["hand"]), "model": header.get("model"), "grasps": entries}
 
 
 def resolve_hand(name: str, model: str | None = None) -> str:

@@ -246,6 +246,7 @@ class _Stages:
             raise ValueError(f"planning found no grasp on {self.obj.name}: {res.reason}")
 
     def configure(self) -> None:
+        from ..execution import realizable_grasps
         from ..ik import configure_grasps
         from ..ik.collision import SignedDistanceGrid
         from ..ik.configure import configurations_document
@@ -274,12 +275,12 @@ class _Stages:
                 **self._ik_options(),
             )
             results += [replace(r, index=i) for i, r in zip(idx, part, strict=True)]
-            if sum(r.best is not None for r in results) >= cfg.grasps:
+            if len(realizable_grasps(results)) >= cfg.grasps:
                 break
         doc = configurations_document(results, self.hand, model_path="model.npz", grasps_file="grasps.json")
         write_json(self.dir / "configs.json", doc)
         self.configs = results
-        realizable = [r for r in results if r.best is not None]
+        realizable = realizable_grasps(results)
         plot_configurations(
             self.hand,
             realizable or results,
@@ -303,7 +304,7 @@ class _Stages:
                 f"no planned grasp on {self.obj.name} has a collision-free {self.hand.name} configuration "
                 f"({len(results)} grasps tried); try more starts (--starts) or another view"
             )
-        self.selected = realizable[: cfg.grasps]  # already in the chosen order
+        self.selected = realizable_grasps(results, cfg.grasps)  # already in the chosen order
 
     def _ik_options(self) -> dict:
         """Stage-3 options the pipeline knows: the table under the object (the mesh's lowest point)."""

@@ -115,6 +115,7 @@ def plan_cell(cell: dict) -> dict:
 def select_cell(cell: dict) -> dict:
     """Hand configurations for the planned grasps, taken in the paper's order (largest summed
     variance first) until ``grasps_per_cell`` are realizable; save and return them."""
+    from ..execution.trials import realizable_grasps
     from ..ik import configure_grasps
     from ..ik.collision import SignedDistanceGrid
     from ..ik.configure import configurations_document
@@ -142,11 +143,8 @@ def select_cell(cell: dict) -> dict:
             table_z_obj=table_z,
             degenerate="skip",
         )
-        for i, r in zip(idx, results, strict=True):
-            r = replace(r, index=i)
-            tried.append(r)
-            if r.best is not None and len(chosen) < cell["grasps_per_cell"]:
-                chosen.append(r)
+        tried += [replace(r, index=i) for i, r in zip(idx, results, strict=True)]
+        chosen = realizable_grasps(tried, cell["grasps_per_cell"])
         if len(chosen) >= cell["grasps_per_cell"]:
             break
     write_json(
@@ -157,7 +155,7 @@ def select_cell(cell: dict) -> dict:
         "planned": len(grasps),
         "tried": len(tried),
         "feasible": int(sum(r.feasible for r in tried)),
-        "realizable": int(sum(r.best is not None for r in tried)),
+        "realizable": len(realizable_grasps(tried)),
         "chosen": [r.index for r in chosen],
         "summed_variance": [float(np.sum(r.grasp.variances)) for r in chosen],
         "seconds": round(time.perf_counter() - t0, 3),
@@ -288,7 +286,7 @@ class ExperimentGrid:
         return self._run(select_cell, cells, "hand configurations")
 
     def trial_cells(self) -> list[dict]:
-        from ..execution.trials import cells_for
+        from ..execution.trials import cells_for, realizable_grasps
         from ..ik.configure import load_configurations
 
         cells = []
@@ -296,9 +294,8 @@ class ExperimentGrid:
             for s in self.profile.s_thresholds:
                 for hand in self.profile.hands:
                     path = self.work / "configs" / f"{label}-{s:g}-{hand}.json"
-                    chosen = [
-                        (r.index, r.grasp, r.best) for r in load_configurations(path)[1] if r.best is not None
-                    ]
+                    _, results = load_configurations(path)
+                    chosen = [(r.index, r.grasp, r.best) for r in realizable_grasps(results)]
                     for c in cells_for(
                         hand,
                         src,

@@ -463,6 +463,9 @@ def _cmd_simulate(args) -> int:
         rate = sim.success_rate(c)
         if rate is not None:
             print(f"{c}: {100 * rate:.1f} % stable grasps after lifting")
+    for r in sim.results():
+        for why, n in r["force_fallbacks"].items():
+            print(f"grasp {r['grasp']} ({r['controller']}): {n} trial(s) with {why}")
     for s in sim.skipped:
         print(f"grasp {s['grasp']} skipped: {s['reason']}")
     if anim is not None:

@@ -221,3 +221,19 @@ def test_a_grasp_whose_cones_cannot_hold_the_weight_runs_and_fails(allegro_grasp
     assert not r.success and r.reason is not None
     f = r.desired_forces_n
     assert len(set(f)) == 1 and f[0] > 0.3  # the fallback: one friction-alone force for every finger
+    # ... and says so, in the trial and in the per-grasp rows of trials.json
+    assert r.force_fallback.startswith("friction-only desired forces: ")
+    assert "cannot hold the object's weight" in r.force_fallback
+    assert r.to_dict()["force_fallback"] == r.force_fallback
+    sim, _ = simulate_grasps(
+        "allegro", "cylinder", [(0, up, [cfg])], controllers=["position"], trials=1, settings=FAST, workers=1
+    )
+    (row,) = sim.to_dict()["results"]
+    assert row["force_fallbacks"] == {r.force_fallback: 1}
+
+
+def test_forces_inside_the_cones_are_no_fallback(allegro_grasp):
+    grasp, cfg = allegro_grasp
+    r = run_trial(_cell(grasp, cfg, "position", seed=7))
+    assert r.force_fallback is None and r.to_dict()["force_fallback"] is None
+    assert len(set(r.desired_forces_n)) > 1  # the distribution's, one per contact

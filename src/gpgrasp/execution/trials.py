@@ -215,6 +215,9 @@ class TrialResult:
     the end of closing, ``hold_forces_n`` at the end of the hold (the simulator's, not the noisy
     readings); ``sensed_forces_n`` what the touch sensors read at the end of closing
     (noise-free). ``closing_seconds`` is simulated time, ``wall_seconds`` the trial's wall time.
+    ``force_fallback`` is None when ``desired_forces_n`` hold the weight inside the friction cones
+    (:func:`~gpgrasp.execution.controller.force_distribution`), else why they are the
+    friction-only fallback's (one force for every finger).
     """
 
     grasp: int
@@ -235,6 +238,7 @@ class TrialResult:
     closing_timed_out: bool
     wall_seconds: float
     perturbation: dict
+    force_fallback: str | None = None
     frames: dict | None = field(default=None, repr=False, compare=False)
 
     def to_dict(self) -> dict:
@@ -484,8 +488,10 @@ class _Trial:
                 mass_rel_sigma=s.mass_rel_sigma,
                 mu_rel_sigma=s.mu_rel_sigma,
             )
-        except ValueError:
+            force_fallback = None
+        except ValueError as exc:  # recorded: the trial says its forces are the fallback's
             forces = _fallback_forces(len(grasp.contacts_m), scene.obj.mass_kg, grasp.mu, s)
+            force_fallback = f"friction-only desired forces: {exc}"
         targets = finger_targets(
             grasp.contacts_m, grasp.normals, grasp.variances, cfg.hand2obj, scale_m, forces, s.controller
         )
@@ -627,6 +633,7 @@ class _Trial:
             sensed_forces_n=sensed_forces,
             hold_forces_n=hold_forces,
             desired_forces_n=tuple(float(v) for v in forces.f_d),
+            force_fallback=force_fallback,
             fingers_in_contact=in_contact,
             closing_seconds=closing_s,
             closing_timed_out=bool(timed_out),
@@ -724,17 +731,15 @@ class SimulationResult:
     meta: dict = field(default_factory=dict)
 
     def results(self) -> list[dict]:
-        """Per grasp and controller: trials, successes, forces, closing and wall seconds."""
+        """Per grasp and controller: trials, successes, forces, closing and wall seconds, failures
+        and ``force_fallbacks`` (trials whose desired forces are the friction-only fallback's, by
+        reason), each a count by reason."""
         rows = []
         keys = sorted(
             {(r.grasp, r.controller) for r in self.trials}, key=lambda k: (k[0], CONTROLLER_NAMES.index(k[1]))
         )
         for g, c in keys:
             rs = [r for r in self.trials if r.grasp == g and r.controller == c]
-            reasons: dict = {}
-            for r in rs:
-                if r.reason:
-                    reasons[r.reason] = reasons.get(r.reason, 0) + 1
             rows.append(
                 {
                     "grasp": g,
@@ -749,7 +754,8 @@ class SimulationResult:
                     "mean_contact_force_n": float(np.mean([np.mean(r.contact_forces_n) for r in rs])),
                     "closing_seconds": float(np.mean([r.closing_seconds for r in rs])),
                     "seconds_per_trial": float(np.mean([r.wall_seconds for r in rs])),
-                    "failures": reasons,
+                    "failures": _count_reasons(rs),
+                    "force_fallbacks": _count(r.force_fallback for r in rs),
                 }
             )
         return rows
@@ -992,9 +998,14 @@ def run_tables(
     }
 
 
-def _count_reasons(rs) -> dict:
+def _count(reasons) -> dict:
+    """How often each reason (not None) occurs."""
     out: dict = {}
-    for r in rs:
-        if r.reason:
-            out[r.reason] = out.get(r.reason, 0) + 1
+    for reason in reasons:
+        if reason:
+            out[reason] = out.get(reason, 0) + 1
     return out
+
+
+def _count_reasons(rs) -> dict:
+    return _count(r.reason for r in rs)

@@ -99,3 +99,22 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, argv, match):
 def test_unwritable_output_folder(tmp_path, capsys):
     rc = main(["model", "jug", "--out", str(tmp_path / "no" / "such" / "m.npz")])
     assert rc == 2 and "does not exist" in capsys.readouterr().err
+
+
+def test_model_command_reports_skipped_filter_points(tmp_path, capsys):
+    """Points the informative-point filter could not add are counted, with the reason, in the
+    printed summary and in the saved model."""
+    from gpgrasp.shape.selection import SKIP_REASON
+    from twin_cloud import twin_cloud
+
+    P, N, idx = twin_cloud()
+    cloud, out = tmp_path / "twins.xyz", tmp_path / "m.npz"
+    np.savetxt(cloud, np.hstack([P, N]))
+    assert main(["model", str(cloud), "--sigma", "1e-8", "--out", str(out), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["filter_skipped"] == len(idx) and summary["filter_skip_reason"] == SKIP_REASON
+    assert summary["filter_padded"] == 0
+    recorded = GPIS.load(out).meta_["summary"]
+    assert recorded["filter_skipped"] == len(idx) and recorded["filter_skip_reason"] == SKIP_REASON
+    assert main(["model", str(cloud), "--sigma", "1e-8", "--out", str(out)]) == 0
+    assert f"filter_skip_reason: {SKIP_REASON}" in capsys.readouterr().out

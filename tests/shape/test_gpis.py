@@ -223,3 +223,38 @@ def test_mean_derivatives_equal_the_full_prediction(cylinder_gp, rng):
         np.testing.assert_array_equal(getattr(mean, name), getattr(full, name))
     metric = gp.predict_mean_derivatives(gp.to_metric(q[:5]))
     np.testing.assert_allclose(metric.d, full.d[:5], atol=1e-12)
+
+
+def test_the_filter_reports_the_points_it_skips():
+    from gpgrasp.shape.selection import SKIP_REASON
+    from twin_cloud import twin_cloud
+
+    P, N, idx = twin_cloud()
+    gp = GPIS(sigma=1e-8)
+    res = gp.fit_informative(P, N)
+    n = len(P) - len(idx)
+    twin = {int(i): int(j) for i, j in zip(idx, range(n, len(P)), strict=True)}
+    twin.update({j: i for i, j in twin.items()})
+    assert len(res.skipped) == len(idx) and res.skip_reason == SKIP_REASON
+    assert not set(res.skipped.tolist()) & set(res.indices.tolist())
+    assert all(twin[int(k)] in set(res.indices.tolist()) for k in res.skipped)  # its twin was kept
+    want = {"filter_skipped": len(idx), "filter_padded": 0, "filter_skip_reason": SKIP_REASON}
+    assert res.summary() == want
+    clean = GPIS().fit_informative(P[:n], N[:n])  # nothing to skip: no reason recorded
+    assert len(clean.skipped) == 0 and clean.skip_reason is None
+    assert clean.summary() == {"filter_skipped": 0, "filter_padded": 0}
+
+
+def test_padding_to_three_points_is_warned_and_recorded():
+    cloud = sample_surface(load_object("sphere").mesh, 50, np.random.default_rng(1))
+    gp = GPIS()
+    with pytest.warns(UserWarning, match="kept 1 point"):
+        res = gp.fit_informative(cloud.points, cloud.normals, max_points=1)
+    assert res.padded == 2 and len(res.indices) == 3 and gp.n_train == 3
+    assert res.iterations == 1 and res.indices[0] not in res.indices[1:]  # the chosen point stays
+    with pytest.warns(UserWarning, match="kept 0 point"):
+        res = gp.fit_informative(cloud.points, cloud.normals, tol_distance=100.0, tol_normal_deg=180.0)
+    assert res.padded == 3 and res.indices.tolist() == [0, 1, 2] and res.summary()["filter_padded"] == 3
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert gp.fit_informative(cloud.points, cloud.normals).padded == 0

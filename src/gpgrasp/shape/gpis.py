@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import os
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.linalg import cho_solve, cholesky, solve_triangular
@@ -193,7 +193,9 @@ class GPIS:
         """Run the informative-point filter (Sec. 6.1) on a raw cloud, then fit to what it kept.
 
         The normalization is that of the whole raw cloud. Returns the
-        :class:`~gpgrasp.shape.selection.FilterResult` (its ``indices`` index ``points``).
+        :class:`~gpgrasp.shape.selection.FilterResult` (its ``indices`` index ``points``). When
+        the filter keeps fewer than the 3 points a fit needs, the first raw points not kept are
+        added, with a warning, and counted in its ``padded``.
         """
         from .selection import select_informative
 
@@ -217,10 +219,15 @@ class GPIS:
             tol_normal_deg=tol_normal_deg,
             max_points=max_points,
         )
-        if len(result.indices) < 3:
-            idx = np.unique(np.concatenate([result.indices, np.arange(min(3, len(P)))]))[:3]
-            result = type(result)(
-                idx, result.max_distance, result.max_angle_deg, result.converged, result.iterations
+        if len(result.indices) < 3:  # a fit needs 3 points: pad with the first raw points not kept
+            extra = np.setdiff1d(np.arange(len(P)), result.indices)[: 3 - len(result.indices)]
+            warnings.warn(
+                f"the informative-point filter kept {len(result.indices)} point(s); padded to 3 with "
+                f"raw points {extra.tolist()} (recorded as the filter's padded count)",
+                stacklevel=2,
+            )
+            result = replace(
+                result, indices=np.concatenate([result.indices, extra]).astype(np.int64), padded=len(extra)
             )
         self.fit(P[result.indices], Nrm[result.indices], center=center, scale=scale)
         return result

@@ -106,6 +106,8 @@ class ModelResult:
             "fit_seconds": round(self.fit_seconds, 4),
             "view": self.view.view,
         }
+        if self.filter is not None:  # points the filter skipped or padded are reported, not hidden
+            out.update(self.filter.summary())
         out.update(self.metrics)
         return out
 

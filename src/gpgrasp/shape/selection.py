@@ -13,7 +13,7 @@ refits: a step costs O(N^2 + M N) for N observations and M raw points.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg import cho_solve, cholesky, solve_triangular
@@ -21,18 +21,39 @@ from scipy.linalg import cho_solve, cholesky, solve_triangular
 from .._validation import as_points, as_unit_vectors, check_int, check_positive
 from .kernels import cross_covariance, largest_pairwise_distance, train_covariance
 
-__all__ = ["FilterResult", "select_informative"]
+__all__ = ["SKIP_REASON", "FilterResult", "select_informative"]
+
+
+#: Why the filter skips a point: its four observations add nothing the factor can hold.
+SKIP_REASON = "numerically redundant with the points kept (the block Cholesky update failed)"
 
 
 @dataclass(frozen=True)
 class FilterResult:
-    """Indices of the kept raw points (in the order they were added) and how the filter ended."""
+    """Indices of the kept raw points (in the order they were added) and how the filter ended.
+
+    ``skipped`` are the raw points the filter picked but could not add (:data:`SKIP_REASON`,
+    ``skip_reason``; None when none was skipped); they are neither kept nor judged in
+    ``max_distance`` / ``max_angle_deg``. ``padded`` counts the points added afterwards to reach
+    the 3 a fit needs (:meth:`GPIS.fit_informative <gpgrasp.shape.gpis.GPIS.fit_informative>`).
+    """
 
     indices: np.ndarray
     max_distance: float
     max_angle_deg: float
     converged: bool
     iterations: int
+    skipped: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    skip_reason: str | None = None
+    padded: int = 0
+
+    def summary(self) -> dict:
+        """What a model records of its filter (``filter_*`` keys of the model summary): the
+        points skipped, why (only when some were), and the points padded."""
+        out = {"filter_skipped": len(self.skipped), "filter_padded": int(self.padded)}
+        if self.skip_reason is not None:
+            out["filter_skip_reason"] = self.skip_reason
+        return out
 
 
 def _grown(a: np.ndarray, shape: tuple) -> np.ndarray:
@@ -94,6 +115,7 @@ def select_informative(
     Kc[:, :, :F] = cross_covariance(P, fixed_X, 0, psi)
     N = F
     chosen: list[int] = []
+    skipped: list[int] = []
     available = np.ones(M, dtype=bool)
 
     def errors(N):
@@ -136,7 +158,8 @@ def select_informative(
         try:
             C = cholesky(S, lower=True)
         except np.linalg.LinAlgError:
-            continue  # numerically redundant with the set: skip it
+            skipped.append(worst)  # numerically redundant with the set: skipped, and reported
+            continue
         L[N : N + 4, :N] = B.T
         L[N : N + 4, N : N + 4] = C
         y[N] = 0.0
@@ -156,4 +179,6 @@ def select_informative(
         max_angle_deg=max_a,
         converged=converged,
         iterations=len(chosen),
+        skipped=np.array(skipped, dtype=np.int64),
+        skip_reason=SKIP_REASON if skipped else None,
     )

@@ -34,16 +34,14 @@ The sequence, all in simulated time:
 from __future__ import annotations
 
 import math
-import multiprocessing as mp
 import os
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
-from .._io import read_json
+from .._pool import imap, worker_count
 from .._validation import check_choice, check_int, check_nonnegative, check_positive
 from ..hands import Hand
 from ..ik.approach import backoff_direction, exclusive_joints, open_pose
@@ -63,6 +61,7 @@ __all__ = [
     "cells_for",
     "load_configurations",
     "open_pose",
+    "realizable_grasps",
     "resolve_hand",
     "run_tables",
     "run_trial",
@@ -81,7 +80,6 @@ _DIR_VEC = {
     "+z": (0, 0, 1),
     "-z": (0, 0, -1),
 }
-CONFIGS_KIND = "gpgrasp-configurations"
 
 
 @dataclass(frozen=True)
@@ -217,6 +215,9 @@ class TrialResult:
     the end of closing, ``hold_forces_n`` at the end of the hold (the simulator's, not the noisy
     readings); ``sensed_forces_n`` what the touch sensors read at the end of closing
     (noise-free). ``closing_seconds`` is simulated time, ``wall_seconds`` the trial's wall time.
+    ``force_fallback`` is None when ``desired_forces_n`` hold the weight inside the friction cones
+    (:func:`~gpgrasp.execution.controller.force_distribution`), else why they are the
+    friction-only fallback's (one force for every finger).
     """
 
     grasp: int
@@ -237,6 +238,7 @@ class TrialResult:
     closing_timed_out: bool
     wall_seconds: float
     perturbation: dict
+    force_fallback: str | None = None
     frames: dict | None = field(default=None, repr=False, compare=False)
 
     def to_dict(self) -> dict:
@@ -486,8 +488,10 @@ class _Trial:
                 mass_rel_sigma=s.mass_rel_sigma,
                 mu_rel_sigma=s.mu_rel_sigma,
             )
-        except ValueError:
+            force_fallback = None
+        except ValueError as exc:  # recorded: the trial says its forces are the fallback's
             forces = _fallback_forces(len(grasp.contacts_m), scene.obj.mass_kg, grasp.mu, s)
+            force_fallback = f"friction-only desired forces: {exc}"
         targets = finger_targets(
             grasp.contacts_m, grasp.normals, grasp.variances, cfg.hand2obj, scale_m, forces, s.controller
         )
@@ -629,6 +633,7 @@ class _Trial:
             sensed_forces_n=sensed_forces,
             hold_forces_n=hold_forces,
             desired_forces_n=tuple(float(v) for v in forces.f_d),
+            force_fallback=force_fallback,
             fingers_in_contact=in_contact,
             closing_seconds=closing_s,
             closing_timed_out=bool(timed_out),
@@ -704,44 +709,13 @@ def run_trials(
     Each trial depends only on its cell, so the results are the same for any number of workers.
     """
     cells = list(cells)
-    n = len(cells)
-    n_workers = workers if workers is not None else (os.cpu_count() or 1)
-    n_workers = max(1, min(check_int("workers", n_workers, minimum=1), n))
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=n, desc="trials", unit="trial")
-    out: list[TrialResult] = []
-    try:
-        if n_workers == 1 or n <= 1:
-            from threadpoolctl import threadpool_limits
-
-            with threadpool_limits(1):
-                for c in cells:
-                    out.append(run_trial(c))
-                    if bar is not None:
-                        bar.update(1)
-        else:
-            # validate in this process first, so a bad cell is one clear error, not a pool traceback
-            for c in {(c["hand"], c["object"], repr(c.get("settings"))): c for c in cells}.values():
-                _get_scene(str(c["hand"]), str(c["object"]), TrialSettings.from_dict(c.get("settings")))
-            ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-            with ProcessPoolExecutor(n_workers, mp_context=ctx, initializer=_worker_init) as pool:
-                for r in pool.map(run_trial, cells, chunksize=1):
-                    out.append(r)
-                    if bar is not None:
-                        bar.update(1)
-    finally:
-        if bar is not None:
-            bar.close()
-    return out
-
-
-def _worker_init() -> None:
-    from threadpoolctl import threadpool_limits
-
-    threadpool_limits(1)
+    if worker_count(workers, len(cells)) > 1:
+        # validate in this process first, so a bad cell is one clear error, not a pool traceback
+        for c in {(c["hand"], c["object"], repr(c.get("settings"))): c for c in cells}.values():
+            _get_scene(str(c["hand"]), str(c["object"]), TrialSettings.from_dict(c.get("settings")))
+    return [
+        r for _, r in imap(run_trial, cells, workers=workers, progress=progress, desc="trials", unit="trial")
+    ]
 
 
 @dataclass
@@ -757,17 +731,15 @@ class SimulationResult:
     meta: dict = field(default_factory=dict)
 
     def results(self) -> list[dict]:
-        """Per grasp and controller: trials, successes, forces, closing and wall seconds."""
+        """Per grasp and controller: trials, successes, forces, closing and wall seconds, failures
+        and ``force_fallbacks`` (trials whose desired forces are the friction-only fallback's, by
+        reason), each a count by reason."""
         rows = []
         keys = sorted(
             {(r.grasp, r.controller) for r in self.trials}, key=lambda k: (k[0], CONTROLLER_NAMES.index(k[1]))
         )
         for g, c in keys:
             rs = [r for r in self.trials if r.grasp == g and r.controller == c]
-            reasons: dict = {}
-            for r in rs:
-                if r.reason:
-                    reasons[r.reason] = reasons.get(r.reason, 0) + 1
             rows.append(
                 {
                     "grasp": g,
@@ -782,7 +754,8 @@ class SimulationResult:
                     "mean_contact_force_n": float(np.mean([np.mean(r.contact_forces_n) for r in rs])),
                     "closing_seconds": float(np.mean([r.closing_seconds for r in rs])),
                     "seconds_per_trial": float(np.mean([r.wall_seconds for r in rs])),
-                    "failures": reasons,
+                    "failures": _count_reasons(rs),
+                    "force_fallbacks": _count(r.force_fallback for r in rs),
                 }
             )
         return rows
@@ -806,30 +779,34 @@ class SimulationResult:
         return d
 
 
+def realizable_grasps(results: Sequence, limit: int | None = None) -> list:
+    """The grasps to execute, as every stage picks them: of ``results``
+    (:class:`~gpgrasp.ik.configure.GraspConfigurations`, in the order of preference), those with a
+    collision-free configuration, the first ``limit`` of them.
+
+    The Mahalanobis ``feasible`` flag (eqs. 21-22) does not enter: a configuration refined from an
+    assignment that failed the test reaches the contacts as well as any, and is executed.
+    """
+    if limit is not None:
+        limit = check_int("limit", limit, minimum=0)
+    chosen = [r for r in results if r.best is not None]
+    return chosen if limit is None else chosen[:limit]
+
+
 def load_configurations(path) -> dict:
     """Read a CONFIGS.json of the IK stage; returns ``{"hand", "model", "grasps": [(index, grasp, [cfg])]}``.
 
-    Entries that are not feasible or have no configuration are kept with an empty list.
+    The grasps :func:`realizable_grasps` picks carry their configurations (best first), whatever
+    their ``feasible`` flag; the others are kept with an empty list.
     """
-    data = read_json(path, what="configurations file")
-    if not isinstance(data, dict) or data.get("kind") != CONFIGS_KIND:
-        raise ValueError(f"{path} is not a gpgrasp configurations file (kind {CONFIGS_KIND!r})")
-    if data.get("schema") != 1:
-        raise ValueError(
-            f"{path} has configurations schema {data.get('schema')!r}; this gpgrasp reads schema 1"
-        )
-    try:
-        entries = []
-        for e in data["grasps"]:
-            cfgs = (
-                [HandConfiguration.from_dict(c) for c in e.get("configurations", [])]
-                if e.get("feasible", True)
-                else []
-            )
-            entries.append((int(e["index"]), GraspCandidate.from_dict(e["grasp"]), cfgs))
-        return {"hand": str(data["hand"]), "model": data.get("model"), "grasps": entries}
-    except (KeyError, TypeError) as exc:
-        raise ValueError(f"{path} is not a valid configurations file: missing {exc}") from None
+    from ..ik.configure import load_configurations as load_document
+
+    header, results = load_document(path)
+    if "hand" not in header:
+        raise ValueError(f"{path} is not a valid configurations file: missing 'hand'")
+    chosen = {id(r) for r in realizable_grasps(results)}
+    entries = [(r.index, r.grasp, list(r.configurations) if id(r) in chosen else []) for r in results]
+    return {"hand": str(header["hand"]), "model": header.get("model"), "grasps": entries}
 
 
 def resolve_hand(name: str, model: str | None = None) -> str:
@@ -1021,9 +998,14 @@ def run_tables(
     }
 
 
-def _count_reasons(rs) -> dict:
+def _count(reasons) -> dict:
+    """How often each reason (not None) occurs."""
     out: dict = {}
-    for r in rs:
-        if r.reason:
-            out[r.reason] = out.get(r.reason, 0) + 1
+    for reason in reasons:
+        if reason:
+            out[reason] = out.get(reason, 0) + 1
     return out
+
+
+def _count_reasons(rs) -> dict:
+    return _count(r.reason for r in rs)

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._io import write_json
+from .._io import check_writable, write_json
 from .._validation import check_choice, check_int, check_nonnegative, check_positive
 
 __all__ = ["PROFILES", "Pipeline", "PipelineResult"]
@@ -115,13 +115,8 @@ class PipelineResult:
 
 def _prepare_out(out: Path) -> Path:
     """Check that ``out`` can be created or replaced; return a fresh temporary folder beside it."""
+    check_writable(out, what="the result folder", folder=True)
     parent = out.parent if str(out.parent) else Path(".")
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"cannot write the result folder {out}: a file of that name exists")
-    if not parent.is_dir():
-        raise ValueError(f"cannot write the result folder {out}: {parent} does not exist")
-    if not os.access(parent, os.W_OK):
-        raise ValueError(f"cannot write the result folder {out}: {parent} is not writable")
     return Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=parent))
 
 
@@ -251,6 +246,7 @@ class _Stages:
             raise ValueError(f"planning found no grasp on {self.obj.name}: {res.reason}")
 
     def configure(self) -> None:
+        from ..execution import realizable_grasps
         from ..ik import configure_grasps
         from ..ik.collision import SignedDistanceGrid
         from ..ik.configure import configurations_document
@@ -279,12 +275,12 @@ class _Stages:
                 **self._ik_options(),
             )
             results += [replace(r, index=i) for i, r in zip(idx, part, strict=True)]
-            if sum(r.best is not None for r in results) >= cfg.grasps:
+            if len(realizable_grasps(results)) >= cfg.grasps:
                 break
         doc = configurations_document(results, self.hand, model_path="model.npz", grasps_file="grasps.json")
         write_json(self.dir / "configs.json", doc)
         self.configs = results
-        realizable = [r for r in results if r.best is not None]
+        realizable = realizable_grasps(results)
         plot_configurations(
             self.hand,
             realizable or results,
@@ -308,7 +304,7 @@ class _Stages:
                 f"no planned grasp on {self.obj.name} has a collision-free {self.hand.name} configuration "
                 f"({len(results)} grasps tried); try more starts (--starts) or another view"
             )
-        self.selected = realizable[: cfg.grasps]  # already in the chosen order
+        self.selected = realizable_grasps(results, cfg.grasps)  # already in the chosen order
 
     def _ik_options(self) -> dict:
         """Stage-3 options the pipeline knows: the table under the object (the mesh's lowest point)."""

@@ -33,7 +33,8 @@ import time
 import numpy as np
 
 from _common import emit, machine, parser, shared_objects
-from gpgrasp.execution import TrialSettings, run_tables, simulate_grasps
+from gpgrasp.execution import TrialSettings, simulate_grasps
+from gpgrasp.experiments.execution_tables import run_tables
 from gpgrasp.hands import Hand
 from gpgrasp.ik import configure_grasps
 from gpgrasp.ik.collision import SignedDistanceGrid
@@ -89,10 +90,10 @@ def throughput(hand_name: str, trials: int, workers: int) -> dict:
         hand_name, "cylinder", [(0, grasp, [cfg])], trials=1, workers=1, settings=settings
     )  # warm
     t = time.perf_counter()
-    sim, _ = simulate_grasps(hand_name, "cylinder", [(0, grasp, [cfg])], trials=trials, workers=workers)
+    sim = simulate_grasps(hand_name, "cylinder", [(0, grasp, [cfg])], trials=trials, workers=workers)
     wall = time.perf_counter() - t
     t = time.perf_counter()
-    one, _ = simulate_grasps(hand_name, "cylinder", [(0, grasp, [cfg])], trials=2, workers=1)
+    one = simulate_grasps(hand_name, "cylinder", [(0, grasp, [cfg])], trials=2, workers=1)
     single = (time.perf_counter() - t) / len(one.trials)
     rates = {r["controller"]: 100.0 * r["successes"] / r["trials"] for r in sim.results()}
     return {

@@ -28,6 +28,6 @@ usable = [(r.index, r.grasp, list(r.configurations)) for r in configs if r.best 
 print("hand configurations:", len(usable), "grasps realizable of", len(configs))
 
 if usable:
-    sim, _ = simulate_grasps("allegro", "cylinder", usable[:2], trials=3, seed=0)
+    sim = simulate_grasps("allegro", "cylinder", usable[:2], trials=3, seed=0)
     for row in sim.results():
         print(f"grasp {row['grasp']} {row['controller']}: {row['successes']}/{row['trials']} stable")

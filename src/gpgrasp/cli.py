@@ -423,7 +423,7 @@ def _cmd_simulate(args) -> int:
         if first is None:
             raise ValueError(f"{args.configs} holds no grasp with a configuration: nothing to animate")
         record = (first, controllers[0], 0)
-    sim, recorded = simulate_grasps(
+    sim = simulate_grasps(
         hand,
         args.object,
         data["grasps"],
@@ -438,7 +438,7 @@ def _cmd_simulate(args) -> int:
     if anim is not None:
         from .execution.animation import write_animation
 
-        write_animation(recorded, anim)
+        write_animation(sim.recorded, anim)
     out = sim.to_dict()
     out["configs"] = str(args.configs)
     if anim is not None:

@@ -237,7 +237,7 @@ def test_a_grasp_whose_cones_cannot_hold_the_weight_runs_and_fails(allegro_grasp
         assert r.force_fallback.startswith("friction-only desired forces: ")
         assert "cannot hold the object's weight" in r.force_fallback
         assert r.to_dict()["force_fallback"] == r.force_fallback
-    sim, _ = simulate_grasps(
+    sim = simulate_grasps(
         "allegro", "cylinder", [(0, up, [cfg])], controllers=["position"], trials=1, settings=FAST, workers=1
     )
     (row,) = sim.to_dict()["results"]

@@ -1,9 +1,10 @@
 """Stage 4: grasp execution in MuJoCo (paper Sec. 5 and 6.5).
 
 ``controller`` holds the finger-closing control law of eqs. (25)-(28) and the position baseline
-(pure math), ``scene`` the MuJoCo scene (table, true object, mocap-driven hand), ``trials`` the
-trial sequence (approach, close, lift, hold, disturbances), many trials over worker processes and
-the Tables 6 and 7 experiment, ``animation`` an HTML replay of one trial.
+(pure math), ``scene`` the MuJoCo scene (table, true object, mocap-driven hand), ``settings`` the
+trial's settings, ``trial`` one trial (a method per phase: settle, approach, close, lift and hold,
+disturb), ``runner`` many trials over worker processes and their summaries, ``animation`` an HTML
+replay of one trial.
 """
 
 from .controller import (
@@ -19,23 +20,18 @@ from .controller import (
     position_covariance,
     position_gain,
 )
-from .scene import Scene, SceneOptions, SimObject, prepare_object
-from .trials import (
-    CONTROLLER_NAMES,
-    DISTURBANCE_DIRECTIONS,
+from .runner import (
     SimulationResult,
-    TrialResult,
-    TrialSettings,
     cells_for,
     load_configurations,
     realizable_grasps,
     resolve_hand,
-    run_tables,
-    run_trial,
     run_trials,
     simulate_grasps,
-    trial_seed,
 )
+from .scene import Scene, SceneOptions, SimObject, prepare_object
+from .settings import TrialSettings
+from .trial import CONTROLLER_NAMES, DISTURBANCE_DIRECTIONS, Trial, TrialResult, run_trial, trial_seed
 
 __all__ = [
     "CONTROLLER_NAMES",
@@ -48,6 +44,7 @@ __all__ = [
     "SceneOptions",
     "SimObject",
     "SimulationResult",
+    "Trial",
     "TrialResult",
     "TrialSettings",
     "UncertaintyController",
@@ -62,7 +59,6 @@ __all__ = [
     "prepare_object",
     "realizable_grasps",
     "resolve_hand",
-    "run_tables",
     "run_trial",
     "run_trials",
     "simulate_grasps",

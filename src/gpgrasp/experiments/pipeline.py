@@ -322,7 +322,7 @@ class _Stages:
         t0 = time.perf_counter()
         grasps = [(r.index, r.grasp, list(r.configurations)) for r in self.selected]
         first = grasps[0][0]
-        sim, recorded = simulate_grasps(
+        sim = simulate_grasps(
             self.cfg.hand,
             self._object_source(),
             grasps,
@@ -333,7 +333,8 @@ class _Stages:
             progress=self.progress,
             record=(first, cfg.controllers[0], 0),
         )
-        sim.meta = {"configs": "configs.json"}
+        recorded = sim.recorded
+        sim = replace(sim, meta={**sim.meta, "configs": "configs.json"}, recorded=None)
         write_json(self.dir / "trials.json", sim.to_dict())
         if recorded is not None:
             write_animation(

@@ -115,7 +115,7 @@ def plan_cell(cell: dict) -> dict:
 def select_cell(cell: dict) -> dict:
     """Hand configurations for the planned grasps, taken in the paper's order (largest summed
     variance first) until ``grasps_per_cell`` are realizable; save and return them."""
-    from ..execution.trials import realizable_grasps
+    from ..execution.runner import realizable_grasps
     from ..ik import configure_grasps
     from ..ik.collision import SignedDistanceGrid
     from ..ik.configure import configurations_document
@@ -198,8 +198,8 @@ def ik_cell(cell: dict) -> dict:
 
 
 def trial_cell(cell: dict) -> dict:
-    """One simulated execution (:func:`gpgrasp.execution.trials.run_trial`)."""
-    from ..execution.trials import run_trial
+    """One simulated execution (:func:`gpgrasp.execution.trial.run_trial`)."""
+    from ..execution.trial import run_trial
 
     return run_trial(cell).to_dict()
 
@@ -286,7 +286,7 @@ class ExperimentGrid:
         return self._run(select_cell, cells, "hand configurations")
 
     def trial_cells(self) -> list[dict]:
-        from ..execution.trials import cells_for, realizable_grasps
+        from ..execution.runner import cells_for, realizable_grasps
         from ..ik.configure import load_configurations
 
         cells = []

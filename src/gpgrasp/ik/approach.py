@@ -20,7 +20,7 @@ distance, the table plane), for one configuration:
   is possible); ties go to the direction closest to the reverse palm axis.
 
 The result (:class:`Approach`) is stored with the configuration (``HandConfiguration.approach``)
-and used by the simulated execution (:mod:`gpgrasp.execution.trials`).
+and used by the simulated execution (:mod:`gpgrasp.execution.trial`).
 """
 
 from __future__ import annotations

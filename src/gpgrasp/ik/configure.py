@@ -530,7 +530,7 @@ def configure_grasps(
 
 
 def configuration_provider(**options):
-    """A configurations provider for :func:`~gpgrasp.execution.trials.run_tables`: this stage.
+    """A configurations provider for :func:`~gpgrasp.experiments.execution_tables.run_tables`: this stage.
 
     ``provider(hand, grasp, context)`` runs :func:`configure_grasps` on one grasp against the
     context's ``gp`` (its signed distance on a grid, built once per GP) and ``table_z_obj`` and

@@ -1,0 +1,154 @@
+"""The settings of a grasp trial: one frozen dataclass holding every duration, threshold and
+perturbation a trial uses (SI units), with its JSON round trip."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+from .._validation import check_choice, check_nonnegative, check_positive
+from .controller import ControllerParams
+from .scene import SceneOptions
+
+__all__ = ["TrialSettings"]
+
+
+@dataclass(frozen=True)
+class TrialSettings:
+    """Everything a trial depends on besides its grasp, controller and seed (SI units).
+
+    Phases: ``settle_s``, ``approach_s``, ``closing_timeout_s``, ``settled_s`` (how long every
+    finger must stay settled), ``lift_m`` in ``lift_s``, ``hold_s``, ``disturb_s`` per direction
+    (``disturbance`` switches the test off). ``control_dt`` is the closing controller's period,
+    ``grip_dt`` the grip regulator's (lift, hold, disturbances). Pre-grasp:
+    ``backoff_m`` along the approach direction; with ``pregrasp="planned"`` (the default) the
+    configuration's own pre-grasp (``HandConfiguration.approach``, planned on the GP by
+    :func:`~gpgrasp.ik.approach.plan_approach`) where it has one, else as ``"normals"``: the
+    fingertips ``open_m`` off along the contact normals and the way back tilted to leave every
+    contact (:func:`~gpgrasp.ik.approach.backoff_direction`); with ``"open"`` the contact
+    fingers' own joints at the hand's zero pose (the open hand) and the way back straight along the palm axis.
+    ``rolling_contact``: the controllers' x_c is the point of the rounded pad that touches along
+    the push direction (:meth:`~gpgrasp.execution.scene.Scene.finger_kinematics`), not the pad's
+    nominal contact point, which sits beside the touching point whenever the pad is tilted
+    against its contact (the inverse kinematics keeps pads within 60 degrees, not aligned).
+    Success: ``max_shift_m``, ``max_turn_deg``. Perturbations: ``pose_noise_m`` (uniform in x and
+    y), ``yaw_noise_deg``, ``friction_rel`` (uniform, relative), ``sensor_noise_n`` (Gaussian, on
+    every reading). Desired forces (:func:`~gpgrasp.execution.controller.force_distribution`):
+    ``safety``, ``f_min_n``, ``mass_rel_sigma``, ``mu_rel_sigma``; ``contact_n`` is the filtered
+    force above which a finger counts as touching for the grip regulator. The object: ``mass_kg``,
+    ``density_kg_m3``, ``friction`` override the object's own values.
+
+    Thresholds of the trial's decisions: the object is placed ``rest_clearance_m`` above its rest
+    height (it settles onto the table); the approach *pushed* the object when it moved more than
+    ``pushed_shift_m`` or turned more than ``pushed_turn_deg``; a finger's force is *stable* when
+    its filtered value stayed within ``stable_rel`` of its mean (at least ``stable_abs_n``) over
+    ``settled_s``; the object is *lifted* when its centre rose more than ``lifted_fraction`` of
+    ``lift_m``; the hand *hit the table* when its contact force with the table exceeded
+    ``table_force_n`` at any step of the approach or closing.
+    """
+
+    control_dt: float = 0.01
+    grip_dt: float = 0.02
+    settle_s: float = 0.2
+    approach_s: float = 0.8
+    closing_timeout_s: float = 3.0
+    settled_s: float = 0.2
+    lift_m: float = 0.10
+    lift_s: float = 1.0
+    hold_s: float = 2.0
+    disturbance: bool = True
+    disturb_s: float = 0.5
+    backoff_m: float = 0.10
+    open_m: float = 0.05
+    pregrasp: str = "planned"
+    rolling_contact: bool = True
+    max_shift_m: float = 0.02
+    max_turn_deg: float = 15.0
+    pose_noise_m: float = 0.005
+    yaw_noise_deg: float = 5.0
+    friction_rel: float = 0.2
+    sensor_noise_n: float = 0.1
+    safety: float = 1.5
+    f_min_n: float = 0.3
+    mass_rel_sigma: float = 0.1
+    mu_rel_sigma: float = 0.2
+    contact_n: float = 0.2
+    filter_s: float = 0.03
+    mass_kg: float | None = None
+    density_kg_m3: float | None = None
+    friction: float | None = None
+    rest_clearance_m: float = 0.0005
+    pushed_shift_m: float = 0.01
+    pushed_turn_deg: float = 10.0
+    stable_rel: float = 0.15
+    stable_abs_n: float = 0.2
+    lifted_fraction: float = 0.5
+    table_force_n: float = 1.0
+    controller: ControllerParams = field(default_factory=ControllerParams)
+    scene: SceneOptions = field(default_factory=SceneOptions)
+
+    def __post_init__(self):
+        for name in (
+            "control_dt",
+            "grip_dt",
+            "closing_timeout_s",
+            "lift_s",
+            "disturb_s",
+            "max_shift_m",
+            "max_turn_deg",
+            "pushed_shift_m",
+            "pushed_turn_deg",
+            "lifted_fraction",
+            "table_force_n",
+        ):
+            check_positive(name, getattr(self, name))
+        for name in (
+            "settle_s",
+            "approach_s",
+            "settled_s",
+            "lift_m",
+            "hold_s",
+            "backoff_m",
+            "open_m",
+            "pose_noise_m",
+            "yaw_noise_deg",
+            "friction_rel",
+            "sensor_noise_n",
+            "f_min_n",
+            "mass_rel_sigma",
+            "mu_rel_sigma",
+            "contact_n",
+            "filter_s",
+            "rest_clearance_m",
+            "stable_rel",
+            "stable_abs_n",
+        ):
+            check_nonnegative(name, getattr(self, name))
+        check_positive("safety", self.safety)
+        check_choice("pregrasp", self.pregrasp, ("planned", "normals", "open"))
+        if self.friction_rel >= 1:
+            raise ValueError(f"friction_rel must be < 1, got {self.friction_rel}")
+        if self.mass_kg is not None and not (isinstance(self.mass_kg, int | float) and self.mass_kg > 0):
+            raise ValueError(f"mass_kg must be > 0, got {self.mass_kg!r}")
+        for name in ("control_dt", "grip_dt"):
+            steps = getattr(self, name) / self.scene.timestep
+            if abs(steps - round(steps)) > 1e-9 or round(steps) < 1:
+                raise ValueError(
+                    f"{name} {getattr(self, name)} must be a whole number of time steps "
+                    f"of {self.scene.timestep}"
+                )
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["controller"] = self.controller.to_dict()
+        d["scene"] = self.scene.to_dict()
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> TrialSettings:
+        d = dict(d or {})
+        d["controller"] = ControllerParams.from_dict(d.get("controller"))
+        d["scene"] = SceneOptions.from_dict(d.get("scene"))
+        try:
+            return cls(**d)
+        except TypeError as exc:
+            raise ValueError(f"unknown trial setting: {exc}") from None

@@ -1,0 +1,609 @@
+"""One grasp trial in MuJoCo (paper Sec. 6.5): a method per phase, from plain data.
+
+:func:`run_trial` takes a cell (hand and object names or paths, the grasp and configuration
+records, the controller, a seed and the settings), so cells can be shipped to worker processes or
+a cluster executor (:mod:`gpgrasp.execution.runner` runs many). A trial is reproducible from its
+seed: the seed draws the trial's perturbations (object pose +-5 mm and +-5 degrees about the
+vertical, friction +-20 %, the touch sensors' noise), MuJoCo is deterministic, and everything a
+trial changes in the cached model is set again at its start. The robot plans and controls with
+what it knows (the grasp planned on the GP, the object's nominal pose); the perturbed pose and the
+true shape exist only in the physics and in the judge.
+
+The phases (:class:`Trial`), all in simulated time, every duration and threshold a field of
+:class:`~gpgrasp.execution.settings.TrialSettings`:
+
+1. *settle* (``settle_s``, 0.2 s): the object, placed at its perturbed pose, comes to rest; the
+   hand waits at the pre-grasp pose: the configuration's pre-grasp planned on the GP
+   (:func:`~gpgrasp.ik.approach.plan_approach`, the direction whose sweep stays clear of the
+   object as the robot knows it and of the table), or without one ``open_m`` open and backed off
+   ``backoff_m`` along the palm axis tilted off the contacts
+   (:func:`~gpgrasp.ik.approach.backoff_direction`).
+2. *approach* (``approach_s``, 0.8 s): the hand moves in a straight line (minimum-jerk timing) to
+   the planned pose ``obj2world_nominal @ hand2obj``; the object counts as pushed when it moved
+   more than ``pushed_shift_m`` or turned more than ``pushed_turn_deg``.
+3. *close*: the chosen controller (:mod:`gpgrasp.execution.controller`) every ``control_dt``
+   until every contact finger's closing is over (:meth:`UncertaintyController.done`: touching
+   with a stable force; :meth:`PositionController.done`: stopped, and stable if touching) for
+   ``settled_s``, a force being stable when its filtered value stayed within ``stable_rel`` of
+   its mean (at least ``stable_abs_n``) over that window; or until ``closing_timeout_s``.
+4. *lift* ``lift_m`` in ``lift_s`` and *hold* ``hold_s``, with the shared grip regulator on.
+5. *judge* (the paper's "stable grasp after lifting"): at the end of the hold the object is in the
+   hand (touching it, off the table, its centre risen more than ``lifted_fraction`` of the lift),
+   and relative to the hand it moved less than ``max_shift_m`` and turned less than
+   ``max_turn_deg`` since lift-off.
+6. *disturb* (DexGraspBench style, stricter; ``disturbance``): from the closed grasp, six times,
+   with gravity and the table gone, a force of the object's weight pushes it along +-x, +-y, +-z
+   of the world for ``disturb_s`` (0.5 s) while the grip regulator holds; a direction passes when
+   the object is still touched and moved less than ``max_shift_m`` and turned less than
+   ``max_turn_deg`` relative to the hand; the trial passes if all six do.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+from .._validation import check_choice, check_int
+from ..hands import Hand
+from ..ik.approach import backoff_direction, exclusive_joints, open_pose
+from ..ik.configuration import HandConfiguration
+from ..objects import load_object
+from ..planning.planner import GraspCandidate
+from .controller import (
+    CONTROLLERS,
+    GRAVITY_M_S2,
+    FingerTargets,
+    ForceDistribution,
+    finger_targets,
+    force_distribution,
+)
+from .scene import Scene, prepare_object
+from .settings import TrialSettings
+
+__all__ = [
+    "CONTROLLER_NAMES",
+    "DISTURBANCE_DIRECTIONS",
+    "Trial",
+    "TrialResult",
+    "check_configuration",
+    "get_hand",
+    "get_scene",
+    "run_trial",
+    "trial_seed",
+]
+
+CONTROLLER_NAMES = tuple(CONTROLLERS)
+DISTURBANCE_DIRECTIONS = ("+x", "-x", "+y", "-y", "+z", "-z")
+_DIR_VEC = {
+    "+x": (1, 0, 0),
+    "-x": (-1, 0, 0),
+    "+y": (0, 1, 0),
+    "-y": (0, -1, 0),
+    "+z": (0, 0, 1),
+    "-z": (0, 0, -1),
+}
+
+
+@dataclass(frozen=True)
+class TrialResult:
+    """The outcome of one trial.
+
+    ``success`` is the paper's stable grasp after lifting; ``reason`` says why not (None on
+    success): "object pushed on approach", "hand hit the table", "finger missed", "closing
+    timeout", "object dropped", "object slipped". ``disturbance`` maps each direction to pass/fail
+    (empty if the test was off); ``disturbance_success`` is True when all six pass.
+    ``shift_m`` / ``turn_deg`` are the object's motion relative to the hand from lift-off to the
+    end of the hold. ``contact_forces_n`` are the contact fingers' normal forces on the object at
+    the end of closing, ``hold_forces_n`` at the end of the hold (the simulator's, not the noisy
+    readings); ``sensed_forces_n`` what the touch sensors read at the end of closing
+    (noise-free). ``closing_seconds`` is simulated time, ``wall_seconds`` the trial's wall time.
+    ``force_fallback`` is None when ``desired_forces_n`` hold the weight inside the friction cones
+    (:func:`~gpgrasp.execution.controller.force_distribution`), else why they are the
+    friction-only fallback's (one force for every finger).
+    """
+
+    grasp: int
+    controller: str
+    seed: int
+    success: bool
+    reason: str | None
+    disturbance: dict
+    disturbance_success: bool
+    shift_m: float
+    turn_deg: float
+    contact_forces_n: tuple
+    sensed_forces_n: tuple
+    hold_forces_n: tuple
+    desired_forces_n: tuple
+    fingers_in_contact: tuple
+    closing_seconds: float
+    closing_timed_out: bool
+    wall_seconds: float
+    perturbation: dict
+    force_fallback: str | None = None
+    frames: dict | None = field(default=None, repr=False, compare=False)
+
+    def to_dict(self) -> dict:
+        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "frames"}
+        d["disturbance"] = dict(self.disturbance)
+        d["perturbation"] = dict(self.perturbation)
+        for key in (
+            "contact_forces_n",
+            "sensed_forces_n",
+            "hold_forces_n",
+            "desired_forces_n",
+            "fingers_in_contact",
+        ):
+            d[key] = list(d[key])
+        return d
+
+
+# ----------------------------------------------------------------------------- helpers
+def trial_seed(seed: int, grasp_index: int, trial: int) -> int:
+    """The seed of trial ``trial`` of grasp ``grasp_index`` (the same for every controller)."""
+    ss = np.random.SeedSequence([int(seed) & 0xFFFFFFFF, int(grasp_index) & 0xFFFFFFFF, int(trial)])
+    return int(ss.generate_state(1, dtype=np.uint32)[0])
+
+
+def _rot_z(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _min_jerk(s: float) -> float:
+    s = min(max(s, 0.0), 1.0)
+    return s**3 * (10 - 15 * s + 6 * s * s)
+
+
+def _relative_motion(rel0: np.ndarray, rel1: np.ndarray, com_obj: np.ndarray) -> tuple[float, float]:
+    """Shift (m) of the object's centre of mass and turn (deg) between two obj2hand poses."""
+    c0 = rel0[:3, :3] @ com_obj + rel0[:3, 3]
+    c1 = rel1[:3, :3] @ com_obj + rel1[:3, 3]
+    dR = rel0[:3, :3].T @ rel1[:3, :3]
+    cosang = np.clip((np.trace(dR) - 1.0) / 2.0, -1.0, 1.0)
+    return float(np.linalg.norm(c1 - c0)), float(np.degrees(np.arccos(cosang)))
+
+
+# ----------------------------------------------------------------------------- per-process caches
+_HANDS: dict = {}
+_SCENES: dict = {}
+
+
+def get_hand(key: str) -> Hand:
+    if key not in _HANDS:
+        _HANDS[key] = Hand.load(key)
+    return _HANDS[key]
+
+
+def get_scene(hand_key: str, object_key: str, settings: TrialSettings) -> Scene:
+    key = (
+        hand_key,
+        object_key,
+        settings.mass_kg,
+        settings.density_kg_m3,
+        settings.friction,
+        repr(settings.scene.to_dict()),
+    )
+    if key not in _SCENES:
+        if len(_SCENES) >= 8:
+            _SCENES.pop(next(iter(_SCENES)))
+        obj = prepare_object(
+            load_object(object_key),
+            mass_kg=settings.mass_kg,
+            density_kg_m3=settings.density_kg_m3,
+            friction=settings.friction,
+            options=settings.scene,
+        )
+        _SCENES[key] = Scene(get_hand(hand_key), obj, settings.scene)
+    return _SCENES[key]
+
+
+def _gp_scale_and_centre(grasp: GraspCandidate) -> tuple[float, np.ndarray]:
+    """The GP's normalization (metres per unit, centre) recovered from the grasp's two contact sets."""
+    cm, cn = grasp.contacts_m, grasp.contacts_n
+    dm = np.linalg.norm(cm[:, None] - cm[None], axis=2)
+    dn = np.linalg.norm(cn[:, None] - cn[None], axis=2)
+    mask = dn > 1e-9
+    if not mask.any():
+        raise ValueError("grasp has coincident contacts: the GP scale cannot be recovered")
+    scale = float(np.median(dm[mask] / dn[mask]))
+    centre = (cm - scale * cn).mean(axis=0)
+    return scale, centre
+
+
+# ----------------------------------------------------------------------------- one trial
+def run_trial(cell: dict) -> TrialResult:
+    """Run one trial from plain data (see :func:`cells_for` for the cell's keys)."""
+    t_wall = time.perf_counter()
+    try:
+        hand_key = str(cell["hand"])
+        object_key = str(cell["object"])
+        grasp = GraspCandidate.from_dict(cell["grasp"])
+        cfg = HandConfiguration.from_dict(cell["configuration"])
+        controller = check_choice("controller", cell["controller"], CONTROLLER_NAMES)
+        seed = check_int("seed", cell["seed"], minimum=0)
+        grasp_index = int(cell.get("grasp_index", cfg.grasp_index))
+    except KeyError as exc:
+        raise ValueError(f"trial cell lacks {exc}") from None
+    settings = TrialSettings.from_dict(cell.get("settings"))
+    hand = get_hand(hand_key)
+    check_configuration(hand, cfg, grasp)
+    scene = get_scene(hand_key, object_key, settings)
+    return Trial(scene, grasp, cfg, controller, seed, grasp_index, settings, bool(cell.get("record"))).run(
+        t_wall
+    )
+
+
+def check_configuration(hand: Hand, cfg: HandConfiguration, grasp: GraspCandidate) -> None:
+    if cfg.hand != hand.name:
+        raise ValueError(f"the configuration is for hand {cfg.hand!r}, not {hand.name!r}")
+    if cfg.joints.shape != (hand.dof,):
+        raise ValueError(
+            f"the configuration has {cfg.joints.shape[0]} joints; {hand.name} has {hand.dof} actuated joints"
+        )
+    for f in cfg.fingers:
+        if f not in hand.fingers:
+            raise ValueError(f"the configuration names finger {f!r}; {hand.name} has {list(hand.fingers)}")
+    if len(cfg.fingers) != grasp.k:
+        raise ValueError(
+            f"the configuration places {len(cfg.fingers)} fingers on a grasp of {grasp.k} contacts"
+        )
+    hand.check_joints(cfg.joints, "configuration joints")
+
+
+@dataclass
+class _Closing:
+    """What the closing phase leaves: its end, and the closed state for the disturbances."""
+
+    steps: int
+    timed_out: bool
+    in_contact: tuple
+    contact_forces: tuple
+    sensed_forces: tuple
+    q_target: np.ndarray
+    state: np.ndarray
+    f_filt: np.ndarray
+
+
+class Trial:
+    """One trial: :meth:`run` calls the phases in order, each a method of its own.
+
+    State shared by the phases: the scene, the robot's plan (``targets``, the controller ``ctl``,
+    the nominal and pre-grasp hand poses) and ``table_force`` (the largest hand-table force seen
+    while approaching and closing).
+    """
+
+    def __init__(self, scene, grasp, cfg, controller, seed, grasp_index, settings, record):
+        self.scene, self.grasp, self.cfg = scene, grasp, cfg
+        self.controller_name, self.seed, self.grasp_index = controller, seed, grasp_index
+        self.s, self.record = settings, record
+        self.hand: Hand = scene.hand
+        self.fingers = tuple(cfg.fingers)
+        self.nsub = round(settings.control_dt / settings.scene.timestep)
+        self.nsub_grip = round(settings.grip_dt / settings.scene.timestep)
+        self.frames: list | None = [] if record else None
+        self._finger_idx = [self.hand.fingers.index(f) for f in self.fingers]
+        self.trace: list | None = [] if record else None
+        self._next_frame = 0.0
+        self.push = None  # the planned push directions, once known (rolling contact)
+        self.table_force = 0.0
+
+    # -- recording --------------------------------------------------------------------------
+    def _capture(self, phase: str) -> None:
+        if self.frames is None:
+            return
+        d = self.scene.data
+        if d.time + 1e-9 < self._next_frame:
+            return
+        self._next_frame = d.time + 1.0 / 25.0
+        self.frames.append(
+            {
+                "t": float(d.time),
+                "phase": phase,
+                "xpos": d.geom_xpos.copy(),
+                "xmat": d.geom_xmat.copy(),
+                "forces_n": self.scene.finger_object_forces()[self._finger_idx].copy(),
+                "object_m": self.scene.object_com(),
+                "object_pose": self.scene.object_pose(),
+            }
+        )
+
+    def _advance(self, phase: str, nsub: int | None = None) -> None:
+        self.scene.step(self.nsub if nsub is None else nsub)
+        self._capture(phase)
+
+    # -- sensing ------------------------------------------------------------------------------
+    def _read(self):
+        tips, J = self.scene.finger_kinematics(self.fingers, self.push)
+        f_c = self.scene.touch(self.fingers) + self.noise.normal(
+            0.0, self.s.sensor_noise_n, len(self.fingers)
+        )
+        return tips, J, f_c
+
+    def _filter(self, f_c, dt: float):
+        a = 1.0 if self.s.filter_s <= 0 else min(1.0, dt / self.s.filter_s)
+        self.f_filt = (1 - a) * self.f_filt + a * f_c
+        return self.f_filt
+
+    def _target(self, q_target: np.ndarray) -> np.ndarray:
+        """Clip servo targets into the joint limits and to where the servos saturate (no wind-up)."""
+        sc = self.scene
+        q = sc.joints()
+        q_target = np.clip(q_target, q - sc.max_lead, q + sc.max_lead)
+        return np.clip(q_target, sc.joint_lo, sc.joint_hi)
+
+    def _grip(self, q_target, n_steps: int, phase: str, hand_path=None):
+        """``n_steps`` of the grip regulator (lift, hold, disturbances), the hand along ``hand_path``."""
+        for i in range(n_steps):
+            if hand_path is not None:
+                self.scene.set_hand_target(hand_path(i))
+            _x_c, J, f_c = self._read()
+            f = self._filter(f_c, self.s.grip_dt)
+            dq = self.ctl.grip_step(f_c, f >= self.s.contact_n, J, self.hand.dof, self.s.grip_dt)
+            q_target = self._target(q_target + dq)
+            self.scene.set_ctrl(q_target)
+            self._advance(phase, self.nsub_grip)
+        return q_target
+
+    # -- the phases ---------------------------------------------------------------------------
+    def run(self, t_wall: float) -> TrialResult:
+        perturbation = self.perturb()
+        self.plan()
+        self.settle(perturbation)
+        pushed = self.approach()
+        closing = self.close()
+        shift, turn, in_hand, hold_forces = self.lift_and_hold(closing)
+        success = bool(in_hand and shift < self.s.max_shift_m and turn < self.s.max_turn_deg)
+        reason = None if success else self._failure(pushed, closing, in_hand)
+        disturbance = self.disturb(closing) if self.s.disturbance else {}
+        frames = None
+        if self.frames is not None:
+            frames = {
+                "frames": self.frames,
+                "scene": self.scene,
+                "closing": self.trace,
+                "targets": self.targets,
+            }
+        return TrialResult(
+            grasp=self.grasp_index,
+            controller=self.controller_name,
+            seed=self.seed,
+            success=success,
+            reason=reason,
+            disturbance=disturbance,
+            disturbance_success=bool(disturbance) and all(disturbance.values()),
+            shift_m=shift,
+            turn_deg=turn,
+            contact_forces_n=closing.contact_forces,
+            sensed_forces_n=closing.sensed_forces,
+            hold_forces_n=hold_forces,
+            desired_forces_n=tuple(float(v) for v in self.forces.f_d),
+            force_fallback=self.force_fallback,
+            fingers_in_contact=closing.in_contact,
+            closing_seconds=closing.steps * self.s.control_dt,
+            closing_timed_out=bool(closing.timed_out),
+            wall_seconds=time.perf_counter() - t_wall,
+            perturbation=perturbation,
+            frames=frames,
+        )
+
+    def perturb(self) -> dict:
+        """Draw the world the robot does not know (in a fixed order: the same for every
+        controller): the object's pose offset and yaw, its friction, the sensor noise's seed."""
+        s = self.s
+        rng = np.random.default_rng(self.seed)
+        dxy = rng.uniform(-s.pose_noise_m, s.pose_noise_m, 2)
+        yaw = math.radians(rng.uniform(-s.yaw_noise_deg, s.yaw_noise_deg))
+        fric = self.scene.obj.friction * (1.0 + rng.uniform(-s.friction_rel, s.friction_rel))
+        self.noise = np.random.default_rng(rng.integers(2**63))
+        self.obj2world_nom = np.eye(4)
+        self.obj2world_nom[2, 3] = self.scene.obj.rest_z_m + s.rest_clearance_m
+        self.obj2world = self.obj2world_nom.copy()
+        self.obj2world[:3, :3] = _rot_z(yaw)
+        self.obj2world[:2, 3] += dxy
+        return {"dx_m": float(dxy[0]), "dy_m": float(dxy[1]), "yaw_deg": math.degrees(yaw), "friction": fric}
+
+    def plan(self) -> None:
+        """What the robot decides from what it knows (the grasp on the GP, the nominal pose): the
+        hand's grasp and pre-grasp poses, the desired forces (eq. 28), the targets and controller,
+        and the open joints to start from."""
+        s, hand, grasp, cfg = self.s, self.hand, self.grasp, self.cfg
+        self.hand2world = self.obj2world_nom @ cfg.hand2obj
+        planned = s.pregrasp == "planned" and cfg.approach is not None
+        if planned:
+            back = cfg.approach.direction
+        elif s.pregrasp in ("normals", "planned"):
+            back = backoff_direction(cfg.hand2obj[:3, 2], grasp.normals)
+        else:
+            back = -cfg.hand2obj[:3, 2]
+        self.pre = self.hand2world.copy()
+        self.pre[:3, 3] += (cfg.approach.distance_m if planned else s.backoff_m) * (
+            self.obj2world_nom[:3, :3] @ back
+        )
+        scale_m, centre_m = _gp_scale_and_centre(grasp)
+        self.forces, self.force_fallback = self._desired_forces(centre_m)
+        self.targets: FingerTargets = finger_targets(
+            grasp.contacts_m, grasp.normals, grasp.variances, cfg.hand2obj, scale_m, self.forces, s.controller
+        )
+        self.ctl = CONTROLLERS[self.controller_name](
+            self.targets, s.controller, exclusive_joints(hand, self.fingers)
+        )
+        self.push = self.targets.push if s.rolling_contact else None
+        if planned:
+            self.q_open = cfg.approach.open_joints.copy()
+        elif s.pregrasp in ("normals", "planned"):
+            self.q_open = open_pose(hand, cfg.joints, self.fingers, self.targets.push, s.open_m)
+        else:  # the open hand: the contact fingers' own joints at the zero pose (clipped)
+            self.q_open = cfg.joints.copy()
+            for cols in exclusive_joints(hand, self.fingers):
+                self.q_open[cols] = hand.zero_pose[cols]
+
+    def _desired_forces(self, centre_m: np.ndarray) -> tuple[ForceDistribution, str | None]:
+        """Eq. (28)'s distribution about the GP's centre, or the recorded friction-only fallback."""
+        s, grasp = self.s, self.grasp
+        mass_kg = self.scene.obj.mass_kg
+        try:
+            forces = force_distribution(
+                grasp.contacts_m,
+                grasp.normals,
+                mass_kg=mass_kg,
+                mu=grasp.mu,
+                com_m=centre_m,
+                gravity_dir=self.obj2world_nom[:3, :3].T @ np.array([0.0, 0.0, -1.0]),
+                safety=s.safety,
+                f_min_n=s.f_min_n,
+                mass_rel_sigma=s.mass_rel_sigma,
+                mu_rel_sigma=s.mu_rel_sigma,
+            )
+            return forces, None
+        except ValueError as exc:  # recorded: the trial says its forces are the fallback's
+            forces = _fallback_forces(len(grasp.contacts_m), mass_kg, grasp.mu, s)
+            return forces, f"friction-only desired forces: {exc}"
+
+    def settle(self, perturbation: dict) -> None:
+        """The object comes to rest at its perturbed pose; the hand waits at the pre-grasp."""
+        self.scene.reset(self.obj2world, self.pre, self.q_open, perturbation["friction"])
+        self.f_filt = np.zeros(len(self.fingers))
+        self._capture("settle")
+        for _ in range(round(self.s.settle_s / self.s.control_dt)):
+            self._advance("settle")
+
+    def approach(self) -> bool:
+        """Move to the grasp pose in a straight line; True when the hand pushed the object."""
+        s, scene = self.s, self.scene
+        obj_start = scene.object_pose()
+        n_app = max(1, round(s.approach_s / s.control_dt))
+        for i in range(n_app):
+            a = _min_jerk((i + 1) / n_app)
+            T = self.pre.copy()
+            T[:3, 3] = self.pre[:3, 3] + a * (self.hand2world[:3, 3] - self.pre[:3, 3])
+            scene.set_hand_target(T)
+            self._advance("approach")
+            self._watch_table()
+        shift, turn = _relative_motion(obj_start, scene.object_pose(), scene.obj.com_m)
+        return shift > s.pushed_shift_m or turn > s.pushed_turn_deg
+
+    def close(self) -> _Closing:
+        """Run the controller until every contact finger's closing is over, or the timeout."""
+        s, scene, ctl = self.s, self.scene, self.ctl
+        q_target = self.q_open.copy()
+        need = max(1, round(s.settled_s / s.control_dt))
+        history = np.zeros((need, len(self.fingers)))
+        done, steps = False, 0
+        for steps in range(1, round(s.closing_timeout_s / s.control_dt) + 1):
+            x_c, J, f_c = self._read()
+            f = self._filter(f_c, s.control_dt)
+            dq, info = ctl.step(x_c, f_c, J, self.hand.dof, s.control_dt)
+            if self.trace is not None:
+                self.trace.append((float(scene.data.time), x_c.copy(), f_c.copy(), info))
+            q_target = self._target(q_target + dq)
+            scene.set_ctrl(q_target)
+            self._advance("closing")
+            self._watch_table()
+            history[(steps - 1) % need] = f
+            if steps >= need and ctl.done(*self._settled(history)).all():
+                done = True
+                break
+        contact = scene.contact_summary()
+        forces = scene.finger_object_forces()
+        return _Closing(
+            steps=steps,
+            timed_out=not done,
+            in_contact=tuple(bool(contact["fingers"][i]) for i in self._finger_idx),
+            contact_forces=tuple(float(forces[i]) for i in self._finger_idx),
+            sensed_forces=tuple(float(v) for v in scene.touch(self.fingers)),
+            q_target=q_target,
+            state=scene.get_state(),
+            f_filt=self.f_filt.copy(),
+        )
+
+    def _settled(self, history: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(touching, stable) per finger over the window of filtered forces ``history``."""
+        s = self.s
+        spread = history.max(axis=0) - history.min(axis=0)
+        touching = history.min(axis=0) >= s.contact_n
+        stable = spread <= np.maximum(s.stable_rel * history.mean(axis=0), s.stable_abs_n)
+        return touching, stable
+
+    def lift_and_hold(self, closing: _Closing) -> tuple[float, float, bool, tuple]:
+        """Lift and hold with the grip regulator; the object's shift and turn relative to the hand
+        since lift-off, whether it is in the hand, and the fingers' forces at the end."""
+        s, scene = self.s, self.scene
+        rel0 = np.linalg.inv(scene.palm_pose()) @ scene.object_pose()
+        z0 = scene.object_com()[2]
+        n_lift = max(1, round(s.lift_s / s.grip_dt))
+        start = self.hand2world.copy()
+
+        def lift_path(i):
+            T = start.copy()
+            T[2, 3] += s.lift_m * _min_jerk((i + 1) / n_lift)
+            return T
+
+        qt = self._grip(closing.q_target, n_lift, "lift", lift_path)
+        self._grip(qt, round(s.hold_s / s.grip_dt), "hold")
+        rel1 = np.linalg.inv(scene.palm_pose()) @ scene.object_pose()
+        shift, turn = _relative_motion(rel0, rel1, scene.obj.com_m)
+        end = scene.contact_summary()
+        lifted = scene.object_com()[2] - z0 > s.lifted_fraction * s.lift_m
+        in_hand = bool(end["hand_object"] and not end["object_table"] and lifted)
+        forces = scene.finger_object_forces()
+        return shift, turn, in_hand, tuple(float(forces[i]) for i in self._finger_idx)
+
+    def _failure(self, pushed: bool, closing: _Closing, in_hand: bool) -> str:
+        """The first cause of a failed trial, in the order the phases could cause it."""
+        if pushed:
+            return "object pushed on approach"
+        if self.table_force > self.s.table_force_n:
+            return "hand hit the table"
+        if not all(closing.in_contact):
+            return "finger missed"
+        if closing.timed_out:
+            return "closing timeout"
+        return "object slipped" if in_hand else "object dropped"
+
+    def disturb(self, closing: _Closing) -> dict:
+        """From the closed grasp, push the object with its weight along each world axis, gravity
+        and table off; per direction, whether the hand kept it."""
+        s, scene = self.s, self.scene
+        weight = scene.mass_kg * GRAVITY_M_S2
+        out = {}
+        for name in DISTURBANCE_DIRECTIONS:
+            scene.set_state(closing.state)
+            self.f_filt = closing.f_filt.copy()
+            scene.set_gravity(False)
+            scene.set_table_contacts(False)
+            r0 = np.linalg.inv(scene.palm_pose()) @ scene.object_pose()
+            scene.push_object(weight * np.asarray(_DIR_VEC[name], dtype=np.float64))
+            self._grip(closing.q_target, round(s.disturb_s / s.grip_dt), "disturb " + name)
+            r1 = np.linalg.inv(scene.palm_pose()) @ scene.object_pose()
+            sh, tu = _relative_motion(r0, r1, scene.obj.com_m)
+            touching = scene.contact_summary()["hand_object"]
+            out[name] = bool(touching and sh < s.max_shift_m and tu < s.max_turn_deg)
+            scene.push_object(np.zeros(3))
+        scene.set_gravity(True)
+        scene.set_table_contacts(True)
+        return out
+
+    def _watch_table(self) -> None:
+        self.table_force = max(self.table_force, self.scene.contact_summary()["hand_table_force_n"])
+
+
+def _fallback_forces(k: int, mass_kg: float, mu: float, s: TrialSettings) -> ForceDistribution:
+    """Desired forces where no distribution inside the cones holds the weight about the assumed
+    centre (a grasp in form closure on the model need not hold the mass): every finger the normal
+    force that would hold ``safety`` times the weight by friction alone, shared by the k contacts,
+    with the stated relative uncertainties; the simulation then judges the grasp."""
+    f = max(s.f_min_n, s.safety * mass_kg * GRAVITY_M_S2 / (k * mu))
+    var = f**2 * (s.mass_rel_sigma**2 + s.mu_rel_sigma**2)
+    return ForceDistribution(
+        f_d=np.full(k, f),
+        variance=np.full(k, var),
+        mass_kg=mass_kg,
+        mu=mu,
+        safety=s.safety,
+        mass_rel_sigma=s.mass_rel_sigma,
+        mu_rel_sigma=s.mu_rel_sigma,
+    )

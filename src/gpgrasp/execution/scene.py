@@ -280,12 +280,6 @@ def _mat_to_quat(R: np.ndarray) -> np.ndarray:
     return q
 
 
-def _quat_to_mat(q: np.ndarray) -> np.ndarray:
-    R = np.empty(9)
-    mujoco.mju_quat2Mat(R, np.asarray(q, dtype=np.float64))
-    return R.reshape(3, 3)
-
-
 class Scene:
     """A compiled scene for one hand and one object, reused trial after trial.
 

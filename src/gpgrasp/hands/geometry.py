@@ -6,6 +6,8 @@ import mujoco
 import numpy as np
 import trimesh
 
+from .._geometry import quat_to_mat
+
 __all__ = ["geom_mesh", "hand_link_meshes"]
 
 _G = mujoco.mjtGeom
@@ -39,12 +41,6 @@ def geom_mesh(model: mujoco.MjModel, g: int, coarse: bool = False) -> trimesh.Tr
     return None
 
 
-def _quat_to_mat(q: np.ndarray) -> np.ndarray:
-    R = np.empty(9)
-    mujoco.mju_quat2Mat(R, np.asarray(q, dtype=np.float64))
-    return R.reshape(3, 3)
-
-
 def hand_link_meshes(
     hand, q, hand2obj: np.ndarray | None = None
 ) -> list[tuple[str, trimesh.Trimesh, np.ndarray]]:
@@ -62,7 +58,7 @@ def hand_link_meshes(
             continue
         body = m.body(int(m.geom_bodyid[g])).name
         Rb, pb = frame[body]
-        V = (mesh.vertices @ _quat_to_mat(m.geom_quat[g]).T + m.geom_pos[g]) @ Rb.T + pb
+        V = (mesh.vertices @ quat_to_mat(m.geom_quat[g]).T + m.geom_pos[g]) @ Rb.T + pb
         if hand2obj is not None:
             V = V @ hand2obj[:3, :3].T + hand2obj[:3, 3]
         mat = int(m.geom_matid[g])

@@ -1,4 +1,11 @@
-"""Vectorized forward kinematics of a MuJoCo kinematic tree, for batches of joint vectors.
+"""Batched kinematics of a hand in its palm frame: the tree evaluator and the hand's facade on it.
+
+:class:`KinematicTree` is the vectorized forward kinematics of a MuJoCo kinematic tree, for
+batches of joint vectors; :class:`PalmKinematics` puts a hand's spec on it (the linear map from
+actuated to all joints, the fingertips and pad normals, which joints move which finger), and is
+what :meth:`gpgrasp.hands.Hand.fk`, :meth:`~gpgrasp.hands.Hand.jacobian` and
+:meth:`~gpgrasp.hands.Hand.body_frames` call once they have checked their input. The
+one-configuration-at-a-time kinematics of the optimizers is :mod:`gpgrasp.hands.mj_kinematics`.
 
 The tree is read from a compiled ``mujoco.MjModel`` (body offsets, joint axes and anchors,
 reference positions), so any hand works, and the result equals MuJoCo's ``mj_kinematics``: a body
@@ -24,22 +31,13 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-__all__ = ["KinematicTree", "quat_to_mat"]
+from .._geometry import quat_to_mat, skew
+
+__all__ = ["KinematicTree", "PalmKinematics"]
 
 _CHUNK = 8192
 _HINGE = int(mujoco.mjtJoint.mjJNT_HINGE)
 _SLIDE = int(mujoco.mjtJoint.mjJNT_SLIDE)
-
-
-def quat_to_mat(quat) -> np.ndarray:
-    """Rotation matrix of a unit quaternion ``(w, x, y, z)`` (MuJoCo's convention)."""
-    R = np.zeros(9)
-    mujoco.mju_quat2Mat(R, np.asarray(quat, dtype=np.float64))
-    return R.reshape(3, 3)
-
-
-def _skew(a: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
 
 
 @dataclass
@@ -148,7 +146,7 @@ class KinematicTree:
     def _add(self, body, parent, kind, col, qpos0, R_off, p_off, axis, anchor) -> int:
         z3 = np.zeros((3, 3))
         if kind == "hinge":
-            K = _skew(axis)
+            K = skew(axis)
             # R_off @ R_axis(t) with R_axis(t) = I + sin t K + (1 - cos t) K^2
             C0, C1, C2 = R_off @ (np.eye(3) + K @ K), R_off @ K, -(R_off @ K @ K)
             # p_off + R_off (a - R_axis(t) a): the body turns about the anchor a
@@ -320,3 +318,86 @@ class KinematicTree:
                 else:
                     J[start : start + m, :, st.col] += axis.T
         return J if Jd is None else (J, Jd)
+
+
+class PalmKinematics:
+    """A hand's kinematics in its palm frame, for checked actuated joint vectors ``qa`` (B, dof).
+
+    Built from the compiled model and the spec. Attributes: ``joint_ids`` (the model joints of
+    ``q_full``: actuated, then coupled in spec order), ``A`` and ``b`` (``q_full = qa @ A.T + b``:
+    a coupled joint is ``qpos0_c + offset + ratio (q_a - qpos0_a)``), ``qpos_adr``, ``palm_body``
+    (the hand's root link), ``palm_in_root`` (pos, R), ``tree`` (the :class:`KinematicTree`),
+    and per finger ``finger_body``, ``finger_tip``, ``finger_normal`` (in the distal body's
+    frame) and ``finger_joints`` (indices into ``qa`` of the joints that move its tip).
+    """
+
+    def __init__(self, m, spec, palm_body: int, palm_in_root):
+        name2id = mujoco.mj_name2id
+        dof = len(spec.joints)
+        act = [name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in spec.joints]
+        cpl = [name2id(m, mujoco.mjtObj.mjOBJ_JOINT, c.joint) for c in spec.couplings]
+        self.joint_ids = np.array(act + cpl, dtype=int)  # columns of q_full
+        nj = len(self.joint_ids)
+        qpos0 = m.qpos0[m.jnt_qposadr[self.joint_ids]]
+        A = np.zeros((nj, dof))
+        b = np.zeros(nj)
+        A[:dof] = np.eye(dof)
+        for k, c in enumerate(spec.couplings):
+            a = spec.joints.index(c.follows)
+            A[dof + k, a] = c.ratio
+            b[dof + k] = qpos0[dof + k] + c.offset - c.ratio * qpos0[a]
+        self.A, self.b = A, b
+        self.qpos_adr = m.jnt_qposadr[self.joint_ids]
+        self.qpos0 = m.qpos0
+        self.palm_body, self.palm_in_root = palm_body, palm_in_root
+        self.tree = KinematicTree(m, palm_body, self.joint_ids, palm_in_root)
+        self.finger_body = {f.name: name2id(m, mujoco.mjtObj.mjOBJ_BODY, f.body) for f in spec.fingers}
+        self.finger_tip = {f.name: np.array(f.tip_m) for f in spec.fingers}
+        self.finger_normal = {f.name: np.array(f.pad_normal) for f in spec.fingers}
+        self.finger_joints = {f.name: self._moving(m, self.finger_body[f.name]) for f in spec.fingers}
+
+    def _moving(self, m, body: int) -> np.ndarray:
+        """Indices into the actuated vector of the joints that move ``body``."""
+        moving = set()
+        while body != self.palm_body:
+            for j in range(m.body_jntadr[body], m.body_jntadr[body] + m.body_jntnum[body]):
+                moving.add(int(np.flatnonzero(self.joint_ids == j)[0]))
+            body = int(m.body_parentid[body])
+        cols = sorted(moving)
+        return np.flatnonzero(np.any(self.A[cols] != 0, axis=0)) if cols else np.zeros(0, int)
+
+    def full(self, qa: np.ndarray) -> np.ndarray:
+        """Every hand joint (n, nj) for actuated ``qa`` (n, dof)."""
+        return qa @ self.A.T + self.b
+
+    def qpos(self, qa: np.ndarray) -> np.ndarray:
+        """MuJoCo ``qpos`` rows (n, nq); joints outside the hand at qpos0."""
+        qf = self.full(qa)
+        out = np.tile(self.qpos0, (qf.shape[0], 1))
+        out[:, self.qpos_adr] = qf
+        return out
+
+    def fk(self, qa: np.ndarray, fingers) -> tuple[np.ndarray, np.ndarray]:
+        """Fingertip points and unit pad normals (n, F, 3) of ``fingers`` (names, in order)."""
+        return self.tree.points(
+            self.full(qa),
+            [self.finger_body[f] for f in fingers],
+            [self.finger_tip[f] for f in fingers],
+            [self.finger_normal[f] for f in fingers],
+        )
+
+    def jacobian(self, qa: np.ndarray, finger: str) -> np.ndarray:
+        """d(tip)/d(qa) (n, 3, dof); 0 for joints of other fingers."""
+        J = self.tree.point_jacobian(self.full(qa), self.finger_body[finger], self.finger_tip[finger])
+        return J @ self.A
+
+    def normal_jacobian(self, qa: np.ndarray, finger: str) -> np.ndarray:
+        """d(pad normal)/d(qa) (n, 3, dof)."""
+        _, Jn = self.tree.point_jacobian(
+            self.full(qa), self.finger_body[finger], self.finger_tip[finger], self.finger_normal[finger]
+        )
+        return Jn @ self.A
+
+    def body_frames(self, qa: np.ndarray, body_ids) -> tuple[np.ndarray, np.ndarray]:
+        """``R`` (n, k, 3, 3) and ``p`` (n, k, 3) of the bodies ``body_ids`` (model ids)."""
+        return self.tree.body_frames(self.full(qa), body_ids)

@@ -1,18 +1,23 @@
-"""Points on the surfaces of MuJoCo collision geoms, in the geom's own frame.
+"""Points on a hand's collision geometry: per geom (:func:`geom_surface`) and on the posed hand.
 
 Deterministic, about one point per ``spacing**2`` of area (cell centres of a grid on flat and
 cylindrical parts, a Fibonacci lattice on spherical ones), each with its outward unit normal.
-:meth:`gpgrasp.hands.Hand.surface_points` moves them with the links.
+:class:`SurfaceTemplate` labels the points of a hand by link, finger and pad in the links'
+frames, once per spacing; :meth:`SurfaceTemplate.pose` moves them with the links
+(:meth:`gpgrasp.hands.Hand.surface_points`) into a :class:`HandSurface`.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
-__all__ = ["geom_surface"]
+from .._geometry import quat_to_mat
+
+__all__ = ["HandSurface", "SurfaceTemplate", "geom_surface"]
 
 _G = mujoco.mjtGeom
 
@@ -118,3 +123,100 @@ def geom_surface(model, geom: int, spacing: float) -> tuple[np.ndarray, np.ndarr
         f"geom {model.geom(geom).name or geom} has type {_G(gtype).name}, which has no surface "
         "sampler (box, sphere, capsule, cylinder, ellipsoid and mesh do)"
     )
+
+
+@dataclass(frozen=True, eq=False)
+class HandSurface:
+    """Points on a hand's collision geometry, in the palm frame.
+
+    ``points`` and ``normals`` (outward, unit) are (B, P, 3). Per point: ``geom`` is the model's
+    geom id, ``body`` indexes ``body_names``, ``finger`` indexes ``finger_names`` (-1 for the palm
+    and links that carry no fingertip), ``on_pad`` is True within ``pad_radius_m`` of a fingertip
+    contact point, on the side its pad normal faces.
+    """
+
+    points: np.ndarray
+    normals: np.ndarray
+    geom: np.ndarray
+    body: np.ndarray
+    finger: np.ndarray
+    on_pad: np.ndarray
+    body_names: tuple[str, ...]
+    finger_names: tuple[str, ...]
+
+
+class SurfaceTemplate:
+    """The points of a hand's collision geoms ``spacing`` apart, in their bodies' frames, labelled.
+
+    ``bodies`` (model ids of the bodies that carry collision geoms), ``points`` / ``normals``
+    (P, 3) in those bodies' frames, and per point ``geom``, ``body`` (index into ``bodies``),
+    ``finger`` and ``on_pad`` (see :class:`HandSurface`).
+    """
+
+    def __init__(self, hand, kin, spacing: float):
+        m = hand.model
+        bodies = sorted({int(m.geom_bodyid[g]) for g in hand.collision_geoms})
+
+        def chain(b: int) -> set[int]:  # b and its ancestors below the palm
+            out = set()
+            while b != kin.palm_body and b > 0:
+                out.add(b)
+                b = int(m.body_parentid[b])
+            return out
+
+        # a link belongs to a finger if it carries that finger's tip body or hangs below it;
+        # links shared by several fingers (and the palm) belong to none
+        owner = {}
+        for b in bodies:
+            hits = [
+                fi
+                for fi, f in enumerate(hand.fingers)
+                if b in chain(kin.finger_body[f]) or kin.finger_body[f] in chain(b)
+            ]
+            owner[b] = hits[0] if len(hits) == 1 else -1
+        pts, nrm, gidx, bidx, fidx, pad = [], [], [], [], [], []
+        for g in hand.collision_geoms:
+            p, nv = geom_surface(m, int(g), spacing)
+            Rg = quat_to_mat(m.geom_quat[g])
+            p = p @ Rg.T + m.geom_pos[g]
+            nv = nv @ Rg.T
+            b = int(m.geom_bodyid[g])
+            fi = owner[b]
+            on = np.zeros(len(p), dtype=bool)
+            if fi >= 0 and b == kin.finger_body[hand.fingers[fi]]:
+                f = hand.spec.fingers[fi]
+                near = np.linalg.norm(p - kin.finger_tip[f.name], axis=1) <= f.pad_radius_m
+                on = near & (nv @ kin.finger_normal[f.name] > 0.5)
+            pts.append(p)
+            nrm.append(nv)
+            gidx.append(np.full(len(p), int(g)))
+            bidx.append(np.full(len(p), bodies.index(b)))
+            fidx.append(np.full(len(p), fi))
+            pad.append(on)
+        self.bodies = bodies
+        self.points, self.normals = np.vstack(pts), np.vstack(nrm)
+        self.geom, self.body = np.concatenate(gidx), np.concatenate(bidx)
+        self.finger, self.on_pad = np.concatenate(fidx), np.concatenate(pad)
+        self.body_names = tuple(m.body(b).name for b in bodies)
+        self.finger_names = tuple(hand.fingers)
+
+    def pose(self, R: np.ndarray, p: np.ndarray) -> HandSurface:
+        """The points moved by the frames ``R`` (B, k, 3, 3), ``p`` (B, k, 3) of :attr:`bodies`."""
+        lp, ln, bidx = self.points, self.normals, self.body
+        B = R.shape[0]
+        pts = np.empty((B, len(lp), 3))
+        nrm = np.empty((B, len(lp), 3))
+        for k in range(len(self.bodies)):
+            sel = bidx == k
+            pts[:, sel] = np.einsum("bij,pj->bpi", R[:, k], lp[sel]) + p[:, k, None, :]
+            nrm[:, sel] = np.einsum("bij,pj->bpi", R[:, k], ln[sel])
+        return HandSurface(
+            pts,
+            nrm,
+            self.geom.copy(),
+            bidx.copy(),
+            self.finger.copy(),
+            self.on_pad.copy(),
+            self.body_names,
+            self.finger_names,
+        )

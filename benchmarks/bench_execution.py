@@ -35,7 +35,7 @@ import numpy as np
 from _common import emit, machine, parser, shared_objects
 from gpgrasp.execution import TrialSettings, run_tables, simulate_grasps
 from gpgrasp.hands import Hand
-from gpgrasp.ik import configure_grasps
+from gpgrasp.ik import CollisionOptions, ConfigureOptions, ScreenOptions, configure_grasps
 from gpgrasp.ik.collision import SignedDistanceGrid
 from gpgrasp.ik.configure import configuration_provider
 from gpgrasp.objects import load_object
@@ -78,9 +78,10 @@ def throughput(hand_name: str, trials: int, workers: int) -> dict:
     grasp = _cylinder_grasp(angles, z)
     sd = SignedDistanceGrid.from_mesh(load_object("cylinder").mesh)
     relaxed = {} if hand_name == "allegro" else {"max_error_m": None, "max_pad_angle_deg": None}
-    (r,) = configure_grasps(
-        [grasp], hand, signed_distance=sd, table_z_obj=0.0, keep_colliding=True, **relaxed
+    options = ConfigureOptions(
+        screen=ScreenOptions(**relaxed), collision=CollisionOptions(keep_colliding=True)
     )
+    (r,) = configure_grasps([grasp], hand, signed_distance=sd, table_z_obj=0.0, options=options)
     if r.best is None:
         return {"hand": hand_name, "trials": 0, "note": "no configuration for the throughput grasp"}
     cfg = r.best

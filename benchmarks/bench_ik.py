@@ -54,9 +54,10 @@ import numpy as np
 
 from _common import emit, parser
 from gpgrasp.hands import GraspLike, Hand
+from gpgrasp.hands.mj_kinematics import HandKinematics
 from gpgrasp.ik.learning import IKModel, fit_mixture, training_data
 from gpgrasp.ik.query import query_hand
-from gpgrasp.ik.refine import FingertipKinematics, refine_configuration
+from gpgrasp.ik.refine import RefineOptions, refine_configuration
 
 PAPER_RAD = {
     "barrett": {"f1_prox": 0.16, "f2_prox": 0.17, "f3_prox": 0.21, "spread": 0.36},
@@ -100,7 +101,7 @@ def bench_hand(name: str, n_test: int, n_refine: int, n_cobyla: int, seed: int) 
 
     # queries with all assignments, refinement (LM), COBYLA on a few
     cols = [test.fingers.index(f) for f in model.fingers]
-    kin = FingertipKinematics(hand, model.fingers)
+    kin = HandKinematics(hand, model.fingers)
     before, after, after_c, t_query, t_lm, t_cob, err_ref = [], [], [], [], [], [], []
     for b in range(n_refine):
         T = _rigid(rng)
@@ -111,7 +112,7 @@ def bench_hand(name: str, n_test: int, n_refine: int, n_cobyla: int, seed: int) 
         t_query.append(time.perf_counter() - t0)
         r = res[0]  # the identity assignment: contact i on finger i
         t0 = time.perf_counter()
-        lm = refine_configuration(hand, r.joints, r.hand2obj, P, r.fingers, kinematics=kin)
+        lm = refine_configuration(kin, r.joints, r.hand2obj, P, r.fingers)
         t_lm.append(time.perf_counter() - t0)
         before.extend(r.error_m)
         after.extend(lm.error_after_m)
@@ -119,7 +120,7 @@ def bench_hand(name: str, n_test: int, n_refine: int, n_cobyla: int, seed: int) 
         if b < n_cobyla:
             t0 = time.perf_counter()
             cb = refine_configuration(
-                hand, r.joints, r.hand2obj, P, r.fingers, method="cobyla", kinematics=kin
+                kin, r.joints, r.hand2obj, P, r.fingers, options=RefineOptions(method="cobyla")
             )
             t_cob.append(time.perf_counter() - t0)
             after_c.extend(cb.error_after_m)
@@ -236,7 +237,7 @@ def coverage(hand_names, planned: dict, seed: int) -> list[dict]:
 
 def configure_planned(hand_names, planned: dict) -> list[dict]:
     """The stage on the planned grasps (see the module docstring)."""
-    from gpgrasp.ik import configure_grasps
+    from gpgrasp.ik import ConfigureOptions, configure_grasps
     from gpgrasp.ik.collision import HandClearance, SignedDistanceGrid
     from gpgrasp.objects import load_object
 
@@ -256,9 +257,7 @@ def configure_planned(hand_names, planned: dict) -> list[dict]:
             t0 = time.perf_counter()
             res = configure_grasps(grasps, hand, gp, table_z_obj=table)
             secs = (time.perf_counter() - t0) / len(grasps)
-            paper = configure_grasps(
-                grasps, hand, gp, table_z_obj=table, refine="cobyla", infeasible="skip", samples=0
-            )
+            paper = configure_grasps(grasps, hand, gp, table_z_obj=table, options=ConfigureOptions.paper())
             best = [r.best for r in res if r.best is not None]
             truth = HandClearance(hand, true_sd[obj], table)
             row[f"{name}_realizable"] = len(best) / len(grasps)

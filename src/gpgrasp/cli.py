@@ -886,13 +886,19 @@ def _add_ik(sub) -> None:
         metavar="Z",
         help="height of the table in the object frame (metres): the hand stays above it",
     )
+    # defaults None: the library's (gpgrasp.ik.options.ScreenOptions), read in _run_ik
     p.add_argument(
         "--samples",
         type=int,
-        default=64,
-        help="joint vectors drawn from p(Theta | L, N) per assignment (default 64)",
+        default=None,
+        help="joint vectors drawn from p(Theta | L, N) per assignment (default: ScreenOptions.samples, 64)",
     )
-    p.add_argument("--candidates", type=int, default=12, help="most refinements per grasp (default 12)")
+    p.add_argument(
+        "--candidates",
+        type=int,
+        default=None,
+        help="most refinements per grasp (default: ScreenOptions.candidates, 6)",
+    )
     p.add_argument(
         "--paper",
         action="store_true",
@@ -904,9 +910,12 @@ def _add_ik(sub) -> None:
 
 
 def _run_ik(args) -> int:
+    from dataclasses import replace
+
     from ._io import read_json, to_json, write_json
     from .hands import Hand
     from .ik.configure import configurations_document, configure_grasps, resolve_ik_model
+    from .ik.options import CollisionOptions, ConfigureOptions, ScreenOptions
     from .planning.planner import GraspCandidate
     from .shape.gpis import GPIS
     from .shape.meshing import surface_mesh
@@ -935,19 +944,26 @@ def _run_ik(args) -> int:
         raise ValueError(f"{args.grasps} mixes grasps of {ks} contacts")
     model = resolve_ik_model(hand, args.ik, ks[0] if ks else None)
     surface = surface_mesh(gp)
+    defaults = ConfigureOptions()
+    samples = defaults.screen.samples if args.samples is None else args.samples
+    options = ConfigureOptions(
+        screen=ScreenOptions(
+            samples=0 if args.paper else samples,
+            candidates=defaults.screen.candidates if args.candidates is None else args.candidates,
+            infeasible="skip" if args.paper else "refine",
+        ),
+        refine=None if args.refine == "none" else replace(defaults.refine, method=args.refine),
+        collision=CollisionOptions(keep_colliding=args.keep_colliding),
+    )
     results = configure_grasps(
         grasps,
         hand,
         gp,
         model,
         surface=surface,
-        refine=None if args.refine == "none" else args.refine,
-        keep_colliding=args.keep_colliding,
-        progress=not args.json,
         table_z_obj=args.table_z,
-        samples=0 if args.paper else args.samples,
-        candidates=args.candidates,
-        infeasible="skip" if args.paper else "refine",
+        options=options,
+        progress=not args.json,
     )
     ik_path = args.ik if args.ik else f"built-in ({hand.name})"
     document = configurations_document(

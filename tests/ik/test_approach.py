@@ -5,8 +5,8 @@ import pytest
 
 from cylinder_grasps import cylinder_grasp
 from gpgrasp.hands import Hand
-from gpgrasp.ik import configure_grasps
-from gpgrasp.ik.approach import Approach, open_pose, plan_approach
+from gpgrasp.ik import ConfigureOptions, ScreenOptions, configure_grasps
+from gpgrasp.ik.approach import Approach, ApproachOptions, open_pose, plan_approach
 from gpgrasp.ik.collision import HandClearance, SignedDistanceGrid
 from gpgrasp.ik.configuration import HandConfiguration
 from gpgrasp.objects import load_object
@@ -45,10 +45,17 @@ def test_an_approach_through_the_object_is_not_taken(setup):
     into = -g.normals.mean(axis=0)
     T = cfg.hand2obj.copy()
     T[:3, :3] = cfg.hand2obj[:3, :3]
-    a = plan_approach(hand, cfg.joints, T, cfg.fingers, g.normals, sd, 0.0, directions=0)
+    a = plan_approach(hand, cfg.joints, T, cfg.fingers, g.normals, sd, 0.0, ApproachOptions(directions=0))
     assert a.clear  # a preferred direction is clear for this grasp
     bad = plan_approach(
-        hand, cfg.joints, T, cfg.fingers, g.normals, sd, 0.0, directions=0, backoff_m=0.1, margin_m=0.2
+        hand,
+        cfg.joints,
+        T,
+        cfg.fingers,
+        g.normals,
+        sd,
+        0.0,
+        ApproachOptions(directions=0, backoff_m=0.1, margin_m=0.2),
     )
     assert not bad.clear  # a margin no sweep can keep: the least bad is returned, flagged
     assert into @ a.direction < 0.9
@@ -89,9 +96,19 @@ def test_bad_input_is_refused(setup):
     with pytest.raises(ValueError, match="signed distance of the object, a table height or both"):
         plan_approach(hand, cfg.joints, cfg.hand2obj, cfg.fingers, g.normals)
     with pytest.raises(ValueError, match="open_fractions"):
-        plan_approach(hand, cfg.joints, cfg.hand2obj, cfg.fingers, g.normals, sd, open_fractions=(1.5,))
+        plan_approach(
+            hand,
+            cfg.joints,
+            cfg.hand2obj,
+            cfg.fingers,
+            g.normals,
+            sd,
+            options=ApproachOptions(open_fractions=(1.5,)),
+        )
     with pytest.raises(ValueError, match="backoff_m"):
-        plan_approach(hand, cfg.joints, cfg.hand2obj, cfg.fingers, g.normals, sd, backoff_m=0.0)
+        plan_approach(
+            hand, cfg.joints, cfg.hand2obj, cfg.fingers, g.normals, sd, options=ApproachOptions(backoff_m=0.0)
+        )
     with pytest.raises(ValueError, match="4x4"):
         plan_approach(hand, cfg.joints, np.eye(3), cfg.fingers, g.normals, sd)
 
@@ -105,7 +122,13 @@ def test_degenerate_planned_grasps_are_skipped_with_the_reason_when_asked(setup)
     bad = dc_replace(g, contacts_m=line + np.array([[0.0, 0, 0], [0.02, 0, 0], [0.04, 0, 0]]))
     with pytest.raises(ValueError, match=r"grasp 1: .*collinear"):
         configure_grasps([g, bad], hand, signed_distance=sd, table_z_obj=0.0)
-    ok, skipped = configure_grasps([g, bad], hand, signed_distance=sd, table_z_obj=0.0, degenerate="skip")
+    ok, skipped = configure_grasps(
+        [g, bad],
+        hand,
+        signed_distance=sd,
+        table_z_obj=0.0,
+        options=ConfigureOptions(screen=ScreenOptions(degenerate="skip")),
+    )
     assert ok.best is not None and ok.degenerate is None
     assert skipped.best is None and not skipped.feasible and "collinear" in skipped.degenerate
     assert type(skipped).from_dict(skipped.to_dict()).degenerate == skipped.degenerate

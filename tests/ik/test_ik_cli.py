@@ -9,7 +9,15 @@ import pytest
 
 from gpgrasp._io import read_json, write_json
 from gpgrasp.cli import main
-from gpgrasp.ik import HandConfiguration, IKModel, configure_grasps, load_configurations
+from gpgrasp.ik import (
+    CollisionOptions,
+    ConfigureOptions,
+    HandConfiguration,
+    IKModel,
+    ScreenOptions,
+    configure_grasps,
+    load_configurations,
+)
 from gpgrasp.ik.configure import CONFIGS_KIND
 
 
@@ -52,7 +60,8 @@ def test_configure_grasps_finds_and_sorts_configurations(allegro, planned, synth
     _, gp, _ = planned
     grasps = _far_grasps(allegro, allegro.contact_fingers, synthetic_grasp, n=6)
     for infeasible in ("skip", "refine"):
-        results = configure_grasps(grasps, allegro, gp, infeasible=infeasible, candidates=4)
+        screen = ScreenOptions(infeasible=infeasible, candidates=4)
+        results = configure_grasps(grasps, allegro, gp, options=ConfigureOptions(screen=screen))
         found = [r for r in results if r.configurations]
         # the paper's test (f < 2) passes about half of the hand's own configurations
         assert len(found) >= (5 if infeasible == "refine" else 2)
@@ -85,9 +94,11 @@ def test_colliding_configurations_are_dropped_or_kept_flagged(allegro, planned):
     GP's object."""
     _, gp, plan = planned
     grasps = plan.grasps[:6]
-    opts = {"candidates": 4, "samples": 16, "refine": None, "max_error_m": None, "max_pad_angle_deg": None}
-    dropped = configure_grasps(grasps, allegro, gp, **opts)
-    kept = configure_grasps(grasps, allegro, gp, keep_colliding=True, **opts)
+    screen = ScreenOptions(candidates=4, samples=16, max_error_m=None, max_pad_angle_deg=None)
+    opts = ConfigureOptions(screen=screen, refine=None)
+    dropped = configure_grasps(grasps, allegro, gp, options=opts)
+    flagged = ConfigureOptions(screen=screen, refine=None, collision=CollisionOptions(keep_colliding=True))
+    kept = configure_grasps(grasps, allegro, gp, options=flagged)
     assert sum(r.colliding for r in dropped) > 0
     for a, b in zip(dropped, kept, strict=True):
         assert a.colliding == b.colliding and a.refined == b.refined
@@ -99,7 +110,11 @@ def test_colliding_configurations_are_dropped_or_kept_flagged(allegro, planned):
         assert flags == sorted(flags)  # the colliding ones come last
         assert (a.best is None) == (b.best is None)
         assert a.collision == (a.best is None and a.colliding > 0)
-    unchecked = configure_grasps(grasps[:2], allegro, check_collision=False, **opts)
+    unchecked = configure_grasps(
+        grasps[:2],
+        allegro,
+        options=ConfigureOptions(screen=screen, refine=None, collision=CollisionOptions(check=False)),
+    )
     assert all(r.colliding == 0 for r in unchecked)
     assert all(c.depth_m is None for r in unchecked for c in r.configurations)
 
@@ -109,15 +124,17 @@ def test_table_plane_rejects_configurations_below_it(allegro, synthetic_grasp):
     grasps = _far_grasps(allegro, allegro.contact_fingers, synthetic_grasp, n=4)
     top = max(float(g.contacts_m[:, 2].max()) for g in grasps)
     low = min(float(g.contacts_m[:, 2].min()) for g in grasps)
-    opts = {"check_collision": False, "candidates": 4, "samples": 16}
-    below = configure_grasps(grasps, allegro, table_z_obj=low - 0.3, **opts)
-    above = configure_grasps(grasps, allegro, table_z_obj=top + 0.01, keep_colliding=True, **opts)
+    screen = ScreenOptions(candidates=4, samples=16)
+    opts = ConfigureOptions(screen=screen, collision=CollisionOptions(check=False))
+    flagged = ConfigureOptions(screen=screen, collision=CollisionOptions(check=False, keep_colliding=True))
+    below = configure_grasps(grasps, allegro, table_z_obj=low - 0.3, options=opts)
+    above = configure_grasps(grasps, allegro, table_z_obj=top + 0.01, options=flagged)
     assert sum(r.best is not None for r in below) >= 3
     for r in above:
         assert r.best is None
         assert all(c.collision and c.depth_m > 0.01 for c in r.configurations)
     with pytest.raises(ValueError, match="table_z_obj must be finite"):
-        configure_grasps(grasps, allegro, table_z_obj=float("inf"), **opts)
+        configure_grasps(grasps, allegro, table_z_obj=float("inf"), options=opts)
 
 
 def test_a_planned_cylinder_grasp_gets_a_collision_free_allegro_configuration(allegro, planned):
@@ -127,7 +144,13 @@ def test_a_planned_cylinder_grasp_gets_a_collision_free_allegro_configuration(al
     from gpgrasp.ik.collision import HandClearance, SignedDistanceGrid
 
     _, gp, plan = planned
-    results = configure_grasps(plan.grasps[:10], allegro, gp, table_z_obj=0.0, max_configurations=1)
+    results = configure_grasps(
+        plan.grasps[:10],
+        allegro,
+        gp,
+        table_z_obj=0.0,
+        options=ConfigureOptions(screen=ScreenOptions(max_configurations=1)),
+    )
     found = [r for r in results if r.best is not None]
     assert found
     check = HandClearance(allegro, SignedDistanceGrid.from_gp(gp), 0.0, spacing_m=0.003)
@@ -266,7 +289,8 @@ def test_four_fingers(allegro, synthetic_grasp):
     model = train_ik(allegro, samples=6000, components=6, fingers=allegro.fingers, seed=1, progress=False)
     assert model.k == 4 and len(model.joint_index) == 16 and model.means.shape[1] == 16 + 4 + 6
     grasps = [synthetic_grasp(allegro, allegro.fingers, s)[0] for s in range(6)]
-    results = configure_grasps(grasps, allegro, ik_model=model, check_collision=False, feasible_f=4.0)
+    options = ConfigureOptions(screen=ScreenOptions(feasible_f=4.0), collision=CollisionOptions(check=False))
+    results = configure_grasps(grasps, allegro, ik_model=model, options=options)
     assert all(r.assignments == 24 for r in results)
     found = [r.best for r in results if r.best is not None]
     assert found and max(c.error_after_m.max() for c in found) < 1e-3

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from gpgrasp.hands.mj_kinematics import HandKinematics
 from gpgrasp.ik.query import check_contacts, hand_pose, query_hand
-from gpgrasp.ik.refine import FingertipKinematics, refine_configuration
+from gpgrasp.ik.refine import refine_configuration
 
 N_QUERIES = 60
 
@@ -44,13 +45,13 @@ def test_round_trip_in_distribution(hand_ik, random_transform):
     1 mm, and refinement never increases the summed error.
     """
     hand, model = hand_ik
-    kin = FingertipKinematics(hand, model.fingers)
+    kin = HandKinematics(hand, model.fingers)
     before, after, truth_err = [], [], []
     for P, N, q_true, _ in held_out(hand, model, N_QUERIES, 7, random_transform):
         (r,) = query_hand(model, hand, P, N, assignments="identity")
         assert r.fingers == model.fingers and r.assignment == tuple(range(model.k))
         hand.check_joints(r.joints)
-        ref = refine_configuration(hand, r.joints, r.hand2obj, P, r.fingers, kinematics=kin)
+        ref = refine_configuration(kin, r.joints, r.hand2obj, P, r.fingers)
         np.testing.assert_allclose(ref.error_before_m, r.error_m, atol=1e-12)
         assert ref.error_after_m.sum() <= r.error_m.sum()
         before.append(np.median(r.error_m))

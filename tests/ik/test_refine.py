@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from gpgrasp.hands.mj_kinematics import HandKinematics
 from gpgrasp.ik.refine import (
     POSITION_SCALE_M,
-    FingertipKinematics,
+    RefineOptions,
     _pose,
     refine_configuration,
     residual_jacobian,
-    rotation_matrix,
 )
 
 
@@ -23,7 +23,7 @@ def hand(request, barrett, allegro):
 
 def test_fast_kinematics_equals_fk(hand, rng):
     fingers = hand.contact_fingers
-    kin = FingertipKinematics(hand, fingers)
+    kin = HandKinematics(hand, fingers)
     lo, hi = hand.joint_limits.T
     q = lo + (hi - lo) * rng.random((20, hand.dof))
     tips, _ = hand.fk(q, fingers)
@@ -31,17 +31,10 @@ def test_fast_kinematics_equals_fk(hand, rng):
         np.testing.assert_allclose(kin.tips(q[b]), tips[b], atol=1e-12)
 
 
-def test_rotation_matrix(rng):
-    for _ in range(10):
-        w = rng.normal(size=3)
-        np.testing.assert_allclose(rotation_matrix(w), Rotation.from_rotvec(w).as_matrix(), atol=1e-12)
-    np.testing.assert_allclose(rotation_matrix(np.zeros(3)), np.eye(3))
-
-
 def test_residual_jacobian_against_finite_differences(hand, rng, random_transform):
     fingers = hand.contact_fingers
     idx = np.array(sorted({int(i) for f in fingers for i in hand.finger_joint_indices(f)}))
-    kin = FingertipKinematics(hand, fingers)
+    kin = HandKinematics(hand, fingers)
     lo, hi = hand.joint_limits.T
     q = lo + (hi - lo) * (0.2 + 0.6 * rng.random(hand.dof))
     T = random_transform(rng)
@@ -75,10 +68,10 @@ def _perturbed_problem(hand, rng, random_transform, joint_noise=0.15, shift_m=0.
 
 
 def test_lm_reaches_reachable_contacts(hand, rng, random_transform):
-    kin = FingertipKinematics(hand, hand.contact_fingers)
+    kin = HandKinematics(hand, hand.contact_fingers)
     for _ in range(5):
         fingers, P, q0, T0 = _perturbed_problem(hand, rng, random_transform)
-        r = refine_configuration(hand, q0, T0, P, fingers, method="lm", kinematics=kin)
+        r = refine_configuration(kin, q0, T0, P, fingers, options=RefineOptions(method="lm"))
         assert r.error_before_m.max() > 1e-3
         assert r.error_after_m.max() < 1e-5  # the contacts are exactly reachable
         assert r.improved and r.method == "lm"
@@ -89,7 +82,7 @@ def test_lm_reaches_reachable_contacts(hand, rng, random_transform):
 
 def test_cobyla_improves_and_keeps_limits(barrett, rng, random_transform):
     fingers, P, q0, T0 = _perturbed_problem(barrett, rng, random_transform)
-    r = refine_configuration(barrett, q0, T0, P, fingers, method="cobyla", maxiter=400)
+    r = refine_configuration(barrett, q0, T0, P, fingers, options=RefineOptions(method="cobyla", maxiter=400))
     assert r.error_after_m.sum() < 0.5 * r.error_before_m.sum()
     barrett.check_joints(r.joints)
     assert r.evaluations <= 400
@@ -100,7 +93,9 @@ def test_refinement_never_increases_the_error(allegro, rng, random_transform):
     fingers, P, q0, T0 = _perturbed_problem(allegro, rng, random_transform)
     P = (P - P.mean(0)) * 3.0 + P.mean(0)
     for method in ("lm", "cobyla"):
-        r = refine_configuration(allegro, q0, T0, P, fingers, method=method, maxiter=60)
+        r = refine_configuration(
+            allegro, q0, T0, P, fingers, options=RefineOptions(method=method, maxiter=60)
+        )
         assert r.error_after_m.sum() <= r.error_before_m.sum()
         if not r.improved:
             np.testing.assert_array_equal(r.joints, q0)
@@ -119,7 +114,7 @@ def test_bad_input(barrett):
     P = np.array([[0.0, 0.0, 0.1], [0.05, 0.0, 0.1], [0.0, 0.05, 0.1]])
     f = barrett.contact_fingers
     with pytest.raises(ValueError, match="method must be one of"):
-        refine_configuration(barrett, q, np.eye(4), P, f, method="bfgs")
+        refine_configuration(barrett, q, np.eye(4), P, f, options=RefineOptions(method="bfgs"))
     with pytest.raises(ValueError, match="outside the limits"):
         refine_configuration(barrett, q - 1.0, np.eye(4), P, f)
     with pytest.raises(ValueError, match="4x4"):
@@ -147,7 +142,6 @@ def _sphere_sd(centre, radius):
 
 def test_problem_jacobian_against_finite_differences(hand, rng):
     """Every residual (fingertips, alignment, object clearance, table, self-contact) at once."""
-    from gpgrasp.ik.kinematics import HandKinematics
     from gpgrasp.ik.refine import RefinementProblem
 
     fingers = hand.contact_fingers
@@ -169,8 +163,10 @@ def test_problem_jacobian_against_finite_differences(hand, rng):
             normals=N,
             signed_distance=_sphere_sd([0.0, 0.0, 0.08], 0.04),  # holds the palm
             table_z_obj=0.03,
-            clearance_m=0.005,
-            self_margin_m=0.01 if hand.name == "barrett" else None,  # see test_kinematics
+            options=RefineOptions(
+                clearance_m=0.005,
+                self_margin_m=0.01 if hand.name == "barrett" else None,  # see test_mj_kinematics
+            ),
         )
         r0, J = pr.residual_jacobian(q, T)
         terms = pr.terms(q, T)
@@ -195,7 +191,6 @@ def test_problem_jacobian_against_finite_differences(hand, rng):
 
 
 def test_alignment_weight_ten_degrees_weigh_a_millimetre_and_a_half(barrett):
-    from gpgrasp.ik.kinematics import HandKinematics
     from gpgrasp.ik.refine import ALIGN_WEIGHT_M, RefinementProblem
 
     fingers = barrett.contact_fingers

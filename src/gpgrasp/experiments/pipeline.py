@@ -15,7 +15,7 @@ import os
 import shutil
 import tempfile
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +26,6 @@ from .._validation import check_choice, check_int, check_nonnegative, check_posi
 __all__ = ["PROFILES", "Pipeline", "PipelineResult"]
 
 #: Grasps configured at a time (stage 3 stops once enough are realizable).
-CONFIGURE_GROUP = 8
 
 #: Per-stage effort: ``quick`` is the demo and the CI's profile, ``full`` the paper's.
 PROFILES = {
@@ -251,8 +250,7 @@ class _Stages:
             raise ValueError(f"planning found no grasp on {self.obj.name}: {res.reason}")
 
     def configure(self) -> None:
-        from ..ik import configure_grasps
-        from ..ik.collision import SignedDistanceGrid
+        from ..ik import ConfigureOptions, ScreenOptions, configure_in_groups
         from ..ik.configure import configurations_document
         from ..ik.figure import plot_configurations
 
@@ -265,22 +263,10 @@ class _Stages:
         # groups, stopping once cfg.grasps are realizable (the rest would not be executed).
         sign = -1.0 if cfg.select == "variance" else 1.0
         order = sorted(range(len(grasps)), key=lambda i: (sign * float(grasps[i].variances.sum()), i))
-        sd = SignedDistanceGrid.from_gp(self.gp)
-        results = []
-        for start in range(0, len(order), CONFIGURE_GROUP):
-            idx = order[start : start + CONFIGURE_GROUP]
-            part = configure_grasps(
-                [grasps[i] for i in idx],
-                self.hand,
-                self.gp,
-                signed_distance=sd,
-                seed=cfg.seed,
-                degenerate="skip",
-                **self._ik_options(),
-            )
-            results += [replace(r, index=i) for i, r in zip(idx, part, strict=True)]
-            if sum(r.best is not None for r in results) >= cfg.grasps:
-                break
+        options = ConfigureOptions(screen=ScreenOptions(seed=cfg.seed, degenerate="skip"))
+        results = configure_in_groups(
+            grasps, self.hand, self.gp, order, cfg.grasps, table_z_obj=self._table_z(), options=options
+        )
         doc = configurations_document(results, self.hand, model_path="model.npz", grasps_file="grasps.json")
         write_json(self.dir / "configs.json", doc)
         self.configs = results
@@ -310,9 +296,9 @@ class _Stages:
             )
         self.selected = realizable[: cfg.grasps]  # already in the chosen order
 
-    def _ik_options(self) -> dict:
-        """Stage-3 options the pipeline knows: the table under the object (the mesh's lowest point)."""
-        return {"table_z_obj": float(self.obj.mesh.bounds[0, 2])}
+    def _table_z(self) -> float:
+        """The table under the object in stage 3: the mesh's lowest point."""
+        return float(self.obj.mesh.bounds[0, 2])
 
     def execute(self) -> None:
         from ..execution import simulate_grasps

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -115,8 +115,7 @@ def plan_cell(cell: dict) -> dict:
 def select_cell(cell: dict) -> dict:
     """Hand configurations for the planned grasps, taken in the paper's order (largest summed
     variance first) until ``grasps_per_cell`` are realizable; save and return them."""
-    from ..ik import configure_grasps
-    from ..ik.collision import SignedDistanceGrid
+    from ..ik import ConfigureOptions, ScreenOptions, configure_in_groups
     from ..ik.configure import configurations_document
     from ..objects import load_object
     from ..planning.planner import GraspCandidate
@@ -129,26 +128,12 @@ def select_cell(cell: dict) -> dict:
     if cell.get("max_tried"):
         order = order[: int(cell["max_tried"])]
     table_z = float(load_object(cell["source"]).mesh.bounds[0, 2])
-    sd = SignedDistanceGrid.from_gp(gp)  # once for the cell, not per group
-    chosen, tried = [], []
     t0 = time.perf_counter()
-    for start in range(0, len(order), 8):  # in small groups: stop once enough are realizable
-        idx = order[start : start + 8]
-        results = configure_grasps(
-            [grasps[i] for i in idx],
-            cell["hand"],
-            gp,
-            signed_distance=sd,
-            table_z_obj=table_z,
-            degenerate="skip",
-        )
-        for i, r in zip(idx, results, strict=True):
-            r = replace(r, index=i)
-            tried.append(r)
-            if r.best is not None and len(chosen) < cell["grasps_per_cell"]:
-                chosen.append(r)
-        if len(chosen) >= cell["grasps_per_cell"]:
-            break
+    options = ConfigureOptions(screen=ScreenOptions(degenerate="skip"))
+    tried = configure_in_groups(
+        grasps, cell["hand"], gp, order, cell["grasps_per_cell"], table_z_obj=table_z, options=options
+    )
+    chosen = [r for r in tried if r.best is not None][: cell["grasps_per_cell"]]
     write_json(
         cell["configs"],
         configurations_document(chosen, cell["hand"], model_path=cell["model"], grasps_file=cell["grasps"]),

@@ -11,31 +11,43 @@ Pieces: :mod:`~gpgrasp.ik.virtual_frame` (eqs. 15-18), :mod:`~gpgrasp.ik.learnin
 BIC, training on grasp-like data, :class:`IKModel`, sampling p(Theta | L, N)),
 :mod:`~gpgrasp.ik.query` (eqs. 21-24), :mod:`~gpgrasp.ik.refine` (Levenberg-Marquardt with pad
 alignment, clearance and self-contact terms, or the paper's COBYLA),
-:mod:`~gpgrasp.ik.kinematics` (the refinement's fast kinematics and Jacobians),
 :mod:`~gpgrasp.ik.collision` (the GP's signed distance on a grid, the hand against it and the
-table), :mod:`~gpgrasp.ik.configure` (the whole stage, CONFIGS.json).
+table), :mod:`~gpgrasp.ik.approach` (the pre-grasp), :mod:`~gpgrasp.ik.options` (the stage's
+settings: :class:`ScreenOptions`, :class:`RefineOptions`, :class:`CollisionOptions`,
+:class:`ApproachOptions`, together :class:`ConfigureOptions`), :mod:`~gpgrasp.ik.configure`
+(the whole stage, CONFIGS.json). The refinement's one-configuration kinematics are
+:mod:`gpgrasp.hands.mj_kinematics`.
 """
 
+from .approach import ApproachOptions
 from .configuration import HandConfiguration
 from .configure import (
     GraspConfigurations,
     configurations_document,
     configure_grasps,
+    configure_in_groups,
     load_configurations,
     resolve_ik_model,
 )
 from .learning import IKModel, train_ik
+from .options import CollisionOptions, ConfigureOptions, ScreenOptions
 from .query import QueryResult, query_hand
-from .refine import refine_configuration
+from .refine import RefineOptions, refine_configuration
 from .virtual_frame import encode_query, virtual_frame
 
 __all__ = [
+    "ApproachOptions",
+    "CollisionOptions",
+    "ConfigureOptions",
     "GraspConfigurations",
     "HandConfiguration",
     "IKModel",
     "QueryResult",
+    "RefineOptions",
+    "ScreenOptions",
     "configurations_document",
     "configure_grasps",
+    "configure_in_groups",
     "encode_query",
     "load_configurations",
     "query_hand",

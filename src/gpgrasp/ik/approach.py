@@ -32,10 +32,47 @@ import numpy as np
 
 from .._validation import check_int, check_nonnegative, check_positive
 
-__all__ = ["Approach", "backoff_direction", "exclusive_joints", "open_pose", "plan_approach"]
+__all__ = [
+    "Approach",
+    "ApproachOptions",
+    "backoff_direction",
+    "exclusive_joints",
+    "open_pose",
+    "plan_approach",
+]
 
 SWEEP_STEPS = 9  # poses checked along the approach, the planned pose included
 APPROACH_SPACING_M = 0.01  # spacing of the hand's surface points in the sweep test
+
+
+@dataclass(frozen=True)
+class ApproachOptions:
+    """Settings of :func:`plan_approach` (see the module).
+
+    Attributes
+    ----------
+    backoff_m, open_m : float
+        How far back the pre-grasp is (0.10 m), and how far each fingertip is opened along its
+        normal (0.05 m).
+    open_fractions : tuple of float
+        Fractions of ``open_m`` tried, largest first; the largest with a clear sweep is taken.
+    margin_m, tolerance_m : float
+        A sweep is clear when the hand stays ``margin_m`` (5 mm) from the object and the table at
+        the pre-grasp pose, no deeper than ``tolerance_m`` (1 mm) at the planned pose, and on a
+        linear ramp between the two.
+    directions : int
+        Directions spread over the sphere tried besides the three preferred ones (40).
+    spacing_m : float
+        Spacing of the hand's surface points in the test (:data:`APPROACH_SPACING_M`).
+    """
+
+    backoff_m: float = 0.10
+    open_m: float = 0.05
+    open_fractions: tuple[float, ...] = (1.0, 0.6, 0.3, 0.0)
+    margin_m: float = 0.005
+    tolerance_m: float = 0.001
+    directions: int = 40
+    spacing_m: float = APPROACH_SPACING_M
 
 
 @dataclass(frozen=True)
@@ -169,14 +206,7 @@ def plan_approach(
     normals,
     signed_distance=None,
     table_z_obj: float | None = None,
-    *,
-    backoff_m: float = 0.10,
-    open_m: float = 0.05,
-    open_fractions: Sequence[float] = (1.0, 0.6, 0.3, 0.0),
-    margin_m: float = 0.005,
-    tolerance_m: float = 0.001,
-    directions: int = 40,
-    spacing_m: float = APPROACH_SPACING_M,
+    options: ApproachOptions = ApproachOptions(),
 ) -> Approach:
     """The pre-grasp of one configuration (see the module).
 
@@ -194,18 +224,8 @@ def plan_approach(
         GP); without it only the table is avoided.
     table_z_obj : float, optional
         The table's height in the object frame.
-    backoff_m, open_m : float
-        How far back the pre-grasp is, and how far each fingertip is opened along its normal.
-    open_fractions : sequence of float
-        Fractions of ``open_m`` tried, largest first; the largest with a clear sweep is taken.
-    margin_m, tolerance_m : float
-        A sweep is clear when the hand stays ``margin_m`` from the object and the table at the
-        pre-grasp pose, no deeper than ``tolerance_m`` at the planned pose, and on a linear
-        ramp between the two.
-    directions : int
-        Directions spread over the sphere tried besides the three preferred ones.
-    spacing_m : float
-        Spacing of the hand's surface points in the test.
+    options : ApproachOptions
+        Back-off, opening, margins, directions, spacing.
     """
     joints = hand.check_joints(joints, "joints")[0]
     T = np.asarray(hand2obj, dtype=np.float64)
@@ -214,16 +234,19 @@ def plan_approach(
     n = np.asarray(normals, dtype=np.float64)
     if n.shape != (len(fingers), 3):
         raise ValueError(f"normals must be ({len(fingers)}, 3), got {n.shape}")
+    o = options
+    backoff_m, open_m, margin_m, tolerance_m = o.backoff_m, o.open_m, o.margin_m, o.tolerance_m
     check_positive("backoff_m", backoff_m)
     check_nonnegative("open_m", open_m)
     check_nonnegative("margin_m", margin_m)
     check_nonnegative("tolerance_m", tolerance_m)
-    directions = check_int("directions", directions, minimum=0)
-    fr = [float(f) for f in open_fractions]
+    directions = check_int("directions", o.directions, minimum=0)
+    fr = [float(f) for f in o.open_fractions]
     if not fr or any(not (0.0 <= f <= 1.0) for f in fr):
-        raise ValueError(f"open_fractions must be fractions in [0, 1], got {open_fractions}")
+        raise ValueError(f"open_fractions must be fractions in [0, 1], got {o.open_fractions}")
     if signed_distance is None and table_z_obj is None:
         raise ValueError("the approach needs a signed distance of the object, a table height or both")
+    spacing_m = o.spacing_m
 
     R, p = T[:3, :3], T[:3, 3]
     palm_back = -R[:, 2]

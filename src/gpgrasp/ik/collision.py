@@ -14,7 +14,20 @@ import numpy as np
 
 from .._validation import check_nonnegative, check_positive
 
-__all__ = ["HandClearance", "SignedDistanceGrid", "SurfaceCollision"]
+__all__ = [
+    "CLEARANCE_PAD_DEPTH_M",
+    "CLEARANCE_SPACING_M",
+    "CLEARANCE_TOLERANCE_M",
+    "GRID_SPACING_M",
+    "HandClearance",
+    "SignedDistanceGrid",
+    "SurfaceCollision",
+]
+
+GRID_SPACING_M = 0.003  # spacing of the GP's signed-distance grid
+CLEARANCE_SPACING_M = 0.004  # spacing of the hand's surface points in the clearance test
+CLEARANCE_TOLERANCE_M = 0.001  # depth inside the object that still counts as touching
+CLEARANCE_PAD_DEPTH_M = 0.01  # depth the contact pads may sink (what the compliant controller absorbs)
 
 
 class SurfaceCollision:
@@ -107,7 +120,7 @@ class SignedDistanceGrid:
     def from_gp(
         cls,
         gp,
-        spacing_m: float = 0.003,
+        spacing_m: float = GRID_SPACING_M,
         radius_n: float = 1.2,
         *,
         keep_largest: bool = True,
@@ -163,7 +176,7 @@ class SignedDistanceGrid:
         return cls(vals, origin, h)
 
     @classmethod
-    def from_mesh(cls, mesh, spacing_m: float = 0.003, pad_m: float = 0.06) -> SignedDistanceGrid:
+    def from_mesh(cls, mesh, spacing_m: float = GRID_SPACING_M, pad_m: float = 0.06) -> SignedDistanceGrid:
         """The signed distance of a closed mesh (metres) on a grid over its bounds plus ``pad_m``.
 
         Inside by ``mesh.contains``, the distance by a distance transform of the inside (to
@@ -243,9 +256,9 @@ class HandClearance:
         signed_distance=None,
         table_z_obj: float | None = None,
         *,
-        spacing_m: float = 0.004,
-        tolerance_m: float = 0.001,
-        pad_depth_m: float = 0.01,
+        spacing_m: float = CLEARANCE_SPACING_M,
+        tolerance_m: float = CLEARANCE_TOLERANCE_M,
+        pad_depth_m: float = CLEARANCE_PAD_DEPTH_M,
     ):
         if signed_distance is None and table_z_obj is None:
             raise ValueError("the clearance needs a signed distance, a table height or both")

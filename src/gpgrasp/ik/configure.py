@@ -30,10 +30,13 @@ eqs. (21)-(22), takes eq. (23)'s mean and refines it by COBYLA on the fingertip 
 checks collisions. On planned grasps that rarely works (the planner does not know the hand:
 few planned (L, N) look like the hand's training data, the mean posture is often between two
 modes, and fingertip-only refinement leaves the palm and links inside the object), so by
-default infeasible assignments are tried too (``infeasible="refine"``; ``"skip"`` is the
+default infeasible assignments are tried too (``ScreenOptions.infeasible="refine"``; ``"skip"`` is the
 paper's), candidates are drawn from the conditional mixture, and the refinement keeps the hand
-out of the object and the table. ``refine="cobyla", infeasible="skip", samples=0`` is the
-paper's stage (with the alignment and collision tests after it).
+out of the object and the table. ``options=ConfigureOptions.paper()`` (COBYLA,
+``infeasible="skip"``, ``samples=0``) is the paper's stage (with the alignment and collision
+tests after it). The settings are the frozen dataclasses of :mod:`~gpgrasp.ik.options`, passed
+whole; :func:`configure_in_groups` configures planned grasps a group at a time until enough are
+realizable.
 
 The CONFIGS.json document (:func:`configurations_document`, read back by
 :func:`load_configurations`)::
@@ -59,23 +62,25 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._io import read_json
-from .._validation import check_int, check_positive
+from ..hands.mj_kinematics import HandKinematics
 from ..planning.planner import GraspCandidate
 from .approach import plan_approach
 from .collision import HandClearance, SignedDistanceGrid
 from .configuration import HandConfiguration
-from .kinematics import HandKinematics
-from .learning import FEASIBLE_F, IKModel
+from .learning import IKModel
+from .options import DEFAULT_OPTIONS, CollisionOptions, ConfigureOptions, ScreenOptions
 from .query import pose_candidates, query_hand
-from .refine import ALIGN_WEIGHT_M, SPACING_M, refine_configuration
+from .refine import ALIGN_WEIGHT_M, refine_configuration
 
 __all__ = [
     "CONFIGS_KIND",
     "CONFIGS_SCHEMA",
+    "CONFIGURE_GROUP",
     "GraspConfigurations",
     "configuration_provider",
     "configurations_document",
     "configure_grasps",
+    "configure_in_groups",
     "load_configurations",
     "resolve_ik_model",
 ]
@@ -83,12 +88,7 @@ __all__ = [
 CONFIGS_KIND = "gpgrasp-configurations"
 CONFIGS_SCHEMA = 1
 
-DEFAULT_SAMPLES = 64  # draws from p(Theta | L, N) per assignment, besides eq. (23)'s mean
-DEFAULT_CANDIDATES = 6  # most refinements per grasp (12 found no more on cylinder and jug grasps)
-DEFAULT_MAX_CONFIGURATIONS = 3  # collision-free configurations after which a grasp is done
-MAX_ERROR_M = 0.005  # largest fingertip error of a kept configuration
-MAX_PAD_ANGLE_DEG = 60.0  # largest angle between a pad and its contact's inward normal
-SELF_MARGIN_M = 0.001  # the gap the refinement keeps between the hand's own links
+CONFIGURE_GROUP = 8  # grasps configured at a time by configure_in_groups
 SCREEN_ERROR_M = 0.005  # screening score: this much fingertip error costs 1
 SCREEN_ALIGN = 0.3  # ... this much 1 - cos(pad angle), summed over the pads, costs 1
 SCREEN_DEPTH_M = 0.005  # ... this much penetration costs 1
@@ -240,28 +240,10 @@ def configure_grasps(
     ik_model=None,
     *,
     surface=None,
-    refine: str | None = "lm",
-    check_collision: bool = True,
-    keep_colliding: bool = False,
-    rest=None,
-    feasible_f: float = FEASIBLE_F,
-    collision_options: dict | None = None,
-    refine_options: dict | None = None,
-    progress: bool = False,
-    table_z_obj: float | None = None,
-    collision: str = "auto",
     signed_distance=None,
-    samples: int = DEFAULT_SAMPLES,
-    candidates: int = DEFAULT_CANDIDATES,
-    max_configurations: int = DEFAULT_MAX_CONFIGURATIONS,
-    max_error_m: float | None = MAX_ERROR_M,
-    max_pad_angle_deg: float | None = MAX_PAD_ANGLE_DEG,
-    move_other_fingers: bool = True,
-    infeasible: str = "refine",
-    approach: bool = True,
-    approach_options: dict | None = None,
-    degenerate: str = "raise",
-    seed: int = 0,
+    table_z_obj: float | None = None,
+    options: ConfigureOptions = DEFAULT_OPTIONS,
+    progress: bool = False,
 ) -> list[GraspConfigurations]:
     """Hand configurations for planned grasps (the stage's entry point; see the module).
 
@@ -273,72 +255,23 @@ def configure_grasps(
         The hand (``"barrett"``, ``"allegro"``, a spec path or a loaded ``Hand``).
     gp : GPIS, optional
         The shape model the grasps were planned on: its signed distance is the collision
-        geometry (``collision="gp"``). Needed unless ``surface`` or ``signed_distance`` is given
-        or ``check_collision`` is False.
+        geometry (``CollisionOptions.geometry="gp"``). Needed unless ``surface`` or
+        ``signed_distance`` is given or the collision check is off.
     ik_model : IKModel or path, optional
         Default: the built-in model of the hand for the grasps' number of contacts.
     surface : trimesh.Trimesh, optional
-        The GP surface mesh (metres); the collision geometry when ``collision="mesh"`` (or
+        The GP surface mesh (metres); the collision geometry with ``geometry="mesh"`` (or
         "auto" without a GP).
-    refine : {"lm", "cobyla"} or None
-        Refinement (:func:`~gpgrasp.ik.refine.refine_configuration`): ``lm`` with the pad
-        alignment, clearance, table and self-contact terms; ``cobyla`` the paper's (fingertip
-        distances only); None keeps the poses of eq. (24).
-    check_collision : bool
-        Keep the hand out of the object (refinement) and test it (dropped and counted when it
-        enters); without, the object is ignored and ``collision`` flags only the table.
-    keep_colliding : bool
-        Keep the colliding configurations (``collision=True``) after the others, for
-        inspection; they are still counted in ``colliding``.
-    rest : array (dof,), optional
-        Joints of the fingers not in contact before refinement (default ``hand.zero_pose``).
-    feasible_f : float
-        The feasibility threshold on f_i (eqs. 21-22; the paper's 2): an assignment is feasible
-        when some f_i is below it (``feasible``, ``feasible_assignments``).
-    infeasible : {"refine", "skip"}
-        What becomes of the assignments that fail that test: ``"skip"`` (the paper's) configures
-        only the feasible ones; ``"refine"`` (the default) gives them candidates too, ranked with
-        the others by the screening score, since planned contacts rarely look like the hand's
-        training configurations (each configuration records its f, ``min_mahalanobis``).
-    collision_options : dict, optional
-        ``spacing_m``, ``tolerance_m``, ``pad_depth_m`` of the test
-        (:class:`~gpgrasp.ik.collision.HandClearance`), and ``grid_spacing_m`` /
-        ``keep_largest`` of the GP's signed-distance grid.
-    refine_options : dict, optional
-        Passed to the refinement (weights, margins, ``maxiter``).
-    progress : bool
-        Show a progress bar over the grasps.
+    signed_distance : callable, optional
+        A prepared signed distance (``SignedDistanceGrid``) to use instead.
     table_z_obj : float, optional
         The table's height in the object frame (the built-in objects stand on z = 0): no point
         of the hand may go below it (refinement and test).
-    collision : {"auto", "gp", "mesh"}
-        The object's geometry: the GP's signed distance on a grid (``"gp"``), or a signed
-        distance of ``surface`` (``"mesh"``); ``"auto"`` takes the GP when there is one.
-    signed_distance : callable, optional
-        A prepared signed distance (``SignedDistanceGrid``) to use instead.
-    samples : int
-        Joint vectors drawn from p(Theta | L, N) per assignment, besides the mean of eq. (23).
-    candidates : int
-        Most candidates refined per grasp (the best by the screening score first).
-    max_configurations : int
-        Stop refining a grasp once this many collision-free configurations are kept.
-    max_error_m, max_pad_angle_deg : float or None
-        A configuration is kept only if every fingertip is within ``max_error_m`` of its
-        contact and every pad within ``max_pad_angle_deg`` of its contact's inward normal
-        (None: no test); the others are counted (``inaccurate``, ``misaligned``).
-    move_other_fingers : bool
-        Let the refinement move the fingers not in contact too (out of the object's way).
-    approach : bool
-        Plan the pre-grasp and approach on the same geometry
-        (:func:`~gpgrasp.ik.approach.plan_approach`, ``approach_options`` passed to it), for the
-        collision-free configurations in rank order until one has a clear sweep, which then goes
-        first; needs the collision geometry or ``table_z_obj``.
-    degenerate : {"raise", "skip"}
-        What a grasp whose contacts have no virtual frame (coincident or collinear contacts, as
-        a planner can return) gets: a ``ValueError`` naming it, or an empty result with the
-        reason in ``degenerate`` (for batches of planned grasps).
-    seed : int
-        Seed of the draws (grasp ``i`` uses ``numpy.random.default_rng([seed, i])``).
+    options : ConfigureOptions
+        Every setting, with their defaults (:class:`~gpgrasp.ik.options.ConfigureOptions`;
+        ``ConfigureOptions.paper()`` is the paper's stage).
+    progress : bool
+        Show a progress bar over the grasps.
 
     Returns
     -------
@@ -352,205 +285,259 @@ def configure_grasps(
         raise ValueError(f"the grasps have different numbers of contacts {sorted(ks)}")
     k = ks.pop() if ks else None
     model = resolve_ik_model(hand, ik_model, k)
-    if refine is not None and refine not in ("lm", "cobyla"):
-        raise ValueError(f"refine must be 'lm', 'cobyla' or None, got {refine!r}")
-    if infeasible not in ("refine", "skip"):
-        raise ValueError(f"infeasible must be 'refine' or 'skip', got {infeasible!r}")
-    if degenerate not in ("raise", "skip"):
-        raise ValueError(f"degenerate must be 'raise' or 'skip', got {degenerate!r}")
-    if collision not in ("auto", "gp", "mesh"):
-        raise ValueError(f"collision must be 'auto', 'gp' or 'mesh', got {collision!r}")
-    check_positive("feasible_f", feasible_f, allow_inf=True)
-    samples = check_int("samples", samples, minimum=0)
-    candidates = check_int("candidates", candidates, minimum=1)
-    max_configurations = check_int("max_configurations", max_configurations, minimum=1)
-    if max_error_m is not None:
-        check_positive("max_error_m", max_error_m)
-    if max_pad_angle_deg is not None:
-        check_positive("max_pad_angle_deg", max_pad_angle_deg)
     if table_z_obj is not None:
         table_z_obj = float(table_z_obj)
         if not np.isfinite(table_z_obj):
             raise ValueError(f"table_z_obj must be finite, got {table_z_obj}")
-    opts = dict(collision_options or {})
-    grid_spacing = opts.pop("grid_spacing_m", 0.003)
-    keep_largest = opts.pop("keep_largest", True)
-    kappa = opts.pop("kappa", 0.0)
     sd = None
-    if check_collision and cands:
+    if options.collision.check and cands:
         sd = signed_distance
         if sd is None:
-            use = collision if collision != "auto" else ("gp" if gp is not None else "mesh")
-            if use == "gp":
-                if gp is None:
-                    raise ValueError("collision='gp' needs the GP (gp=...)")
-                sd = SignedDistanceGrid.from_gp(gp, grid_spacing, keep_largest=keep_largest, kappa=kappa)
-            else:
-                if surface is None:
-                    if gp is None:
-                        raise ValueError(
-                            "the collision check needs the GP (gp=...), its surface mesh (surface=...) "
-                            "or a signed distance (signed_distance=...)"
-                        )
-                    from ..shape.meshing import surface_mesh
-
-                    surface = surface_mesh(gp, with_variance=False)
-                sd = SignedDistanceGrid.from_mesh(surface, grid_spacing)
-    checker = None
-    if sd is not None or table_z_obj is not None:
-        checker = HandClearance(hand, sd, table_z_obj, **opts)
-    base = hand.zero_pose if rest is None else hand.check_joints(rest, "rest")[0]
-    free = model.joint_index
-    if move_other_fingers and refine == "lm" and checker is not None:
-        free = np.arange(hand.dof)
-    ropts = dict(refine_options or {})
-    spacing = ropts.pop("spacing_m", SPACING_M)
-    if refine == "lm":
-        ropts.setdefault("self_margin_m", SELF_MARGIN_M)
-    kin: dict = {}
+            sd = _object_geometry(options.collision, gp, surface)
+    stage = _Stage(model, hand, options, sd, table_z_obj)
     from tqdm import tqdm
 
-    out = []
-    for gi, g in enumerate(tqdm(cands, desc="hand configurations", unit="grasp", disable=not progress)):
-        t0 = time.perf_counter()
-        try:
-            results = query_hand(model, hand, g.contacts_m, g.normals, rest=base, feasible_f=feasible_f)
-        except ValueError as exc:
-            if degenerate == "raise":
-                raise ValueError(f"grasp {gi}: {exc}") from None
-            out.append(
-                GraspConfigurations(
-                    index=gi,
-                    grasp=g,
-                    feasible=False,
-                    seconds=time.perf_counter() - t0,
-                    configurations=(),
-                    assignments=0,
-                    feasible_assignments=0,
-                    colliding=0,
-                    self_colliding=0,
-                    degenerate=str(exc),
-                )
+    it = tqdm(cands, desc="hand configurations", unit="grasp", disable=not progress)
+    return [stage.grasp(gi, g) for gi, g in enumerate(it)]
+
+
+def _object_geometry(opts: CollisionOptions, gp, surface):
+    """The object's signed distance the options ask for: the GP's on a grid, or a mesh's."""
+    use = opts.geometry if opts.geometry != "auto" else ("gp" if gp is not None else "mesh")
+    if use == "gp":
+        if gp is None:
+            raise ValueError("collision='gp' needs the GP (gp=...)")
+        return SignedDistanceGrid.from_gp(
+            gp, opts.grid_spacing_m, keep_largest=opts.keep_largest, kappa=opts.kappa
+        )
+    if surface is None:
+        if gp is None:
+            raise ValueError(
+                "the collision check needs the GP (gp=...), its surface mesh (surface=...) "
+                "or a signed distance (signed_distance=...)"
             )
-            continue
+        from ..shape.meshing import surface_mesh
+
+        surface = surface_mesh(gp, with_variance=False)
+    return SignedDistanceGrid.from_mesh(surface, opts.grid_spacing_m)
+
+
+class _Stage:
+    """One call of :func:`configure_grasps`: its settings, geometry and prepared kinematics."""
+
+    def __init__(self, model: IKModel, hand, options: ConfigureOptions, sd, table_z_obj):
+        self.model, self.hand, self.options = model, hand, options
+        self.screen, self.refine, col = options.screen, options.refine, options.collision
+        self.sd, self.table_z = sd, table_z_obj
+        self.checker = None
+        if sd is not None or table_z_obj is not None:
+            self.checker = HandClearance(
+                hand,
+                sd,
+                table_z_obj,
+                spacing_m=col.spacing_m,
+                tolerance_m=col.tolerance_m,
+                pad_depth_m=col.pad_depth_m,
+            )
+        rest = self.screen.rest
+        self.base = hand.zero_pose if rest is None else hand.check_joints(rest, "rest")[0]
+        lm = self.refine is not None and self.refine.method == "lm"
+        self.free = model.joint_index
+        if col.move_other_fingers and lm and self.checker is not None:
+            self.free = np.arange(hand.dof)
+        self.kin: dict = {}
+
+    def grasp(self, gi: int, g: GraspCandidate) -> GraspConfigurations:
+        """The configurations of grasp ``gi``: query, candidates, refinement, tests, approach."""
+        t0 = time.perf_counter()
+        screen = self.screen
+        try:
+            results = query_hand(
+                self.model, self.hand, g.contacts_m, g.normals, rest=self.base, feasible_f=screen.feasible_f
+            )
+        except ValueError as exc:
+            if screen.degenerate == "raise":
+                raise ValueError(f"grasp {gi}: {exc}") from None
+            return GraspConfigurations(
+                index=gi,
+                grasp=g,
+                feasible=False,
+                seconds=time.perf_counter() - t0,
+                configurations=(),
+                assignments=0,
+                feasible_assignments=0,
+                colliding=0,
+                self_colliding=0,
+                degenerate=str(exc),
+            )
         feasible = [r for r in results if r.feasible]
-        rng = np.random.default_rng([int(seed), gi])
-        tried = feasible if infeasible == "skip" else results
-        pool = _candidates(model, hand, g, tried, samples, rng, sd, table_z_obj)
+        rng = np.random.default_rng([int(screen.seed), gi])
+        tried = feasible if screen.infeasible == "skip" else results
+        pool = _candidates(self.model, self.hand, g, tried, screen.samples, rng, self.sd, self.table_z)
         counts = dict.fromkeys(
             ("colliding", "self_colliding", "inaccurate", "misaligned", "duplicates", "refined"), 0
         )
         kept: list[HandConfiguration] = []
         for _score, r, q0, T0, err0 in pool:
-            if sum(not c.collision for c in kept) >= max_configurations or counts["refined"] >= candidates:
+            if (
+                sum(not c.collision for c in kept) >= screen.max_configurations
+                or counts["refined"] >= screen.candidates
+            ):
                 break
             counts["refined"] += 1
-            joints, hand2obj, err_after = q0, T0, err0
-            if refine is not None:
-                fk = None
-                if refine == "lm":
-                    fk = kin.setdefault(r.fingers, HandKinematics(hand, r.fingers, spacing))
-                lm_terms = {"normals": g.normals, "signed_distance": sd, "table_z_obj": table_z_obj}
-                ref = refine_configuration(
-                    hand,
-                    q0,
-                    T0,
-                    g.contacts_m,
-                    r.fingers,
-                    joint_index=free if refine == "lm" else model.joint_index,
-                    method=refine,
-                    kinematics=fk,
-                    **(lm_terms if refine == "lm" else {}),
-                    **ropts,
-                    **({"spacing_m": spacing} if refine == "lm" else {}),
-                )
-                joints, hand2obj, err_after = ref.joints, ref.hand2obj, ref.error_after_m
-            ang = _pad_angles(hand, r.fingers, joints, hand2obj, g.normals)
-            if hand.self_collision(joints)[0]:
-                counts["self_colliding"] += 1
-                continue
-            if max_error_m is not None and float(np.max(err_after)) > max_error_m:
-                counts["inaccurate"] += 1
-                continue
-            if max_pad_angle_deg is not None and float(ang.max()) > max_pad_angle_deg:
-                counts["misaligned"] += 1
-                continue
-            depth = None
-            collides = False
-            if checker is not None:
-                other, pad, table = checker.depth(joints, hand2obj, r.fingers)
-                depth = max(other, table)
-                collides = bool(
-                    other > checker.tolerance_m or pad > checker.pad_depth_m or table > checker.tolerance_m
-                )
-            if any(_same(c, r.fingers, joints, hand2obj) for c in kept):
-                counts["duplicates"] += 1
-                continue
-            if collides:
-                counts["colliding"] += 1
-                if not keep_colliding:
-                    continue
-            kept.append(
-                HandConfiguration(
-                    hand=hand.name,
-                    joints=np.asarray(joints, dtype=np.float64).copy(),
-                    hand2obj=np.asarray(hand2obj, dtype=np.float64).copy(),
-                    fingers=r.fingers,
-                    likelihood=float(np.exp(min(r.log_density, 700.0))),  # finite for JSON
-                    min_mahalanobis=r.f_min,
-                    error_before_m=np.asarray(err0, dtype=np.float64).copy(),
-                    error_after_m=np.asarray(err_after, dtype=np.float64).copy(),
-                    collision=collides,
-                    grasp_index=gi,
-                    pad_angle_deg=ang,
-                    depth_m=depth,
-                )
-            )
+            c = self._configuration(gi, g, r, q0, T0, err0, kept, counts)
+            if c is not None:
+                kept.append(c)
         kept.sort(key=lambda c: (c.collision, _rank(c)))
-        if approach and checker is not None:
-            kept = _with_approach(kept, hand, g, sd, table_z_obj, approach_options or {})
-        out.append(
-            GraspConfigurations(
-                index=gi,
-                grasp=g,
-                feasible=bool(feasible),
-                seconds=time.perf_counter() - t0,
-                configurations=tuple(kept),
-                assignments=len(results),
-                feasible_assignments=len(feasible),
-                colliding=counts["colliding"],
-                self_colliding=counts["self_colliding"],
-                refined=counts["refined"],
-                inaccurate=counts["inaccurate"],
-                misaligned=counts["misaligned"],
-                duplicates=counts["duplicates"],
-            )
+        if self.options.approach is not None and self.checker is not None:
+            kept = _with_approach(kept, self.hand, g, self.sd, self.table_z, self.options.approach)
+        return GraspConfigurations(
+            index=gi,
+            grasp=g,
+            feasible=bool(feasible),
+            seconds=time.perf_counter() - t0,
+            configurations=tuple(kept),
+            assignments=len(results),
+            feasible_assignments=len(feasible),
+            colliding=counts["colliding"],
+            self_colliding=counts["self_colliding"],
+            refined=counts["refined"],
+            inaccurate=counts["inaccurate"],
+            misaligned=counts["misaligned"],
+            duplicates=counts["duplicates"],
         )
-    return out
+
+    def _refined(self, g: GraspCandidate, r, q0, T0, err0):
+        """``(joints, hand2obj, fingertip errors)`` of candidate ``(q0, T0)`` after refinement."""
+        ro = self.refine
+        if ro is None:
+            return q0, T0, err0
+        if ro.method == "lm":
+            if r.fingers not in self.kin:
+                self.kin[r.fingers] = HandKinematics(self.hand, r.fingers, ro.spacing_m)
+            hand = self.kin[r.fingers]
+            ref = refine_configuration(
+                hand,
+                q0,
+                T0,
+                g.contacts_m,
+                r.fingers,
+                normals=g.normals,
+                signed_distance=self.sd,
+                table_z_obj=self.table_z,
+                joint_index=self.free,
+                options=ro,
+            )
+        else:
+            ref = refine_configuration(
+                self.hand, q0, T0, g.contacts_m, r.fingers, joint_index=self.model.joint_index, options=ro
+            )
+        return ref.joints, ref.hand2obj, ref.error_after_m
+
+    def _configuration(self, gi, g, r, q0, T0, err0, kept, counts) -> HandConfiguration | None:
+        """The refined candidate if it passes the tests (else None, counted in ``counts``)."""
+        hand, screen = self.hand, self.screen
+        joints, hand2obj, err_after = self._refined(g, r, q0, T0, err0)
+        ang = _pad_angles(hand, r.fingers, joints, hand2obj, g.normals)
+        if hand.self_collision(joints)[0]:
+            counts["self_colliding"] += 1
+            return None
+        if screen.max_error_m is not None and float(np.max(err_after)) > screen.max_error_m:
+            counts["inaccurate"] += 1
+            return None
+        if screen.max_pad_angle_deg is not None and float(ang.max()) > screen.max_pad_angle_deg:
+            counts["misaligned"] += 1
+            return None
+        depth = None
+        collides = False
+        checker = self.checker
+        if checker is not None:
+            other, pad, table = checker.depth(joints, hand2obj, r.fingers)
+            depth = max(other, table)
+            collides = bool(
+                other > checker.tolerance_m or pad > checker.pad_depth_m or table > checker.tolerance_m
+            )
+        if any(_same(c, r.fingers, joints, hand2obj) for c in kept):
+            counts["duplicates"] += 1
+            return None
+        if collides:
+            counts["colliding"] += 1
+            if not self.options.collision.keep_colliding:
+                return None
+        return HandConfiguration(
+            hand=hand.name,
+            joints=np.asarray(joints, dtype=np.float64).copy(),
+            hand2obj=np.asarray(hand2obj, dtype=np.float64).copy(),
+            fingers=r.fingers,
+            likelihood=float(np.exp(min(r.log_density, 700.0))),  # finite for JSON
+            min_mahalanobis=r.f_min,
+            error_before_m=np.asarray(err0, dtype=np.float64).copy(),
+            error_after_m=np.asarray(err_after, dtype=np.float64).copy(),
+            collision=collides,
+            grasp_index=gi,
+            pad_angle_deg=ang,
+            depth_m=depth,
+        )
 
 
-def configuration_provider(**options):
+def configure_in_groups(
+    grasps,
+    hand,
+    gp,
+    order,
+    wanted: int,
+    *,
+    signed_distance=None,
+    table_z_obj: float | None = None,
+    options: ConfigureOptions = DEFAULT_OPTIONS,
+    group: int = CONFIGURE_GROUP,
+) -> list[GraspConfigurations]:
+    """Configure ``grasps`` in the ``order`` given, ``group`` at a time, until ``wanted`` have a
+    collision-free configuration (the rest would not be executed).
+
+    The pipeline's stage 3 and the reproduction's hand-selection cells. ``signed_distance``
+    defaults to the GP's on a grid, built once for all groups; ``table_z_obj`` and ``options``
+    go to :func:`configure_grasps`. Returns the results of every grasp tried, in ``order``,
+    each ``index`` the grasp's position in ``grasps``.
+    """
+    from dataclasses import replace
+
+    sd = SignedDistanceGrid.from_gp(gp) if signed_distance is None else signed_distance
+    order = list(order)
+    results: list[GraspConfigurations] = []
+    for start in range(0, len(order), group):
+        idx = order[start : start + group]
+        part = configure_grasps(
+            [grasps[i] for i in idx], hand, gp, signed_distance=sd, table_z_obj=table_z_obj, options=options
+        )
+        results += [replace(r, index=i) for i, r in zip(idx, part, strict=True)]
+        if sum(r.best is not None for r in results) >= wanted:
+            break
+    return results
+
+
+def configuration_provider(options: ConfigureOptions | None = None):
     """A configurations provider for :func:`~gpgrasp.execution.trials.run_tables`: this stage.
 
     ``provider(hand, grasp, context)`` runs :func:`configure_grasps` on one grasp against the
     context's ``gp`` (its signed distance on a grid, built once per GP) and ``table_z_obj`` and
-    returns the collision-free configurations, best first; ``options`` go to
-    :func:`configure_grasps`.
+    returns the collision-free configurations, best first. ``options`` default to the stage's
+    with degenerate grasps skipped (``ScreenOptions(degenerate="skip")``).
     """
+    if options is None:
+        options = ConfigureOptions(screen=ScreenOptions(degenerate="skip"))
     cache: dict = {}
 
     def provider(hand, grasp, context: dict) -> list[HandConfiguration]:
         gp = context.get("gp")
-        sd = options.get("signed_distance")
-        if sd is None and gp is not None:
+        sd = None
+        if gp is not None:
             if cache.get("gp") is not gp:
                 cache.clear()
                 cache["gp"], cache["sd"] = gp, SignedDistanceGrid.from_gp(gp)
             sd = cache["sd"]
-        kw = {k: v for k, v in options.items() if k != "signed_distance"}
-        kw.setdefault("degenerate", "skip")
         (r,) = configure_grasps(
-            [grasp], hand, gp, signed_distance=sd, table_z_obj=context.get("table_z_obj"), **kw
+            [grasp], hand, gp, signed_distance=sd, table_z_obj=context.get("table_z_obj"), options=options
         )
         return [c for c in r.configurations if not c.collision]
 
@@ -566,7 +553,7 @@ def _with_approach(kept, hand, grasp, sd, table_z_obj, options) -> list:
     for i, c in enumerate(out):
         if c.collision:
             break
-        pre = plan_approach(hand, c.joints, c.hand2obj, c.fingers, grasp.normals, sd, table_z_obj, **options)
+        pre = plan_approach(hand, c.joints, c.hand2obj, c.fingers, grasp.normals, sd, table_z_obj, options)
         out[i] = replace(c, approach=pre)
         if pre.clear:
             out.insert(0, out.pop(i))

@@ -37,11 +37,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import mujoco
 import numpy as np
 
+from .._geometry import rotation_matrix, skew
 from .._validation import as_transform, as_unit_vectors, check_int, check_nonnegative, check_positive
-from .kinematics import HandKinematics
+from ..hands.mj_kinematics import HandKinematics
 
 __all__ = [
     "ALIGN_WEIGHT_M",
@@ -50,7 +50,7 @@ __all__ = [
     "PAD_DEPTH_M",
     "POSITION_SCALE_M",
     "SPACING_M",
-    "FingertipKinematics",
+    "RefineOptions",
     "RefineResult",
     "RefinementProblem",
     "refine_configuration",
@@ -69,51 +69,46 @@ STALL_ITERATIONS = 10  # Levenberg-Marquardt stops when this many iterations ...
 STALL_DECREASE = 0.01  # ... lowered the cost by less than this fraction
 
 
-def rotation_matrix(w: np.ndarray) -> np.ndarray:
-    """Rodrigues: the rotation by angle |w| about w/|w| (3, 3)."""
-    th = float(np.linalg.norm(w))
-    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-    if th < 1e-12:
-        return np.eye(3) + K
-    return np.eye(3) + (np.sin(th) / th) * K + ((1.0 - np.cos(th)) / th**2) * (K @ K)
+@dataclass(frozen=True)
+class RefineOptions:
+    """Settings of :func:`refine_configuration` (and of the refinement in
+    :func:`~gpgrasp.ik.configure_grasps`).
 
-
-class FingertipKinematics:
-    """Fingertip positions of ``fingers`` for one joint vector at a time, in the palm frame.
-
-    The optimizer's fast path: MuJoCo's ``mj_kinematics`` on a private ``MjData`` (a few
-    microseconds) instead of the batched NumPy kinematics of ``Hand.fk``, which costs about
-    0.1 ms for a batch of one. The two agree to rounding (tests check it).
+    Attributes
+    ----------
+    method : {"lm", "cobyla"}
+        Levenberg-Marquardt on every residual of :class:`RefinementProblem` (the default), or the
+        paper's COBYLA on the summed fingertip distance.
+    rhobeg, tol : float
+        COBYLA's initial and final trust-region radius (0.1, 1e-4; in the scaled variables:
+        radians, and units of :data:`POSITION_SCALE_M`); for ``lm``, ``tol`` is the step size
+        (same units) below which it stops.
+    maxiter : int, optional
+        Most function evaluations (COBYLA, default 300 (6 + h)) or iterations (LM, default 100).
+    align_weight_m, clearance_weight, clearance_m, pad_depth_m : float
+        The weights and margins of :class:`RefinementProblem` (:data:`ALIGN_WEIGHT_M`,
+        :data:`CLEARANCE_WEIGHT`, :data:`CLEARANCE_M`, :data:`PAD_DEPTH_M`).
+    spacing_m : float
+        Spacing of the hand's surface points the clearance uses (:data:`SPACING_M`).
+    self_margin_m : float, optional
+        Keep the hand's links this far apart (the self-contact residual; ``lm`` only; None: no
+        such residual).
     """
 
-    def __init__(self, hand, fingers):
-        self.hand = hand
-        self.model = hand.model
-        self.data = mujoco.MjData(self.model)
-        spec = {f.name: f for f in hand.spec.fingers}
-        self.fingers = tuple(fingers)
-        self.bodies = np.array(
-            [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, spec[f].body) for f in self.fingers]
-        )
-        self.tip_local = np.array([spec[f].tip_m for f in self.fingers], dtype=np.float64)
-        root = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, hand.root_body)
-        mujoco.mj_kinematics(self.model, self.data)
-        root2world = np.eye(4)
-        root2world[:3, :3] = self.data.xmat[root].reshape(3, 3)
-        root2world[:3, 3] = self.data.xpos[root]
-        palm2world = root2world @ hand.palm2root  # the root does not move with the hand's joints
-        self._R_wp = palm2world[:3, :3].T.copy()  # world -> palm
-        self._p_wp = -self._R_wp @ palm2world[:3, 3]
-        self._qpos0 = self.model.qpos0.copy()
+    method: str = "lm"
+    rhobeg: float = 0.1
+    tol: float = 1e-4
+    maxiter: int | None = None
+    align_weight_m: float = ALIGN_WEIGHT_M
+    clearance_weight: float = CLEARANCE_WEIGHT
+    clearance_m: float = CLEARANCE_M
+    pad_depth_m: float = PAD_DEPTH_M
+    spacing_m: float = SPACING_M
+    self_margin_m: float | None = None
 
-    def tips(self, q: np.ndarray) -> np.ndarray:
-        """Fingertips (k, 3) in the palm frame for actuated joints ``q`` (dof,), not validated."""
-        d = self.data
-        d.qpos[:] = self.hand.qpos(q)[0]
-        mujoco.mj_kinematics(self.model, d)
-        R = d.xmat[self.bodies].reshape(-1, 3, 3)
-        x = d.xpos[self.bodies] + np.einsum("kij,kj->ki", R, self.tip_local)
-        return x @ self._R_wp.T + self._p_wp
+    def __post_init__(self):
+        if self.method not in _METHODS:
+            raise ValueError(f"method must be one of {list(_METHODS)}, got {self.method!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -150,24 +145,16 @@ def refine_configuration(
     signed_distance=None,
     table_z_obj: float | None = None,
     joint_index=None,
-    method: str = "lm",
-    rhobeg: float = 0.1,
-    tol: float = 1e-4,
-    maxiter: int | None = None,
-    kinematics=None,
-    align_weight_m: float = ALIGN_WEIGHT_M,
-    clearance_weight: float = CLEARANCE_WEIGHT,
-    clearance_m: float = CLEARANCE_M,
-    pad_depth_m: float = PAD_DEPTH_M,
-    spacing_m: float = SPACING_M,
-    self_margin_m: float | None = None,
+    options: RefineOptions = RefineOptions(),
 ) -> RefineResult:
     """Refine ``joints`` and ``hand2obj`` so that the fingertips reach ``contacts_m``.
 
     Parameters
     ----------
-    hand : Hand
-        The hand.
+    hand : Hand or HandKinematics
+        The hand, or its prepared kinematics (:class:`~gpgrasp.hands.mj_kinematics.HandKinematics`
+        for ``fingers``; saves their setup when refining many; rebuilt when its fingers, or for
+        ``lm`` its spacing, differ).
     joints : array (dof,)
         Start joints (within the limits).
     hand2obj : array (4, 4)
@@ -186,31 +173,48 @@ def refine_configuration(
         Height of the table plane in the object frame: adds the table residual (``lm`` only).
     joint_index : array of int, optional
         The joints that may move (default: those of ``fingers``); the others stay.
-    method : {"lm", "cobyla"}
-        See the module docstring; ``"cobyla"`` is the paper's (fingertip distances only).
-    rhobeg, tol : float
-        COBYLA's initial and final trust-region radius (in the scaled variables: radians, and
-        units of :data:`POSITION_SCALE_M`); for ``lm``, ``tol`` is the step size (same units)
-        below which it stops.
-    maxiter : int, optional
-        Most function evaluations (COBYLA, default 300 (6 + h)) or iterations (LM, default 100).
-    kinematics : HandKinematics or FingertipKinematics, optional
-        Prepared kinematics for ``fingers`` (saves their setup when refining many): a
-        :class:`~gpgrasp.ik.kinematics.HandKinematics` for ``lm``, either for ``cobyla``.
-    align_weight_m, clearance_weight, clearance_m, pad_depth_m, spacing_m : float
-        The weights and margins of :class:`RefinementProblem`, and the spacing of the hand's
-        surface points the clearance uses.
-    self_margin_m : float, optional
-        Keep the hand's links this far apart (the self-contact residual; ``lm`` only).
+    options : RefineOptions
+        The method, its tolerances and the weights and margins (see :class:`RefineOptions`).
 
     The result is kept only if it lowers the cost the method minimizes (``lm``: every residual
     it was given; ``cobyla``: the summed fingertip distance).
     """
-    if method not in _METHODS:
-        raise ValueError(f"method must be one of {list(_METHODS)}, got {method!r}")
+    kin = hand if isinstance(hand, HandKinematics) else None
+    hand = kin.hand if kin is not None else hand
+    fingers = tuple(fingers)
+    q0, T0, P, N, table_z_obj, idx = _checked(
+        hand, joints, hand2obj, contacts_m, fingers, normals, signed_distance, table_z_obj, joint_index
+    )
+    check_positive("rhobeg", options.rhobeg)
+    check_positive("tol", options.tol)
+    if options.method == "cobyla":
+        if kin is None or kin.fingers != fingers:
+            kin = HandKinematics(hand, fingers)
+        return _refine_cobyla(kin, q0, T0, P, idx, options)
+    if kin is None or kin.fingers != fingers or kin.spacing_m != options.spacing_m:
+        kin = HandKinematics(hand, fingers, options.spacing_m)
+    problem = RefinementProblem(
+        kin, P, idx, normals=N, signed_distance=signed_distance, table_z_obj=table_z_obj, options=options
+    )
+
+    def errors(q, T):
+        tips = kin.state(q, surface=False).tips
+        return np.linalg.norm(tips @ T[:3, :3].T + T[:3, 3] - P, axis=1)
+
+    err0 = errors(q0, T0)
+    cost0 = problem.cost(q0, T0)
+    lo, hi = hand.joint_limits[idx, 0], hand.joint_limits[idx, 1]
+    q1, T1, n_eval = _lm(problem, q0, T0, lo, hi, options.tol, options.maxiter)
+    improved = bool(problem.cost(q1, T1) < cost0)
+    if not improved:
+        q1, T1 = q0, T0
+    return RefineResult(q1, T1, err0, errors(q1, T1), int(n_eval), improved, options.method)
+
+
+def _checked(hand, joints, hand2obj, contacts_m, fingers, normals, signed_distance, table_z_obj, joint_index):
+    """The checked inputs of :func:`refine_configuration`: ``(q0, T0, P, N, table_z_obj, idx)``."""
     q0 = hand.check_joints(joints, "joints")[0]
     T0 = as_transform("hand2obj", hand2obj)
-    fingers = tuple(fingers)
     P = np.asarray(contacts_m, dtype=np.float64)
     if P.shape != (len(fingers), 3) or not np.isfinite(P).all():
         raise ValueError(
@@ -227,64 +231,26 @@ def refine_configuration(
             raise ValueError(f"table_z_obj must be finite, got {table_z_obj}")
     if joint_index is None:
         joint_index = sorted({int(i) for f in fingers for i in hand.finger_joint_indices(f)})
-    idx = np.asarray(joint_index, dtype=int)
-    check_positive("rhobeg", rhobeg)
-    check_positive("tol", tol)
+    return q0, T0, P, N, table_z_obj, np.asarray(joint_index, dtype=int)
+
+
+def _refine_cobyla(kin, q0, T0, P, idx, options: RefineOptions) -> RefineResult:
+    """The paper's refinement: COBYLA on the summed fingertip distance, kept if it is lower."""
+    hand = kin.hand
     lo, hi = hand.joint_limits[idx, 0], hand.joint_limits[idx, 1]
     c = P.mean(axis=0)
 
-    if method == "cobyla":
-        if (
-            not isinstance(kinematics, FingertipKinematics)
-            or kinematics.fingers != fingers
-            or (kinematics.hand is not hand)
-        ):
-            kinematics = FingertipKinematics(hand, fingers)
-
-        def errors(q, T):
-            tips = kinematics.tips(q)
-            return np.linalg.norm(tips @ T[:3, :3].T + T[:3, 3] - P, axis=1)
-
-        err0 = errors(q0, T0)
-        q1, T1, n_eval = _cobyla(kinematics, q0, T0, P, c, idx, lo, hi, rhobeg, tol, maxiter)
-        err1 = errors(q1, T1)
-        improved = bool(err1.sum() < err0.sum())
-        if not improved:
-            q1, T1, err1 = q0, T0, err0
-        return RefineResult(q1, T1, err0, err1, int(n_eval), improved, method)
-
-    if (
-        not isinstance(kinematics, HandKinematics)
-        or kinematics.fingers != fingers
-        or kinematics.hand is not hand
-        or kinematics.spacing_m != spacing_m
-    ):
-        kinematics = HandKinematics(hand, fingers, spacing_m)
-    problem = RefinementProblem(
-        kinematics,
-        P,
-        idx,
-        normals=N,
-        signed_distance=signed_distance,
-        table_z_obj=table_z_obj,
-        align_weight_m=align_weight_m,
-        clearance_weight=clearance_weight,
-        clearance_m=clearance_m,
-        pad_depth_m=pad_depth_m,
-        self_margin_m=self_margin_m,
-    )
-
     def errors(q, T):
-        tips = kinematics.state(q, surface=False).tips
+        tips = kin.tips(q)
         return np.linalg.norm(tips @ T[:3, :3].T + T[:3, 3] - P, axis=1)
 
     err0 = errors(q0, T0)
-    cost0 = problem.cost(q0, T0)
-    q1, T1, n_eval = _lm(problem, q0, T0, lo, hi, tol, maxiter)
-    improved = bool(problem.cost(q1, T1) < cost0)
+    q1, T1, n_eval = _cobyla(kin, q0, T0, P, c, idx, lo, hi, options.rhobeg, options.tol, options.maxiter)
+    err1 = errors(q1, T1)
+    improved = bool(err1.sum() < err0.sum())
     if not improved:
-        q1, T1 = q0, T0
-    return RefineResult(q1, T1, err0, errors(q1, T1), int(n_eval), improved, method)
+        q1, T1, err1 = q0, T0, err0
+    return RefineResult(q1, T1, err0, err1, int(n_eval), improved, options.method)
 
 
 def _cobyla(kin, q0, T0, P, c, idx, lo, hi, rhobeg, tol, maxiter):
@@ -343,16 +309,6 @@ def _step(T, q, c, idx, lo, hi, dx):
     return q_new, _pose(T, c, POSITION_SCALE_M * dx[:3], dx[3:6])
 
 
-def _skew_rows(v: np.ndarray) -> np.ndarray:
-    """-[v]x for rows v (n, 3): d(Rot(w) v)/dw at w = 0, (n, 3, 3)."""
-    n = len(v)
-    S = np.zeros((n, 3, 3))
-    S[:, 0, 1], S[:, 0, 2] = v[:, 2], -v[:, 1]
-    S[:, 1, 0], S[:, 1, 2] = -v[:, 2], v[:, 0]
-    S[:, 2, 0], S[:, 2, 1] = v[:, 1], -v[:, 0]
-    return S
-
-
 class RefinementProblem:
     """The least-squares refinement of one configuration (the ``lm`` method; see the module).
 
@@ -386,11 +342,7 @@ class RefinementProblem:
         normals=None,
         signed_distance=None,
         table_z_obj=None,
-        align_weight_m: float = ALIGN_WEIGHT_M,
-        clearance_weight: float = CLEARANCE_WEIGHT,
-        clearance_m: float = CLEARANCE_M,
-        pad_depth_m: float = PAD_DEPTH_M,
-        self_margin_m: float | None = None,
+        options: RefineOptions = RefineOptions(),
     ):
         self.kin = kinematics
         self.P = np.asarray(contacts_m, dtype=np.float64)
@@ -399,11 +351,12 @@ class RefinementProblem:
         self.N = None if normals is None else np.asarray(normals, dtype=np.float64)
         self.sd = signed_distance
         self.table_z = table_z_obj
-        self.w_a = check_nonnegative("align_weight_m", align_weight_m)
-        self.w_c = check_nonnegative("clearance_weight", clearance_weight)
-        self.clear_m = check_nonnegative("clearance_m", clearance_m)
-        self.pad_m = check_nonnegative("pad_depth_m", pad_depth_m)
-        self.self_m = None if self_margin_m is None else check_nonnegative("self_margin_m", self_margin_m)
+        self.w_a = check_nonnegative("align_weight_m", options.align_weight_m)
+        self.w_c = check_nonnegative("clearance_weight", options.clearance_weight)
+        self.clear_m = check_nonnegative("clearance_m", options.clearance_m)
+        self.pad_m = check_nonnegative("pad_depth_m", options.pad_depth_m)
+        m = options.self_margin_m
+        self.self_m = None if m is None else check_nonnegative("self_margin_m", m)
         self.surface = signed_distance is not None or table_z_obj is not None
         hand = kinematics.hand
         fidx = [hand.fingers.index(f) for f in kinematics.fingers]
@@ -421,7 +374,7 @@ class RefinementProblem:
         if jac:
             J = np.zeros((k, 3, 6 + h))
             J[:, :, 0:3] = np.eye(3) * POSITION_SCALE_M
-            J[:, :, 3:6] = _skew_rows(tips - self.c)
+            J[:, :, 3:6] = skew(-(tips - self.c))
             J[:, :, 6:] = np.einsum("ij,kjn->kin", R, st.J_tips[:, :, self.idx])
             Js.append(J.reshape(3 * k, 6 + h))
         if self.N is not None and self.w_a > 0:
@@ -429,7 +382,7 @@ class RefinementProblem:
             rs.append(self.w_a * (pads + self.N).reshape(-1))
             if jac:
                 J = np.zeros((k, 3, 6 + h))
-                J[:, :, 3:6] = _skew_rows(pads)
+                J[:, :, 3:6] = skew(-pads)
                 J[:, :, 6:] = np.einsum("ij,kjn->kin", R, st.J_normals[:, :, self.idx])
                 Js.append(self.w_a * J.reshape(3 * k, 6 + h))
         if self.surface and self.w_c > 0:
@@ -461,7 +414,7 @@ class RefinementProblem:
                     Jq = np.einsum("ij,kjn->kin", R, st.point_jacobian(uniq)[:, :, self.idx])[inv]
                     Jy = np.zeros((len(act), 3, 6 + h))
                     Jy[:, :, 0:3] = np.eye(3) * POSITION_SCALE_M
-                    Jy[:, :, 3:6] = _skew_rows(y[act] - self.c)
+                    Jy[:, :, 3:6] = skew(-(y[act] - self.c))
                     Jy[:, :, 6:] = Jq
                     Js.append(-self.w_c * np.einsum("pi,pin->pn", g, Jy))
                 else:

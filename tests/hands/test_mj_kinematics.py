@@ -1,11 +1,12 @@
-"""The refinement's fast kinematics: equal to the Hand's, Jacobians against finite differences."""
+"""The one-configuration kinematics (hands/mj_kinematics.py): equal to the Hand's, Jacobians against
+finite differences."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from gpgrasp.ik.kinematics import HandKinematics
+from gpgrasp.hands.mj_kinematics import HandKinematics
 
 
 @pytest.fixture(params=["barrett", "allegro"])

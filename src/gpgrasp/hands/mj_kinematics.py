@@ -1,13 +1,17 @@
-"""Fast single-configuration kinematics for the refinement: fingertips, pad normals, hand surface
-points, and their Jacobians with respect to the actuated joints, in the palm frame.
+"""One configuration at a time, by MuJoCo's own ``mj_kinematics``: the optimizers' kinematics.
 
-One MuJoCo ``mj_kinematics`` on a private ``MjData`` (a few microseconds) gives every body frame
-and joint axis; the points are then moved and differentiated with NumPy over all points at
-once. A hinge joint of axis ``a`` through anchor ``o`` moves a point ``x`` below it at
-``a x (x - o)`` and a direction ``n`` at ``a x n``; a slide joint moves points at ``a`` and leaves
-directions; coupled joints enter through the hand's linear coupling (``Hand.full_joints``). The
-results equal ``Hand.fk``, ``Hand.jacobian``, ``Hand.normal_jacobian`` and
-``Hand.surface_points`` to rounding (``tests/ik/test_kinematics.py``).
+Fingertips, pad normals, hand surface points and their Jacobians with respect to the actuated
+joints, in the palm frame, for one joint vector (the batched NumPy kinematics of
+:class:`~gpgrasp.hands.Hand` cost about 0.1 ms for a batch of one; this a few microseconds).
+One ``mj_kinematics`` on a private ``MjData`` gives every body frame and joint axis; the points
+are then moved and differentiated with NumPy over all points at once. A hinge joint of axis
+``a`` through anchor ``o`` moves a point ``x`` below it at ``a x (x - o)`` and a direction ``n``
+at ``a x n``; a slide joint moves points at ``a`` and leaves directions; coupled joints enter
+through the hand's linear coupling (``Hand.full_joints``). The results equal ``Hand.fk``,
+``Hand.jacobian``, ``Hand.normal_jacobian`` and ``Hand.surface_points`` to rounding
+(``tests/ik/test_kinematics.py``). :meth:`HandKinematics.tips` is the fingertips alone (the
+paper's COBYLA refinement); :meth:`HandKinematics.state` everything the Levenberg-Marquardt
+refinement needs; :meth:`HandKinematics.self_contacts` the hand's own near contacts.
 """
 
 from __future__ import annotations
@@ -173,6 +177,15 @@ class HandKinematics:
                 b = int(m.body_parentid[b])
             self._moves_cache[body] = np.array([int(m.jnt_bodyid[j]) in chain for j in self._jid])
         return self._moves_cache[body]
+
+    def tips(self, q) -> np.ndarray:
+        """Fingertips (k, 3) in the palm frame for actuated joints ``q`` (dof,), not validated."""
+        d = self.data
+        d.qpos[:] = self.hand.qpos(q)[0]
+        mujoco.mj_kinematics(self.model, d)
+        R = d.xmat[self._tip_body].reshape(-1, 3, 3)
+        x = d.xpos[self._tip_body] + np.einsum("kij,kj->ki", R, self._tip_local)
+        return x @ self._R_wp.T + self._p_wp
 
     @property
     def n_points(self) -> int:

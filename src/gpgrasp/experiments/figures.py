@@ -7,30 +7,26 @@ import os
 
 import numpy as np
 
-from .._io import atomic_write
+from .._plotting import new_figure, save_png
 
 __all__ = ["figure4", "figure5", "figure_hand_grasps"]
 
 
-def _plt():
+def _colormap(name: str):
     import matplotlib
 
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    return matplotlib, plt
+    return matplotlib.colormaps[name]
 
 
 def _surface(ax, surface, alpha: float = 0.6):
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-    matplotlib, _ = _plt()
     var = surface.vertex_attributes.get("variance")
     if var is None:
         colors = np.tile([0.7, 0.7, 0.75, alpha], (len(surface.faces), 1))
     else:
         v = np.asarray(var)[surface.faces].mean(axis=1)
-        colors = matplotlib.colormaps["viridis"](np.clip(v / max(float(np.max(var)), 1e-12), 0, 1))
+        colors = _colormap("viridis")(np.clip(v / max(float(np.max(var)), 1e-12), 0, 1))
         colors[:, 3] = alpha
     ax.add_collection3d(Poly3DCollection(surface.triangles, facecolors=colors, edgecolors="none"))
 
@@ -46,10 +42,7 @@ def _frame(ax, points: np.ndarray, title: str):
 
 
 def _save(fig, path):
-    _, plt = _plt()
-    with atomic_write(path, "wb", suffix=".png") as fh:
-        fig.savefig(fh, format="png", dpi=100, bbox_inches="tight")
-    plt.close(fig)
+    save_png(fig, path)
 
 
 def figure4(models: list[tuple[str, str, object]], path: str | os.PathLike) -> None:
@@ -57,10 +50,9 @@ def figure4(models: list[tuple[str, str, object]], path: str | os.PathLike) -> N
     variance with the training points (the paper's Fig. 4, rows 2 and 4)."""
     from ..shape.meshing import surface_mesh
 
-    _, plt = _plt()
     objects = list(dict.fromkeys(m[0] for m in models))
     views = list(dict.fromkeys(m[1] for m in models))
-    fig = plt.figure(figsize=(3.4 * len(objects), 3.2 * len(views)))
+    fig = new_figure(figsize=(3.4 * len(objects), 3.2 * len(views)))
     for obj, view, gp in models:
         ax = fig.add_subplot(
             len(views),
@@ -82,8 +74,7 @@ def figure5(plans: list[tuple[str, object, list]], path: str | os.PathLike, per_
     surface (the paper's Fig. 5)."""
     from ..shape.meshing import surface_mesh
 
-    _, plt = _plt()
-    fig = plt.figure(figsize=(3.4 * len(plans), 3.2 * per_object))
+    fig = new_figure(figsize=(3.4 * len(plans), 3.2 * per_object))
     for j, (obj, gp, grasps) in enumerate(plans):
         surf = surface_mesh(gp, resolution=40)
         best = sorted(grasps, key=lambda g: g.Q_cm)[:per_object]
@@ -113,9 +104,8 @@ def figure_hand_grasps(
     from ..hands.geometry import hand_link_meshes
     from ..shape.meshing import surface_mesh
 
-    _, plt = _plt()
     n = max(1, len(items))
-    fig = plt.figure(figsize=(3.8 * n, 3.6))
+    fig = new_figure(figsize=(3.8 * n, 3.6))
     if not items:
         fig.text(0.5, 0.5, f"no planned grasp got a collision-free {hand.name} configuration", ha="center")
     for i, (obj, gp, res) in enumerate(items):
@@ -140,8 +130,8 @@ def figure_hand_grasps(
 
 def figure6(models: list[tuple[str, object]], path: str | os.PathLike) -> None:
     """Fig. 6 b/d: the BIC over the number of Gaussians of each hand's model, m chosen marked."""
-    _, plt = _plt()
-    fig, axes = plt.subplots(1, len(models), figsize=(5.0 * len(models), 3.6), squeeze=False)
+    fig = new_figure(figsize=(5.0 * len(models), 3.6))
+    axes = fig.subplots(1, len(models), squeeze=False)
     for ax, (name, model) in zip(axes[0], models, strict=True):
         bic = {int(m): float(v) for m, v in model.meta.get("bic", {}).items()}
         if bic:
@@ -166,9 +156,8 @@ def figure7(hand, result: dict, path: str | os.PathLike) -> None:
 
     from ..hands.geometry import hand_link_meshes
 
-    _, plt = _plt()
     cases = len(result["cases_truth"])
-    fig = plt.figure(figsize=(3.6 * cases, 3.6))
+    fig = new_figure(figsize=(3.6 * cases, 3.6))
     idx = np.asarray(result["joint_index"], dtype=int)
     for c in range(cases):
         ax = fig.add_subplot(1, cases, c + 1, projection="3d")
@@ -192,8 +181,8 @@ def figure7(hand, result: dict, path: str | os.PathLike) -> None:
 
 def figure8(result: dict, path: str | os.PathLike) -> None:
     """Fig. 8: the joint MAE (with its spread) of the Allegro model, per joint."""
-    _, plt = _plt()
-    fig, ax = plt.subplots(figsize=(7.5, 3.6))
+    fig = new_figure(figsize=(7.5, 3.6))
+    ax = fig.subplots()
     names = result["joints"]
     x = np.arange(len(names))
     ax.bar(x, result["mae_rad"], yerr=result["mae_spread_rad"], color="tab:blue", capsize=3)

@@ -16,20 +16,16 @@ __all__ = ["draw_hand"]
 
 def draw_hand(hand, q, path: str | os.PathLike, *, title: str | None = None) -> None:
     """Save a PNG of ``hand`` at actuated joints ``q`` (dof,): links, tips, normals, palm axes."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-    from .._io import atomic_write
+    from .._plotting import new_figure, save_png
 
     q = hand.check_joints(q)
     if q.shape[0] != 1:
         raise ValueError(f"draw_hand takes one configuration, got {q.shape[0]}")
     pos, nrm = hand.fk(q)
 
-    fig = plt.figure(figsize=(7, 6))
+    fig = new_figure(figsize=(7, 6))
     ax = fig.add_subplot(projection="3d")
     allv = []
     for _, mesh, rgba in hand_link_meshes(hand, q[0]):
@@ -53,6 +49,4 @@ def draw_hand(hand, q, path: str | os.PathLike, *, title: str | None = None) -> 
     ax.set_zlabel("z (m)")
     joints = ", ".join(f"{v:.2f}" for v in q[0])
     ax.set_title(title or f"{hand.name}: q = [{joints}] rad\npalm frame (x red, y green, z blue)", fontsize=9)
-    with atomic_write(path, "wb", suffix=".png") as fh:
-        fig.savefig(fh, format="png", dpi=120, bbox_inches="tight")
-    plt.close(fig)
+    save_png(fig, path)

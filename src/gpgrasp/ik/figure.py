@@ -29,20 +29,16 @@ def plot_configurations(
     with its fingertips (blue). Grasps with a configuration come first; without any, the panel
     shows the contacts alone.
     """
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-    from .._io import atomic_write
+    from .._plotting import new_figure, save_png
     from ..shape.meshing import variance_colors
 
     ordered = sorted(results, key=lambda r: (r.best is None, r.index))[: max(1, int(max_panels))]
     n = max(1, len(ordered))
     cols = min(n, 2)
     rows = (n + cols - 1) // cols
-    fig = plt.figure(figsize=(6 * cols, 5.2 * rows))
+    fig = new_figure(figsize=(6 * cols, 5.2 * rows))
     V, F = np.asarray(surface.vertices), np.asarray(surface.faces)
     var = surface.vertex_attributes.get("variance") if hasattr(surface, "vertex_attributes") else None
     if var is not None and len(var) == len(V):
@@ -91,9 +87,7 @@ def plot_configurations(
         ax.set_zlabel("z (m)")
         ax.set_title(label, fontsize=9)
     fig.suptitle(title or f"{hand.name} on the GP surface (object frame)", fontsize=11)
-    with atomic_write(path, "wb", suffix=".png") as fh:
-        fig.savefig(fh, format="png", dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    save_png(fig, path)
 
 
 def plot_bic(model, path: str | os.PathLike) -> None:
@@ -101,15 +95,11 @@ def plot_bic(model, path: str | os.PathLike) -> None:
 
     The chosen m is marked; a model trained with a fixed m (no BIC curve) gets a one-point plot.
     """
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    from .._io import atomic_write
+    from .._plotting import new_figure, save_png
 
     bic = {int(m): float(v) for m, v in model.meta.get("bic", {}).items()}
-    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    fig = new_figure(figsize=(5.5, 3.8))
+    ax = fig.subplots()
     if bic:
         ms = sorted(bic)
         ax.plot(ms, [bic[m] for m in ms], "o-", color="tab:blue", label="BIC")
@@ -134,6 +124,4 @@ def plot_bic(model, path: str | os.PathLike) -> None:
     ax.set_xlabel("number of Gaussians m")
     ax.set_ylabel("BIC (standardized data)")
     fig.tight_layout()
-    with atomic_write(path, "wb", suffix=".png") as fh:
-        fig.savefig(fh, format="png", dpi=110)
-    plt.close(fig)
+    save_png(fig, path, tight=False)

@@ -164,83 +164,9 @@ def parse_spec(data: dict, *, path: Path | None = None) -> HandSpec:
     if not isinstance(palm, str) or not palm:
         fail(f"'palm' must name the body or site of the palm frame, got {palm!r}")
 
-    joints_tab = data.get("joints")
-    if not isinstance(joints_tab, dict) or not joints_tab:
-        fail("'[joints]' must list the actuated joints, e.g. 'j1 = [0.0, 1.57]'")
-    joints, limits = [], []
-    for jname, lim in joints_tab.items():
-        joints.append(jname)
-        if isinstance(lim, str) and lim == "model":
-            limits.append(None)
-            continue
-        if (
-            not isinstance(lim, list)
-            or len(lim) != 2
-            or not all(isinstance(v, int | float) and math.isfinite(v) for v in lim)
-        ):
-            fail(f'joint {jname!r}: limits must be [lower, upper] in radians or "model", got {lim!r}')
-        lo, hi = float(lim[0]), float(lim[1])
-        if not lo < hi:
-            fail(f"joint {jname!r}: lower limit {lo} must be below upper limit {hi}")
-        limits.append((lo, hi))
-
-    couplings = []
-    raw_c = data.get("couplings", [])
-    if not isinstance(raw_c, list):
-        fail("'couplings' must be an array of tables ([[couplings]])")
-    for i, c in enumerate(raw_c):
-        if not isinstance(c, dict):
-            fail(f"coupling {i} must be a table")
-        unknown = set(c) - _COUPLING_KEYS
-        if unknown:
-            fail(f"coupling {i}: unknown keys {sorted(unknown)}; known: {sorted(_COUPLING_KEYS)}")
-        for key in ("joint", "follows"):
-            if not isinstance(c.get(key), str):
-                fail(f"coupling {i}: '{key}' must be a joint name, got {c.get(key)!r}")
-        ratio, offset = c.get("ratio", 1.0), c.get("offset", 0.0)
-        for key, v in (("ratio", ratio), ("offset", offset)):
-            if not isinstance(v, int | float) or not math.isfinite(v):
-                fail(f"coupling {i} ({c['joint']}): '{key}' must be a number, got {v!r}")
-        couplings.append(CouplingSpec(c["joint"], c["follows"], float(ratio), float(offset)))
-    coupled = [c.joint for c in couplings]
-    for jn in coupled:
-        if coupled.count(jn) > 1:
-            fail(f"joint {jn!r} is coupled more than once")
-        if jn in joints:
-            fail(f"joint {jn!r} is both actuated and coupled")
-    for c in couplings:
-        if c.follows not in joints:
-            fail(
-                f"coupling of {c.joint!r} follows {c.follows!r}, which is not an actuated joint "
-                f"(actuated: {joints})"
-            )
-
-    fingers_tab = data.get("fingers")
-    if not isinstance(fingers_tab, dict) or not fingers_tab:
-        fail("'[fingers.NAME]' tables are missing: at least one finger is needed")
-    fingers = []
-    for fname, f in fingers_tab.items():
-        if not isinstance(f, dict):
-            fail(f"finger {fname!r} must be a table")
-        unknown = set(f) - _FINGER_KEYS
-        if unknown:
-            fail(f"finger {fname!r}: unknown keys {sorted(unknown)}; known: {sorted(_FINGER_KEYS)}")
-        if not isinstance(f.get("body"), str):
-            fail(f"finger {fname!r}: 'body' must name its distal body, got {f.get('body')!r}")
-        tip = _vec3(f.get("tip_m"), f"finger {fname!r}: 'tip_m'", fail)
-        normal = np.array(_vec3(f.get("pad_normal"), f"finger {fname!r}: 'pad_normal'", fail))
-        norm = float(np.linalg.norm(normal))
-        if norm < 1e-9:
-            fail(f"finger {fname!r}: 'pad_normal' must have non-zero length")
-        radius = f.get("pad_radius_m", 0.012)
-        if not isinstance(radius, int | float) or not radius > 0 or not math.isfinite(radius):
-            fail(f"finger {fname!r}: 'pad_radius_m' must be > 0, got {radius!r}")
-        touch = f.get("touch_sensor")
-        if touch is not None and not isinstance(touch, str):
-            fail(f"finger {fname!r}: 'touch_sensor' must be a sensor name, got {touch!r}")
-        fingers.append(
-            FingerSpec(fname, f["body"], tip, tuple(float(v) for v in normal / norm), float(radius), touch)
-        )
+    joints, limits = _joints(data.get("joints"), fail)
+    couplings = _couplings(data.get("couplings", []), joints, fail)
+    fingers = _fingers(data.get("fingers"), fail)
 
     names = [f.name for f in fingers]
     contact = data.get("contact_fingers", names[:3])
@@ -280,6 +206,93 @@ def parse_spec(data: dict, *, path: Path | None = None) -> HandSpec:
         actuator_kp=float(kp),
         actuator_kv=float(kv),
     )
+
+
+def _joints(joints_tab, fail) -> tuple[list[str], list]:
+    """The ``[joints]`` table: actuated joint names and their limits (None: the model's)."""
+    if not isinstance(joints_tab, dict) or not joints_tab:
+        fail("'[joints]' must list the actuated joints, e.g. 'j1 = [0.0, 1.57]'")
+    joints, limits = [], []
+    for jname, lim in joints_tab.items():
+        joints.append(jname)
+        if isinstance(lim, str) and lim == "model":
+            limits.append(None)
+            continue
+        if (
+            not isinstance(lim, list)
+            or len(lim) != 2
+            or not all(isinstance(v, int | float) and math.isfinite(v) for v in lim)
+        ):
+            fail(f'joint {jname!r}: limits must be [lower, upper] in radians or "model", got {lim!r}')
+        lo, hi = float(lim[0]), float(lim[1])
+        if not lo < hi:
+            fail(f"joint {jname!r}: lower limit {lo} must be below upper limit {hi}")
+        limits.append((lo, hi))
+    return joints, limits
+
+
+def _couplings(raw_c, joints: list[str], fail) -> list[CouplingSpec]:
+    """The ``[[couplings]]`` tables, checked against the actuated ``joints``."""
+    couplings = []
+    if not isinstance(raw_c, list):
+        fail("'couplings' must be an array of tables ([[couplings]])")
+    for i, c in enumerate(raw_c):
+        if not isinstance(c, dict):
+            fail(f"coupling {i} must be a table")
+        unknown = set(c) - _COUPLING_KEYS
+        if unknown:
+            fail(f"coupling {i}: unknown keys {sorted(unknown)}; known: {sorted(_COUPLING_KEYS)}")
+        for key in ("joint", "follows"):
+            if not isinstance(c.get(key), str):
+                fail(f"coupling {i}: '{key}' must be a joint name, got {c.get(key)!r}")
+        ratio, offset = c.get("ratio", 1.0), c.get("offset", 0.0)
+        for key, v in (("ratio", ratio), ("offset", offset)):
+            if not isinstance(v, int | float) or not math.isfinite(v):
+                fail(f"coupling {i} ({c['joint']}): '{key}' must be a number, got {v!r}")
+        couplings.append(CouplingSpec(c["joint"], c["follows"], float(ratio), float(offset)))
+    coupled = [c.joint for c in couplings]
+    for jn in coupled:
+        if coupled.count(jn) > 1:
+            fail(f"joint {jn!r} is coupled more than once")
+        if jn in joints:
+            fail(f"joint {jn!r} is both actuated and coupled")
+    for c in couplings:
+        if c.follows not in joints:
+            fail(
+                f"coupling of {c.joint!r} follows {c.follows!r}, which is not an actuated joint "
+                f"(actuated: {joints})"
+            )
+    return couplings
+
+
+def _fingers(fingers_tab, fail) -> list[FingerSpec]:
+    """The ``[fingers.NAME]`` tables, in order."""
+    if not isinstance(fingers_tab, dict) or not fingers_tab:
+        fail("'[fingers.NAME]' tables are missing: at least one finger is needed")
+    fingers = []
+    for fname, f in fingers_tab.items():
+        if not isinstance(f, dict):
+            fail(f"finger {fname!r} must be a table")
+        unknown = set(f) - _FINGER_KEYS
+        if unknown:
+            fail(f"finger {fname!r}: unknown keys {sorted(unknown)}; known: {sorted(_FINGER_KEYS)}")
+        if not isinstance(f.get("body"), str):
+            fail(f"finger {fname!r}: 'body' must name its distal body, got {f.get('body')!r}")
+        tip = _vec3(f.get("tip_m"), f"finger {fname!r}: 'tip_m'", fail)
+        normal = np.array(_vec3(f.get("pad_normal"), f"finger {fname!r}: 'pad_normal'", fail))
+        norm = float(np.linalg.norm(normal))
+        if norm < 1e-9:
+            fail(f"finger {fname!r}: 'pad_normal' must have non-zero length")
+        radius = f.get("pad_radius_m", 0.012)
+        if not isinstance(radius, int | float) or not radius > 0 or not math.isfinite(radius):
+            fail(f"finger {fname!r}: 'pad_radius_m' must be > 0, got {radius!r}")
+        touch = f.get("touch_sensor")
+        if touch is not None and not isinstance(touch, str):
+            fail(f"finger {fname!r}: 'touch_sensor' must be a sensor name, got {touch!r}")
+        fingers.append(
+            FingerSpec(fname, f["body"], tip, tuple(float(v) for v in normal / norm), float(radius), touch)
+        )
+    return fingers
 
 
 def _vec3(v, what: str, fail) -> tuple[float, float, float]:

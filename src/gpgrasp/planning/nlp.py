@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._geometry import skew
 from .._validation import check_int, check_positive
 from ..shape.gpis import GPIS, GPPrediction
 from .wrenches import reference_frame
@@ -43,11 +44,6 @@ NORMAL_EPS = 1e-3  # n = f_w / sqrt(|f_w|^2 + eps^2): defined even where f_w van
 _EPS3 = np.zeros((3, 3, 3))
 _EPS3[0, 1, 2] = _EPS3[1, 2, 0] = _EPS3[2, 0, 1] = 1.0
 _EPS3[0, 2, 1] = _EPS3[2, 1, 0] = _EPS3[1, 0, 2] = -1.0
-
-
-def skew(v: np.ndarray) -> np.ndarray:
-    """[v]x for rows of v (K, 3): (K, 3, 3) with [v]x y = v x y."""
-    return np.einsum("ijk,nj->nik", _EPS3, v)
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -7,6 +7,7 @@ with status 2; nothing is written in that case.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 from pathlib import Path
@@ -904,35 +905,19 @@ def _add_ik(sub) -> None:
 
 
 def _run_ik(args) -> int:
-    from ._io import read_json, to_json, write_json
+    from ._io import to_json, write_json
     from .hands import Hand
     from .ik.configure import configurations_document, configure_grasps, resolve_ik_model
-    from .planning.planner import GraspCandidate
+    from .planning.planner import load_grasps
     from .shape.gpis import GPIS
     from .shape.meshing import surface_mesh
 
     out = _check_out(args.out, what="configurations")
     fig = _check_out(args.figure, what="figure")
-    doc = read_json(args.grasps, what="grasps file")
-    if (
-        not isinstance(doc, dict)
-        or doc.get("kind") != "gpgrasp-grasps"
-        or not isinstance(doc.get("grasps"), list)
-    ):
-        raise ValueError(
-            f"{args.grasps} is not a gpgrasp grasps file (kind 'gpgrasp-grasps' with a grasps list)"
-        )
-    grasps = []
-    for i, g in enumerate(doc["grasps"]):
-        try:
-            grasps.append(GraspCandidate.from_dict(g))
-        except ValueError as exc:
-            raise ValueError(f"{args.grasps}: grasp {i}: {exc}") from None
+    grasps = load_grasps(args.grasps)
     gp = GPIS.load(args.model)
     hand = Hand.load(args.hand)
     ks = sorted({g.k for g in grasps})
-    if len(ks) > 1:
-        raise ValueError(f"{args.grasps} mixes grasps of {ks} contacts")
     model = resolve_ik_model(hand, args.ik, ks[0] if ks else None)
     surface = surface_mesh(gp)
     results = configure_grasps(
@@ -991,6 +976,94 @@ def _run_ik(args) -> int:
     return 0
 
 
+# ----------------------------------------------------------------------------- numeric flags
+def _finite(flag, v):
+    if not math.isfinite(v):
+        raise ValueError(f"{flag} must be a finite number, got {v}")
+
+
+def _positive(flag, v):
+    if not (math.isfinite(v) and v > 0):
+        raise ValueError(f"{flag} must be a finite number > 0, got {v}")
+
+
+def _nonnegative(flag, v):
+    if not (math.isfinite(v) and v >= 0):
+        raise ValueError(f"{flag} must be a finite number >= 0, got {v}")
+
+
+def _at_least(minimum: int):
+    def check(flag, v):
+        if v < minimum:
+            raise ValueError(f"{flag} must be >= {minimum}, got {v}")
+
+    return check
+
+
+def _in_range(lo: float, hi: float, *, open_lo: bool = False, open_hi: bool = False):
+    def check(flag, v):
+        above = v > lo if open_lo else v >= lo
+        below = v < hi if open_hi else v <= hi
+        if not (math.isfinite(v) and above and below):
+            interval = f"{'(' if open_lo else '['}{lo:g}, {hi:g}{')' if open_hi else ']'}"
+            raise ValueError(f"{flag} must be in {interval}, got {v}")
+
+    return check
+
+
+def _cv_folds(flag, v):
+    if v < 0 or v == 1:
+        raise ValueError(f"{flag} must be 0 (off) or >= 2, got {v}")
+
+
+# every numeric option of every command, checked in main() before a command starts any work;
+# a command's own later checks (and the library's) stay, these only name the flag
+_NUMERIC_FLAGS: dict = {
+    "azimuth": ("--azimuth", _finite),
+    "elevation": ("--elevation", _finite),
+    "distance": ("--distance", _positive),
+    "noise": ("--noise", _nonnegative),
+    "points": ("--points", _at_least(3)),
+    "psi_factor": ("--psi-factor", _positive),
+    "sigma": ("--sigma", _positive),
+    "resolution": ("--resolution", _at_least(8)),
+    "seed": ("--seed", _at_least(0)),
+    "starts": ("--starts", _at_least(1)),
+    "s_thresh": ("--s-thresh", _positive),
+    "mu": ("--mu", _positive),
+    "contacts": ("--contacts", _at_least(2)),
+    "workers": ("--workers", _at_least(1)),
+    "grasps": ("--grasps", _at_least(1)),
+    "trials": ("--trials", _at_least(1)),
+    "sample": ("--sample", _at_least(1)),
+    "train_fraction": ("--train-fraction", _in_range(0.0, 1.0, open_lo=True, open_hi=True)),
+    "bic_samples": ("--bic-samples", _at_least(1)),
+    "fit_samples": ("--fit-samples", _at_least(1)),
+    "cv": ("--cv", _cv_folds),
+    "pad_angle": ("--pad-angle", _in_range(0.0, 180.0, open_lo=True)),
+    "max_radius": ("--max-radius", _nonnegative),
+    "hold_fraction": ("--hold-fraction", _in_range(0.0, 1.0)),
+    "table_z": ("--table-z", _finite),
+    "candidates": ("--candidates", _at_least(1)),
+}
+# the same name means another thing (or another lower bound) in some commands
+_NUMERIC_FLAGS_BY_COMMAND: dict = {
+    ("train-ik", "samples"): ("--samples", _at_least(1)),
+    ("ik", "samples"): ("--samples", _at_least(0)),
+}
+
+
+def _check_numeric_flags(args: argparse.Namespace) -> None:
+    """Raise ``ValueError`` naming the first numeric flag with a value its command cannot use."""
+    for dest, value in vars(args).items():
+        if value is None or isinstance(value, bool) or not isinstance(value, int | float):
+            continue
+        rule = _NUMERIC_FLAGS_BY_COMMAND.get((args.command, dest)) or _NUMERIC_FLAGS.get(dest)
+        if rule is not None:
+            flag, check = rule
+            check(flag, value)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
@@ -1008,6 +1081,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        _check_numeric_flags(args)
         return int(args.func(args) or 0)
     except ValueError as exc:
         print(f"gpgrasp: error: {exc}", file=sys.stderr)

@@ -37,7 +37,7 @@ from .nlp import GraspNLP
 from .problem import IpoptSolver
 from .wrenches import epsilon_quality, form_closure, primitive_wrenches, rotate_min
 
-__all__ = ["SCHEMA", "GraspCandidate", "PlanResult", "StartRecord", "initial_contacts", "plan_grasps"]
+__all__ = ["SCHEMA", "GraspCandidate", "PlanResult", "StartRecord", "initial_contacts", "load_grasps", "plan_grasps"]
 
 SCHEMA = 1
 KEEP_VIOLATION = 1e-4  # largest constraint violation (normalized units) of a kept grasp
@@ -83,6 +83,9 @@ class GraspCandidate:
 
     @classmethod
     def from_dict(cls, d: dict) -> GraspCandidate:
+        """A grasp from its :meth:`to_dict` record; a ``ValueError`` saying what is wrong with it."""
+        if not isinstance(d, dict):
+            raise ValueError(f"not a grasp record: a JSON object was expected, got {type(d).__name__}")
         try:
             arrays = {
                 k: np.asarray(d[k], dtype=np.float64)
@@ -99,16 +102,53 @@ class GraspCandidate:
                 "status": str(d["status"]),
                 "violation": float(d["violation"]),
             }
-        except (KeyError, TypeError, ValueError) as exc:
+        except KeyError as exc:
+            raise ValueError(f"not a grasp record: no {exc}") from None
+        except (TypeError, ValueError, OverflowError) as exc:
             raise ValueError(f"not a grasp record: {exc}") from None
-        k = len(arrays["contacts_m"])
-        if (
-            arrays["contacts_m"].shape != (k, 3)
-            or arrays["normals"].shape != (k, 3)
-            or arrays["variances"].shape != (k,)
+        k = len(arrays["contacts_m"]) if arrays["contacts_m"].ndim == 2 else 0
+        for name, shape in (
+            ("contacts_m", (k, 3)),
+            ("normals", (k, 3)),
+            ("contacts_n", (k, 3)),
+            ("variances", (k,)),
         ):
-            raise ValueError("grasp record has inconsistent contact arrays")
+            if k < 1 or arrays[name].shape != shape:
+                raise ValueError(
+                    f"grasp record has inconsistent contact arrays: {name} is {arrays[name].shape}, "
+                    f"expected (k, 3) contacts and {shape}"
+                )
+        if arrays["phi"].ndim != 1:
+            raise ValueError(f"grasp record: phi must be a list of numbers, got shape {arrays['phi'].shape}")
+        for name, value in (*arrays.items(), *((n, v) for n, v in rest.items() if n != "status")):
+            if not np.isfinite(value).all():
+                raise ValueError(f"grasp record: {name} must be finite, got {np.asarray(value).tolist()}")
         return cls(**arrays, **rest)
+
+
+def load_grasps(path: str | os.PathLike) -> list[GraspCandidate]:
+    """Read the grasps of a GRASPS.json written by :meth:`PlanResult.to_dict` (``gpgrasp plan``).
+
+    The kind, the schema (where the file states one) and every record are checked; a
+    ``ValueError`` names the file and, for a bad record, its index.
+    """
+    from .._io import read_json
+
+    doc = read_json(path, what="grasps file")
+    if not isinstance(doc, dict) or doc.get("kind") != "gpgrasp-grasps" or not isinstance(doc.get("grasps"), list):
+        raise ValueError(f"{path} is not a gpgrasp grasps file (kind 'gpgrasp-grasps' with a grasps list)")
+    if doc.get("schema", SCHEMA) != SCHEMA:  # a hand-written file may leave the schema out
+        raise ValueError(f"{path} has grasps schema {doc['schema']!r}; this gpgrasp reads schema {SCHEMA}")
+    grasps = []
+    for i, g in enumerate(doc["grasps"]):
+        try:
+            grasps.append(GraspCandidate.from_dict(g))
+        except ValueError as exc:
+            raise ValueError(f"{path}: grasp {i}: {exc}") from None
+    ks = sorted({g.k for g in grasps})
+    if len(ks) > 1:
+        raise ValueError(f"{path} mixes grasps of {ks} contacts")
+    return grasps
 
 
 @dataclass(frozen=True)

@@ -34,6 +34,10 @@ __all__ = [
 ]
 
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf")
+# a mesh file is read in metres: an object to grasp spans between these (a mesh in millimetres or
+# one of a building is a wrong unit or a wrong file, said so before any work)
+MIN_EXTENT_M, MAX_EXTENT_M = 1e-3, 5.0
+FLAT_RATIO = 1e-6  # thinnest extent / largest below this: a flat (or collinear) mesh, no volume
 
 
 @dataclass(frozen=True)
@@ -172,7 +176,9 @@ def load_mesh(path: str | os.PathLike) -> trimesh.Trimesh:
     """Load a triangle mesh from OBJ/STL/PLY (and other formats trimesh reads), in its own frame.
 
     Vertices duplicated along texture or normal seams are merged, so scanned meshes such as the YCB
-    models come out watertight. A missing file, an unreadable one, or a file without triangles is a
+    models come out watertight. A missing file, an unreadable one, a file without triangles, with
+    non-finite vertices or faces that index missing ones, a flat mesh (no volume) or one whose
+    size is not that of a graspable object in metres (``MIN_EXTENT_M`` to ``MAX_EXTENT_M``) is a
     ``ValueError`` naming the path.
     """
     p = Path(path)
@@ -188,9 +194,29 @@ def load_mesh(path: str | os.PathLike) -> trimesh.Trimesh:
         raise ValueError(f"mesh file {p} has non-finite vertex coordinates")
     loaded.merge_vertices(merge_tex=True, merge_norm=True)
     loaded.remove_unreferenced_vertices()
+    _check_geometry(p, loaded)
     if loaded.is_watertight:
         loaded.fix_normals()
     return loaded
+
+
+def _check_geometry(p: Path, mesh: trimesh.Trimesh) -> None:
+    """Raise unless ``mesh`` has a volume's extent (not flat, not a point) in a graspable size."""
+    V = np.asarray(mesh.vertices, dtype=np.float64)
+    F = np.asarray(mesh.faces)
+    if F.min() < 0 or F.max() >= len(V):
+        raise ValueError(f"mesh file {p} has faces that index missing vertices")
+    extent = float(np.ptp(V, axis=0).max()) if len(V) else 0.0
+    if not extent > 0 or float(mesh.area) <= 0:
+        raise ValueError(f"mesh file {p} has only degenerate triangles (no area)")
+    if not MIN_EXTENT_M <= extent <= MAX_EXTENT_M:
+        raise ValueError(
+            f"mesh file {p} spans {extent:.3g} m; gpgrasp reads meshes in metres and grasps objects of "
+            f"{MIN_EXTENT_M:g} to {MAX_EXTENT_M:g} m (is the file in other units? scale it first)"
+        )
+    thickness = np.linalg.svd(V - V.mean(axis=0), compute_uv=False)
+    if len(thickness) < 3 or thickness[2] <= FLAT_RATIO * thickness[0]:
+        raise ValueError(f"mesh file {p} is flat: all its vertices lie in one plane, an object needs a volume")
 
 
 def _ycb_mass(mesh_path: Path) -> tuple[float | None, float | None]:

@@ -10,6 +10,7 @@ nearest neighbours (:func:`estimate_normals`).
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -330,7 +331,9 @@ def visible_mask(
 def load_cloud(path: str | os.PathLike) -> PointCloud:
     """Read a point cloud from PLY (with or without normals), XYZ/TXT (x y z [nx ny nz]) or NPY.
 
-    A cloud without normals gets PCA normals (:func:`estimate_normals`).
+    A cloud without normals gets PCA normals (:func:`estimate_normals`). A file with fewer than
+    3 points, non-finite values, zero normals, or points all equal or on one line is a
+    ``ValueError`` naming the path.
     """
     p = Path(path)
     if not p.is_file():
@@ -340,7 +343,9 @@ def load_cloud(path: str | os.PathLike) -> PointCloud:
         if suffix == ".npy":
             data = np.load(p, allow_pickle=False)
         elif suffix in (".xyz", ".txt", ".csv", ".pts"):
-            data = np.loadtxt(p, delimiter="," if suffix == ".csv" else None, ndmin=2)
+            with warnings.catch_warnings():  # an empty file: the error below says so
+                warnings.simplefilter("ignore", UserWarning)
+                data = np.loadtxt(p, delimiter="," if suffix == ".csv" else None, ndmin=2)
         elif suffix == ".ply":
             data = _read_ply_vertices(p)
         else:
@@ -349,11 +354,21 @@ def load_cloud(path: str | os.PathLike) -> PointCloud:
         raise
     except Exception as exc:
         raise ValueError(f"point cloud file {p} cannot be read: {exc}") from None
-    data = np.asarray(data, dtype=np.float64)
+    try:
+        data = np.asarray(data, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"point cloud file {p} does not hold numbers: {exc}") from None
     if data.ndim != 2 or data.shape[1] not in (3, 6):
         raise ValueError(f"point cloud {p} must have 3 (x y z) or 6 (with normals) columns, got {data.shape}")
-    pts = as_points(f"points in {p.name}", data[:, :3], min_count=3)
-    normals = data[:, 3:6] if data.shape[1] == 6 else estimate_normals(pts)
+    pts = as_points(f"points in {p}", data[:, :3], min_count=3)
+    spread = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False)
+    if spread[0] <= 1e-9 or spread[1] <= 1e-9 * spread[0]:
+        what = "all its points are the same" if spread[0] <= 1e-9 else "its points lie on one line"
+        raise ValueError(f"point cloud {p} has no surface to fit: {what}")
+    if data.shape[1] == 6:
+        normals = as_unit_vectors(f"normals in {p}", data[:, 3:6])
+    else:
+        normals = estimate_normals(pts)
     return PointCloud(points=pts, normals=normals)
 
 

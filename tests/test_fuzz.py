@@ -426,7 +426,7 @@ def bad_models(draw, base: dict, raw: bytes):
     elif kind == "nan":
         key = draw(st.sampled_from(["X_n", "y", "L", "alpha", "center", "normals", "psi", "scale"]))
         v = np.array(a[key], dtype=np.float64)
-        v.reshape(-1)[draw(st.integers(0, v.size - 1))] = draw(st.sampled_from([math.nan, math.inf]))
+        v.flat[draw(st.integers(0, v.size - 1))] = draw(st.sampled_from([math.nan, math.inf]))
         a[key] = v
     elif kind == "n_surface":
         a["n_surface"] = draw(st.sampled_from([np.array(0), np.array(-3), np.array(10**6), np.array([1, 2]),
@@ -441,7 +441,9 @@ def bad_models(draw, base: dict, raw: bytes):
             del meta["params"][draw(st.sampled_from(sorted(meta["params"])))]
         else:
             key = draw(st.sampled_from(["sigma", "psi_factor", "n_outer", "outer_radius", "jitter", "max_jitter"]))
-            meta["params"][key] = draw(st.sampled_from([-1.0, 0.0, "x", None, [1.0], float("nan")]))
+            bad = [-1.0, "x", None, [1.0], float("nan"), float("inf")]
+            bad += {"sigma": [0.0], "psi_factor": [0.0], "outer_radius": [1.0, 0.5], "n_outer": [0, 3, 2.5]}.get(key, [])
+            meta["params"][key] = draw(st.sampled_from(bad))
         a["__meta__"] = np.array(json.dumps(meta))
     return a, kind
 

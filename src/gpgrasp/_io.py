@@ -12,6 +12,7 @@ import json
 import os
 import tempfile
 import zipfile
+import zlib
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 
@@ -113,13 +114,17 @@ def load_versioned_npz(path: str | os.PathLike, kind: str, schema: int) -> tuple
         raise ValueError(f"{kind} file {path} does not exist")
     try:
         with np.load(path, allow_pickle=False) as z:
+            if not isinstance(z, np.lib.npyio.NpzFile):
+                raise ValueError("it holds one array, not an archive")
             arrays = {k: z[k] for k in z.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error, NotImplementedError) as exc:
         raise ValueError(f"{path} is not a readable gpgrasp {kind} file: {exc}") from None
     if "__kind__" not in arrays or "__schema__" not in arrays:
         raise ValueError(f"{path} is not a gpgrasp {kind} file (no kind/schema tag)")
-    got_kind = str(arrays.pop("__kind__"))
-    got_schema = int(arrays.pop("__schema__"))
+    got_kind = _tag(arrays.pop("__kind__"), str)
+    got_schema = _tag(arrays.pop("__schema__"), int)
+    if got_kind is None or got_schema is None:
+        raise ValueError(f"{path} is not a gpgrasp {kind} file (its kind/schema tag is not a name and a number)")
     if got_kind != kind:
         raise ValueError(f"{path} holds a gpgrasp {got_kind!r}, not a {kind!r}")
     if got_schema != schema:
@@ -127,5 +132,20 @@ def load_versioned_npz(path: str | os.PathLike, kind: str, schema: int) -> tuple
             f"{path} has {kind} schema {got_schema}, this gpgrasp reads schema {schema}; "
             "re-create the file with this version"
         )
-    meta = json.loads(str(arrays.pop("__meta__", np.array("{}"))))
+    text = _tag(arrays.pop("__meta__", np.array("{}")), str)
+    try:
+        meta = json.loads(text) if text is not None else None
+    except json.JSONDecodeError:
+        meta = None
+    if not isinstance(meta, dict):
+        raise ValueError(f"{path} is not a valid gpgrasp {kind} file: its metadata is not a JSON object")
     return arrays, meta
+
+
+def _tag(a: np.ndarray, kind: type):
+    """The scalar of a 0-d tag array as ``kind`` (str or int), or None where it is not one."""
+    if a.shape != ():
+        return None
+    if kind is str:
+        return str(a) if a.dtype.kind == "U" else None
+    return int(a) if a.dtype.kind in "iu" else None

@@ -529,32 +529,47 @@ class GPIS:
         arrays, meta = load_versioned_npz(path, "gpis", SCHEMA)
         need = ("X_n", "y", "n_surface", "psi", "L", "alpha", "center", "scale", "normals")
         missing = [k for k in need if k not in arrays]
-        if missing or "params" not in meta:
+        params = meta.get("params")
+        if missing or not isinstance(params, dict):
             raise ValueError(f"{path} is missing {missing or ['params']}: not a complete GPIS model")
-        p = meta["params"]
-        gp = cls(
-            sigma=p["sigma"],
-            psi_factor=p["psi_factor"],
-            n_outer=p["n_outer"],
-            outer_radius=p["outer_radius"],
-            jitter=p["jitter"],
-            max_jitter=p["max_jitter"],
-        )
-        X = arrays["X_n"]
-        ns = int(arrays["n_surface"])
-        N = len(X) + 3 * ns
+        names = ("sigma", "psi_factor", "n_outer", "outer_radius", "jitter", "max_jitter", "jitter_used")
+        lacking = [k for k in names if k not in params]
+        if lacking:
+            raise ValueError(f"{path} is missing the parameters {lacking}: not a complete GPIS model")
+        gp = cls(**{k: params[k] for k in names[:-1]})
+        try:
+            gp._check_params()
+            jitter_used = check_nonnegative("jitter_used", params["jitter_used"])
+        except ValueError as exc:
+            raise ValueError(f"{path} has a bad parameter: {exc}") from None
+        a = {k: arrays[k] for k in need}
+        for k, v in a.items():
+            if v.dtype.kind not in "iuf":
+                raise ValueError(f"{path}: array {k} holds {v.dtype}, not numbers: not a valid GPIS model")
+            if not np.isfinite(v).all():
+                raise ValueError(f"{path}: array {k} has non-finite values: not a valid GPIS model")
+        X = a["X_n"]
+        ns = int(a["n_surface"]) if a["n_surface"].shape == () and a["n_surface"] == int(a["n_surface"]) else -1
+        N = len(X) + 3 * ns if X.ndim == 2 else -1
         shapes_ok = (
             X.ndim == 2
             and X.shape[1] == 3
             and 0 < ns <= len(X)
-            and arrays["y"].shape == (N,)
-            and arrays["L"].shape == (N, N)
-            and arrays["alpha"].shape == (N,)
-            and arrays["center"].shape == (3,)
-            and arrays["normals"].shape == (ns, 3)
+            and a["y"].shape == (N,)
+            and a["L"].shape == (N, N)
+            and a["alpha"].shape == (N,)
+            and a["center"].shape == (3,)
+            and a["normals"].shape == (ns, 3)
+            and a["psi"].shape == ()
+            and a["scale"].shape == ()
+            and len(X) == ns + 1 + int(gp.n_outer)
         )
         if not shapes_ok:
             raise ValueError(f"{path} has inconsistent array shapes: not a valid GPIS model")
+        if not (a["scale"] > 1e-9 and a["psi"] > 0 and (np.diag(a["L"]) > 0).all()):
+            raise ValueError(
+                f"{path} has a non-positive scale, psi or Cholesky diagonal: not a valid GPIS model"
+            )
         gp.X_ = X
         gp.y_ = arrays["y"]
         gp.n_surface_ = ns
@@ -564,7 +579,7 @@ class GPIS:
         gp.center_ = arrays["center"]
         gp.scale_ = float(arrays["scale"])
         gp.normals_ = arrays["normals"]
-        gp.jitter_ = float(p["jitter_used"])
+        gp.jitter_ = jitter_used
         gp.meta_ = {k: v for k, v in meta.items() if k != "params"}
         return gp
 

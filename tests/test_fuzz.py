@@ -569,13 +569,14 @@ def bad_config_docs(draw, base: dict, grasps: dict):
                                  "not_json"]))  # fmt: skip
     if what == "cfg":
         how = draw(st.sampled_from(["drop", "value", "joints", "transform", "fingers", "other_hand"]))
+        base_joints = list(cfg["joints"])
+        n = len(base_joints)
         if how == "drop":
             del cfg[draw(st.sampled_from(CONFIG_KEYS))]
         elif how == "value":
             key = draw(st.sampled_from(("likelihood", "min_mahalanobis", "error_before_m", "error_after_m")))
             cfg[key] = draw(st.sampled_from(BAD_SCALARS))
         elif how == "joints":
-            n = len(cfg["joints"])
             cfg["joints"] = draw(
                 st.sampled_from([cfg["joints"][:-1], cfg["joints"] + [0.0], [math.nan] * n, [10.0] * n, None,
                                  "x", [[0.0] * n]])
@@ -588,7 +589,12 @@ def bad_config_docs(draw, base: dict, grasps: dict):
         else:  # another hand's configuration in this hand's file
             cfg["hand"] = "barrett"
             cfg["joints"] = cfg["joints"][:4]
-        return doc, f"cfg {how}"
+        # joint counts, limits and finger names are the hand's: only the loader of the execution
+        # stage (which loads the hand) can tell them wrong
+        joints, fingers = cfg.get("joints"), cfg.get("fingers")
+        needs_hand = (how == "joints" and isinstance(joints, list) and joints in (base_joints[:-1], base_joints
+                      + [0.0], [10.0] * n)) or (how == "fingers" and fingers == ["a", "b", "c"])  # fmt: skip
+        return doc, f"cfg {how}" + (" (hand)" if needs_hand else "")
     if what == "grasp":
         done = _grasp_mutation(draw, entry["grasp"])
         if done == "not_dict":
@@ -629,7 +635,13 @@ def test_bad_configurations_files(workdir, allegro_hand):
         path = d / "configs.json"
         _write_doc(path, doc)
         assert_value_error(load_configurations_exec, path)
-        assert_value_error(load_configurations_ik, path)
+        if what.endswith("(hand)"):
+            try:
+                load_configurations_ik(path)
+            except ValueError as exc:
+                assert str(path) in str(exc)
+        else:
+            assert_value_error(load_configurations_ik, path)
         anim = d / "replay.html"
         argv = ["simulate", path, "--object", "cylinder", "--trials", "1", "--workers", "1",
                 "--no-disturbance", "--animation", anim]  # fmt: skip

@@ -809,27 +809,25 @@ class SimulationResult:
 def load_configurations(path) -> dict:
     """Read a CONFIGS.json of the IK stage; returns ``{"hand", "model", "grasps": [(index, grasp, [cfg])]}``.
 
-    Entries that are not feasible or have no configuration are kept with an empty list.
+    Entries that are not feasible or have no configuration are kept with an empty list. The file is
+    read by :func:`gpgrasp.ik.configure.load_configurations`, and each configuration is checked
+    against the hand that will execute it (joints, limits, fingers); a ``ValueError`` names the file.
     """
-    data = read_json(path, what="configurations file")
-    if not isinstance(data, dict) or data.get("kind") != CONFIGS_KIND:
-        raise ValueError(f"{path} is not a gpgrasp configurations file (kind {CONFIGS_KIND!r})")
-    if data.get("schema") != 1:
-        raise ValueError(
-            f"{path} has configurations schema {data.get('schema')!r}; this gpgrasp reads schema 1"
-        )
+    from ..ik.configure import load_configurations as read_configurations
+
+    header, results = read_configurations(path)
+    entries = [(r.index, r.grasp, list(r.configurations) if r.feasible else []) for r in results]
     try:
-        entries = []
-        for e in data["grasps"]:
-            cfgs = (
-                [HandConfiguration.from_dict(c) for c in e.get("configurations", [])]
-                if e.get("feasible", True)
-                else []
-            )
-            entries.append((int(e["index"]), GraspCandidate.from_dict(e["grasp"]), cfgs))
-        return {"hand": str(data["hand"]), "model": data.get("model"), "grasps": entries}
-    except (KeyError, TypeError) as exc:
-        raise ValueError(f"{path} is not a valid configurations file: missing {exc}") from None
+        hand = _get_hand(resolve_hand(header["hand"], header.get("model")))
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    for index, grasp, cfgs in entries:
+        for cfg in cfgs:
+            try:
+                _check_configuration(hand, cfg, grasp)
+            except ValueError as exc:
+                raise ValueError(f"{path}: grasp {index}: {exc}") from None
+    return {"hand": hand.name, "model": header.get("model"), "grasps": entries}
 
 
 def resolve_hand(name: str, model: str | None = None) -> str:

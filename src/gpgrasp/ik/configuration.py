@@ -54,6 +54,8 @@ class HandConfiguration:
 
     @classmethod
     def from_dict(cls, d: dict) -> HandConfiguration:
+        if not isinstance(d, dict):
+            raise ValueError(f"not a hand configuration record: an object was expected, got {type(d).__name__}")
         try:
             cfg = cls(
                 hand=str(d["hand"]),
@@ -70,7 +72,7 @@ class HandConfiguration:
                 depth_m=None if d.get("depth_m") is None else float(d["depth_m"]),
                 approach=None if d.get("approach") is None else Approach.from_dict(d["approach"]),
             )
-        except (KeyError, TypeError) as exc:
+        except (KeyError, TypeError, OverflowError) as exc:
             raise ValueError(f"not a hand configuration record: {exc}") from None
         if (
             cfg.joints.ndim != 1
@@ -79,6 +81,9 @@ class HandConfiguration:
             or (cfg.approach is not None and cfg.approach.open_joints.shape != cfg.joints.shape)
         ):
             raise ValueError("hand configuration record has inconsistent arrays")
+        for name in ("joints", "likelihood", "min_mahalanobis", "error_before_m", "error_after_m"):
+            if not np.isfinite(getattr(cfg, name)).all():
+                raise ValueError(f"hand configuration record: {name} must be finite, got {getattr(cfg, name)}")
         return cfg
 
 

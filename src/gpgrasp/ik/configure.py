@@ -157,6 +157,8 @@ class GraspConfigurations:
 
     @classmethod
     def from_dict(cls, d: dict) -> GraspConfigurations:
+        if not isinstance(d, dict) or not isinstance(d.get("configurations"), list):
+            raise ValueError("not a grasp configurations record (an object with a configurations list)")
         try:
             return cls(
                 index=int(d["index"]),
@@ -174,7 +176,7 @@ class GraspConfigurations:
                 duplicates=int(d.get("duplicates", 0)),
                 degenerate=None if d.get("degenerate") is None else str(d["degenerate"]),
             )
-        except (KeyError, TypeError) as exc:
+        except (KeyError, TypeError, OverflowError) as exc:
             raise ValueError(f"not a grasp configurations record: {exc}") from None
 
     def summary(self) -> dict:
@@ -674,9 +676,19 @@ def load_configurations(path: str | os.PathLike) -> tuple[dict, list[GraspConfig
         raise ValueError(
             f"{path} has configurations schema {doc.get('schema')}, this gpgrasp reads {CONFIGS_SCHEMA}"
         )
-    try:
-        results = [GraspConfigurations.from_dict(g) for g in doc["grasps"]]
-    except (KeyError, TypeError) as exc:
-        raise ValueError(f"{path}: {exc}") from None
+    if not isinstance(doc.get("grasps"), list) or not isinstance(doc.get("hand"), str):
+        raise ValueError(f"{path} is not a valid configurations file: it needs a hand name and a grasps list")
+    results = []
+    for i, g in enumerate(doc["grasps"]):
+        try:
+            r = GraspConfigurations.from_dict(g)
+            for cfg in r.configurations:
+                if cfg.hand != doc["hand"]:
+                    raise ValueError(f"a configuration is for hand {cfg.hand!r}, the file's hand is {doc['hand']!r}")
+                if len(cfg.fingers) != r.grasp.k or len(set(cfg.fingers)) != len(cfg.fingers):
+                    raise ValueError(f"fingers {list(cfg.fingers)} do not place {r.grasp.k} distinct contacts")
+        except ValueError as exc:
+            raise ValueError(f"{path}: grasp entry {i}: {exc}") from None
+        results.append(r)
     header = {k: v for k, v in doc.items() if k != "grasps"}
     return header, results

@@ -215,6 +215,10 @@ def resolve_ik_model(hand, ik_model=None, k: int | None = None) -> IKModel:
         model = ik_model
     elif ik_model is not None:
         model = IKModel.load(ik_model)
+        try:
+            model.check_hand(hand)
+        except ValueError as exc:
+            raise ValueError(f"{ik_model}: {exc}") from None
     else:
         if k is None or k == len(hand.contact_fingers):
             fingers = hand.contact_fingers

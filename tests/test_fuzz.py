@@ -215,10 +215,21 @@ def _obj_text(vertices, faces) -> str:
 def bad_meshes(draw):
     kind = draw(
         st.sampled_from(
-            ["empty", "random", "nan", "one_triangle", "flat", "collinear", "huge", "tiny", "nonmanifold",
-             "no_faces", "bad_index"]
+            [
+                "empty",
+                "random",
+                "nan",
+                "one_triangle",
+                "flat",
+                "collinear",
+                "huge",
+                "tiny",
+                "nonmanifold",
+                "no_faces",
+                "bad_index",
+            ]
         )
-    )  # fmt: skip
+    )
     suffix = draw(st.sampled_from([".obj", ".stl", ".ply"]))
     if kind == "empty":
         return b"", suffix, True, kind
@@ -236,15 +247,10 @@ def bad_meshes(draw):
         text = _obj_text(box.vertices, box.faces) + f"f 1 2 {draw(st.integers(50, 10**6))}\n"
         return text.encode(), ".obj", True, kind
     if kind == "one_triangle":
-        V = draw(
-            st.lists(
-                st.tuples(*[st.floats(-0.1, 0.1, allow_nan=False)] * 3), min_size=3, max_size=3
-            )
-        )
+        V = draw(st.lists(st.tuples(*[st.floats(-0.1, 0.1, allow_nan=False)] * 3), min_size=3, max_size=3))
         mesh = trimesh.Trimesh(np.array(V), [[0, 1, 2]], process=False)
     elif kind == "flat":
         n = draw(st.integers(2, 6))
-        mesh = trimesh.creation.grid if False else None
         xy = np.stack(np.meshgrid(np.linspace(0, 0.1, n), np.linspace(0, 0.1, n)), -1).reshape(-1, 2)
         V = np.column_stack([xy, np.full(len(xy), draw(st.floats(-1, 1)))])
         F = [[r * n + c, r * n + c + 1, (r + 1) * n + c] for r in range(n - 1) for c in range(n - 1)]
@@ -261,18 +267,20 @@ def bad_meshes(draw):
     else:  # a closed box with a fin on one edge: three faces on that edge (may be accepted)
         mesh = box.copy()
         e = mesh.edges_unique[draw(st.integers(0, len(mesh.edges_unique) - 1))]
-        V = np.vstack([mesh.vertices, mesh.vertices[e].mean(0) + [0.03, 0.03, 0.03]])
+        V = np.vstack([mesh.vertices, mesh.vertices[e].mean(0) + 0.03])
         F = np.vstack([mesh.faces, [[e[0], e[1], len(V) - 1]]])
         mesh = trimesh.Trimesh(V, F, process=False)
-        return mesh.export(file_type=suffix[1:]) if suffix != ".obj" else _obj_text(V, F).encode(), suffix, False, kind
+        data = mesh.export(file_type=suffix[1:]) if suffix != ".obj" else _obj_text(V, F)
+        return (data.encode() if isinstance(data, str) else data), suffix, False, kind
     data = mesh.export(file_type=suffix[1:])
     return (data.encode() if isinstance(data, str) else data), suffix, True, kind
 
 
+@pytest.mark.slow
 @fuzz(40)
 @given(case=bad_meshes())
 def test_bad_meshes(workdir, case):
-    data, suffix, must_reject, kind = case
+    data, suffix, must_reject, _kind = case
     d = fresh(workdir)
     path = d / f"object{suffix}"
     path.write_bytes(data)
@@ -306,10 +314,20 @@ def bad_clouds(draw):
     """(array, must it be rejected, kind): the array has 3 columns, 6 with normals, or is malformed."""
     kind = draw(
         st.sampled_from(
-            ["empty", "one", "two", "duplicates", "collinear", "nan", "nan_normal", "zero_normal",
-             "columns", "some_duplicates"]
+            [
+                "empty",
+                "one",
+                "two",
+                "duplicates",
+                "collinear",
+                "nan",
+                "nan_normal",
+                "zero_normal",
+                "columns",
+                "some_duplicates",
+            ]
         )
-    )  # fmt: skip
+    )
     rng = np.random.default_rng(draw(st.integers(0, 2**16)))
     if kind == "empty":
         return np.zeros((0, 3)), True, kind
@@ -325,7 +343,7 @@ def bad_clouds(draw):
     P = _sphere_cloud(draw(st.integers(20, 60)), rng)
     N = P / np.linalg.norm(P, axis=1, keepdims=True)
     if kind in ("nan", "nan_normal", "zero_normal"):
-        A = np.hstack([P, N]) if kind != "nan" and True else (np.hstack([P, N]) if draw(st.booleans()) else P)
+        A = P if kind == "nan" and draw(st.booleans()) else np.hstack([P, N])
         i = draw(st.integers(0, len(A) - 1))
         if kind == "zero_normal":
             A[i, 3:6] = 0.0
@@ -357,7 +375,7 @@ def _write_cloud(path: Path, A: np.ndarray) -> None:
 @fuzz(60)
 @given(case=bad_clouds(), suffix=st.sampled_from([".xyz", ".txt", ".csv", ".npy", ".ply"]))
 def test_bad_point_clouds(workdir, case, suffix):
-    A, must_reject, kind = case
+    A, must_reject, _kind = case
     if suffix == ".ply" and A.shape[1] not in (3, 6):
         suffix = ".xyz"  # a PLY names its columns: x y z [nx ny nz]
     d = fresh(workdir)
@@ -395,10 +413,25 @@ def bad_models(draw, base: dict, raw: bytes):
     """(file bytes or arrays dict, kind) of a broken GP model file."""
     kind = draw(
         st.sampled_from(
-            ["truncated", "random", "schema", "kind", "ik", "missing", "shape", "nan", "meta", "params",
-             "param_value", "tag_shape", "zip_junk", "n_surface", "scale"]
+            [
+                "truncated",
+                "random",
+                "schema",
+                "kind",
+                "ik",
+                "missing",
+                "shape",
+                "nan",
+                "meta",
+                "params",
+                "param_value",
+                "tag_shape",
+                "zip_junk",
+                "n_surface",
+                "scale",
+            ]
         )
-    )  # fmt: skip
+    )
     a = copy.deepcopy(base)
     if kind == "truncated":
         return raw[: draw(st.integers(0, len(raw) - 1))], kind
@@ -409,7 +442,9 @@ def bad_models(draw, base: dict, raw: bytes):
     if kind == "zip_junk":
         buf = io.BytesIO()
         with zipfile.ZipFile(buf, "w") as z:
-            z.writestr(draw(st.sampled_from(["X_n.npy", "__kind__.npy", "a.txt"])), draw(st.binary(max_size=64)))
+            z.writestr(
+                draw(st.sampled_from(["X_n.npy", "__kind__.npy", "a.txt"])), draw(st.binary(max_size=64))
+            )
         return buf.getvalue(), kind
     if kind == "schema":
         a["__schema__"] = np.array(draw(st.integers(-5, 50).filter(lambda s: s != 1)))
@@ -419,7 +454,11 @@ def bad_models(draw, base: dict, raw: bytes):
         key = draw(st.sampled_from(["__kind__", "__schema__", "__meta__"]))
         a[key] = draw(st.sampled_from([np.array([1, 2]), np.zeros((2, 2)), np.array([b"x"]), np.array(1.5)]))
     elif kind == "missing":
-        del a[draw(st.sampled_from(["X_n", "y", "n_surface", "psi", "L", "alpha", "center", "scale", "normals"]))]
+        del a[
+            draw(
+                st.sampled_from(["X_n", "y", "n_surface", "psi", "L", "alpha", "center", "scale", "normals"])
+            )
+        ]
     elif kind == "shape":
         key = draw(st.sampled_from(["X_n", "y", "L", "alpha", "center", "normals"]))
         a[key] = np.zeros(draw(st.sampled_from([(0,), (2,), (3, 2), (5, 5, 5), (1,)])))
@@ -429,8 +468,11 @@ def bad_models(draw, base: dict, raw: bytes):
         v.flat[draw(st.integers(0, v.size - 1))] = draw(st.sampled_from([math.nan, math.inf]))
         a[key] = v
     elif kind == "n_surface":
-        a["n_surface"] = draw(st.sampled_from([np.array(0), np.array(-3), np.array(10**6), np.array([1, 2]),
-                                               np.array(2.5), np.array("x")]))  # fmt: skip
+        a["n_surface"] = draw(
+            st.sampled_from(
+                [np.array(0), np.array(-3), np.array(10**6), np.array([1, 2]), np.array(2.5), np.array("x")]
+            )
+        )
     elif kind == "scale":
         a["scale"] = np.array(draw(st.sampled_from([0.0, -1.0, 1e-300])))
     elif kind == "meta":
@@ -440,9 +482,16 @@ def bad_models(draw, base: dict, raw: bytes):
         if kind == "params":
             del meta["params"][draw(st.sampled_from(sorted(meta["params"])))]
         else:
-            key = draw(st.sampled_from(["sigma", "psi_factor", "n_outer", "outer_radius", "jitter", "max_jitter"]))
+            key = draw(
+                st.sampled_from(["sigma", "psi_factor", "n_outer", "outer_radius", "jitter", "max_jitter"])
+            )
             bad = [-1.0, "x", None, [1.0], float("nan"), float("inf")]
-            bad += {"sigma": [0.0], "psi_factor": [0.0], "outer_radius": [1.0, 0.5], "n_outer": [0, 3, 2.5]}.get(key, [])
+            bad += {
+                "sigma": [0.0],
+                "psi_factor": [0.0],
+                "outer_radius": [1.0, 0.5],
+                "n_outer": [0, 3, 2.5],
+            }.get(key, [])
             meta["params"][key] = draw(st.sampled_from(bad))
         a["__meta__"] = np.array(json.dumps(meta))
     return a, kind
@@ -459,7 +508,7 @@ def test_bad_model_files(workdir, gp_base):
     @fuzz(90)
     @given(case=bad_models(base, raw))
     def run(case):
-        content, kind = case
+        content, _kind = case
         d = fresh(workdir)
         path = d / "model.npz"
         if isinstance(content, bytes):
@@ -476,8 +525,17 @@ def test_bad_model_files(workdir, gp_base):
 
 # ----------------------------------------------------------------------------- JSON documents
 BAD_SCALARS = [math.nan, math.inf, -math.inf, "x", None, [1.0, 2.0], {"a": 1}]
-BAD_ARRAYS = [math.nan, None, "x", [], [[1.0, 2.0]], [[1.0, math.nan, 0.0]] * 3, [[1.0, 2.0, 3.0], [1.0]],
-              {"a": 1}, [[[1.0]]]]  # fmt: skip
+BAD_ARRAYS = [
+    math.nan,
+    None,
+    "x",
+    [],
+    [[1.0, 2.0]],
+    [[1.0, math.nan, 0.0]] * 3,
+    [[1.0, 2.0, 3.0], [1.0]],
+    {"a": 1},
+    [[[1.0]]],
+]
 GRASP_ARRAYS = ("contacts_m", "normals", "contacts_n", "variances", "phi")
 GRASP_SCALARS = ("Q_cm", "epsilon", "s_thresh", "mu", "start", "iterations", "seconds", "violation")
 
@@ -505,8 +563,11 @@ def _grasp_mutation(draw, g: dict) -> str:
 @st.composite
 def bad_grasp_docs(draw, configs: dict):
     doc = grasps_doc()
-    what = draw(st.sampled_from(["grasp", "grasp", "grasp", "kind", "schema", "grasps", "configs", "not_json",
-                                 "mixed"]))  # fmt: skip
+    what = draw(
+        st.sampled_from(
+            ["grasp", "grasp", "grasp", "kind", "schema", "grasps", "configs", "not_json", "mixed"]
+        )
+    )
     if what == "grasp":
         done = _grasp_mutation(draw, doc["grasps"][0])
         if done == "not_dict":
@@ -543,7 +604,7 @@ def test_bad_grasps_files(workdir, gp_file, allegro_hand):
     @fuzz(80)
     @given(case=bad_grasp_docs(configs))
     def run(case):
-        doc, what = case
+        doc, _what = case
         d = fresh(workdir)
         path = d / "grasps.json"
         _write_doc(path, doc)
@@ -556,8 +617,17 @@ def test_bad_grasps_files(workdir, gp_file, allegro_hand):
     run()
 
 
-CONFIG_KEYS = ("hand", "joints", "hand2obj", "fingers", "likelihood", "min_mahalanobis", "error_before_m",
-               "error_after_m", "collision")  # fmt: skip
+CONFIG_KEYS = (
+    "hand",
+    "joints",
+    "hand2obj",
+    "fingers",
+    "likelihood",
+    "min_mahalanobis",
+    "error_before_m",
+    "error_after_m",
+    "collision",
+)
 
 
 @st.composite
@@ -565,8 +635,11 @@ def bad_config_docs(draw, base: dict, grasps: dict):
     doc = copy.deepcopy(base)
     entry = doc["grasps"][0]
     cfg = entry["configurations"][0]
-    what = draw(st.sampled_from(["cfg", "cfg", "cfg", "grasp", "entry", "hand", "kind", "schema", "grasps",
-                                 "not_json"]))  # fmt: skip
+    what = draw(
+        st.sampled_from(
+            ["cfg", "cfg", "cfg", "grasp", "entry", "hand", "kind", "schema", "grasps", "not_json"]
+        )
+    )
     if what == "cfg":
         how = draw(st.sampled_from(["drop", "value", "joints", "transform", "fingers", "other_hand"]))
         base_joints = list(cfg["joints"])
@@ -578,12 +651,24 @@ def bad_config_docs(draw, base: dict, grasps: dict):
             cfg[key] = draw(st.sampled_from(BAD_SCALARS))
         elif how == "joints":
             cfg["joints"] = draw(
-                st.sampled_from([cfg["joints"][:-1], cfg["joints"] + [0.0], [math.nan] * n, [10.0] * n, None,
-                                 "x", [[0.0] * n]])
-            )  # fmt: skip
+                st.sampled_from(
+                    [
+                        cfg["joints"][:-1],
+                        cfg["joints"] + [0.0],
+                        [math.nan] * n,
+                        [10.0] * n,
+                        None,
+                        "x",
+                        [[0.0] * n],
+                    ]
+                )
+            )
         elif how == "transform":
-            cfg["hand2obj"] = draw(st.sampled_from([np.eye(3).tolist(), (2 * np.eye(4)).tolist(),
-                                                   [[math.nan] * 4] * 4, None, "x", [[1.0]]]))  # fmt: skip
+            cfg["hand2obj"] = draw(
+                st.sampled_from(
+                    [np.eye(3).tolist(), (2 * np.eye(4)).tolist(), [[math.nan] * 4] * 4, None, "x", [[1.0]]]
+                )
+            )
         elif how == "fingers":
             cfg["fingers"] = draw(st.sampled_from([["thumb", "index"], ["a", "b", "c"], [], None, 3]))
         else:  # another hand's configuration in this hand's file
@@ -592,8 +677,11 @@ def bad_config_docs(draw, base: dict, grasps: dict):
         # joint counts, limits and finger names are the hand's: only the loader of the execution
         # stage (which loads the hand) can tell them wrong
         joints, fingers = cfg.get("joints"), cfg.get("fingers")
-        needs_hand = (how == "joints" and isinstance(joints, list) and joints in (base_joints[:-1], base_joints
-                      + [0.0], [10.0] * n)) or (how == "fingers" and fingers == ["a", "b", "c"])  # fmt: skip
+        needs_hand = (
+            how == "joints"
+            and isinstance(joints, list)
+            and joints in (base_joints[:-1], [*base_joints, 0.0], [10.0] * n)
+        ) or (how == "fingers" and fingers == ["a", "b", "c"])
         return doc, f"cfg {how}" + (" (hand)" if needs_hand else "")
     if what == "grasp":
         done = _grasp_mutation(draw, entry["grasp"])
@@ -643,8 +731,19 @@ def test_bad_configurations_files(workdir, allegro_hand):
         else:
             assert_value_error(load_configurations_ik, path)
         anim = d / "replay.html"
-        argv = ["simulate", path, "--object", "cylinder", "--trials", "1", "--workers", "1",
-                "--no-disturbance", "--animation", anim]  # fmt: skip
+        argv = [
+            "simulate",
+            path,
+            "--object",
+            "cylinder",
+            "--trials",
+            "1",
+            "--workers",
+            "1",
+            "--no-disturbance",
+            "--animation",
+            anim,
+        ]
         assert_rejected(argv, [path], anim)
         count("configs")
 
@@ -725,34 +824,73 @@ def flag_cases(v: dict, out: str):
     ik = ["ik", v["grasps"], "--hand", "allegro", "--model", v["model"], "--out", f"{out}/c.json"]
     cases = []
     for base in (model, run, demo):
-        cases += [(base, "--azimuth", FINITE), (base, "--elevation", FINITE), (base, "--distance", POSITIVE),
-                  (base, "--noise", NONNEGATIVE), (base, "--seed", _ints_below(0))]  # fmt: skip
-    cases += [(model, "--points", _ints_below(3)), (model, "--psi-factor", POSITIVE), (model, "--sigma", POSITIVE),
-              (model, "--resolution", _ints_below(8))]  # fmt: skip
+        cases += [
+            (base, "--azimuth", FINITE),
+            (base, "--elevation", FINITE),
+            (base, "--distance", POSITIVE),
+            (base, "--noise", NONNEGATIVE),
+            (base, "--seed", _ints_below(0)),
+        ]
+    cases += [
+        (model, "--points", _ints_below(3)),
+        (model, "--psi-factor", POSITIVE),
+        (model, "--sigma", POSITIVE),
+        (model, "--resolution", _ints_below(8)),
+    ]
     for base in (run, demo):
-        cases += [(base, "--s-thresh", POSITIVE), (base, "--starts", _ints_below(1)),
-                  (base, "--grasps", _ints_below(1)), (base, "--trials", _ints_below(1)),
-                  (base, "--workers", _ints_below(1))]  # fmt: skip
-    cases += [(plan, "--starts", _ints_below(1)), (plan, "--s-thresh", POSITIVE), (plan, "--mu", POSITIVE),
-              (plan, "--contacts", _ints_below(2)), (plan, "--seed", _ints_below(0)),
-              (plan, "--workers", _ints_below(1))]  # fmt: skip
-    cases += [(sim, "--trials", _ints_below(1)), (sim, "--seed", _ints_below(0)), (sim, "--workers", _ints_below(1))]
+        cases += [
+            (base, "--s-thresh", POSITIVE),
+            (base, "--starts", _ints_below(1)),
+            (base, "--grasps", _ints_below(1)),
+            (base, "--trials", _ints_below(1)),
+            (base, "--workers", _ints_below(1)),
+        ]
+    cases += [
+        (plan, "--starts", _ints_below(1)),
+        (plan, "--s-thresh", POSITIVE),
+        (plan, "--mu", POSITIVE),
+        (plan, "--contacts", _ints_below(2)),
+        (plan, "--seed", _ints_below(0)),
+        (plan, "--workers", _ints_below(1)),
+    ]
+    cases += [
+        (sim, "--trials", _ints_below(1)),
+        (sim, "--seed", _ints_below(0)),
+        (sim, "--workers", _ints_below(1)),
+    ]
     cases += [(rep, "--workers", _ints_below(1)), (rep, "--seed", _ints_below(0))]
-    cases += [(batch, "--s-thresh", POSITIVE), (batch, "--workers", _ints_below(1)), (batch, "--seed", _ints_below(0))]
-    cases += [(hand, "--sample", _ints_below(1)), (["hand", "allegro", "--sample", "5", "--out", f"{out}/s.npz"],
-                                                   "--seed", _ints_below(0))]  # fmt: skip
-    cases += [(train, "--samples", _ints_below(1)), (train, "--train-fraction", [0.0, 1.0, 1.5, -0.2, NAN, INF]),
-              (train, "--bic-samples", _ints_below(1)), (train, "--fit-samples", _ints_below(1)),
-              (train, "--cv", st.one_of(_ints_below(0), st.just(1))), (train, "--seed", _ints_below(0)),
-              (train + ["--grasp-like"], "--pad-angle", [0.0, -5.0, 180.5, NAN, INF]),
-              (train + ["--grasp-like"], "--max-radius", NONNEGATIVE),
-              (train + ["--grasp-like"], "--hold-fraction", NONNEGATIVE)]  # fmt: skip
-    cases += [(ik, "--table-z", FINITE), (ik, "--samples", _ints_below(0)), (ik, "--candidates", _ints_below(1))]
+    cases += [
+        (batch, "--s-thresh", POSITIVE),
+        (batch, "--workers", _ints_below(1)),
+        (batch, "--seed", _ints_below(0)),
+    ]
+    cases += [
+        (hand, "--sample", _ints_below(1)),
+        (["hand", "allegro", "--sample", "5", "--out", f"{out}/s.npz"], "--seed", _ints_below(0)),
+    ]
+    cases += [
+        (train, "--samples", _ints_below(1)),
+        (train, "--train-fraction", [0.0, 1.0, 1.5, -0.2, NAN, INF]),
+        (train, "--bic-samples", _ints_below(1)),
+        (train, "--fit-samples", _ints_below(1)),
+        (train, "--cv", st.one_of(_ints_below(0), st.just(1))),
+        (train, "--seed", _ints_below(0)),
+        ([*train, "--grasp-like"], "--pad-angle", [0.0, -5.0, 180.5, NAN, INF]),
+        ([*train, "--grasp-like"], "--max-radius", NONNEGATIVE),
+        ([*train, "--grasp-like"], "--hold-fraction", NONNEGATIVE),
+    ]
+    cases += [
+        (ik, "--table-z", FINITE),
+        (ik, "--samples", _ints_below(0)),
+        (ik, "--candidates", _ints_below(1)),
+    ]
     return cases
 
 
 def _flag_case_ids():
-    return [f"{b[0]} {f}" for b, f, _ in flag_cases({"model": "", "grasps": "", "configs": "", "meshes": ""}, "")]
+    return [
+        f"{b[0]} {f}" for b, f, _ in flag_cases({"model": "", "grasps": "", "configs": "", "meshes": ""}, "")
+    ]
 
 
 @pytest.mark.parametrize("case", range(len(_flag_case_ids())), ids=_flag_case_ids())
@@ -765,8 +903,7 @@ def test_bad_numeric_flags(workdir, valid_inputs, case):
     def run(value):
         d = fresh(workdir)
         argv = [a.replace("{out}", str(d)) for a in base]
-        text = repr(value) if isinstance(value, float) else str(value)
-        text = {"nan": "nan", "inf": "inf", "-inf": "-inf"}.get(text, text)
+        text = repr(value) if isinstance(value, float) else str(value)  # nan, inf, -inf, -1e-09, ...
         assert_rejected([*argv, f"{flag}={text}"], [flag])
         assert list(d.iterdir()) == [], f"{flag}={text} left {list(d.iterdir())}"
         count("flags")

@@ -117,14 +117,24 @@ def load_versioned_npz(path: str | os.PathLike, kind: str, schema: int) -> tuple
             if not isinstance(z, np.lib.npyio.NpzFile):
                 raise ValueError("it holds one array, not an archive")
             arrays = {k: z[k] for k in z.files}
-    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error, NotImplementedError) as exc:
+    except (
+        OSError,
+        ValueError,
+        EOFError,
+        KeyError,
+        zipfile.BadZipFile,
+        zlib.error,
+        NotImplementedError,
+    ) as exc:
         raise ValueError(f"{path} is not a readable gpgrasp {kind} file: {exc}") from None
     if "__kind__" not in arrays or "__schema__" not in arrays:
         raise ValueError(f"{path} is not a gpgrasp {kind} file (no kind/schema tag)")
     got_kind = _tag(arrays.pop("__kind__"), str)
     got_schema = _tag(arrays.pop("__schema__"), int)
     if got_kind is None or got_schema is None:
-        raise ValueError(f"{path} is not a gpgrasp {kind} file (its kind/schema tag is not a name and a number)")
+        raise ValueError(
+            f"{path} is not a gpgrasp {kind} file (its kind/schema tag is not a name and a number)"
+        )
     if got_kind != kind:
         raise ValueError(f"{path} holds a gpgrasp {got_kind!r}, not a {kind!r}")
     if got_schema != schema:

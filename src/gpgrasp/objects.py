@@ -216,7 +216,9 @@ def _check_geometry(p: Path, mesh: trimesh.Trimesh) -> None:
         )
     thickness = np.linalg.svd(V - V.mean(axis=0), compute_uv=False)
     if len(thickness) < 3 or thickness[2] <= FLAT_RATIO * thickness[0]:
-        raise ValueError(f"mesh file {p} is flat: all its vertices lie in one plane, an object needs a volume")
+        raise ValueError(
+            f"mesh file {p} is flat: all its vertices lie in one plane, an object needs a volume"
+        )
 
 
 def _ycb_mass(mesh_path: Path) -> tuple[float | None, float | None]:

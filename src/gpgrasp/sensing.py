@@ -339,20 +339,18 @@ def load_cloud(path: str | os.PathLike) -> PointCloud:
     if not p.is_file():
         raise ValueError(f"point cloud file {p} does not exist")
     suffix = p.suffix.lower()
+    if suffix not in (".npy", ".xyz", ".txt", ".csv", ".pts", ".ply"):
+        raise ValueError(f"point cloud file {p}: unsupported format {suffix!r} (use .ply, .xyz, .txt or .npy)")
     try:
         if suffix == ".npy":
             data = np.load(p, allow_pickle=False)
-        elif suffix in (".xyz", ".txt", ".csv", ".pts"):
-            with warnings.catch_warnings():  # an empty file: the error below says so
-                warnings.simplefilter("ignore", UserWarning)
-                data = np.loadtxt(p, delimiter="," if suffix == ".csv" else None, ndmin=2)
         elif suffix == ".ply":
             data = _read_ply_vertices(p)
         else:
-            raise ValueError(f"unsupported point cloud format {suffix!r} (use .ply, .xyz, .txt or .npy)")
-    except ValueError:
-        raise
-    except Exception as exc:
+            with warnings.catch_warnings():  # an empty file: the error below says so
+                warnings.simplefilter("ignore", UserWarning)
+                data = np.loadtxt(p, delimiter="," if suffix == ".csv" else None, ndmin=2)
+    except Exception as exc:  # NumPy and trimesh raise many kinds of errors on bad files
         raise ValueError(f"point cloud file {p} cannot be read: {exc}") from None
     try:
         data = np.asarray(data, dtype=np.float64)

@@ -43,7 +43,6 @@ from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
-from .._io import read_json
 from .._validation import check_choice, check_int, check_nonnegative, check_positive
 from ..hands import Hand
 from ..ik.approach import backoff_direction, exclusive_joints, open_pose

@@ -55,7 +55,9 @@ class HandConfiguration:
     @classmethod
     def from_dict(cls, d: dict) -> HandConfiguration:
         if not isinstance(d, dict):
-            raise ValueError(f"not a hand configuration record: an object was expected, got {type(d).__name__}")
+            raise ValueError(
+                f"not a hand configuration record: an object was expected, got {type(d).__name__}"
+            )
         try:
             cfg = cls(
                 hand=str(d["hand"]),
@@ -83,7 +85,9 @@ class HandConfiguration:
             raise ValueError("hand configuration record has inconsistent arrays")
         for name in ("joints", "likelihood", "min_mahalanobis", "error_before_m", "error_after_m"):
             if not np.isfinite(getattr(cfg, name)).all():
-                raise ValueError(f"hand configuration record: {name} must be finite, got {getattr(cfg, name)}")
+                raise ValueError(
+                    f"hand configuration record: {name} must be finite, got {getattr(cfg, name)}"
+                )
         return cfg
 
 

@@ -688,9 +688,13 @@ def load_configurations(path: str | os.PathLike) -> tuple[dict, list[GraspConfig
             r = GraspConfigurations.from_dict(g)
             for cfg in r.configurations:
                 if cfg.hand != doc["hand"]:
-                    raise ValueError(f"a configuration is for hand {cfg.hand!r}, the file's hand is {doc['hand']!r}")
+                    raise ValueError(
+                        f"a configuration is for hand {cfg.hand!r}, the file's hand is {doc['hand']!r}"
+                    )
                 if len(cfg.fingers) != r.grasp.k or len(set(cfg.fingers)) != len(cfg.fingers):
-                    raise ValueError(f"fingers {list(cfg.fingers)} do not place {r.grasp.k} distinct contacts")
+                    raise ValueError(
+                        f"fingers {list(cfg.fingers)} do not place {r.grasp.k} distinct contacts"
+                    )
         except ValueError as exc:
             raise ValueError(f"{path}: grasp entry {i}: {exc}") from None
         results.append(r)

@@ -37,7 +37,15 @@ from .nlp import GraspNLP
 from .problem import IpoptSolver
 from .wrenches import epsilon_quality, form_closure, primitive_wrenches, rotate_min
 
-__all__ = ["SCHEMA", "GraspCandidate", "PlanResult", "StartRecord", "initial_contacts", "load_grasps", "plan_grasps"]
+__all__ = [
+    "SCHEMA",
+    "GraspCandidate",
+    "PlanResult",
+    "StartRecord",
+    "initial_contacts",
+    "load_grasps",
+    "plan_grasps",
+]
 
 SCHEMA = 1
 KEEP_VIOLATION = 1e-4  # largest constraint violation (normalized units) of a kept grasp
@@ -135,7 +143,11 @@ def load_grasps(path: str | os.PathLike) -> list[GraspCandidate]:
     from .._io import read_json
 
     doc = read_json(path, what="grasps file")
-    if not isinstance(doc, dict) or doc.get("kind") != "gpgrasp-grasps" or not isinstance(doc.get("grasps"), list):
+    if (
+        not isinstance(doc, dict)
+        or doc.get("kind") != "gpgrasp-grasps"
+        or not isinstance(doc.get("grasps"), list)
+    ):
         raise ValueError(f"{path} is not a gpgrasp grasps file (kind 'gpgrasp-grasps' with a grasps list)")
     if doc.get("schema", SCHEMA) != SCHEMA:  # a hand-written file may leave the schema out
         raise ValueError(f"{path} has grasps schema {doc['schema']!r}; this gpgrasp reads schema {SCHEMA}")

@@ -549,7 +549,11 @@ class GPIS:
             if not np.isfinite(v).all():
                 raise ValueError(f"{path}: array {k} has non-finite values: not a valid GPIS model")
         X = a["X_n"]
-        ns = int(a["n_surface"]) if a["n_surface"].shape == () and a["n_surface"] == int(a["n_surface"]) else -1
+        ns = (
+            int(a["n_surface"])
+            if a["n_surface"].shape == () and a["n_surface"] == int(a["n_surface"])
+            else -1
+        )
         N = len(X) + 3 * ns if X.ndim == 2 else -1
         shapes_ok = (
             X.ndim == 2

@@ -340,7 +340,7 @@ def load_cloud(path: str | os.PathLike) -> PointCloud:
         raise ValueError(f"point cloud file {p} does not exist")
     suffix = p.suffix.lower()
     if suffix not in (".npy", ".xyz", ".txt", ".csv", ".pts", ".ply"):
-        raise ValueError(f"point cloud file {p}: unsupported format {suffix!r} (use .ply, .xyz, .txt or .npy)")
+        raise ValueError(f"point cloud file {p}: unsupported format {suffix!r} (use .ply, .xyz, .txt, .npy)")
     try:
         if suffix == ".npy":
             data = np.load(p, allow_pickle=False)

@@ -126,8 +126,10 @@ class GraspCandidate:
                     f"grasp record has inconsistent contact arrays: {name} is {arrays[name].shape}, "
                     f"expected (k, 3) contacts and {shape}"
                 )
-        if arrays["phi"].ndim != 1:
-            raise ValueError(f"grasp record: phi must be a list of numbers, got shape {arrays['phi'].shape}")
+        phi = arrays["phi"]
+        if not (phi.ndim in (1, 2) and phi.size and phi.size % k == 0 and (phi.ndim == 1 or len(phi) == k)):
+            # (k, m) friction-cone weights, or the same flat
+            raise ValueError(f"grasp record: phi must be ({k}, m) cone weights, got shape {phi.shape}")
         for name, value in (*arrays.items(), *((n, v) for n, v in rest.items() if n != "status")):
             if not np.isfinite(value).all():
                 raise ValueError(f"grasp record: {name} must be finite, got {np.asarray(value).tolist()}")

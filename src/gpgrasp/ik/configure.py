@@ -688,9 +688,7 @@ def load_configurations(path: str | os.PathLike) -> tuple[dict, list[GraspConfig
             r = GraspConfigurations.from_dict(g)
             for cfg in r.configurations:
                 if cfg.hand != doc["hand"]:
-                    raise ValueError(
-                        f"a configuration is for hand {cfg.hand!r}, the file's hand is {doc['hand']!r}"
-                    )
+                    raise ValueError(f"the configuration is for hand {cfg.hand!r}, not {doc['hand']!r}")
                 if len(cfg.fingers) != r.grasp.k or len(set(cfg.fingers)) != len(cfg.fingers):
                     raise ValueError(
                         f"fingers {list(cfg.fingers)} do not place {r.grasp.k} distinct contacts"

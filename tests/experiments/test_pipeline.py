@@ -56,11 +56,11 @@ def test_the_same_seed_gives_the_same_summary(runs):
     ("argv", "match"),
     [
         (["run", "no-such-object"], "no-such-object"),
-        (["run", "cylinder", "--s-thresh", "-1"], "s_thresh"),
+        (["run", "cylinder", "--s-thresh", "-1"], "--s-thresh"),
         (["run", "cylinder", "--hand", "no-hand"], "no-hand"),
-        (["run", "cylinder", "--starts", "0"], "starts"),
-        (["run", "cylinder", "--distance", "-1"], "distance_m"),
-        (["demo", "--noise", "-0.01"], "noise_m"),
+        (["run", "cylinder", "--starts", "0"], "--starts"),
+        (["run", "cylinder", "--distance", "-1"], "--distance"),
+        (["demo", "--noise", "-0.01"], "--noise"),
     ],
 )
 def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys, argv, match):

@@ -182,7 +182,9 @@ def load_configurations(path) -> dict:
     """Read a CONFIGS.json of the IK stage; returns ``{"hand", "model", "grasps": [(index, grasp, [cfg])]}``.
 
     The grasps :func:`realizable_grasps` picks carry their configurations (best first), whatever
-    their ``feasible`` flag; the others are kept with an empty list.
+    their ``feasible`` flag; the others are kept with an empty list. The file is read by
+    :func:`gpgrasp.ik.configure.load_configurations`, and each configuration is checked against the
+    hand that will execute it (joints, limits, fingers); a ``ValueError`` names the file.
     """
     from ..ik.configure import load_configurations as load_document
 
@@ -191,7 +193,17 @@ def load_configurations(path) -> dict:
         raise ValueError(f"{path} is not a valid configurations file: missing 'hand'")
     chosen = {id(r) for r in realizable_grasps(results)}
     entries = [(r.index, r.grasp, list(r.configurations) if id(r) in chosen else []) for r in results]
-    return {"hand": str(header["hand"]), "model": header.get("model"), "grasps": entries}
+    try:
+        hand = get_hand(resolve_hand(header["hand"], header.get("model")))
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    for index, grasp, cfgs in entries:
+        for cfg in cfgs:
+            try:
+                check_configuration(hand, cfg, grasp)
+            except ValueError as exc:
+                raise ValueError(f"{path}: grasp {index}: {exc}") from None
+    return {"hand": hand.name, "model": header.get("model"), "grasps": entries}
 
 
 def resolve_hand(name: str, model: str | None = None) -> str:

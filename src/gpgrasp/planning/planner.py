@@ -24,6 +24,7 @@ from __future__ import annotations
 import functools
 import itertools
 import math
+import os
 import time
 from dataclasses import asdict, dataclass, field
 

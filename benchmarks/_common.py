@@ -4,14 +4,22 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import sys
 from pathlib import Path
 
-SHARED_OBJECTS = Path(__file__).resolve().parents[1].parent / "shared" / "objects"
+# ../shared/objects beside the checkout, or the folder named by GPGRASP_SHARED_OBJECTS (a git worktree
+# lives elsewhere)
+SHARED_OBJECTS = Path(
+    os.environ.get("GPGRASP_SHARED_OBJECTS")
+    or Path(__file__).resolve().parents[1].parent / "shared" / "objects"
+)
 SHARED_MESHES = {
     "bunny": SHARED_OBJECTS / "stanford_bunny.stl",
     "mustard": SHARED_OBJECTS / "ycb" / "YcbMustardBottle" / "textured_simple_reoriented.obj",
+    "coffee_can": SHARED_OBJECTS / "ycb" / "YcbMasterChefCan" / "textured_simple_reoriented.obj",
+    "cracker_box": SHARED_OBJECTS / "ycb" / "YcbCrackerBox" / "textured_simple_reoriented.obj",
 }
 
 
@@ -35,8 +43,6 @@ def shared_objects(names) -> list[tuple[str, str]]:
 
 
 def machine() -> dict:
-    import os
-
     return {"python": platform.python_version(), "cpus": os.cpu_count(), "machine": platform.machine()}
 
 

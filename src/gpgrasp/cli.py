@@ -136,7 +136,10 @@ def _add_model(sub) -> None:
     _add_view_args(p)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="model file to write (.npz)")
-    p.add_argument("--mesh", help="also write the GP surface (.ply with variance, .obj or .stl)")
+    p.add_argument(
+        "--mesh",
+        help="also write the GP surface (.ply with per-vertex variance and normal_std, .obj or .stl)",
+    )
     p.add_argument("--figure", help="also write a Fig. 4 style PNG")
     p.add_argument("--resolution", type=int, default=64, help="marching-cubes grid size (default 64)")
     p.add_argument("--json", action="store_true", help="print one JSON object")

@@ -5,6 +5,7 @@ import pytest
 
 from gpgrasp.experiments.report import (
     contact_traces,
+    normal_std_trace,
     points_trace,
     render_report,
     scene_figure,
@@ -28,6 +29,7 @@ def report(tmp_path_factory):
     fig = scene_figure(
         [
             surface_trace(surf),
+            normal_std_trace(surf),
             points_trace(gp.surface_points_m, "training points"),
             *contact_traces(cloud.points[:3], cloud.normals[:3], 0.02),
         ],
@@ -73,3 +75,15 @@ def test_the_browser_check_sees_a_script_error(tmp_path):
     render_report(page, title="broken", sections=[("bad", "<script>noSuchFunction();</script>")])
     html_tag = re.search(r"<html[^>]*>", dump_dom(page)).group(0)
     assert "noSuchFunction" in html_tag
+
+
+def test_normal_std_trace_is_in_degrees_and_hidden_until_chosen():
+    cloud = sample_surface(load_object("sphere").mesh, 60, np.random.default_rng(1))
+    surf = surface_mesh(GPIS().fit(cloud.points, cloud.normals), resolution=20)
+    tr = normal_std_trace(surf)
+    np.testing.assert_allclose(tr.intensity, np.degrees(surf.vertex_attributes["normal_std"]))
+    assert tr.visible == "legendonly"
+    assert (
+        normal_std_trace(surface_mesh(GPIS().fit(cloud.points, cloud.normals), 20, with_normal_std=False))
+        is None
+    )

@@ -223,3 +223,146 @@ def test_mean_derivatives_equal_the_full_prediction(cylinder_gp, rng):
         np.testing.assert_array_equal(getattr(mean, name), getattr(full, name))
     metric = gp.predict_mean_derivatives(gp.to_metric(q[:5]))
     np.testing.assert_allclose(metric.d, full.d[:5], atol=1e-12)
+
+
+# ------------------------------------------------------------ normal uncertainty
+@pytest.fixture(scope="module")
+def small_gp():
+    cloud = sample_surface(load_object("sphere").mesh, 12, np.random.default_rng(5))
+    return GPIS(n_outer=8).fit(cloud.points, cloud.normals), cloud
+
+
+def _posterior_cov_d(gp, xa, xb):
+    """The posterior covariance of f_d between the rows of xa and xb (textbook form)."""
+    from gpgrasp.shape.kernels import thin_plate
+
+    ka = cross_covariance(xa, gp.X_, gp.n_surface_, gp.psi_)[:, 0]
+    kb = cross_covariance(xb, gp.X_, gp.n_surface_, gp.psi_)[:, 0]
+    prior = thin_plate(np.linalg.norm(xa - xb, axis=1), gp.psi_)
+    return prior - np.einsum("mn,nm->m", ka, cho_solve((gp.L_, True), kb.T))
+
+
+def test_w_cov_is_the_mixed_second_difference_of_the_posterior_covariance(cylinder_gp, rng):
+    """Sigma_ab = d2 cov(f_d(x), f_d(x')) / dx_a dx'_b at x = x', by central differences of values."""
+    gp, _ = cylinder_gp
+    q = rng.uniform(-0.9, 0.9, size=(6, 3))
+    S = gp.predict(q, normalized=True, w_cov=True).w_cov
+    h = 1e-4  # the rho^3 term of k leaves an O(h) bias on the diagonal: 8e-4 here
+    E = np.eye(3) * h
+    for a in range(3):
+        for b in range(3):
+            fd = (
+                _posterior_cov_d(gp, q + E[a], q + E[b])
+                - _posterior_cov_d(gp, q + E[a], q - E[b])
+                - _posterior_cov_d(gp, q - E[a], q + E[b])
+                + _posterior_cov_d(gp, q - E[a], q - E[b])
+            ) / (4 * h * h)
+            np.testing.assert_allclose(S[:, a, b], fd, rtol=2e-3, atol=2e-3)
+
+
+def test_w_cov_equals_the_textbook_formula_and_stays_below_the_prior(cylinder_gp, rng):
+    gp, _ = cylinder_gp
+    q = rng.uniform(-1.1, 1.1, size=(1200, 3))  # more than one chunk
+    Ks = cross_covariance(q, gp.X_, gp.n_surface_, gp.psi_)[:, 1:]  # cov(w*, y), (m, 3, N)
+    prior = 6.0 * gp.psi_ * np.eye(3)  # -H(0), eq. (5)
+    Kinv_Ks = np.stack([cho_solve((gp.L_, True), K.T).T for K in Ks])
+    ref = prior - np.einsum("mcn,mbn->mcb", Ks, Kinv_Ks)
+    for p in (
+        gp.predict(q, normalized=True, w_cov=True),
+        gp.predict(q, normalized=True, hess=True, w_cov=True),
+    ):
+        np.testing.assert_allclose(p.w_cov, ref, atol=1e-9)
+        np.testing.assert_allclose(p.w_cov, p.w_cov.transpose(0, 2, 1), atol=1e-12)
+        gain = np.linalg.eigvalsh(prior - p.w_cov)  # what the data explained: PSD
+        assert gain.min() > -1e-9
+        assert np.linalg.eigvalsh(p.w_cov).min() > -1e-9
+
+
+def test_w_cov_matches_monte_carlo_samples_of_the_posterior(small_gp):
+    """Joint prior samples of training and query outputs, conditioned pathwise (Matheron's rule)."""
+    from gpgrasp.shape.kernels import train_covariance
+
+    gp, _ = small_gp
+    ns = gp.n_surface_
+    Xs, Xf = gp.X_[:ns], gp.X_[ns:]
+    q = np.vstack([gp.X_[:2], gp.X_[:3] * 1.05 + 0.02])  # on and near the data
+    nq, nf = len(q), len(Xf)
+    X_all = np.vstack([Xs, q, Xf])  # gradients observed at the first ns + nq inputs
+    n_all = len(X_all)
+    C = train_covariance(X_all, ns + nq, gp.psi_)
+    i_d = np.r_[np.arange(ns), ns + nq + np.arange(nf)]  # training value rows
+    i_w = n_all + np.arange(3 * ns)  # training gradient rows
+    i_train = np.r_[i_d, i_w]
+    i_qw = n_all + 3 * ns + np.arange(3 * nq)  # query gradient rows
+    vals, vecs = np.linalg.eigh(C)
+    root = vecs * np.sqrt(np.clip(vals, 0.0, None))
+    rng = np.random.default_rng(7)
+    S = 40_000
+    z = root @ rng.normal(size=(len(C), S))  # joint prior samples of every output
+    eps = gp.sigma * rng.normal(size=(len(i_train), S))
+    K = C[np.ix_(i_train, i_train)] + gp.sigma**2 * np.eye(len(i_train))
+    post = z[i_qw] - C[np.ix_(i_qw, i_train)] @ np.linalg.solve(K, z[i_train] + eps)
+    post = post.reshape(nq, 3, S)
+    mc = np.einsum("qcs,qbs->qcb", post, post) / S
+    p = gp.predict(q, normalized=True, w_cov=True)
+    scale = np.sqrt(np.einsum("qcc->qc", p.w_cov))
+    tol = 5.0 / np.sqrt(S) * scale[:, :, None] * scale[:, None, :]  # 5 standard errors
+    assert np.all(np.abs(mc - p.w_cov) < tol + 1e-6)
+    # the angular spread of sampled normals (mean + sample) against normal_std, to first order
+    w_samp = p.w[:, :, None] + post
+    n_mean = p.w / np.linalg.norm(p.w, axis=1, keepdims=True)
+    n_samp = w_samp / np.linalg.norm(w_samp, axis=1, keepdims=True)
+    ang = np.arccos(np.clip(np.einsum("qc,qcs->qs", n_mean, n_samp), -1, 1))
+    rms = np.sqrt((ang**2).mean(1) / 2)  # two tangent directions
+    small = p.normal_std < 0.25  # where first order holds
+    assert small.sum() >= 2 and p.normal_std.max() > 0.25
+    np.testing.assert_allclose(rms[small], p.normal_std[small], rtol=0.1)
+
+
+def test_normal_std_is_small_at_training_normals_and_large_far_from_them(cylinder_gp):
+    gp, _ = cylinder_gp
+    train = gp.predict(gp.surface_points_m, w_cov=True)
+    assert np.degrees(train.normal_std).max() < 3.0
+    assert train.w_norm.min() > 0.5
+    far = gp.predict(np.array([[0.0, 0.0, 0.95 * gp.valid_radius_n]]), normalized=True, w_cov=True)
+    assert far.normal_std[0] > 10 * train.normal_std.max()
+
+
+def test_normal_std_of_an_isotropic_covariance_and_of_a_zero_gradient():
+    from gpgrasp.shape.gpis import normal_std
+
+    w = np.array([[0.0, 0.0, 2.0], [3.0, 4.0, 0.0], [0.0, 0.0, 0.0]])
+    S = np.stack([0.01 * np.eye(3), np.diag([0.04, 0.04, 0.04]), np.eye(3)])
+    np.testing.assert_allclose(normal_std(w, S), [0.1 / 2.0, 0.2 / 5.0, np.inf])
+    # variance along the normal does not turn it
+    np.testing.assert_allclose(normal_std(w[:1], np.diag([0.0, 0.0, 9.0])[None]), [0.0])
+
+
+def test_w_cov_batched_equals_a_loop_and_is_frame_free(cylinder_gp, rng):
+    gp, _ = cylinder_gp
+    q = rng.uniform(-1.0, 1.0, size=(7, 3))
+    batch = gp.predict(q, normalized=True, w_cov=True)
+    for i in range(len(q)):
+        one = gp.predict(q[i : i + 1], normalized=True, w_cov=True)
+        np.testing.assert_allclose(one.w_cov[0], batch.w_cov[i], atol=1e-12)
+        np.testing.assert_allclose(one.cov[0], batch.cov[i], atol=1e-12)
+    metric = gp.predict(gp.to_metric(q), w_cov=True)
+    np.testing.assert_allclose(metric.normal_std, batch.normal_std, atol=1e-12)
+    with pytest.raises(ValueError, match="w_cov=True"):
+        _ = gp.predict(q).normal_std
+
+
+def test_grad_w_cov_matches_finite_differences(cylinder_gp, rng):
+    gp, _ = cylinder_gp
+    q = rng.uniform(-1.1, 1.1, size=(20, 3))
+    p = gp.predict(q, normalized=True, hess=True, w_cov=True)
+    assert p.grad_w_cov.shape == (20, 3, 3, 3)
+    h = 1e-6
+    for a in range(3):
+        e = np.zeros(3)
+        e[a] = h
+        fd = (
+            gp.predict(q + e, normalized=True, w_cov=True).w_cov
+            - gp.predict(q - e, normalized=True, w_cov=True).w_cov
+        ) / (2 * h)
+        np.testing.assert_allclose(p.grad_w_cov[..., a], fd, atol=1e-5 * max(1.0, np.abs(fd).max()))

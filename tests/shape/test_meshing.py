@@ -23,6 +23,12 @@ def test_surface_lies_on_the_true_sphere_with_outward_faces(sphere_fit):
     assert surf.volume > 0 and surf.volume == pytest.approx(true.volume, rel=0.08)
     var = surf.vertex_attributes["variance"]
     assert var.shape == (len(surf.vertices),) and (var > 0).all()
+    std = surf.vertex_attributes["normal_std"]
+    np.testing.assert_allclose(std, gp.predict(surf.vertices, w_cov=True).normal_std)
+    # the thin-plate gradient field is rough: its std grows like the square root of the distance
+    # from the nearest observed normal, so only vertices next to a training point are sure
+    assert std.shape == var.shape and np.isfinite(std).all() and (std > 0).all()
+    assert std.min() < np.radians(25) < std.max()
 
 
 def test_ply_export_keeps_variance_and_colours(sphere_fit, tmp_path):
@@ -33,9 +39,8 @@ def test_ply_export_keeps_variance_and_colours(sphere_fit, tmp_path):
     back = trimesh.load(path, process=False)
     np.testing.assert_allclose(back.vertices, surf.vertices, atol=1e-6)
     raw = back.metadata["_ply_raw"]["vertex"]["data"]
-    np.testing.assert_allclose(
-        np.asarray(raw["variance"]).ravel(), surf.vertex_attributes["variance"], rtol=1e-6
-    )
+    for prop in ("variance", "normal_std"):
+        np.testing.assert_allclose(np.asarray(raw[prop]).ravel(), surf.vertex_attributes[prop], rtol=1e-6)
     assert back.visual.vertex_colors.shape == (len(surf.vertices), 4)
     export_surface(surf, tmp_path / "s.obj")
     assert (tmp_path / "s.obj").stat().st_size > 0

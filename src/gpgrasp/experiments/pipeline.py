@@ -387,6 +387,7 @@ class _Stages:
         from .report import (
             contact_traces,
             mesh_trace,
+            normal_std_trace,
             points_trace,
             render_report,
             scene_figure,
@@ -405,6 +406,8 @@ class _Stages:
             points_trace(self.gp.surface_points_m, "training points", color="black", size=2.5),
             *contact_traces(g.contacts_m, g.normals, 0.3 * radius, name=f"grasp {chosen.index}"),
         ]
+        if (std_trace := normal_std_trace(self.surface)) is not None:
+            traces.insert(1, std_trace)
         for name, mesh, _ in hand_link_meshes(self.hand, conf.joints, conf.hand2obj):
             traces.append(mesh_trace(mesh, name, color="steelblue", opacity=0.6))
         fig = scene_figure(

@@ -1,6 +1,7 @@
 """The run report: one self-contained HTML file (no network) with an interactive 3D view.
 
-The 3D view (plotly, its JavaScript inlined) shows the GP surface coloured by shape variance, the
+The 3D view (plotly, its JavaScript inlined) shows the GP surface coloured by shape variance (and,
+as a second trace to switch on in the legend, by the angular standard deviation of its normal), the
 training points, the planned contacts with their normals and the hand at its configuration;
 below it come the stage tables and the PNG figures, embedded as data URIs. The page records any
 script error on ``<html data-errors=...>`` so a headless browser can check it.
@@ -22,6 +23,7 @@ from .._io import atomic_write
 __all__ = [
     "contact_traces",
     "mesh_trace",
+    "normal_std_trace",
     "points_trace",
     "render_report",
     "scene_figure",
@@ -57,6 +59,28 @@ def surface_trace(surface: trimesh.Trimesh, name: str = "GP surface"):
         name=name,
         showscale=var is not None,
         hovertemplate="f_cov %{intensity:.4f}<extra></extra>" if var is not None else None,
+    )
+
+
+def normal_std_trace(surface: trimesh.Trimesh, name: str = "GP surface: normal std (deg)"):
+    """The GP surface coloured by the angular standard deviation of its normal (degrees), hidden
+    until switched on in the legend; None where the mesh has no ``normal_std``."""
+    import plotly.graph_objects as go
+
+    std = surface.vertex_attributes.get("normal_std")
+    if std is None:
+        return None
+    deg = np.degrees(np.asarray(std, dtype=np.float64))
+    return go.Mesh3d(
+        **_mesh_arrays(surface),
+        intensity=deg,
+        colorscale="Magma",
+        colorbar={"title": "normal std (deg)", "len": 0.6, "x": 1.12},
+        opacity=0.75,
+        name=name,
+        showlegend=True,
+        visible="legendonly",
+        hovertemplate="normal std %{intensity:.2f} deg<extra></extra>",
     )
 
 

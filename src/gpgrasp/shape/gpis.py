@@ -35,7 +35,9 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import cho_solve, cholesky, solve_triangular
+from scipy.linalg import cho_solve, cholesky
+from scipy.linalg.blas import dgemm as _dgemm
+from scipy.linalg.blas import dtrsm as _dtrsm
 from scipy.linalg.lapack import dtrtrs as _dtrtrs
 
 from .._io import load_versioned_npz, save_versioned_npz
@@ -48,11 +50,13 @@ from .._validation import (
 )
 from .kernels import largest_pairwise_distance, train_covariance
 
-__all__ = ["GPIS", "PSI_FACTOR_DEFAULT", "SCHEMA", "GPPrediction", "fibonacci_sphere"]
+__all__ = ["GPIS", "PSI_FACTOR_DEFAULT", "SCHEMA", "GPPrediction", "fibonacci_sphere", "normal_std"]
 
 SCHEMA = 1
 PSI_FACTOR_DEFAULT = 1.5
 _CHUNK = 512
+_COV_CHUNK = 1024  # points per chunk when f_cov is wanted (the blocked solve gains from long panels)
+_BLOCK = 48  # columns of L per block of the blocked triangular solve (best of 16..128 on N ~ 300)
 _POOL: dict = {}
 
 
@@ -89,7 +93,13 @@ class GPPrediction:
 
     ``d`` is f_d (m,), ``w`` is f_w = grad f_d (m, 3), ``cov`` is f_cov = [cov(y*)]_11 (m,).
     ``grad_cov`` (m, 3) and ``hess_d`` (m, 3, 3, the Jacobian of f_w) are derivatives with
-    respect to the normalized coordinates, present when asked for.
+    respect to the normalized coordinates, present when asked for. ``w_cov`` (m, 3, 3) is the
+    posterior covariance of grad f_d (the lower-right block of cov(y*), eqs. 5 and 8) and
+    ``grad_w_cov`` (m, 3, 3, 3) its derivative, ``[i, c, b, a] = d w_cov[i, c, b] / dx_a``.
+
+    Frames: f_d is in normalized units, so in metres (input frame) grad f_d is ``w / scale_`` and
+    its covariance ``w_cov / scale_**2``; the normal's angular spread :attr:`normal_std` is the
+    same in both frames.
     """
 
     d: np.ndarray
@@ -97,6 +107,81 @@ class GPPrediction:
     cov: np.ndarray | None = None
     grad_cov: np.ndarray | None = None
     hess_d: np.ndarray | None = None
+    w_cov: np.ndarray | None = None
+    grad_w_cov: np.ndarray | None = None
+
+    @property
+    def w_norm(self) -> np.ndarray:
+        """|grad f_d| (m,), normalized frame (a slope: about 1 on a surface the GP knows)."""
+        return np.linalg.norm(self.w, axis=1)
+
+    @property
+    def normal_std(self) -> np.ndarray:
+        """Angular standard deviation of the normal (m,), radians: see :func:`normal_std`."""
+        if self.w_cov is None:
+            raise ValueError("normal_std needs w_cov: predict with w_cov=True")
+        return normal_std(self.w, self.w_cov)
+
+
+def tangential_variance(w: np.ndarray, w_cov: np.ndarray) -> np.ndarray:
+    """``tr(P Sigma P) / 2`` (m,) with ``P = I - n n^T``, ``n = w / |w|``: the variance of grad f_d
+    across the mean normal, per tangent direction (the mean of the two tangential eigenvalues)."""
+    wn2 = np.maximum((w * w).sum(1), 1e-300)
+    tr = np.trace(w_cov, axis1=1, axis2=2)
+    return 0.5 * (tr - np.einsum("mi,mij,mj->m", w, w_cov, w) / wn2)
+
+
+def normal_std(w: np.ndarray, w_cov: np.ndarray) -> np.ndarray:
+    """Angular standard deviation (radians) of the normal ``n = w / |w|`` for mean gradients ``w``
+    (m, 3) with covariances ``w_cov`` (m, 3, 3), to first order:
+
+        sigma_theta = sqrt(tr(P Sigma P) / 2) / |w|,    P = I - n n^T.
+
+    A tangential perturbation ``e`` of ``w`` turns the normal by ``|e| / |w|``; ``tr(P Sigma P) / 2``
+    is its variance along one tangent direction (the RMS of the two tangential eigenvalues, not
+    the largest), so an isotropic ``Sigma = s^2 I`` gives ``s / |w|``. Infinite where ``w = 0``.
+    """
+    w = np.asarray(w, dtype=np.float64)
+    tv = np.maximum(tangential_variance(w, np.asarray(w_cov, dtype=np.float64)), 0.0)
+    wn = np.linalg.norm(w, axis=1)
+    with np.errstate(divide="ignore"):
+        return np.where(wn > 0.0, np.sqrt(tv) / np.where(wn > 0.0, wn, 1.0), np.inf)
+
+
+class _BlockedFactor:
+    """Triangular solves with the lower Cholesky factor ``L`` (N, N) against many right-hand sides
+    at once, as a blocked right-side dtrsm: a dgemm per panel and a small dtrsm per diagonal block
+    of :data:`_BLOCK` columns. OpenBLAS's own dtrsm runs at about a third of its dgemm speed at
+    N ~ 300; this moves most of the work into dgemm (about twice the rate, measured in
+    ``benchmarks/bench_shape.py``). No inverse of ``L`` or ``K`` is formed.
+
+    Right-hand sides are the rows of a Fortran-ordered ``V`` (r, N), solved in place.
+    """
+
+    def __init__(self, L: np.ndarray, block: int = _BLOCK):
+        N = len(L)
+        self.cuts = [(j0, min(j0 + block, N)) for j0 in range(0, N, block)]
+        self.diag = [np.asfortranarray(L[j0:j1, j0:j1]) for j0, j1 in self.cuts]
+        self.left = [np.asfortranarray(L[j0:j1, :j0]) for j0, j1 in self.cuts]  # L[J, :J]
+        self.below = [np.asfortranarray(L[j1:, j0:j1]) for j0, j1 in self.cuts]  # L[J+, J]
+
+    def forward(self, V: np.ndarray) -> np.ndarray:
+        """``V <- V L^-T`` (each row v of V becomes ``L^-1 v``)."""
+        for (j0, j1), Ljj, Lj in zip(self.cuts, self.diag, self.left, strict=True):
+            Vj = V[:, j0:j1]
+            if j0:
+                _dgemm(-1.0, V[:, :j0], Lj, 1.0, Vj, trans_b=1, overwrite_c=1)
+            _dtrsm(1.0, Ljj, Vj, side=1, lower=1, trans_a=1, overwrite_b=1)
+        return V
+
+    def backward(self, V: np.ndarray) -> np.ndarray:
+        """``V <- V L^-1`` (each row v of V becomes ``L^-T v``)."""
+        for (j0, j1), Ljj, Lb in reversed(list(zip(self.cuts, self.diag, self.below, strict=True))):
+            Vj = V[:, j0:j1]
+            if j1 < V.shape[1]:
+                _dgemm(-1.0, V[:, j1:], Lb, 1.0, Vj, overwrite_c=1)
+            _dtrsm(1.0, Ljj, Vj, side=1, lower=1, overwrite_b=1)
+        return V
 
 
 class GPIS:
@@ -290,6 +375,7 @@ class GPIS:
         cov: bool = True,
         grad: bool = False,
         hess: bool = False,
+        w_cov: bool = False,
     ) -> GPPrediction:
         """f_d, f_w and f_cov (eqs. 7-8) at query points ``x`` (m, 3).
 
@@ -304,35 +390,44 @@ class GPIS:
         hess : bool
             Also return ``hess_d``, the Hessian of f_d (the Jacobian of f_w); this computes
             everything (f_cov and its gradient too) in one pass.
+        w_cov : bool
+            Also return ``w_cov`` (m, 3, 3), the posterior covariance of grad f_d (implies
+            ``cov``; three more right-hand sides per point), from which
+            :attr:`GPPrediction.normal_std` follows. With ``hess`` its derivative ``grad_w_cov``
+            comes too.
         """
         self._check_fitted()
         Xq = as_points("x", x, min_count=0)
         if not normalized:
             Xq = (Xq - self.center_) / self.scale_
         m = len(Xq)
+        fields = ("d", "w", "cov", "grad_cov", "hess_d", "w_cov", "grad_w_cov")
         if hess and m > 0:  # the optimizer's path: everything at once
-            parts = [self._predict_derivatives(Xq[i : i + _CHUNK]) for i in range(0, m, _CHUNK)]
+            parts = [self._predict_derivatives(Xq[i : i + _CHUNK], w_cov=w_cov) for i in range(0, m, _CHUNK)]
             if len(parts) == 1:
                 return parts[0]
             return GPPrediction(
-                *(
-                    np.concatenate([getattr(q, f) for q in parts])
-                    for f in ("d", "w", "cov", "grad_cov", "hess_d")
-                )
+                **{
+                    f: None
+                    if getattr(parts[0], f) is None
+                    else np.concatenate([getattr(q, f) for q in parts])
+                    for f in fields
+                }
             )
-        d = np.empty(m)
-        w = np.empty((m, 3))
-        cv = np.empty(m) if (cov or grad) else None
-        gc = np.empty((m, 3)) if grad else None
-        slices = [slice(s, min(s + _CHUNK, m)) for s in range(0, m, _CHUNK)]
+        want_cov = cov or grad or w_cov
+        out = {"d": np.empty(m), "w": np.empty((m, 3))}
+        if want_cov:
+            out["cov"] = np.empty(m)
+        if grad:
+            out["grad_cov"] = np.empty((m, 3))
+        if w_cov:
+            out["w_cov"] = np.empty((m, 3, 3))
+        chunk = _COV_CHUNK if want_cov else _CHUNK
+        slices = [slice(s, min(s + chunk, m)) for s in range(0, m, chunk)]
 
         def run(sl):
-            out = self._predict_chunk(Xq[sl], cov or grad, grad)
-            d[sl], w[sl] = out[0], out[1]
-            if cv is not None:
-                cv[sl] = out[2]
-            if gc is not None:
-                gc[sl] = out[3]
+            for key, val in self._predict_chunk(Xq[sl], want_cov, grad, w_cov).items():
+                out[key][sl] = val
 
         threads = _threads()
         if threads > 1 and len(slices) >= 2 * threads:
@@ -344,17 +439,33 @@ class GPIS:
         else:
             for sl in slices:
                 run(sl)
-        return GPPrediction(d=d, w=w, cov=cv, grad_cov=gc)
+        return GPPrediction(**out)
 
-    def _predict_chunk(self, x, want_cov, want_grad):
-        """Predictions for one chunk, without forming the (m, 4, N) cross covariance."""
+    def _factor(self) -> _BlockedFactor:
+        """The blocked solver of ``L_``, built once per factor."""
+        key = id(self.L_)
+        if getattr(self, "_factor_key", None) != key:
+            self._blocked = _BlockedFactor(self.L_)
+            self._factor_key = key
+        return self._blocked
+
+    def _predict_chunk(self, x, want_cov, want_grad, want_wcov=False) -> dict:
+        """Predictions for one chunk, without forming the (m, 4, N) cross covariance.
+
+        The right-hand sides of the solve are built in place in one buffer ``buf`` (N, r m),
+        C-ordered, whose transpose (r m, N) is the Fortran-ordered matrix that
+        :class:`_BlockedFactor` solves; group 0 holds cov(d*, y), groups 1-3 (with ``want_wcov``)
+        cov(w*_c, y).
+        """
         X, ns, psi = self.X_, self.n_surface_, self.psi_
         n = len(X)
+        N = n + 3 * ns
         Xs = X[:ns]
         a_d = self.alpha_[:n]
         A = self.alpha_[n:].reshape(ns, 3)
         m = len(x)
-        kstar = np.empty((m, n + 3 * ns))  # cov(d*, y), eqs. (3)-(4); only filled in full if needed
+        groups = 4 if want_wcov else 1
+        buf = np.empty((N, groups, m)) if want_cov else None
         # squared distances by the product trick, clipped at 0 against round-off
         sq = x @ X.T
         sq *= -2.0
@@ -364,8 +475,8 @@ class GPIS:
         rho = np.sqrt(sq)
         c6 = rho - psi
         c6 *= 6.0  # (m, n): g(r) = c6 r
-        # value observations: sum_j k(r_j) a_dj and its gradient sum_j c6_j r_j a_dj
-        kv = kstar[:, :n]
+        # value observations: sum_j k(r_j) a_dj (eq. 3) and its gradient sum_j c6_j r_j a_dj
+        kv = buf[:n, 0, :].T if want_cov else np.empty((m, n))  # cov(d*, d_j), written in place
         np.multiply(rho, 2.0, out=kv)
         kv -= 3.0 * psi
         kv *= sq
@@ -381,23 +492,38 @@ class GPIS:
         inv_rho = np.divide(6.0, rhos, out=np.zeros_like(rhos), where=rhos > 1e-12)
         e = ra * inv_rho  # -H(r_j) a_j = -(c6_j a_j + e_j r_j)
         w -= c6s @ A + x * e.sum(1)[:, None] - e @ Xs
-        out = [d, w, None, None]
-        if want_cov:
-            G = kstar[:, n:].reshape(m, ns, 3)
-            np.subtract(Xs[None, :, :], x[:, None, :], out=G)  # -r_j
-            G *= c6s[:, :, None]
-            v = solve_triangular(self.L_, kstar.T, lower=True, check_finite=False)
-            out[2] = psi**3 - np.einsum("ij,ij->j", v, v)
-            if want_grad:
-                r_s = x[:, None, :] - Xs[None, :, :]
-                beta = solve_triangular(self.L_, v, lower=True, trans="T", check_finite=False)
-                bd = beta[:n].T  # (m, n)
-                B = beta[n:].T.reshape(m, ns, 3)
-                Cb = c6 * bd
-                gw = x * Cb.sum(1)[:, None] - Cb @ X  # sum_j g(r_j) beta_dj
-                rb = np.einsum("mjc,mjc->mj", r_s, B)
-                gw -= np.einsum("mj,mjc->mc", c6s, B) + np.einsum("mj,mjc->mc", rb * inv_rho, r_s)
-                out[3] = -2.0 * gw
+        out = {"d": d, "w": w}
+        if not want_cov:
+            return out
+        G = buf[n:, 0, :].reshape(ns, 3, m)  # cov(d*, w_jc) = -g_c(r_j) = c6_j (X_jc - x_c)
+        np.subtract(Xs[:, :, None], x.T[None, :, :], out=G)
+        G *= c6s.T[:, None, :]
+        if want_wcov:
+            R = x.T[None, :, :] - X[:, :, None]  # r_jc as (n, 3, m)
+            # cov(w*_c, d_j) = g_c(r_j) (eq. 4); cov(w*_c, w_jb) = -H_cb(r_j) (eq. 5)
+            np.multiply(R, c6.T[:, None, :], out=buf[:n, 1:, :])
+            Gw = buf[n:, 1:, :].reshape(ns, 3, 3, m)  # [j, b, c, i]
+            Rs = R[:ns]
+            np.multiply(Rs[:, :, None, :], Rs[:, None, :, :], out=Gw)
+            Gw *= -inv_rho.T[:, None, None, :]
+            Gw[:, [0, 1, 2], [0, 1, 2], :] -= c6s.T[:, None, :]
+        V = buf.reshape(N, groups * m).T  # (r m, N), Fortran-ordered: one right-hand side a row
+        self._factor().forward(V)  # rows become L^-1 k*
+        v0 = buf[:, 0, :]
+        out["cov"] = psi**3 - np.einsum("ji,ji->i", v0, v0)  # eq. (8)
+        if want_wcov:
+            vw = buf[:, 1:, :]
+            out["w_cov"] = 6.0 * psi * np.eye(3) - np.einsum("jci,jbi->icb", vw, vw)  # eqs. (5), (8)
+        if want_grad:
+            Y = self._factor().backward(np.asfortranarray(V[:m]))  # rows K^-1 k*
+            r_s = x[:, None, :] - Xs[None, :, :]
+            bd = Y[:, :n]  # (m, n)
+            B = Y[:, n:].reshape(m, ns, 3)
+            Cb = c6 * bd
+            gw = x * Cb.sum(1)[:, None] - Cb @ X  # sum_j g(r_j) beta_dj
+            rb = np.einsum("mjc,mjc->mj", r_s, B)
+            gw -= np.einsum("mj,mjc->mc", c6s, B) + np.einsum("mj,mjc->mc", rb * inv_rho, r_s)
+            out["grad_cov"] = -2.0 * gw
         return out
 
     def _small_cache(self):
@@ -437,13 +563,14 @@ class GPIS:
             hess_d=np.concatenate([q.hess_d for q in parts]),
         )
 
-    def _predict_derivatives(self, x: np.ndarray, cov: bool = True) -> GPPrediction:
+    def _predict_derivatives(self, x: np.ndarray, cov: bool = True, w_cov: bool = False) -> GPPrediction:
         """Everything the optimizer needs (values, f_cov, its gradient, the Hessian of f_d) at once.
 
-        The formulas of :meth:`_predict_chunk` and :meth:`_hess_d`, with every sum over training
-        points written as a product with constant matrices (``r_j = x - X_j`` expanded): few NumPy
-        calls, which matters for the handful of points of a single start. ``cov=False`` stops
-        after the mean's derivatives.
+        The formulas of :meth:`_predict_chunk`, with every sum over training points written as a
+        product with constant matrices (``r_j = x - X_j`` expanded): few NumPy calls, which matters
+        for the handful of points of a single start. ``cov=False`` stops after the mean's
+        derivatives; ``w_cov`` adds the covariance of grad f_d and its derivative
+        (:meth:`_w_cov_derivatives`).
         """
         X, ns, psi = self.X_, self.n_surface_, self.psi_
         c = self._small_cache()
@@ -490,7 +617,55 @@ class GPIS:
         B = beta[n:].T.reshape(m, ns, 3)
         f = qs * (D * B).sum(2)  # -q_j (r_j . B_j)
         gw = x * (cb.sum(1) + f.sum(1))[:, None] - cb @ X - f @ Xs - (c6s[:, :, None] * B).sum(1)
-        return GPPrediction(d=d, w=w, cov=cov, grad_cov=-2.0 * gw, hess_d=H)
+        if not w_cov:
+            return GPPrediction(d=d, w=w, cov=cov, grad_cov=-2.0 * gw, hess_d=H)
+        S, dS = self._w_cov_derivatives(x, -D, rho, c6, q)
+        return GPPrediction(d=d, w=w, cov=cov, grad_cov=-2.0 * gw, hess_d=H, w_cov=S, grad_w_cov=dS)
+
+    def _w_cov_derivatives(self, x, r_s, rho, c6, q):
+        """Sigma = cov(grad f_d) (m, 3, 3) and dSigma/dx (m, 3, 3, 3) at ``x`` (m, 3).
+
+        ``Kw = cov(y, w*)`` (N, 3) has value rows ``g_c(r_j)`` (eq. 4) and gradient rows
+        ``-H_cb(r_j)`` (eq. 5); ``Sigma = 6 psi I - Kw^T K^-1 Kw`` (eq. 8, the prior being
+        ``-H(0) = 6 psi I``). With ``Bw = K^-1 Kw`` and ``dKw_c / dx_a`` from ``H`` (value rows) and
+        ``-T`` (gradient rows), ``dSigma_cb / dx_a = -(M_cba + M_bca)``, ``M_cba = dKw_c/dx_a . Bw_b``.
+        ``r_s`` (m, ns, 3) are ``x - X_j`` of the surface points; ``rho``, ``c6 = 6 (rho - psi)``
+        and ``q = 6 / rho`` (m, n) as in :meth:`_predict_derivatives`.
+        """
+        X, ns, psi = self.X_, self.n_surface_, self.psi_
+        n, m = len(X), len(x)
+        N = n + 3 * ns
+        r = x[:, None, :] - X[None, :, :]  # (m, n, 3)
+        qs = q[:, :ns]
+        Kw = np.empty((N, m, 3), order="F")
+        Kw[:n] = (c6[:, :, None] * r).transpose(1, 0, 2)  # g_c(r_j)
+        Hs = qs[:, :, None, None] * r_s[:, :, :, None] * r_s[:, :, None, :]
+        Hs += c6[:, :ns, None, None] * np.eye(3)  # H(r_j), (m, ns, 3, 3) [c, b]
+        Kw[n:] = -Hs.transpose(1, 3, 0, 2).reshape(3 * ns, m, 3)  # rows 3j + b, column c
+        flat = Kw.reshape(N, 3 * m, order="F")
+        v, _ = _dtrtrs(self.L_, flat, lower=1)
+        Bw, _ = _dtrtrs(self.L_, v, lower=1, trans=1)
+        v = v.reshape(N, m, 3, order="F")
+        Bw = Bw.reshape(N, m, 3, order="F")
+        S = 6.0 * psi * np.eye(3) - np.einsum("jmc,jmb->mcb", v, v)
+        bd = Bw[:n].transpose(1, 0, 2)  # (m, n, 3) [j, b]
+        bw = Bw[n:].reshape(ns, 3, m, 3).transpose(2, 0, 1, 3)  # (m, ns, 3, 3) [j, e, b]
+        # value rows: sum_j H_ca(r_j) bd_jb = delta_ca (c6 . bd_b) + sum_j q_j r_jc r_ja bd_jb
+        qr = q[:, :, None] * r
+        M = np.einsum("mjc,mja,mjb->mcba", qr, r, bd)
+        M += np.einsum("mj,mjb->mb", c6, bd)[:, None, :, None] * np.eye(3)[None, :, None, :]
+        # gradient rows: -sum_j sum_e T_cea(r_j) bw_jeb, with T of kernels.thin_plate_third:
+        # sum_e T_cea b_e = q [b_c r_a + delta_ca (r . b) + r_c b_a] - (q / rho^2) r_c r_a (r . b)
+        s_b = np.einsum("mje,mjeb->mjb", r_s, bw)  # r_j . bw_j[:, b]
+        qrs = qr[:, :ns]
+        T = np.einsum("mjcb,mja->mcba", bw * qs[:, :, None, None], r_s)
+        T += np.einsum("mjc,mjab->mcba", qrs, bw)
+        T += np.einsum("mj,mjb->mb", qs, s_b)[:, None, :, None] * np.eye(3)[None, :, None, :]
+        inv2 = np.divide(1.0, rho[:, :ns] ** 2, out=np.zeros_like(qs), where=rho[:, :ns] > 1e-12)
+        T -= np.einsum("mjc,mja,mjb->mcba", qrs * inv2[:, :, None], r_s, s_b)
+        M -= T
+        dS = -(M + M.transpose(0, 2, 1, 3))
+        return S, dS
 
     def surface_distance_m(self, x_m) -> np.ndarray:
         """First-order distance to the GP surface, |f_d| / ||f_w||, in metres."""

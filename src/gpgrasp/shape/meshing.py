@@ -2,7 +2,9 @@
 
 The mesh is extracted on a grid in the GP's normalized frame and returned in the input's own frame
 and units (metres), so it can be laid over the true mesh. Each vertex carries its shape variance
-f_cov as a ``variance`` attribute (written as a PLY vertex property) and a colour from a colormap.
+f_cov as a ``variance`` attribute and the angular standard deviation of its normal (radians, see
+:func:`gpgrasp.shape.gpis.normal_std`) as a ``normal_std`` attribute, both written as PLY vertex
+properties, and a colour (by variance) from a colormap.
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ def surface_mesh(
     extent: float = 1.25,
     *,
     with_variance: bool = True,
+    with_normal_std: bool = True,
     newton_steps: int = 2,
     keep_largest: bool = True,
 ) -> trimesh.Trimesh:
@@ -45,7 +48,8 @@ def surface_mesh(
     at most half a grid cell). With ``keep_largest`` only the largest connected piece is kept (a GP
     fitted to sparse points can hold small spurious bubbles of f_d = 0). Returns a mesh in metres
     (input frame) with outward faces; ``mesh.vertex_attributes["variance"]`` holds f_cov at each
-    vertex when ``with_variance``.
+    vertex when ``with_variance``, and ``mesh.vertex_attributes["normal_std"]`` the normal's
+    angular standard deviation (radians) when also ``with_normal_std``.
     """
     from skimage.measure import marching_cubes
 
@@ -71,14 +75,18 @@ def surface_mesh(
     if mesh.volume < 0:
         mesh.invert()
     if with_variance:
-        var = gp.predict(mesh.vertices, cov=True).cov
+        pred = gp.predict(mesh.vertices, cov=True, w_cov=with_normal_std)
+        var = pred.cov
         mesh.vertex_attributes["variance"] = var
+        if with_normal_std:
+            mesh.vertex_attributes["normal_std"] = pred.normal_std
         mesh.visual.vertex_colors = variance_colors(var)
     return mesh
 
 
 def export_surface(mesh: trimesh.Trimesh, path: str | os.PathLike) -> None:
-    """Write the surface as PLY (vertex colours and a ``variance`` property) or OBJ, atomically."""
+    """Write the surface as PLY (vertex colours and the ``variance`` and ``normal_std`` vertex
+    properties, where the mesh has them) or OBJ, atomically."""
     p = Path(path)
     suffix = p.suffix.lower()
     if suffix == ".ply":

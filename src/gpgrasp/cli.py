@@ -162,6 +162,33 @@ def run_planning(gp, args, *, progress: bool):
         workers=args.workers,
         progress=progress,
         solver=getattr(args, "solver", "batched"),
+        normal_thresh_deg=getattr(args, "normal_thresh", None),
+        normal_mode=getattr(args, "normal_mode", "filter"),
+    )
+
+
+def _normal_thresh_arg(text: str):
+    """``--normal-thresh``: degrees, or ``none`` to lift the cap (checked by _check_normal_thresh)."""
+    return None if text.strip().lower() == "none" else float(text)
+
+
+def _check_normal_thresh(value):
+    if value is None:
+        return None
+    from .planning.planner import check_normal_thresh_deg
+
+    try:
+        return check_normal_thresh_deg(value)
+    except ValueError as exc:
+        raise ValueError(str(exc).replace("normal_thresh_deg", "--normal-thresh")) from None
+
+
+def _add_normal_args(p) -> None:
+    p.add_argument(
+        "--normal-thresh",
+        type=_normal_thresh_arg,
+        default=40.0,
+        help="cap on the angular std of each contact's normal, degrees, or 'none' (default 40)",
     )
 
 
@@ -190,6 +217,7 @@ def _cmd_plan(args) -> int:
     fig_out = _check_out(args.figure, what="figure")
     check_int("--starts", args.starts, minimum=1)
     check_positive("--s-thresh", args.s_thresh)
+    _check_normal_thresh(args.normal_thresh)
     check_positive("--mu", args.mu)
     check_int("--contacts", args.contacts, minimum=2)
     check_choice("--init", args.init, ("paper", "surface"))
@@ -230,6 +258,13 @@ def _add_plan(sub) -> None:
         "--s-thresh", type=float, default=0.03, help="bound on f_cov at the contacts (default 0.03)"
     )
     p.add_argument("--mu", type=float, default=0.8, help="friction coefficient (default 0.8)")
+    _add_normal_args(p)
+    p.add_argument(
+        "--normal-mode",
+        choices=("filter", "constraint"),
+        default="filter",
+        help="normal cap as a filter on the solutions (default) or as NLP constraints (slower)",
+    )
     p.add_argument("--contacts", type=int, default=3, help="number of contacts (default 3)")
     p.add_argument("--init", default="paper", help="initial guesses: paper (ball of radius 0.1) or surface")
     p.add_argument("--seed", type=int, default=0)
@@ -258,6 +293,7 @@ def _pipeline_from_args(args):
         distance_m=args.distance,
         noise_m=args.noise,
         s_thresh=args.s_thresh,
+        normal_thresh_deg=_check_normal_thresh(args.normal_thresh),
         controller=args.controller,
         select=args.select,
         seed=args.seed,
@@ -310,6 +346,7 @@ def _add_pipeline_args(p: argparse.ArgumentParser, *, quick_default: bool, azimu
     p.add_argument(
         "--s-thresh", type=float, default=0.03, help="bound on f_cov at the contacts (default 0.03)"
     )
+    _add_normal_args(p)
     p.add_argument(
         "--controller",
         choices=("uncertainty", "position", "both"),

@@ -53,3 +53,42 @@ def test_constraint_layout(cylinder_gp):
     assert np.all(nlp.lbx[9:] == nlp.phi_min) and nlp.phi_min == pytest.approx(0.1 / 24)
     with pytest.raises(ValueError, match="phi_min"):
         GraspNLP(cylinder_gp, phi_min=0.05)
+
+
+@pytest.mark.parametrize("k", [2, 3])
+def test_jacobian_of_the_normal_rows_matches_finite_differences(cylinder_gp, k):
+    nlp = GraspNLP(cylinder_gp, k=k, normal_thresh=np.radians(20), w_min=0.3)
+    assert nlp.ng == 2 * k + 7 + k * (k - 1) // 2 + 2 * k
+    rng = np.random.default_rng(10 + k)
+    P0 = rng.uniform(-0.9, 0.9, size=(3, k, 3))
+    X = nlp.initial_x(P0)
+    PAR = nlp.parameters(P0, 0.03)
+    _, J = nlp.evaluate(X, PAR)
+    rows = 1 + np.r_[nlp.row_normal + np.arange(k), nlp.row_wmin + np.arange(k)]
+    h = 1e-6
+    for i in range(3 * k):
+        e = np.zeros(nlp.nx)
+        e[i] = h
+        up, _ = nlp.evaluate(X + e, PAR, jac=False)
+        dn, _ = nlp.evaluate(X - e, PAR, jac=False)
+        fd = (up - dn) / (2 * h)
+        np.testing.assert_allclose(J[:, rows, i], fd[:, rows], rtol=1e-5, atol=2e-5, err_msg=f"column {i}")
+
+
+def test_normal_rows_say_sigma_theta_below_the_cap(cylinder_gp):
+    theta = np.radians(20)
+    nlp = GraspNLP(cylinder_gp, k=3, normal_thresh=theta, w_min=0.3)
+    P = cylinder_gp.X_[:9].reshape(3, 3, 3) * np.array([1.0, 1.02, 1.1])[:, None, None]
+    out, _ = nlp.evaluate(nlp.initial_x(P), nlp.parameters(P, 0.03), jac=False)
+    pr = cylinder_gp.predict(P.reshape(-1, 3), normalized=True, w_cov=True)
+    g_normal = out[:, 1 + nlp.row_normal : 1 + nlp.row_normal + 3].ravel()
+    assert np.array_equal(g_normal <= 0, pr.normal_std <= theta)
+    assert (g_normal <= 0).any() and (g_normal > 0).any()
+    g_w = out[:, 1 + nlp.row_wmin :].ravel()
+    np.testing.assert_allclose(g_w, 0.09 - pr.w_norm**2)
+
+
+@pytest.mark.parametrize("kw", [{"normal_thresh": -0.1}, {"normal_thresh": np.nan}, {"w_min": -1.0}])
+def test_bad_normal_settings_are_value_errors(cylinder_gp, kw):
+    with pytest.raises(ValueError, match=r"normal_thresh|w_min"):
+        GraspNLP(cylinder_gp, **kw)

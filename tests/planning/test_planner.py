@@ -11,6 +11,8 @@ from gpgrasp.planning.wrenches import form_closure, primitive_wrenches
 from gpgrasp.shape.gpis import GPIS
 from gpgrasp.shape.modeling import ViewSpec, model_from_mesh
 
+PAPER_NLP = {"normal_thresh_deg": None, "w_min": 0.0}  # no cap on the normals' uncertainty
+
 
 @pytest.fixture(scope="module")
 def cylinder_gp():
@@ -21,7 +23,10 @@ def cylinder_gp():
 
 @pytest.fixture(scope="module")
 def plan(cylinder_gp):
-    return plan_grasps(cylinder_gp, starts=24, s_thresh=0.06, seed=3, workers=1)
+    """The paper's NLP, without the cap on the normals' uncertainty (tested below)."""
+    return plan_grasps(
+        cylinder_gp, starts=24, s_thresh=0.06, seed=3, workers=1, normal_thresh_deg=None, w_min=0.0
+    )
 
 
 def test_kept_grasps_satisfy_every_constraint_on_the_model(cylinder_gp, plan):
@@ -63,7 +68,7 @@ def test_a_threshold_below_the_smallest_variance_gives_no_grasps_and_a_reason(cy
 
 
 def test_same_seed_same_grasps_and_workers_do_not_matter(cylinder_gp, plan):
-    again = plan_grasps(cylinder_gp, starts=24, s_thresh=0.06, seed=3, workers=1)
+    again = plan_grasps(cylinder_gp, starts=24, s_thresh=0.06, seed=3, workers=1, **PAPER_NLP)
     assert [g.start for g in again.grasps] == [g.start for g in plan.grasps]
     for a, b in zip(again.grasps, plan.grasps, strict=True):
         np.testing.assert_allclose(a.contacts_m, b.contacts_m, atol=1e-9)
@@ -72,7 +77,7 @@ def test_same_seed_same_grasps_and_workers_do_not_matter(cylinder_gp, plan):
     old = planner.PARALLEL_MIN_STARTS
     planner.PARALLEL_MIN_STARTS = 1
     try:
-        par = plan_grasps(cylinder_gp, starts=24, s_thresh=0.06, seed=3, workers=2)
+        par = plan_grasps(cylinder_gp, starts=24, s_thresh=0.06, seed=3, workers=2, **PAPER_NLP)
     finally:
         planner.PARALLEL_MIN_STARTS = old
     assert [g.start for g in par.grasps] == [g.start for g in plan.grasps]
@@ -187,10 +192,59 @@ def test_plan_command_missing_or_corrupt_model(tmp_path, capsys):
 
 
 def test_ipopt_alone_agrees_with_the_batched_route(cylinder_gp, plan):
-    ref = plan_grasps(cylinder_gp, starts=24, s_thresh=0.06, seed=3, workers=1, solver="ipopt")
+    ref = plan_grasps(cylinder_gp, starts=24, s_thresh=0.06, seed=3, workers=1, solver="ipopt", **PAPER_NLP)
     assert all(r.status.startswith("ipopt") for r in ref.starts)
     assert all(r.status.startswith("batched") for r in plan.starts)
     # both keep (nearly) every start; the solutions may differ (the optimum is not isolated)
     assert sum(r.kept for r in ref.starts) >= 20 and sum(r.kept for r in plan.starts) >= 20
     for g in ref.grasps:
         assert g.violation <= KEEP_VIOLATION and g.epsilon > 0
+
+
+# ------------------------------------------------------------------ trusted normals
+def test_the_normal_cap_keeps_only_trusted_grasps_and_records_their_normals(cylinder_gp, plan):
+    plan_uncapped = plan
+    cap = 45.0
+    capped = plan_grasps(cylinder_gp, starts=24, s_thresh=0.06, seed=3, workers=1, normal_thresh_deg=cap)
+    by_start = {g.start: g for g in plan_uncapped.grasps}
+    assert capped.grasps and len(capped.grasps) < len(plan_uncapped.grasps)
+    for g in capped.grasps:
+        pred = cylinder_gp.predict(g.contacts_n, normalized=True, w_cov=True)
+        np.testing.assert_allclose(g.normal_std, pred.normal_std, rtol=1e-9)
+        np.testing.assert_allclose(g.w_norm, pred.w_norm, rtol=1e-9)
+        assert np.degrees(g.normal_std).max() <= cap + 1e-6 and g.w_norm.min() >= 0.3
+        assert g.start in by_start  # the filter only removes
+    dropped = [g for g in plan_uncapped.grasps if np.degrees(g.normal_std).max() > cap]
+    assert dropped and all(g.start not in {c.start for c in capped.grasps} for g in dropped)
+    rec = capped.starts[0]
+    assert rec.max_normal_std_deg is not None and rec.min_w_norm is not None
+    back = GraspCandidate.from_dict(json.loads(json.dumps(capped.grasps[0].to_dict())))
+    np.testing.assert_array_equal(back.normal_std, capped.grasps[0].normal_std)
+
+
+def test_the_normal_cap_as_a_constraint_holds_in_both_solvers(cylinder_gp):
+    for solver in ("batched", "ipopt"):
+        res = plan_grasps(
+            cylinder_gp,
+            starts=6,
+            s_thresh=0.06,
+            seed=1,
+            workers=1,
+            solver=solver,
+            normal_thresh_deg=45.0,
+            normal_mode="constraint",
+        )
+        assert res.grasps, solver
+        for g in res.grasps:
+            assert np.degrees(g.normal_std).max() <= 45.0 + 1e-3 and g.w_norm.min() >= 0.3 - 1e-6
+
+
+@pytest.mark.parametrize("bad", [-5.0, 0.0, float("nan"), 90.0, float("inf")])
+def test_bad_normal_thresh_is_a_value_error_naming_it(cylinder_gp, bad, tmp_path, capsys):
+    with pytest.raises(ValueError, match="normal_thresh_deg"):
+        plan_grasps(cylinder_gp, starts=2, normal_thresh_deg=bad)
+    model = tmp_path / "m.npz"
+    cylinder_gp.save(model)
+    assert main(["plan", str(model), "--out", str(tmp_path / "g.json"), "--normal-thresh", str(bad)]) != 0
+    assert "--normal-thresh" in capsys.readouterr().err
+    assert not (tmp_path / "g.json").exists()

@@ -53,6 +53,7 @@ class Pipeline:
     points: int = 1000
     noise_m: float = 0.0
     s_thresh: float = 0.03
+    normal_thresh_deg: float | None = 40.0  # gpgrasp.planning.planner.NORMAL_THRESH_DEG
     mu: float = 0.8
     controller: str = "both"
     select: str = "confident"
@@ -68,6 +69,10 @@ class Pipeline:
         check_choice("controller", self.controller, ("uncertainty", "position", "both"))
         check_choice("select", self.select, ("confident", "variance"))
         check_positive("s_thresh", self.s_thresh)
+        if self.normal_thresh_deg is not None:
+            from ..planning.planner import check_normal_thresh_deg
+
+            check_normal_thresh_deg(self.normal_thresh_deg)
         check_positive("mu", self.mu)
         check_positive("distance_m", self.distance_m)
         check_nonnegative("noise_m", self.noise_m)
@@ -224,6 +229,7 @@ class _Stages:
             seed=cfg.seed,
             workers=cfg.workers,
             progress=self.progress,
+            normal_thresh_deg=cfg.normal_thresh_deg,
         )
         res.meta = {"model": "model.npz"}
         write_json(self.dir / "grasps.json", res.to_dict())

@@ -12,9 +12,18 @@ coefficients of each contact) and the problem is
                 phi_ij >= phi_min > 0                                    eq. (13)
                 ||p_i - p_j||^2 >= d_min^2                               (distinct fingertips)
                 -b <= p_i <= b  (b = the outer training sphere: the kernel's valid region)
+                tv(p_i) <= theta_max^2 |f_w(p_i)|^2       (trusted normals, with ``normal_thresh``)
+                |f_w(p_i)|^2 >= w_min^2                   (a true zero level, with ``w_min``)
+
+``tv = tr(P Sigma_w P) / 2`` is the tangential variance of grad f_d (``Sigma_w`` its posterior
+covariance, :func:`gpgrasp.shape.gpis.normal_std`), so the first extra row is ``sigma_theta <=
+theta_max`` without a division or a square root; the second refuses spurious zero levels of f_d
+far from the data, where the normal is arbitrary (on the surface the GP knows, |f_w| is about 1).
 
 The constraint vector is ``g = [f_d (k), f_cov - S (k), wrench (6), sum phi - 1, d_min^2 -
-||p_i - p_j||^2 (k(k-1)/2)]`` with equalities first in each group as ``lbg``/``ubg`` say.
+||p_i - p_j||^2 (k(k-1)/2), tv - theta_max^2 s^2 (k, if normal_thresh), w_min^2 - |f_w|^2 (k, if
+w_min > 0)]`` with equalities first in each group as ``lbg``/``ubg`` say. Both solvers see the
+extra rows through :meth:`GraspNLP.evaluate`.
 
 The cone of contact i has the tangent basis ``rotate_min(a_i, n_i, e1_i)``, ``rotate_min(a_i, n_i,
 e2_i)``: a fixed basis ``(e1, e2) ⟂ a_i`` carried along by the smallest rotation from a reference
@@ -32,7 +41,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._validation import check_int, check_positive
+from .._validation import check_int, check_nonnegative, check_positive
 from ..shape.gpis import GPIS, GPPrediction
 from .wrenches import reference_frame
 
@@ -91,6 +100,10 @@ class GraspNLP:
         value): the margin of form closure.
     d_min_m : float
         Least distance between two contacts, metres.
+    normal_thresh : float, optional
+        Cap on the normal's angular standard deviation at every contact, radians (default none).
+    w_min : float
+        Least |f_w| at a contact (normalized frame; 0 disables the row).
     """
 
     def __init__(
@@ -101,6 +114,8 @@ class GraspNLP:
         mu: float = 0.8,
         phi_min: float | None = None,
         d_min_m: float = 0.02,
+        normal_thresh: float | None = None,
+        w_min: float = 0.0,
     ):
         gp._check_fitted()
         self.gp = gp
@@ -116,14 +131,19 @@ class GraspNLP:
         theta = 2.0 * np.pi * np.arange(self.m) / self.m
         self.cos, self.sin = np.cos(theta), np.sin(theta)
         self.basis = np.stack([np.ones(self.m), self.cos, self.sin], axis=1)  # (m, 3)
+        self.normal_thresh = None if normal_thresh is None else check_positive("normal_thresh", normal_thresh)
+        self.w_min = check_nonnegative("w_min", w_min)
         k = self.k
         self.pairs = np.array([(i, j) for i in range(k) for j in range(i + 1, k)], dtype=int).reshape(-1, 2)
         self.nx = 3 * k + self.m * k
-        self.ng = 2 * k + 7 + len(self.pairs)
-        self.npar = 9 * k + 2
         n_pairs = len(self.pairs)
+        self.row_normal = 2 * k + 7 + n_pairs if self.normal_thresh is not None else None
+        self.row_wmin = 2 * k + 7 + n_pairs + k * (self.row_normal is not None) if self.w_min > 0 else None
+        n_extra = k * ((self.row_normal is not None) + (self.row_wmin is not None))
+        self.ng = 2 * k + 7 + n_pairs + n_extra
+        self.npar = 9 * k + 2
         self.lbg = np.concatenate(
-            [np.zeros(k), -np.inf * np.ones(k), np.zeros(7), -np.inf * np.ones(n_pairs)]
+            [np.zeros(k), -np.inf * np.ones(k), np.zeros(7), -np.inf * np.ones(n_pairs + n_extra)]
         )
         self.ubg = np.zeros(self.ng)
         self.eq = np.isfinite(self.lbg)
@@ -163,7 +183,10 @@ class GraspNLP:
         """Objective and constraints ``out = [f, g]`` (B, 1 + ng) and, with ``jac``, their
         Jacobian (B, 1 + ng, nx) at the rows of ``X`` (B, nx) with parameters ``PAR``."""
         P = X[:, : 3 * self.k].reshape(-1, 3)
-        return self._assemble(X, PAR, self.gp.predict(P, normalized=True, grad=jac, hess=jac), jac)
+        w_cov = self.row_normal is not None
+        return self._assemble(
+            X, PAR, self.gp.predict(P, normalized=True, grad=jac, hess=jac, w_cov=w_cov), jac
+        )
 
     def _assemble(self, X, PAR, pr, jac):
         """:meth:`evaluate` from the GP prediction ``pr`` at the contacts."""
@@ -197,7 +220,16 @@ class GraspNLP:
         out[:, r + 6] = phi.reshape(B, -1).sum(1) - 1.0
         i, j = self.pairs.T
         diff = Pb[:, i] - Pb[:, j]  # (B, pairs, 3)
-        out[:, r + 7 :] = dmin2[:, None] - (diff * diff).sum(2)
+        n_pairs = len(self.pairs)
+        out[:, r + 7 : r + 7 + n_pairs] = dmin2[:, None] - (diff * diff).sum(2)
+        if self.row_normal is not None:  # sigma_theta <= theta_max, squared and times s^2
+            S = pr.w_cov
+            tv = 0.5 * (np.trace(S, axis1=1, axis2=2) - np.einsum("ki,kij,kj->k", n, S, n))
+            out[:, 1 + self.row_normal : 1 + self.row_normal + k] = (
+                tv - self.normal_thresh**2 * s * s
+            ).reshape(B, k)
+        if self.row_wmin is not None:
+            out[:, 1 + self.row_wmin : 1 + self.row_wmin + k] = (self.w_min**2 - (w * w).sum(1)).reshape(B, k)
         if not jac:
             return out, None
         # Jacobian
@@ -223,6 +255,16 @@ class GraspNLP:
         prow = r + 7 + np.arange(len(self.pairs))
         J[:, prow[:, None], self._cols[i]] = -2.0 * diff
         J[:, prow[:, None], self._cols[j]] = 2.0 * diff
+        Hw = np.einsum("kab,kb->ka", pr.hess_d, w)  # d(|f_w|^2 / 2)/dp
+        if self.row_normal is not None:
+            dS = pr.grad_w_cov  # (K, 3, 3, 3): [c, b, a] = dSigma_cb / dp_a
+            dtv = 0.5 * (np.einsum("kcca->ka", dS) - np.einsum("kc,kcba,kb->ka", n, dS, n))
+            dtv -= np.einsum("kc,kcb,kba->ka", n, S, dn_dp)
+            rows = 1 + self.row_normal + np.arange(k)
+            J[:, rows[:, None], self._cols] = (dtv - 2.0 * self.normal_thresh**2 * Hw).reshape(B, k, 3)
+        if self.row_wmin is not None:
+            rows = 1 + self.row_wmin + np.arange(k)
+            J[:, rows[:, None], self._cols] = (-2.0 * Hw).reshape(B, k, 3)
         return out, J
 
     # ---------------------------------------------------------------- curvature
@@ -246,7 +288,10 @@ class GraspNLP:
         Xs = np.vstack(shifted)
         pr = self.gp.predict_mean_derivatives(Xs[:, : 3 * self.k].reshape(-1, 3), normalized=True)
         zero = np.zeros(len(pr.d))
-        pr = GPPrediction(pr.d, pr.w, zero, np.zeros_like(pr.w), pr.hess_d)
+        z33 = np.zeros((len(pr.d), 3, 3))
+        pr = GPPrediction(
+            pr.d, pr.w, zero, np.zeros_like(pr.w), pr.hess_d, z33, np.zeros((len(pr.d), 3, 3, 3))
+        )
         _, Js = self._assemble(Xs, np.tile(PAR, (3, 1)), pr, True)
         D = (Js.reshape(3, B, 1 + self.ng, self.nx) - J[None]) / step
         return out, J, D.transpose(1, 0, 2, 3)
@@ -260,7 +305,8 @@ class GraspNLP:
         squared) and the distance rows are quadratic in the contacts and are added exactly. The
         curvature of f_cov (eq. 12) is left out: it would take three triangular solves per contact,
         and it only weighs where the variance bound is active with a sizeable multiplier (there
-        the Newton steps converge linearly rather than quadratically).
+        the Newton steps converge linearly rather than quadratically). So is that of the rows of
+        the normal cap and of ``w_min`` (their rows in ``D`` are not differences).
         """
         k, m = self.k, self.m
         B = len(D)
@@ -277,7 +323,7 @@ class GraspNLP:
         # exact quadratic terms, as a (k, k) pattern times the 3x3 identity
         C = np.full((B, k, k), 2.0 / k**2)  # eq. (14), squared
         i, j = self.pairs.T
-        lp = lam_g[:, 2 * k + 7 :]  # rows d_min^2 - ||p_i - p_j||^2
+        lp = lam_g[:, 2 * k + 7 : 2 * k + 7 + len(self.pairs)]  # rows d_min^2 - ||p_i - p_j||^2
         np.add.at(C, (slice(None), i, i), -2.0 * lp)
         np.add.at(C, (slice(None), j, j), -2.0 * lp)
         np.add.at(C, (slice(None), i, j), 2.0 * lp)

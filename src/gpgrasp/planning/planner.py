@@ -30,17 +30,32 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from .._validation import check_choice, check_int, check_positive
+from .._validation import check_choice, check_int, check_nonnegative, check_positive
 from ..shape.gpis import GPIS
 from .batched import STATUS, solve_batched
 from .nlp import GraspNLP
 from .problem import IpoptSolver
 from .wrenches import epsilon_quality, form_closure, primitive_wrenches, rotate_min
 
-__all__ = ["SCHEMA", "GraspCandidate", "PlanResult", "StartRecord", "initial_contacts", "plan_grasps"]
+__all__ = [
+    "NORMAL_THRESH_DEG",
+    "SCHEMA",
+    "W_MIN",
+    "GraspCandidate",
+    "PlanResult",
+    "StartRecord",
+    "check_normal_thresh_deg",
+    "initial_contacts",
+    "plan_grasps",
+]
 
 SCHEMA = 1
 KEEP_VIOLATION = 1e-4  # largest constraint violation (normalized units) of a kept grasp
+#: Default cap on the normal's angular standard deviation at a contact, degrees; chosen on the
+#: built-in objects' partial views at azimuth 30 deg (``benchmarks/bench_normals.py --choose``).
+NORMAL_THRESH_DEG = 40.0
+#: Default least |f_w| at a contact (normalized frame, where |f_w| is about 1 on the known surface).
+W_MIN = 0.3
 PARALLEL_MIN_STARTS = 64  # fewer starts are solved in this process
 
 
@@ -52,7 +67,10 @@ class GraspCandidate:
     fitted to); ``normals`` are unit outward surface normals (the same in both frames);
     ``contacts_n`` are in the GP's normalized frame; ``variances`` are f_cov at the contacts.
     ``Q_cm`` is the paper's objective (eq. 14) in cm, ``epsilon`` the Ferrari-Canny quality of the
-    primitive wrenches (torques about the object origin over the object radius).
+    primitive wrenches (torques about the object origin over the object radius). ``normal_std``
+    (k,) is the angular standard deviation of each contact's normal (radians,
+    :func:`gpgrasp.shape.gpis.normal_std`) and ``w_norm`` (k,) |f_w| there (normalized frame);
+    both are None in records written before they existed.
     """
 
     contacts_m: np.ndarray
@@ -69,6 +87,8 @@ class GraspCandidate:
     seconds: float
     status: str
     violation: float
+    normal_std: np.ndarray | None = None
+    w_norm: np.ndarray | None = None
 
     @property
     def k(self) -> int:
@@ -99,6 +119,9 @@ class GraspCandidate:
                 "status": str(d["status"]),
                 "violation": float(d["violation"]),
             }
+            for key in ("normal_std", "w_norm"):
+                if d.get(key) is not None:
+                    arrays[key] = np.asarray(d[key], dtype=np.float64)
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"not a grasp record: {exc}") from None
         k = len(arrays["contacts_m"])
@@ -106,6 +129,7 @@ class GraspCandidate:
             arrays["contacts_m"].shape != (k, 3)
             or arrays["normals"].shape != (k, 3)
             or arrays["variances"].shape != (k,)
+            or any(arrays[key].shape != (k,) for key in ("normal_std", "w_norm") if key in arrays)
         ):
             raise ValueError("grasp record has inconsistent contact arrays")
         return cls(**arrays, **rest)
@@ -127,6 +151,8 @@ class StartRecord:
     closure: bool
     kept: bool
     duplicate_of: int | None = None
+    max_normal_std_deg: float | None = None
+    min_w_norm: float | None = None
 
 
 @dataclass
@@ -154,6 +180,11 @@ class PlanResult:
             "Q_cm_mean": float(q.mean()) if len(q) else None,
             "Q_cm_std": float(q.std()) if len(q) else None,
             "max_variance": float(max((g.variances.max() for g in self.grasps), default=0.0)),
+            "max_normal_std_deg": float(
+                np.degrees(
+                    max((g.normal_std.max() for g in self.grasps if g.normal_std is not None), default=0.0)
+                )
+            ),
             "wall_seconds": round(self.seconds, 3),
             "reason": self.reason,
         }
@@ -168,6 +199,14 @@ class PlanResult:
             "grasps": [g.to_dict() for g in self.grasps],
             "starts": [asdict(r) for r in self.starts],
         }
+
+
+def check_normal_thresh_deg(value) -> float:
+    """The normal-uncertainty cap in degrees: finite, in (0, 90), else a ValueError naming it."""
+    v = check_positive("normal_thresh_deg", value)
+    if not v < 90.0:
+        raise ValueError(f"normal_thresh_deg must be below 90 degrees, got {value!r}")
+    return v
 
 
 # ---------------------------------------------------------------------------- starts
@@ -192,7 +231,7 @@ def initial_contacts(
         return v * 0.1 * rng.random((n_starts, k, 1)) ** (1.0 / 3.0)
     from ..shape.meshing import surface_mesh
 
-    surf = surface_mesh(gp, resolution=40)
+    surf = surface_mesh(gp, resolution=40, with_normal_std=False)
     V = gp.to_normalized(surf.vertices)
     if s_thresh is not None:
         low = V[surf.vertex_attributes["variance"] < s_thresh]
@@ -251,6 +290,10 @@ class _StartSolver:
             mu=settings["mu"],
             phi_min=settings["phi_min"],
             d_min_m=settings["d_min_m"],
+            normal_thresh=None
+            if settings.get("normal_thresh_deg") is None or settings.get("normal_mode") != "constraint"
+            else math.radians(settings["normal_thresh_deg"]),
+            w_min=settings.get("w_min", 0.0) if settings.get("normal_mode") == "constraint" else 0.0,
         )
         self.ipopt = IpoptSolver(self.nlp, settings.get("ipopt_options"))
         self._warm = None
@@ -303,8 +346,9 @@ class _StartSolver:
         violation = float(max(viol_eq, viol_in))
         P = x[: 3 * k].reshape(k, 3)
         phi = x[3 * k :].reshape(k, m)
-        pred = gp.predict(P, normalized=True)
+        pred = gp.predict(P, normalized=True, w_cov=True)
         normals = pred.w / np.linalg.norm(pred.w, axis=1, keepdims=True)
+        normal_std = pred.normal_std
         a = par[: 3 * k].reshape(k, 3)
         e1 = par[3 * k : 6 * k].reshape(k, 3)
         e2 = par[6 * k : 9 * k].reshape(k, 3)
@@ -314,7 +358,12 @@ class _StartSolver:
         closure = form_closure(W).closure if ok else False
         eps = epsilon_quality(W) if closure else 0.0
         q_cm = float(np.linalg.norm(P.mean(0)) * gp.scale_ * 100.0)
-        kept = bool(converged and violation <= KEEP_VIOLATION and closure)
+        cap = self.s.get("normal_thresh_deg")
+        trusted = bool(
+            (cap is None or np.degrees(normal_std.max()) <= cap + 1e-6)
+            and pred.w_norm.min() >= self.s.get("w_min", 0.0) - 1e-9
+        )
+        kept = bool(converged and violation <= KEEP_VIOLATION and closure and trusted)
         rec = StartRecord(
             start=int(index),
             converged=bool(converged),
@@ -327,6 +376,8 @@ class _StartSolver:
             violation=violation,
             closure=bool(closure),
             kept=kept,
+            max_normal_std_deg=float(np.degrees(normal_std.max())),
+            min_w_norm=float(pred.w_norm.min()),
         )
         if not kept:
             return rec, None
@@ -345,6 +396,8 @@ class _StartSolver:
             seconds=float(seconds),
             status=status,
             violation=violation,
+            normal_std=normal_std.copy(),
+            w_norm=pred.w_norm,
         )
         return rec, cand
 
@@ -392,6 +445,9 @@ def plan_grasps(
     progress: bool = False,
     solver: str = "batched",
     ipopt_options: dict | None = None,
+    normal_thresh_deg: float | None = NORMAL_THRESH_DEG,
+    w_min: float = W_MIN,
+    normal_mode: str = "filter",
 ) -> PlanResult:
     """Plan grasps on ``gp`` from ``starts`` initial guesses (see the module docstring).
 
@@ -425,6 +481,17 @@ def plan_grasps(
         The batched interior point finished by IPOPT (default), or IPOPT alone from every start.
     ipopt_options : dict, optional
         Extra IPOPT options.
+    normal_thresh_deg : float or None
+        Cap on the angular standard deviation of every contact's normal, degrees (in (0, 90); None
+        lifts it). A constraint of the NLP, so both solvers honour it, and re-checked on the result.
+    w_min : float
+        Least |f_w| at a contact (normalized frame; 0 lifts it): no contact on a spurious zero level
+        of f_d, where the normal is arbitrary.
+    normal_mode : {"filter", "constraint"}
+        ``filter`` (default) solves without the two normal rows and keeps only grasps that satisfy
+        them; ``constraint`` puts them in the NLP of both solvers (the batched interior point and
+        IPOPT) and re-checks them. ``constraint`` finds grasps where ``filter`` finds none but
+        costs about 30 times the planning time (cylinder, 100 starts, a 30 deg cap).
     """
     gp._check_fitted()
     starts = check_int("starts", starts, minimum=1)
@@ -435,6 +502,10 @@ def plan_grasps(
     check_positive("d_min_m", d_min_m)
     check_positive("dedup_tol_m", dedup_tol_m)
     check_choice("solver", solver, ("batched", "ipopt"))
+    if normal_thresh_deg is not None:
+        check_normal_thresh_deg(normal_thresh_deg)
+    check_nonnegative("w_min", w_min)
+    check_choice("normal_mode", normal_mode, ("filter", "constraint"))
     settings = {
         "solver": solver,
         "starts": starts,
@@ -448,6 +519,9 @@ def plan_grasps(
         "phi_min": phi_min,
         "dedup_tol_m": float(dedup_tol_m),
         "ipopt_options": ipopt_options or {},
+        "normal_thresh_deg": None if normal_thresh_deg is None else float(normal_thresh_deg),
+        "w_min": float(w_min),
+        "normal_mode": normal_mode,
     }
     t0 = time.perf_counter()
     # the best any contact can do: the smallest variance on the surface (at the training points)
@@ -520,6 +594,12 @@ def plan_grasps(
             f"none of {starts} starts gave a grasp: {n_conv} converged, "
             f"{sum(r.converged and r.closure for r in records)} of those in form closure"
         )
+        if normal_thresh_deg is not None:
+            n_cl = [r for r in records if r.converged and r.closure]
+            best = min((r.max_normal_std_deg for r in n_cl), default=None)
+            reason += f"; normal cap {normal_thresh_deg:g} deg" + (
+                f" (the surest of those: {best:.1f} deg)" if best is not None else ""
+            )
     return PlanResult(
         grasps=grasps, starts=records, settings=settings, seconds=time.perf_counter() - t0, reason=reason
     )

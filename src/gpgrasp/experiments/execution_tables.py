@@ -68,7 +68,9 @@ def run_tables(
         table_z = float(obj.mesh.bounds[0, 2])
         for s_thresh in s_thresholds:
             t_plan = time.perf_counter()
-            plan = plan_grasps(gp, starts=starts, s_thresh=s_thresh, seed=seed, workers=workers)
+            plan = plan_grasps(
+                gp, starts=starts, s_thresh=s_thresh, seed=seed, workers=workers, normal_thresh_deg=None
+            )  # the paper's planner
             plan_s = time.perf_counter() - t_plan
             ranked = sorted(plan.grasps, key=lambda g: -float(np.sum(g.variances)))
             for hand_name in hands:

@@ -52,6 +52,7 @@ class Pipeline:
     points: int = 1000
     noise_m: float = 0.0
     s_thresh: float = 0.03
+    normal_thresh_deg: float | None = 40.0  # gpgrasp.planning.planner.NORMAL_THRESH_DEG
     mu: float = 0.8
     controller: str = "both"
     select: str = "confident"
@@ -67,6 +68,10 @@ class Pipeline:
         check_choice("controller", self.controller, ("uncertainty", "position", "both"))
         check_choice("select", self.select, ("confident", "variance"))
         check_positive("s_thresh", self.s_thresh)
+        if self.normal_thresh_deg is not None:
+            from ..planning.planner import check_normal_thresh_deg
+
+            check_normal_thresh_deg(self.normal_thresh_deg)
         check_positive("mu", self.mu)
         check_positive("distance_m", self.distance_m)
         check_nonnegative("noise_m", self.noise_m)
@@ -218,6 +223,7 @@ class _Stages:
             seed=cfg.seed,
             workers=cfg.workers,
             progress=self.progress,
+            normal_thresh_deg=cfg.normal_thresh_deg,
         )
         res.meta = {"model": "model.npz"}
         write_json(self.dir / "grasps.json", res.to_dict())
@@ -370,6 +376,7 @@ class _Stages:
         from .report import (
             contact_traces,
             mesh_trace,
+            normal_std_trace,
             points_trace,
             render_report,
             scene_figure,
@@ -388,6 +395,8 @@ class _Stages:
             points_trace(self.gp.surface_points_m, "training points", color="black", size=2.5),
             *contact_traces(g.contacts_m, g.normals, 0.3 * radius, name=f"grasp {chosen.index}"),
         ]
+        if (std_trace := normal_std_trace(self.surface)) is not None:
+            traces.insert(1, std_trace)
         for name, mesh, _ in hand_link_meshes(self.hand, conf.joints, conf.hand2obj):
             traces.append(mesh_trace(mesh, name, color="steelblue", opacity=0.6))
         fig = scene_figure(

@@ -106,6 +106,7 @@ def plan_cell(cell: dict) -> dict:
         seed=cell["seed"],
         contacts=cell.get("contacts", 3),
         workers=cell.get("workers", 1),
+        normal_thresh_deg=None,  # the paper's planner (Table 4): no cap on the normals' uncertainty
     )
     res.meta = {"model": cell["model"]}
     write_json(cell["grasps"], res.to_dict())

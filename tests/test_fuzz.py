@@ -33,14 +33,20 @@ from hypothesis import strategies as st
 from cylinder_grasps import cylinder_grasp
 from gpgrasp._io import save_versioned_npz
 from gpgrasp.cli import main
-from gpgrasp.execution import load_configurations as load_configurations_exec
+from gpgrasp.execution import grasps_to_execute
+from gpgrasp.formats import load_configurations as load_configurations_ik
+from gpgrasp.formats import load_grasps
 from gpgrasp.hands import Hand
 from gpgrasp.ik import HandConfiguration, IKModel
-from gpgrasp.ik.configure import load_configurations as load_configurations_ik
 from gpgrasp.objects import load_object
-from gpgrasp.planning.planner import load_grasps
 from gpgrasp.sensing import load_cloud
 from gpgrasp.shape.gpis import GPIS
+
+
+def load_configurations_exec(path):
+    """CONFIGS.json as the simulate command reads it: the format's loader, then execution's checks."""
+    return grasps_to_execute(*load_configurations_ik(path), source=str(path))
+
 
 IK_NPZ = Path(__file__).resolve().parents[1] / "src" / "gpgrasp" / "ik" / "models" / "allegro.npz"
 CLI_SECONDS = 15  # a command that runs longer than this on a bad input did real work: a failure

@@ -206,8 +206,10 @@ def _table4(summary: dict) -> str:
 
 
 def _cmd_plan(args) -> int:
-    from ._io import write_json
+    from dataclasses import replace
+
     from ._validation import check_choice, check_int, check_positive
+    from .formats.grasps import save_grasps
     from .shape.gpis import GPIS
 
     out = _check_out(args.out, what="grasps file")
@@ -222,7 +224,7 @@ def _cmd_plan(args) -> int:
         check_int("--workers", args.workers, minimum=1)
     gp = GPIS.load(args.model)
     result = run_planning(gp, args, progress=not args.json)
-    result.meta = {"model": str(args.model), "model_meta": getattr(gp, "meta_", {})}
+    result = replace(result, meta={"model": str(args.model), "model_meta": getattr(gp, "meta_", {})})
     figure = None
     if fig_out is not None:
         from .planning.figure import plot_grasps
@@ -230,7 +232,7 @@ def _cmd_plan(args) -> int:
 
         best = sorted(result.grasps, key=lambda g: g.Q_cm)
         figure = (surface_mesh(gp, resolution=48), best)
-    write_json(out, result.to_dict())
+    save_grasps(out, result)
     if figure is not None:
         plot_grasps(figure[0], figure[1], fig_out, title=f"{Path(args.model).name}: best grasps")
     summary = {**result.summary(), "out": str(out)}
@@ -447,14 +449,15 @@ def _add_simulate(sub) -> None:
 
 
 def _cmd_simulate(args) -> int:
-    from .execution import TrialSettings, load_configurations, resolve_hand, simulate_grasps
+    from .execution import TrialSettings, grasps_to_execute, resolve_hand, simulate_grasps
+    from .formats.configurations import load_configurations
 
     anim = _check_out(args.animation, what="animation")
     if args.trials < 1:
         raise ValueError(f"--trials must be >= 1, got {args.trials}")
     if args.workers is not None and args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
-    data = load_configurations(args.configs)
+    data = grasps_to_execute(*load_configurations(args.configs), source=str(args.configs))
     hand = resolve_hand(data["hand"], data.get("model"))
     controllers = ("uncertainty", "position") if args.controller == "both" else (args.controller,)
     settings = TrialSettings(disturbance=not args.no_disturbance)
@@ -958,11 +961,12 @@ def _add_ik(sub) -> None:
 def _run_ik(args) -> int:
     from dataclasses import replace
 
-    from ._io import to_json, write_json
+    from ._io import to_json
+    from .formats.configurations import save_configurations
+    from .formats.grasps import load_grasps
     from .hands import Hand
-    from .ik.configure import configurations_document, configure_grasps, resolve_ik_model
+    from .ik.configure import configure_grasps, resolve_ik_model
     from .ik.options import CollisionOptions, ConfigureOptions, ScreenOptions
-    from .planning.planner import load_grasps
     from .shape.gpis import GPIS
     from .shape.meshing import surface_mesh
 
@@ -996,11 +1000,15 @@ def _run_ik(args) -> int:
         progress=not args.json,
     )
     ik_path = args.ik if args.ik else f"built-in ({hand.name})"
-    document = configurations_document(
-        results, hand, model_path=args.model, grasps_file=args.grasps, ik_model=model
+    save_configurations(
+        out,
+        results,
+        hand,
+        model_path=args.model,
+        grasps_file=args.grasps,
+        ik_model=model,
+        extra={"ik_file": str(ik_path)},
     )
-    document["ik_file"] = str(ik_path)
-    write_json(out, document)
     if fig is not None:
         from .ik.figure import plot_configurations
 

@@ -12,17 +12,22 @@ from gpgrasp.execution import (
     TrialResult,
     TrialSettings,
     cells_for,
-    load_configurations,
+    grasps_to_execute,
     realizable_grasps,
     run_trial,
     run_trials,
     simulate_grasps,
     trial_seed,
 )
+from gpgrasp.formats import load_configurations as load_configuration_results
 from gpgrasp.ik.approach import backoff_direction
-from gpgrasp.ik.configure import load_configurations as load_configuration_results
 
 FAST = TrialSettings(disturbance=False, hold_s=1.0)
+
+
+def load_configurations(path):
+    """CONFIGS.json as the simulate command reads it: the format's loader, then execution's checks."""
+    return grasps_to_execute(*load_configuration_results(path), source=str(path))
 
 
 def _cell(grasp, cfg, controller="uncertainty", seed=1, settings=FAST, **kw):

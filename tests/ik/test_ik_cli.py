@@ -9,6 +9,7 @@ import pytest
 
 from gpgrasp._io import read_json, write_json
 from gpgrasp.cli import main
+from gpgrasp.formats import CONFIGS_KIND, load_configurations, save_grasps
 from gpgrasp.ik import (
     CollisionOptions,
     ConfigureOptions,
@@ -16,9 +17,7 @@ from gpgrasp.ik import (
     IKModel,
     ScreenOptions,
     configure_grasps,
-    load_configurations,
 )
-from gpgrasp.ik.configure import CONFIGS_KIND
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +34,7 @@ def planned(tmp_path_factory):
     plan = plan_grasps(res.gp, starts=40, workers=1)
     assert plan.grasps, plan.reason
     res.gp.save(folder / "model.npz")
-    write_json(folder / "grasps.json", plan.to_dict())
+    save_grasps(folder / "grasps.json", plan)
     return folder, res.gp, plan
 
 

@@ -23,7 +23,7 @@ from .controller import (
 from .runner import (
     SimulationResult,
     cells_for,
-    load_configurations,
+    grasps_to_execute,
     realizable_grasps,
     resolve_hand,
     run_trials,
@@ -53,7 +53,7 @@ __all__ = [
     "finger_targets",
     "force_distribution",
     "force_gain",
-    "load_configurations",
+    "grasps_to_execute",
     "position_covariance",
     "position_gain",
     "prepare_object",

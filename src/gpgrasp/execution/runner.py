@@ -34,7 +34,7 @@ __all__ = [
     "SimulationResult",
     "cells_for",
     "count_reasons",
-    "load_configurations",
+    "grasps_to_execute",
     "realizable_grasps",
     "resolve_hand",
     "run_trials",
@@ -178,31 +178,29 @@ def realizable_grasps(results: Sequence, limit: int | None = None) -> list:
     return chosen if limit is None else chosen[:limit]
 
 
-def load_configurations(path) -> dict:
-    """Read a CONFIGS.json of the IK stage; returns ``{"hand", "model", "grasps": [(index, grasp, [cfg])]}``.
+def grasps_to_execute(header: dict, results: Sequence, *, source: str = "configurations") -> dict:
+    """What execution runs of a CONFIGS.json read by :func:`gpgrasp.formats.load_configurations`:
+    ``{"hand", "model", "grasps": [(index, grasp, [cfg])]}``.
 
     The grasps :func:`realizable_grasps` picks carry their configurations (best first), whatever
-    their ``feasible`` flag; the others are kept with an empty list. The file is read by
-    :func:`gpgrasp.ik.configure.load_configurations`, and each configuration is checked against the
-    hand that will execute it (joints, limits, fingers); a ``ValueError`` names the file.
+    their ``feasible`` flag; the others are kept with an empty list. Each configuration is checked
+    against the hand that will execute it (joints, limits, fingers); a ``ValueError`` names
+    ``source`` (the file).
     """
-    from ..ik.configure import load_configurations as load_document
-
-    header, results = load_document(path)
     if "hand" not in header:
-        raise ValueError(f"{path} is not a valid configurations file: missing 'hand'")
+        raise ValueError(f"{source} is not a valid configurations file: missing 'hand'")
     chosen = {id(r) for r in realizable_grasps(results)}
     entries = [(r.index, r.grasp, list(r.configurations) if id(r) in chosen else []) for r in results]
     try:
         hand = get_hand(resolve_hand(header["hand"], header.get("model")))
     except ValueError as exc:
-        raise ValueError(f"{path}: {exc}") from None
+        raise ValueError(f"{source}: {exc}") from None
     for index, grasp, cfgs in entries:
         for cfg in cfgs:
             try:
                 check_configuration(hand, cfg, grasp)
             except ValueError as exc:
-                raise ValueError(f"{path}: grasp {index}: {exc}") from None
+                raise ValueError(f"{source}: grasp {index}: {exc}") from None
     return {"hand": hand.name, "model": header.get("model"), "grasps": entries}
 
 

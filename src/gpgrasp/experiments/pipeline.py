@@ -208,6 +208,7 @@ class _Stages:
         self._timed("model", self.model_result.summary(), t0)
 
     def plan(self) -> None:
+        from ..formats.grasps import save_grasps
         from ..planning.figure import plot_grasps
         from ..planning.planner import plan_grasps
 
@@ -225,8 +226,8 @@ class _Stages:
             progress=self.progress,
             normal_thresh_deg=cfg.normal_thresh_deg,
         )
-        res.meta = {"model": "model.npz"}
-        write_json(self.dir / "grasps.json", res.to_dict())
+        res = replace(res, meta={"model": "model.npz"})
+        save_grasps(self.dir / "grasps.json", res)
         self.plan_result = res
         best = sorted(res.grasps, key=lambda g: g.Q_cm)
         plot_grasps(self.surface, best, self.dir / "grasps.png", title=f"{self.obj.name}: best grasps")
@@ -252,8 +253,8 @@ class _Stages:
 
     def configure(self) -> None:
         from ..execution import realizable_grasps
+        from ..formats.configurations import save_configurations
         from ..ik import ConfigureOptions, ScreenOptions, configure_in_groups
-        from ..ik.configure import configurations_document
         from ..ik.figure import plot_configurations
 
         cfg = self.cfg
@@ -269,8 +270,9 @@ class _Stages:
         results = configure_in_groups(
             grasps, self.hand, self.gp, order, cfg.grasps, table_z_obj=self._table_z(), options=options
         )
-        doc = configurations_document(results, self.hand, model_path="model.npz", grasps_file="grasps.json")
-        write_json(self.dir / "configs.json", doc)
+        save_configurations(
+            self.dir / "configs.json", results, self.hand, model_path="model.npz", grasps_file="grasps.json"
+        )
         self.configs = results
         realizable = realizable_grasps(results)
         plot_configurations(

@@ -20,12 +20,12 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from .._io import check_writable, read_json, write_json
+from .._io import check_writable, write_json
 from .executor import LocalPool, run_cells
 
 __all__ = [
@@ -95,6 +95,7 @@ def shape_cell(cell: dict) -> dict:
 
 def plan_cell(cell: dict) -> dict:
     """Plan on a saved model; save the grasps; return Table 4's figures."""
+    from ..formats.grasps import save_grasps
     from ..planning.planner import plan_grasps
     from ..shape.gpis import GPIS
 
@@ -108,8 +109,7 @@ def plan_cell(cell: dict) -> dict:
         workers=cell.get("workers", 1),
         normal_thresh_deg=None,  # the paper's planner (Table 4): no cap on the normals' uncertainty
     )
-    res.meta = {"model": cell["model"]}
-    write_json(cell["grasps"], res.to_dict())
+    save_grasps(cell["grasps"], replace(res, meta={"model": cell["model"]}))
     return res.summary()
 
 
@@ -117,15 +117,14 @@ def select_cell(cell: dict) -> dict:
     """Hand configurations for the planned grasps, taken in the paper's order (largest summed
     variance first) until ``grasps_per_cell`` are realizable; save and return them."""
     from ..execution.runner import realizable_grasps
+    from ..formats.configurations import save_configurations
+    from ..formats.grasps import load_grasps
     from ..ik import ConfigureOptions, ScreenOptions, configure_in_groups
-    from ..ik.configure import configurations_document
     from ..objects import load_object
-    from ..planning.planner import GraspCandidate
     from ..shape.gpis import GPIS
 
     gp = GPIS.load(cell["model"])
-    doc = read_json(cell["grasps"], what="grasps file")
-    grasps = [GraspCandidate.from_dict(g) for g in doc["grasps"]]
+    grasps = load_grasps(cell["grasps"])
     order = sorted(range(len(grasps)), key=lambda i: -float(np.sum(grasps[i].variances)))
     if cell.get("max_tried"):
         order = order[: int(cell["max_tried"])]
@@ -136,9 +135,8 @@ def select_cell(cell: dict) -> dict:
         grasps, cell["hand"], gp, order, cell["grasps_per_cell"], table_z_obj=table_z, options=options
     )
     chosen = realizable_grasps(tried, cell["grasps_per_cell"])
-    write_json(
-        cell["configs"],
-        configurations_document(chosen, cell["hand"], model_path=cell["model"], grasps_file=cell["grasps"]),
+    save_configurations(
+        cell["configs"], chosen, cell["hand"], model_path=cell["model"], grasps_file=cell["grasps"]
     )
     return {
         "planned": len(grasps),
@@ -276,7 +274,7 @@ class ExperimentGrid:
 
     def trial_cells(self) -> list[dict]:
         from ..execution.runner import cells_for, realizable_grasps
-        from ..ik.configure import load_configurations
+        from ..formats.configurations import load_configurations
 
         cells = []
         for label, src in self.objects:
@@ -531,9 +529,9 @@ def _models(grid: ExperimentGrid, view: str):
 
 
 def _figures(grid: ExperimentGrid, out: Path) -> list[Path]:
+    from ..formats.configurations import load_configurations
+    from ..formats.grasps import load_grasps
     from ..hands import Hand
-    from ..ik.configure import load_configurations
-    from ..planning.planner import GraspCandidate
     from .figures import figure4, figure5, figure_hand_grasps
 
     paths = []
@@ -547,8 +545,7 @@ def _figures(grid: ExperimentGrid, out: Path) -> list[Path]:
     gps = {label: gp for label, view, gp in models if view == "partial"}
     plans = []
     for label, _ in grid.objects:
-        doc = read_json(grid.work / "grasps" / f"{label}-{s:g}.json")
-        plans.append((label, gps[label], [GraspCandidate.from_dict(g) for g in doc["grasps"]]))
+        plans.append((label, gps[label], load_grasps(grid.work / "grasps" / f"{label}-{s:g}.json")))
     figure5(plans, out / "fig5.png")
     paths.append(out / "fig5.png")
     paths += _ik_figures(grid, out)

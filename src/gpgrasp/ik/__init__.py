@@ -23,10 +23,8 @@ from .approach import ApproachOptions
 from .configuration import HandConfiguration
 from .configure import (
     GraspConfigurations,
-    configurations_document,
     configure_grasps,
     configure_in_groups,
-    load_configurations,
     resolve_ik_model,
 )
 from .learning import IKModel, train_ik
@@ -45,11 +43,9 @@ __all__ = [
     "QueryResult",
     "RefineOptions",
     "ScreenOptions",
-    "configurations_document",
     "configure_grasps",
     "configure_in_groups",
     "encode_query",
-    "load_configurations",
     "query_hand",
     "refine_configuration",
     "resolve_ik_model",

@@ -38,30 +38,16 @@ tests after it). The settings are the frozen dataclasses of :mod:`~gpgrasp.ik.op
 whole; :func:`configure_in_groups` configures planned grasps a group at a time until enough are
 realizable.
 
-The CONFIGS.json document (:func:`configurations_document`, read back by
-:func:`load_configurations`)::
-
-    {"schema": 1, "kind": "gpgrasp-configurations", "hand": NAME, "model": MODEL_PATH,
-     "grasps_file": GRASPS_PATH, "ik_model": {...},
-     "grasps": [{"index": i, "grasp": <GraspCandidate dict>, "feasible": bool, "seconds": s,
-                 "configurations": [<HandConfiguration dicts>, best first],
-                 "assignments": k!, "feasible_assignments": n, "colliding": n,
-                 "self_colliding": n, "refined": n, "inaccurate": n, "misaligned": n,
-                 "duplicates": n}, ...]}
-
-(the last four counts, and a configuration's ``pad_angle_deg`` and ``depth_m``, are new in
-this version; readers default them when absent).
+The CONFIGS.json file of these results: :mod:`gpgrasp.formats.configurations`.
 """
 
 from __future__ import annotations
 
-import os
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from .._io import read_json
 from ..hands.mj_kinematics import HandKinematics
 from ..planning.planner import GraspCandidate
 from .approach import plan_approach
@@ -73,20 +59,13 @@ from .query import pose_candidates, query_hand
 from .refine import ALIGN_WEIGHT_M, refine_configuration
 
 __all__ = [
-    "CONFIGS_KIND",
-    "CONFIGS_SCHEMA",
     "CONFIGURE_GROUP",
     "GraspConfigurations",
     "configuration_provider",
-    "configurations_document",
     "configure_grasps",
     "configure_in_groups",
-    "load_configurations",
     "resolve_ik_model",
 ]
-
-CONFIGS_KIND = "gpgrasp-configurations"
-CONFIGS_SCHEMA = 1
 
 CONFIGURE_GROUP = 8  # grasps configured at a time by configure_in_groups
 SCREEN_ERROR_M = 0.005  # screening score: this much fingertip error costs 1
@@ -640,48 +619,3 @@ def _screen_depth(hand, fingers, joints, hand2obj, sd, table_z_obj) -> np.ndarra
     if table_z_obj is not None:
         depth = np.maximum(depth, table_z_obj - pts[..., 2].min(axis=1))
     return depth
-
-
-def configurations_document(
-    results, hand, *, model_path=None, grasps_file=None, ik_model: IKModel | None = None
-) -> dict:
-    """The CONFIGS.json content (see the module docstring) for ``results`` of ``hand``."""
-    name = hand if isinstance(hand, str) else hand.name
-    return {
-        "schema": CONFIGS_SCHEMA,
-        "kind": CONFIGS_KIND,
-        "hand": name,
-        "model": None if model_path is None else str(model_path),
-        "grasps_file": None if grasps_file is None else str(grasps_file),
-        "ik_model": None if ik_model is None else ik_model.summary(),
-        "grasps": [r.to_dict() for r in results],
-    }
-
-
-def load_configurations(path: str | os.PathLike) -> tuple[dict, list[GraspConfigurations]]:
-    """Read a CONFIGS.json: ``(header, results)``; the header is the document without ``grasps``."""
-    doc = read_json(path, what="configurations file")
-    if not isinstance(doc, dict) or doc.get("kind") != CONFIGS_KIND:
-        raise ValueError(f"{path} is not a gpgrasp configurations file (kind {CONFIGS_KIND!r})")
-    if doc.get("schema") != CONFIGS_SCHEMA:
-        raise ValueError(
-            f"{path} has configurations schema {doc.get('schema')}, this gpgrasp reads {CONFIGS_SCHEMA}"
-        )
-    if not isinstance(doc.get("grasps"), list) or not isinstance(doc.get("hand"), str):
-        raise ValueError(f"{path} is not a valid configurations file: it needs a hand name and a grasps list")
-    results = []
-    for i, g in enumerate(doc["grasps"]):
-        try:
-            r = GraspConfigurations.from_dict(g)
-            for cfg in r.configurations:
-                if cfg.hand != doc["hand"]:
-                    raise ValueError(f"the configuration is for hand {cfg.hand!r}, not {doc['hand']!r}")
-                if len(cfg.fingers) != r.grasp.k or len(set(cfg.fingers)) != len(cfg.fingers):
-                    raise ValueError(
-                        f"fingers {list(cfg.fingers)} do not place {r.grasp.k} distinct contacts"
-                    )
-        except ValueError as exc:
-            raise ValueError(f"{path}: grasp entry {i}: {exc}") from None
-        results.append(r)
-    header = {k: v for k, v in doc.items() if k != "grasps"}
-    return header, results

@@ -24,7 +24,6 @@ from __future__ import annotations
 import functools
 import itertools
 import math
-import os
 import time
 from dataclasses import asdict, dataclass, field
 
@@ -40,18 +39,15 @@ from .wrenches import epsilon_quality, form_closure, primitive_wrenches, rotate_
 
 __all__ = [
     "NORMAL_THRESH_DEG",
-    "SCHEMA",
     "W_MIN",
     "GraspCandidate",
     "PlanResult",
     "StartRecord",
     "check_normal_thresh_deg",
     "initial_contacts",
-    "load_grasps",
     "plan_grasps",
 ]
 
-SCHEMA = 1
 KEEP_VIOLATION = 1e-4  # largest constraint violation (normalized units) of a kept grasp
 #: Default cap on the normal's angular standard deviation at a contact, degrees; chosen on the
 #: built-in objects' partial views at azimuth 30 deg (``benchmarks/bench_normals.py --choose``).
@@ -61,7 +57,7 @@ W_MIN = 0.3
 PARALLEL_MIN_STARTS = 64  # fewer starts are solved in this process
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class GraspCandidate:
     """A planned grasp: k contacts on the GP surface with their normals and qualities.
 
@@ -154,35 +150,6 @@ class GraspCandidate:
         return cls(**arrays, **rest)
 
 
-def load_grasps(path: str | os.PathLike) -> list[GraspCandidate]:
-    """Read the grasps of a GRASPS.json written by :meth:`PlanResult.to_dict` (``gpgrasp plan``).
-
-    The kind, the schema (where the file states one) and every record are checked; a
-    ``ValueError`` names the file and, for a bad record, its index.
-    """
-    from .._io import read_json
-
-    doc = read_json(path, what="grasps file")
-    if (
-        not isinstance(doc, dict)
-        or doc.get("kind") != "gpgrasp-grasps"
-        or not isinstance(doc.get("grasps"), list)
-    ):
-        raise ValueError(f"{path} is not a gpgrasp grasps file (kind 'gpgrasp-grasps' with a grasps list)")
-    if doc.get("schema", SCHEMA) != SCHEMA:  # a hand-written file may leave the schema out
-        raise ValueError(f"{path} has grasps schema {doc['schema']!r}; this gpgrasp reads schema {SCHEMA}")
-    grasps = []
-    for i, g in enumerate(doc["grasps"]):
-        try:
-            grasps.append(GraspCandidate.from_dict(g))
-        except ValueError as exc:
-            raise ValueError(f"{path}: grasp {i}: {exc}") from None
-    ks = sorted({g.k for g in grasps})
-    if len(ks) > 1:
-        raise ValueError(f"{path} mixes grasps of {ks} contacts")
-    return grasps
-
-
 @dataclass(frozen=True)
 class StartRecord:
     """What became of one start: solver outcome and the checks on the model."""
@@ -203,9 +170,12 @@ class StartRecord:
     min_w_norm: float | None = None
 
 
-@dataclass
+@dataclass(frozen=True, eq=False)
 class PlanResult:
-    """All grasps kept, every start's record, and the run's settings and summary."""
+    """All grasps kept, every start's record, and the run's settings and summary.
+
+    A value: extend it with :func:`dataclasses.replace` (e.g. ``replace(res, meta={...})``);
+    :mod:`gpgrasp.formats.grasps` writes and reads it as GRASPS.json."""
 
     grasps: list[GraspCandidate]
     starts: list[StartRecord]
@@ -235,17 +205,6 @@ class PlanResult:
             ),
             "wall_seconds": round(self.seconds, 3),
             "reason": self.reason,
-        }
-
-    def to_dict(self) -> dict:
-        return {
-            "schema": SCHEMA,
-            "kind": "gpgrasp-grasps",
-            "settings": self.settings,
-            "summary": self.summary(),
-            "meta": self.meta,
-            "grasps": [g.to_dict() for g in self.grasps],
-            "starts": [asdict(r) for r in self.starts],
         }
 
 

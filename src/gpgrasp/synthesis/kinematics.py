@@ -1,0 +1,119 @@
+"""The hand's forward kinematics as CasADi expressions, for exact derivatives in the synthesis NLP.
+
+Built from the same data as :class:`gpgrasp.hands.kinematics.KinematicTree` (the compiled MuJoCo
+model's body offsets, joint axes and anchors, read once there): each step of the tree is
+
+    hinge:  R = R_parent (C0 + sin t C1 + cos t C2),   p = p_parent + R_parent (e0 + sin t e1 + cos t e2)
+    slide:  R = R_parent C0,                           p = p_parent + R_parent (e0 + t e1)
+    fixed:  R = R_parent C0,                           p = p_parent + R_parent e0
+
+with ``t = q_full[col] - qpos0`` and ``q_full = A q + b`` (the hand's couplings, e.g. the Barrett's
+distal joints at a third of the proximal ones). Points are in the palm frame; :func:`palm_to_object`
+maps them into the object frame by the palm pose ``hand2obj``, parameterized smoothly by a
+translation and a rotation vector ``omega`` about a reference rotation ``R0``:
+``R = R0 R_q(omega)``, ``R_q`` the rotation of the unit quaternion ``(1, omega / 2) / norm``.
+``tests/synthesis/test_kinematics.py`` checks every point against :meth:`Hand.fk` and
+:meth:`Hand.surface_points` to 1e-9.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["HandExpressions", "palm_to_object", "rotation_from_omega"]
+
+
+def rotation_from_omega(omega, R0=None):
+    """``R0 @ R_q(omega)`` as a CasADi (or NumPy) 3x3: a smooth rotation, identity times ``R0`` at 0."""
+    lib = ca if isinstance(omega, ca.SX | ca.MX | ca.DM) else np
+    w, x, y, z = 1.0, 0.5 * omega[0], 0.5 * omega[1], 0.5 * omega[2]
+    s = 1.0 / (w * w + x * x + y * y + z * z)
+    rows = [
+        [1 - 2 * s * (y * y + z * z), 2 * s * (x * y - z * w), 2 * s * (x * z + y * w)],
+        [2 * s * (x * y + z * w), 1 - 2 * s * (x * x + z * z), 2 * s * (y * z - x * w)],
+        [2 * s * (x * z - y * w), 2 * s * (y * z + x * w), 1 - 2 * s * (x * x + y * y)],
+    ]
+    if lib is np:
+        R = np.array(rows, dtype=np.float64)
+    else:
+        R = ca.vertcat(*[ca.horzcat(*r) for r in rows])
+    return R if R0 is None else (np.asarray(R0) @ R if lib is np else ca.DM(R0) @ R)
+
+
+def palm_to_object(points_palm, t, omega, R0):
+    """Rows of ``points_palm`` (n, 3 CasADi) moved into the object frame by ``(t, R0 R_q(omega))``."""
+    R = rotation_from_omega(omega, R0)
+    return points_palm @ R.T + ca.repmat(ca.reshape(t, 1, 3), points_palm.shape[0], 1)
+
+
+class HandExpressions:
+    """Symbolic (``casadi.SX``) forward kinematics of a :class:`~gpgrasp.hands.Hand`.
+
+    ``q`` is the actuated joint vector (``hand.dof``). :meth:`pads` gives the contact points and
+    pad normals of ``fingers``; :meth:`link_points` the points of the hand's collision surface
+    (``hand.surface_points`` at ``spacing_m``, the same template), all in the palm frame.
+    """
+
+    def __init__(self, hand):
+        self.hand = hand
+        self._tree = hand._tree
+        self._A = np.asarray(hand._A, dtype=np.float64)
+        self._b = np.asarray(hand._b, dtype=np.float64)
+
+    def frames(self, q):
+        """Palm-frame ``(R, p)`` of every step of the tree for the symbolic ``q`` (dof,)."""
+        tree = self._tree
+        qf = ca.DM(self._A) @ q + ca.DM(self._b)
+        Rs, ps = [], []
+        for st in tree._steps:
+            if st.kind == "hinge":
+                t = qf[st.col] - st.qpos0
+                s, c = ca.sin(t), ca.cos(t)
+                M = ca.DM(st.C0) + s * ca.DM(st.C1) + c * ca.DM(st.C2)
+                v = ca.DM(st.e0) + s * ca.DM(st.e1) + c * ca.DM(st.e2)
+            elif st.kind == "slide":
+                t = qf[st.col] - st.qpos0
+                M, v = ca.DM(st.C0), ca.DM(st.e0) + t * ca.DM(st.e1)
+            else:
+                M, v = ca.DM(st.C0), ca.DM(st.e0)
+            if st.parent == -1:
+                Rs.append(M)
+                ps.append(v)
+            else:
+                Rp, pp = Rs[st.parent], ps[st.parent]
+                Rs.append(Rp @ M)
+                ps.append(pp + Rp @ v)
+        return Rs, ps
+
+    def _body_frame(self, frames, body: int):
+        Rs, ps = frames
+        s = self._tree._body_step[int(body)]
+        if s == -1:
+            return ca.DM(self._tree._R_root), ca.DM(self._tree._p_root)
+        return Rs[s], ps[s]
+
+    def pads(self, q, fingers, frames=None):
+        """Contact points (k, 3) and unit pad normals (k, 3) of ``fingers``, palm frame."""
+        frames = frames or self.frames(q)
+        pts, nrm = [], []
+        for f in fingers:
+            R, p = self._body_frame(frames, self.hand._finger_body[f])
+            pts.append((R @ ca.DM(self.hand._finger_tip[f]) + p).T)
+            nrm.append((R @ ca.DM(self.hand._finger_normal[f])).T)
+        return ca.vertcat(*pts), ca.vertcat(*nrm)
+
+    def link_points(self, q, spacing_m: float, keep=None, frames=None):
+        """Points (P, 3) of the hand's collision surface (``keep``: a boolean mask of them)."""
+        frames = frames or self.frames(q)
+        bodies, lp, _, _, bidx, _, _ = self.hand._surface_template(float(spacing_m))
+        keep = np.ones(len(lp), dtype=bool) if keep is None else np.asarray(keep, dtype=bool)
+        out = []
+        for k, b in enumerate(bodies):
+            sel = (bidx == k) & keep
+            if not sel.any():
+                continue
+            R, p = self._body_frame(frames, b)
+            out.append(ca.DM(lp[sel]) @ R.T + ca.repmat(p.T, int(sel.sum()), 1))
+        order = np.concatenate([np.flatnonzero((bidx == k) & keep) for k in range(len(bodies))])
+        return ca.vertcat(*out), order

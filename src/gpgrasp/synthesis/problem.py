@@ -1,0 +1,394 @@
+"""The hand-aware grasp NLP on the GP: palm pose and joints, the paper's contact constraints on the
+hand's own pads (Sec. 3.2 carried from points to a hand), solved by IPOPT through CasADi.
+
+Variables ``x = [t_n (3), omega (3), q (dof), phi (k m)]``: the palm's position in the GP's
+normalized frame, its rotation ``R = R0 R_q(omega)`` about a per-seed reference ``R0``
+(:func:`~gpgrasp.synthesis.kinematics.rotation_from_omega`), the hand's actuated joints (the
+couplings, e.g. the Barrett's distal joints, are inside the kinematics) and the cone
+coefficients. With ``p_i`` the contact point of pad i (normalized frame), ``u_i`` its outward
+pad normal, ``n_i = f_w / |f_w|`` the GP's normal there (eq. 11):
+
+    minimize    || (1/k) sum_i p_i ||^2                                eq. (14), squared
+    subject to  f_d(p_i) = 0                                           eq. (10), on the pads
+                f_cov(p_i) <= S_thresh                                 eq. (12)
+                -u_i . n_i >= cos(max_pad_angle)                       pad against the surface
+                sum_ij phi_ij [f_ij; p_i x f_ij] = 0, sum phi = 1,
+                phi_ij >= phi_min                                      eq. (13)
+                ||p_i - p_j||^2 >= d_min^2                             distinct contacts
+                softmin_b(sd(x_b)) >= clearance_m   for each link b    the hand outside the object
+                softmin(z(x)) >= table_z + table_margin_m              the hand above the table
+                q_lo <= q <= q_hi                                      joint limits
+                [normal_std(p_i) <= cap                                branch ``normals``' hook]
+
+``f_ij = -n_i + mu (cos theta_j t1_i + sin theta_j t2_i)`` with the tangents carried by the
+smallest rotation from a per-seed reference ``a_i`` (as :mod:`gpgrasp.planning.nlp`). The
+link clearance takes the points sampled on every collision geom of the hand
+(``Hand.surface_points``), but the contact fingers' pads, into the GP's signed-distance grid
+(:class:`~gpgrasp.ik.collision.SignedDistanceGrid`, the geometry stage 3 tests against); per link,
+their soft minimum ``-log(sum exp(-beta sd)) / beta`` is never above the true minimum, so the
+bound holds for every point. The soft minimum of the points' heights keeps the hand above the
+table the same way.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from ..planning.nlp import NORMAL_EPS
+from ..planning.wrenches import reference_frame
+from .gp_terms import clearance_terms, has_normal_uncertainty, normal_uncertainty_terms, pad_terms
+from .kinematics import HandExpressions, rotation_from_omega
+
+__all__ = ["IPOPT_SYNTHESIS", "OMEGA_BOUND", "HandGraspNLP"]
+
+#: IPOPT options; tolerances in the GP's normalized units (object radius 1).
+IPOPT_SYNTHESIS = {
+    "hessian_approximation": "limited-memory",
+    "tol": 1e-4,
+    "constr_viol_tol": 1e-5,
+    "dual_inf_tol": 1e-3,
+    "compl_inf_tol": 1e-4,
+    "acceptable_tol": 1e-3,
+    "acceptable_constr_viol_tol": 1e-4,
+    "acceptable_iter": 5,
+    "max_iter": 150,
+    "mu_strategy": "adaptive",
+    "print_level": 0,
+    "sb": "yes",
+}
+
+REACH_ALIGN_WEIGHT = 1.0  # reaching phase: a pad 0.1 of cos beyond the cone costs as f_d of 0.1
+OMEGA_BOUND = 3.0  # |omega| per axis: rotations up to about 2 atan(1.5 sqrt 3) = 137 deg from R0
+
+
+def _rotate_min(a, n, v):
+    """``v`` turned by the smallest rotation taking unit ``a`` to unit ``n`` (CasADi, 3-vectors)."""
+    u = ca.cross(a, n)
+    c = ca.dot(a, n)
+    uv = ca.cross(u, v)
+    return v + uv + ca.cross(u, uv) / (1.0 + c)
+
+
+class _Buffered:
+    """A CasADi function evaluated into preallocated NumPy arrays (``Function.buffer``, no copies).
+
+    Inputs are copied into fixed arrays; each output is a vector of its nonzeros, with
+    :meth:`dense` and :meth:`sparse` views built on the fixed pattern.
+    """
+
+    def __init__(self, fn: ca.Function):
+        self.fn = fn
+        self._buf, self._eval = fn.buffer()
+        self.args = [np.zeros(fn.sparsity_in(i).nnz()) for i in range(fn.n_in())]
+        self.res = [np.zeros(fn.sparsity_out(i).nnz()) for i in range(fn.n_out())]
+        for i, a in enumerate(self.args):
+            self._buf.set_arg(i, memoryview(a))
+        for i, r in enumerate(self.res):
+            self._buf.set_res(i, memoryview(r))
+        self._pattern = []
+        for i in range(fn.n_out()):
+            sp = fn.sparsity_out(i)
+            rows, cols = (np.asarray(v, dtype=np.int64) for v in sp.get_triplet())
+            self._pattern.append((sp.size1(), sp.size2(), rows, cols))
+
+    def __call__(self, *inputs):
+        for a, v in zip(self.args, inputs, strict=True):
+            a[:] = np.asarray(v, dtype=np.float64).ravel(order="F")
+        self._eval()
+        return self.res
+
+    def dense(self, i: int) -> np.ndarray:
+        n1, n2, rows, cols = self._pattern[i]
+        out = np.zeros((n1, n2))
+        out[rows, cols] = self.res[i]
+        return out
+
+    def sparse(self, i: int):
+        from scipy.sparse import csr_matrix
+
+        n1, n2, rows, cols = self._pattern[i]
+        return csr_matrix((self.res[i].copy(), (rows, cols)), shape=(n1, n2))
+
+
+class HandGraspNLP:
+    """The NLP of the module for one GP, hand, contact fingers and settings, evaluated in NumPy.
+
+    It has the interface of :class:`~gpgrasp.planning.nlp.GraspNLP` (``nx``, ``npar``, ``ng``,
+    bounds, :meth:`evaluate` with the exact Jacobian), so the planner's IPOPT driver
+    (:class:`~gpgrasp.planning.problem.IpoptSolver`, one CasADi callback node) solves it. The
+    Jacobian chains CasADi's exact Jacobians of the kinematics (SX functions) with the GP's
+    blocks (:mod:`~gpgrasp.synthesis.gp_terms`).
+
+    Parameters
+    ----------
+    gp : GPIS
+    hand : Hand
+    fingers : tuple of str
+        The fingers whose pads are the contacts.
+    options : SynthesisOptions
+    table_z_obj : float or None
+        The table's height in the object frame.
+    """
+
+    def __init__(self, gp, hand, fingers, options, table_z_obj=None, reach: bool = False):
+        self.reach = bool(reach)
+        self.gp, self.hand, self.fingers, self.opt = gp, hand, tuple(fingers), options
+        self.k = k = len(self.fingers)
+        self.m = m = int(options.cone_edges)
+        self.dof = d = hand.dof
+        self.nx = 6 + d + k * m
+        self.npar = 9 + 9 * k
+        self.phi_min = 0.1 / (k * m) if options.phi_min is None else float(options.phi_min)
+        if self.phi_min * k * m >= 1.0:
+            raise ValueError(f"phi_min must be below 1/(k m) = {1 / (k * m):.4g}, got {options.phi_min}")
+        c, s = np.asarray(gp.center_, dtype=np.float64), float(gp.scale_)
+        self.center, self.scale = c, s
+        self.table_z_obj = None if table_z_obj is None else float(table_z_obj)
+        self.normal_hook = has_normal_uncertainty(gp) and options.max_normal_std_deg is not None
+
+        # --- stage 1 (SX): the kinematics, palm frame -> normalized object frame
+        hx = HandExpressions(hand)
+        xs = ca.SX.sym("x", self.nx)
+        R0 = ca.SX.sym("R0", 9)
+        t_n, om, q = xs[0:3], xs[3:6], xs[6 : 6 + d]
+        R = ca.reshape(R0, 3, 3).T @ rotation_from_omega(om)  # R0 row-major
+        frames = hx.frames(q)
+        pads_h, nrm_h = hx.pads(q, self.fingers, frames)
+        # link points: coarse on every link, fine (the stage-3 test's spacing) on the contact
+        # fingers' pad links, where a tilted pad's rim meets the surface first; the pads left out
+        cidx = [hand.fingers.index(f) for f in self.fingers]
+        pad_bodies = {hand._finger_body[f] for f in self.fingers}
+        parts, body_parts = [], []
+        for spacing, fine in ((options.link_spacing_m, False), (options.pad_link_spacing_m, True)):
+            bodies, _, _, _, bidx, fidx, on_pad = hand._surface_template(float(spacing))
+            on_pad_body = np.isin(np.asarray(bodies)[bidx], list(pad_bodies))
+            keep = ~(on_pad & np.isin(fidx, cidx)) & (on_pad_body if fine else ~on_pad_body)
+            pts, order = hx.link_points(q, spacing, keep=keep, frames=frames)
+            parts.append(pts)
+            body_parts.append(bidx[order])
+        links_h = ca.vertcat(*parts)
+        body_of = np.concatenate(body_parts)
+        self.bodies = np.unique(body_of)
+        self.n_links = int(links_h.shape[0])
+        all_h, _ = hx.link_points(q, options.link_spacing_m, frames=frames)
+
+        def to_n(P):
+            return (P @ R.T) / s + ca.repmat(t_n.T, P.shape[0], 1)
+
+        pads_n = ca.reshape(to_n(pads_h).T, -1, 1)  # (3k,) point-major
+        nrm_o = ca.reshape((nrm_h @ R.T).T, -1, 1)
+        links_n = ca.reshape(to_n(links_h).T, -1, 1)
+        z_m = c[2] + s * to_n(all_h)[:, 2]
+        y1 = ca.vertcat(pads_n, nrm_o, links_n, z_m)
+        self._n1 = [3 * k, 3 * k, 3 * self.n_links, int(all_h.shape[0])]
+        self._stage1 = _Buffered(ca.Function("synthesis_fk", [xs, R0], [y1, ca.jacobian(y1, xs)]))
+
+        # --- stage 2 (SX): objective and constraints from x, the kinematics and the GP's values
+        par = ca.SX.sym("par", self.npar)
+        y = ca.SX.sym("y", int(y1.shape[0]))
+        pv = ca.SX.sym("pv", 5 * k)  # [f_d, f_w, f_cov] per pad
+        sdl = ca.SX.sym("sdl", self.n_links)  # f_d at the link points
+        nu = ca.SX.sym("nu", k)  # the normal's angular uncertainty (the hook)
+        off = np.cumsum([0, *self._n1])
+        P_n = ca.reshape(y[off[0] : off[1]], 3, k).T
+        U = ca.reshape(y[off[1] : off[2]], 3, k).T
+        zs = y[off[3] : off[4]]
+        pvm = ca.reshape(pv, 5, k).T
+        phi = ca.reshape(xs[6 + d :], m, k).T
+        theta = 2.0 * np.pi * np.arange(m) / m
+        cos_t, sin_t = ca.DM(np.cos(theta)), ca.DM(np.sin(theta))
+        mu = float(options.mu)
+        F_tot, tau_tot, align = ca.SX.zeros(3, 1), ca.SX.zeros(3, 1), []
+        for i in range(k):
+            wi = pvm[i, 1:4].T
+            n = wi / ca.sqrt(ca.dot(wi, wi) + NORMAL_EPS**2)  # eq. (11)
+            a = par[9 + 3 * i : 12 + 3 * i]
+            e1 = par[9 + 3 * k + 3 * i : 12 + 3 * k + 3 * i]
+            e2 = par[9 + 6 * k + 3 * i : 12 + 6 * k + 3 * i]
+            t1, t2 = _rotate_min(a, n, e1), _rotate_min(a, n, e2)
+            ph = phi[i, :]
+            Fi = -ca.sum2(ph) * n + mu * (ca.mtimes(ph, cos_t) * t1 + ca.mtimes(ph, sin_t) * t2)
+            F_tot += Fi
+            tau_tot += ca.cross(P_n[i, :].T, Fi)
+            align.append(-ca.dot(U[i, :].T, n))
+        g, lbg, ubg = [], [], []
+
+        def add(expr, lo, hi):
+            g.append(expr)
+            lbg.extend([lo] * int(expr.numel()))
+            ubg.extend([hi] * int(expr.numel()))
+
+        cos_max = float(np.cos(np.radians(options.max_pad_angle_deg)))
+        if not self.reach:
+            add(pvm[:, 0], 0.0, 0.0)  # eq. (10) at the pads
+            add(pvm[:, 4], -np.inf, float(options.s_thresh))  # eq. (12)
+            add(ca.vertcat(*align), cos_max, np.inf)
+            add(ca.vertcat(F_tot, tau_tot), 0.0, 0.0)  # eq. (13)
+            add(ca.sum1(xs[6 + d :]), 1.0, 1.0)
+        dmin2 = (float(options.d_min_m) / s) ** 2
+        for i in range(k):
+            for j in range(i + 1, k):
+                dij = P_n[i, :] - P_n[j, :]
+                add(ca.dot(dij, dij), dmin2, np.inf)
+        # the hand outside the object: per link, the soft minimum of f_d at its points (metres)
+        beta = 1.0 / float(options.softmin_m)
+        sdm = s * sdl
+        metric0 = len(lbg)
+        pad_body_idx = {i for i, b in enumerate(bodies) if b in pad_bodies}
+        for b in self.bodies:
+            rows = np.flatnonzero(body_of == b).tolist()
+            if int(b) in pad_body_idx:  # a pad's own link: its rim may come as close as the test allows
+                bp = 1.0 / float(options.pad_softmin_m)
+                add(-ca.logsumexp(-bp * sdm[rows]) / bp, float(options.pad_link_clearance_m), np.inf)
+            else:
+                add(-ca.logsumexp(-beta * sdm[rows]) / beta, float(options.clearance_m), np.inf)
+        if self.table_z_obj is not None:
+            add(-ca.logsumexp(-beta * zs) / beta, self.table_z_obj + float(options.table_margin_m), np.inf)
+        self._metric_rows = np.arange(metric0, len(lbg))
+        if self.normal_hook:
+            add(nu, -np.inf, float(np.radians(options.max_normal_std_deg)))
+        centre = ca.sum1(P_n).T / k
+        f = ca.dot(centre, centre)  # eq. (14), squared
+        if self.reach:  # the reaching phase: pads onto the surface, facing it
+            al = ca.vertcat(*align)
+            f = ca.sumsqr(pvm[:, 0]) + REACH_ALIGN_WEIGHT * ca.sumsqr(ca.fmin(al - cos_max, 0.0)) + 1e-3 * f
+        out = ca.vertcat(f, *g)
+        ins = [xs, par, y, pv, sdl, nu]
+        self._stage2 = _Buffered(
+            ca.Function("synthesis_g", ins, [out] + [ca.jacobian(out, v) for v in (xs, y, pv, sdl, nu)])
+        )
+        self.ng = int(out.shape[0]) - 1
+        self.lbg, self.ubg = np.array(lbg), np.array(ubg)
+        self.eq = self.lbg == self.ubg
+        lo, hi = hand.joint_limits[:, 0], hand.joint_limits[:, 1]
+        b = float(options.pose_bound_n)
+        ob = OMEGA_BOUND * np.ones(3)
+        phi_lo, phi_hi = (1.0 / (k * m), 1.0 / (k * m)) if self.reach else (self.phi_min, 1.0)
+        self.lbx = np.concatenate([-b * np.ones(3), -ob, lo, phi_lo * np.ones(k * m)])
+        self.ubx = np.concatenate([b * np.ones(3), ob, hi, phi_hi * np.ones(k * m)])
+        # residual scale per row: metric rows (clearance, table) into normalized units
+        scale = np.ones(self.ng)
+        scale[self._metric_rows] = 1.0 / s
+        self._row_scale = scale
+        self.evaluations = 0
+
+    # ------------------------------------------------------------------ evaluation
+    def evaluate(self, X: np.ndarray, PAR: np.ndarray, jac: bool = True):
+        """``out = [f, g]`` (B, 1 + ng) and its Jacobian (B, 1 + ng, nx) at the rows of ``X``."""
+        X, PAR = np.atleast_2d(X), np.atleast_2d(PAR)
+        outs, jacs = [], []
+        for x, par in zip(X, PAR, strict=True):
+            o, J = self._evaluate_one(x, par, jac)
+            outs.append(o)
+            jacs.append(J)
+        return np.stack(outs), (np.stack(jacs) if jac else None)
+
+    def kinematics(self, x: np.ndarray, par: np.ndarray):
+        """Pads (k, 3, normalized), pad normals (k, 3, object frame), link points (P, 3,
+        normalized) and heights (metres) of all surface points, at ``x``."""
+        y = self._stage1(x, par[:9])[0].copy()
+        off = np.cumsum([0, *self._n1])
+        return (
+            y[off[0] : off[1]].reshape(-1, 3),
+            y[off[1] : off[2]].reshape(-1, 3),
+            y[off[2] : off[3]].reshape(-1, 3),
+            y[off[3] : off[4]],
+        )
+
+    def _evaluate_one(self, x, par, jac):
+        self.evaluations += 1
+        k = self.k
+        y = self._stage1(x, par[:9])[0].copy()
+        off = np.cumsum([0, *self._n1])
+        pads = y[off[0] : off[1]].reshape(k, 3)
+        links = y[off[2] : off[3]].reshape(-1, 3)
+        pv, Jpv = pad_terms(self.gp, pads)
+        sd, gsd = clearance_terms(self.gp, links)
+        nu, Jnu = np.zeros(k), np.zeros((k, 3))
+        if self.normal_hook:
+            nu, Jnu = normal_uncertainty_terms(self.gp, pads)
+        st2 = self._stage2
+        st2(x, par, y, pv.ravel(), sd, nu)
+        out = st2.res[0].copy()
+        if not jac:
+            return out, None
+        J1 = self._stage1.dense(1)  # (ny, nx)
+        Jx, Jpv2, Jnu2 = st2.dense(1), st2.dense(3), st2.dense(5)
+        Jy, Jsd2 = st2.sparse(2), st2.sparse(4)
+        Jpads = J1[off[0] : off[1]].reshape(k, 3, -1)
+        Jlinks = J1[off[2] : off[3]].reshape(-1, 3, self.nx)
+        # chain rule through the GP's block-diagonal Jacobians
+        dpv = np.einsum("poc,pcx->pox", Jpv, Jpads).reshape(5 * k, self.nx)
+        dsd = np.einsum("pc,pcx->px", gsd, Jlinks)
+        J = Jx + Jy @ J1 + Jpv2 @ dpv + Jsd2 @ dsd
+        if self.normal_hook:
+            J += Jnu2 @ np.einsum("pc,pcx->px", Jnu, Jpads)
+        return out, J
+
+    # ------------------------------------------------------------------ seeds and results
+    def seed_vector(self, hand2obj: np.ndarray, joints: np.ndarray):
+        """``(x0, par)`` for a seed pose (object frame, metres) and joints: omega = 0 at ``R0``."""
+        T = np.asarray(hand2obj, dtype=np.float64)
+        R0 = T[:3, :3]
+        t_n = (T[:3, 3] - self.center) / self.scale
+        lo, hi = self.hand.joint_limits[:, 0], self.hand.joint_limits[:, 1]
+        q = np.clip(np.asarray(joints, dtype=np.float64).reshape(-1), lo, hi)
+        phi = np.full(self.k * self.m, 1.0 / (self.k * self.m))
+        x0 = np.concatenate([t_n, np.zeros(3), q, phi])
+        pads = self.kinematics(x0, np.r_[R0.ravel(), np.zeros(9 * self.k)])[0]
+        w = self.gp.predict(pads, normalized=True, cov=False).w
+        norm = np.linalg.norm(w, axis=1, keepdims=True)
+        radial = pads / np.maximum(np.linalg.norm(pads, axis=1, keepdims=True), 1e-12)
+        a = np.where(norm > 1e-6, w / np.maximum(norm, 1e-12), radial)
+        e1, e2 = reference_frame(a)
+        return x0, np.concatenate([R0.ravel(), a.ravel(), e1.ravel(), e2.ravel()])
+
+    def pose(self, x: np.ndarray, par: np.ndarray) -> np.ndarray:
+        """``hand2obj`` (4x4, metres) of the variables ``x``."""
+        T = np.eye(4)
+        T[:3, :3] = rotation_from_omega(x[3:6], par[0:9].reshape(3, 3))
+        T[:3, 3] = self.center + self.scale * x[0:3]
+        return T
+
+    # ------------------------------------------------------------------ the solve
+    def residuals(self, x: np.ndarray, par: np.ndarray, jac: bool = True):
+        """Constraint violations as residuals (ng,) and their Jacobian: ``g - bound`` where a bound
+        is violated (equalities always), 0 elsewhere, metric rows in normalized units."""
+        out, J = self.evaluate(x[None], par[None], jac)
+        g = out[0, 1:]
+        lo = np.where(self.eq, g - self.lbg, np.minimum(g - self.lbg, 0.0))
+        hi = np.where(self.eq, 0.0, np.maximum(g - self.ubg, 0.0))
+        r = (lo + hi) * self._row_scale
+        if not jac:
+            return r, None
+        active = (self.eq | (lo != 0.0) | (hi != 0.0)).astype(np.float64)
+        return r, J[0, 1:] * (active * self._row_scale)[:, None]
+
+    def solve(self, x0: np.ndarray, par: np.ndarray, max_nfev: int = 60):
+        """Drive the violations to zero from ``x0`` within the bounds (trust-region reflective
+        least squares on the exact Jacobian); returns ``(x, seconds, evaluations, max violation)``."""
+        import time
+
+        from scipy.optimize import least_squares
+
+        t0 = time.perf_counter()
+        cache = {}
+
+        def fun(x):
+            r, J = self.residuals(x, par)
+            cache["J"], cache["x"] = J, x.copy()
+            return r
+
+        def jac(x):
+            if "x" not in cache or not np.array_equal(cache["x"], x):
+                fun(x)
+            return cache["J"]
+
+        x0 = np.clip(x0, self.lbx, self.ubx)
+        res = least_squares(
+            fun, x0, jac=jac, bounds=(self.lbx, self.ubx), method="trf", x_scale=1.0,
+            ftol=1e-10, xtol=1e-10, gtol=1e-12, max_nfev=int(max_nfev),
+        )
+        r, _ = self.residuals(res.x, par, jac=False)
+        return res.x, time.perf_counter() - t0, int(res.nfev), float(np.abs(r).max())

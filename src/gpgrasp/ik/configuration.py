@@ -27,6 +27,8 @@ class HandConfiguration:
     normal, ``depth_m`` the deepest penetration of the hand (other than the contact pads) into
     the object or the table (0 when clear; None where not tested). ``approach`` is the pre-grasp
     planned for it (:func:`~gpgrasp.ik.approach.plan_approach`; None where not planned).
+    ``synthesis`` holds the hand-aware synthesis figures (:mod:`gpgrasp.synthesis`: pad distances
+    to the GP surface, closure margin, solver status, seconds; None for stage-3 configurations).
     """
 
     hand: str
@@ -42,6 +44,7 @@ class HandConfiguration:
     pad_angle_deg: np.ndarray | None = None
     depth_m: float | None = None
     approach: Approach | None = None
+    synthesis: dict | None = None
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -69,6 +72,7 @@ class HandConfiguration:
                 pad_angle_deg=_optional_array(d.get("pad_angle_deg")),
                 depth_m=None if d.get("depth_m") is None else float(d["depth_m"]),
                 approach=None if d.get("approach") is None else Approach.from_dict(d["approach"]),
+                synthesis=None if d.get("synthesis") is None else dict(d["synthesis"]),
             )
         except (KeyError, TypeError) as exc:
             raise ValueError(f"not a hand configuration record: {exc}") from None

@@ -387,8 +387,16 @@ class HandGraspNLP:
 
         x0 = np.clip(x0, self.lbx, self.ubx)
         res = least_squares(
-            fun, x0, jac=jac, bounds=(self.lbx, self.ubx), method="trf", x_scale=1.0,
-            ftol=1e-10, xtol=1e-10, gtol=1e-12, max_nfev=int(max_nfev),
+            fun,
+            x0,
+            jac=jac,
+            bounds=(self.lbx, self.ubx),
+            method="trf",
+            x_scale=1.0,
+            ftol=1e-10,
+            xtol=1e-10,
+            gtol=1e-12,
+            max_nfev=int(max_nfev),
         )
         r, _ = self.residuals(res.x, par, jac=False)
         return res.x, time.perf_counter() - t0, int(res.nfev), float(np.abs(r).max())

@@ -1,0 +1,390 @@
+"""Hand-aware grasp synthesis on the GP: seeds, solves, the stage-3 tests, the records.
+
+:func:`synthesize_grasps` is the entry point::
+
+    from gpgrasp.synthesis import SynthesisOptions, synthesize_grasps
+    result = synthesize_grasps(gp, "barrett", table_z_obj=0.0, options=SynthesisOptions(seeds=16))
+    result.grasps        # GraspConfigurations records, as stage 3 writes them (CONFIGS.json)
+
+Per seed (a palm pose and joints, object frame): the NLP of :mod:`gpgrasp.synthesis.problem` is
+driven to feasibility from it, and the result is kept only when it passes the tests stage 3
+applies (:class:`~gpgrasp.ik.collision.HandClearance` on the GP's signed-distance grid and the
+table, ``Hand.self_collision``), every contact pad lies within ``max_pad_distance_m`` of the GP
+surface (first-order distance ``|f_d| / |f_w|``) and the pads' contacts are in frictional form
+closure on the GP's normals (the LP of :func:`~gpgrasp.planning.wrenches.form_closure`). Seeds
+come from stage 3's configurations (``seeds=``, e.g. from :func:`gpgrasp.ik.configure_grasps`)
+and from palm poses sampled around the object's seen side (:func:`sample_seeds`).
+
+The robot knows only the GP: nothing here reads a true mesh.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from .._validation import check_int, check_positive
+
+__all__ = ["SynthesisOptions", "SynthesisResult", "sample_seeds", "synthesize_grasps"]
+
+
+@dataclass(frozen=True)
+class SynthesisOptions:
+    """Settings of :func:`synthesize_grasps` (metres, degrees).
+
+    ``seeds`` sampled palm poses (besides the given ones); ``max_nfev`` evaluations per solve;
+    ``mu``, ``cone_edges``, ``phi_min`` the friction cones and the closure margin of eq. (13)
+    (``phi_min`` default ``0.1 / (k m)``, as the planner); ``s_thresh`` the variance bound of
+    eq. (12); ``max_pad_angle_deg`` the pad normal against the GP normal (default the friction
+    cone, atan(0.8)); ``d_min_m`` the least distance between two contacts; ``link_spacing_m`` /
+    ``pad_link_spacing_m`` the points on the links / on the contact fingers' pad links;
+    ``clearance_m`` / ``pad_link_clearance_m`` their least signed distance, each link's points
+    through a soft minimum of temperature ``softmin_m`` / ``pad_softmin_m``; ``table_margin_m``
+    above the table; ``max_normal_std_deg`` the cap on the normal's angular uncertainty (branch
+    ``normals``; used once the GPIS provides it); ``pose_bound_n`` bounds the palm position in
+    the GP's normalized frame; ``max_pad_distance_m`` the acceptance test of a pad;
+    ``max_configurations`` the kept configurations.
+    """
+
+    seeds: int = 16
+    max_nfev: int = 60
+    mu: float = 0.8
+    cone_edges: int = 8
+    phi_min: float | None = None
+    s_thresh: float = 0.03
+    max_pad_angle_deg: float = 38.66
+    d_min_m: float = 0.02
+    link_spacing_m: float = 0.015
+    pad_link_spacing_m: float = 0.004
+    clearance_m: float = 0.003
+    pad_link_clearance_m: float = -0.0005
+    softmin_m: float = 0.002
+    pad_softmin_m: float = 0.0005
+    table_margin_m: float = 0.003
+    max_normal_std_deg: float | None = None
+    pose_bound_n: float = 3.0
+    max_pad_distance_m: float = 0.002
+    max_configurations: int = 3
+    ipopt: dict | None = None
+
+    def __post_init__(self):
+        check_int("seeds", self.seeds, minimum=0)
+        check_int("max_nfev", self.max_nfev, minimum=1)
+        check_int("cone_edges", self.cone_edges, minimum=3)
+        check_int("max_configurations", self.max_configurations, minimum=1)
+        for name in (
+            "mu",
+            "s_thresh",
+            "max_pad_angle_deg",
+            "d_min_m",
+            "link_spacing_m",
+            "pad_link_spacing_m",
+            "softmin_m",
+            "pad_softmin_m",
+            "pose_bound_n",
+            "max_pad_distance_m",
+        ):
+            check_positive(name, getattr(self, name))
+        if self.max_pad_angle_deg >= 90.0:
+            raise ValueError(f"max_pad_angle_deg must be below 90, got {self.max_pad_angle_deg}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True, eq=False)
+class SynthesisResult:
+    """What :func:`synthesize_grasps` found: ``grasps`` (GraspConfigurations, one per kept
+    configuration, best first), ``attempts`` (one dict per started solve), ``reason`` when none
+    was kept, ``seconds`` in all."""
+
+    grasps: tuple
+    attempts: tuple
+    seconds: float
+    reason: str | None = None
+    options: dict = field(default_factory=dict)
+
+    @property
+    def started(self) -> int:
+        return len(self.attempts)
+
+    def summary(self) -> dict:
+        secs = [a["seconds"] for a in self.attempts]
+        return {
+            "started": self.started,
+            "kept": len(self.grasps),
+            "passed": int(sum(a["passed"] for a in self.attempts)),
+            "seconds": self.seconds,
+            "seconds_per_synthesis_median": float(np.median(secs)) if secs else None,
+            "reason": self.reason,
+        }
+
+
+def _as_hand(hand):
+    from ..hands import Hand
+
+    return hand if isinstance(hand, Hand) else Hand.load(hand)
+
+
+def sample_seeds(gp, hand, n: int, rng: np.random.Generator, fingers=None, table_z_obj=None):
+    """``n`` palm poses and joints (object frame) around the GP's seen side.
+
+    Each picks a seen surface point (a training point whose normal does not point under the
+    table), approaches it along its inward normal with a random roll about the approach, takes
+    joints in the middle of their ranges (uniform in the central 40 %) and puts the contact pads'
+    centroid at the object centre. Returns ``(hand2obj (n, 4, 4), joints (n, dof))``.
+    """
+    fingers = tuple(fingers or hand.contact_fingers)
+    P, N = gp.surface_points_m, gp.normals_
+    ok = N[:, 2] > -0.3 if table_z_obj is not None else np.ones(len(P), dtype=bool)
+    if not ok.any():
+        return np.zeros((0, 4, 4)), np.zeros((0, hand.dof))
+    idx = np.flatnonzero(ok)[rng.integers(ok.sum(), size=n)]
+    lo, hi = hand.joint_limits[:, 0], hand.joint_limits[:, 1]
+    Q = lo + (hi - lo) * (0.3 + 0.4 * rng.random((n, hand.dof)))
+    centroid = hand.fk(Q, fingers)[0].mean(axis=1)  # (n, 3) palm frame
+    T = np.tile(np.eye(4), (n, 1, 1))
+    for b, i in enumerate(idx):
+        z = -N[i]
+        ref = np.array([0.0, 0.0, 1.0]) if abs(z[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+        x = np.cross(ref, z)
+        x /= np.linalg.norm(x)
+        y = np.cross(z, x)
+        a = rng.uniform(0.0, 2.0 * np.pi)
+        xr = np.cos(a) * x + np.sin(a) * y
+        R = np.column_stack([xr, np.cross(z, xr), z])
+        T[b, :3, :3] = R
+        T[b, :3, 3] = gp.center_ - R @ centroid[b]
+    return T, Q
+
+
+def synthesize_grasps(
+    gp,
+    hand,
+    *,
+    table_z_obj: float | None = None,
+    seeds=None,
+    options: SynthesisOptions | None = None,
+    signed_distance=None,
+    seed: int = 0,
+) -> SynthesisResult:
+    """Hand-aware grasps on ``gp`` for ``hand`` (see the module).
+
+    Parameters
+    ----------
+    gp : GPIS
+        The fitted shape model (the only shape the robot knows).
+    hand : Hand or str
+    table_z_obj : float, optional
+        The table's height in the object frame.
+    seeds : sequence of HandConfiguration or (hand2obj, joints) pairs, optional
+        Starts from stage 3 (tried first), besides ``options.seeds`` sampled ones.
+    options : SynthesisOptions
+    signed_distance : SignedDistanceGrid, optional
+        The GP's grid for the stage-3 collision test (default built from ``gp``).
+    seed : int
+        Seed of the sampled seeds.
+    """
+    from threadpoolctl import threadpool_limits
+
+    from ..ik.collision import HandClearance, SignedDistanceGrid
+    from .problem import HandGraspNLP
+
+    t_all = time.perf_counter()
+    gp._check_fitted()
+    hand = _as_hand(hand)
+    opt = options or SynthesisOptions()
+    if not isinstance(opt, SynthesisOptions):
+        raise ValueError(f"options must be a SynthesisOptions, got {type(opt).__name__}")
+    fingers = tuple(hand.contact_fingers)
+    _check_size(gp, hand, fingers)
+    starts = [_as_seed(s) for s in (seeds or ())]
+    rng = np.random.default_rng(int(seed))
+    T, Q = sample_seeds(gp, hand, opt.seeds, rng, fingers, table_z_obj)
+    starts += list(zip(T, Q, strict=True))
+    if not starts:
+        return SynthesisResult(
+            (),
+            (),
+            time.perf_counter() - t_all,
+            "no seed: no seen surface point faces away from the table and no stage-3 seed was given",
+            opt.to_dict(),
+        )
+    sd = signed_distance if signed_distance is not None else SignedDistanceGrid.from_gp(gp)
+    checker = HandClearance(hand, sd, table_z_obj)
+    nlp = HandGraspNLP(gp, hand, fingers, opt, table_z_obj)
+    attempts, kept = [], []
+    with threadpool_limits(1, user_api="blas"):
+        for si, (T0, q0) in enumerate(starts):
+            x0, par = nlp.seed_vector(T0, q0)
+            x, secs, nfev, viol = nlp.solve(x0, par, opt.max_nfev)
+            rec = _judge(gp, hand, nlp, checker, fingers, x, par, opt)
+            rec.update(
+                seed=si,
+                seed_kind="stage3" if si < len(starts) - len(T) else "sampled",
+                seconds=secs,
+                evaluations=nfev,
+                violation=viol,
+            )
+            attempts.append({k: v for k, v in rec.items() if k not in ("config", "grasp")})
+            if rec["passed"]:
+                kept.append(rec)
+    kept.sort(key=lambda r: (-r["closure_margin"], r["Q_cm"]))
+    grasps = tuple(_record(i, r) for i, r in enumerate(kept[: opt.max_configurations]))
+    reason = None if grasps else _reason(attempts)
+    return SynthesisResult(grasps, tuple(attempts), time.perf_counter() - t_all, reason, opt.to_dict())
+
+
+def _as_seed(s):
+    if hasattr(s, "hand2obj") and hasattr(s, "joints"):
+        return np.asarray(s.hand2obj, dtype=np.float64), np.asarray(s.joints, dtype=np.float64)
+    T, q = s
+    return np.asarray(T, dtype=np.float64), np.asarray(q, dtype=np.float64)
+
+
+def _check_size(gp, hand, fingers) -> None:
+    """A clear error when the object is too large for the hand: the seen surface's extent
+    across (its smallest principal width) beyond twice the pads' greatest reach from the palm."""
+    P = gp.surface_points_m
+    widths = np.ptp((P - P.mean(0)) @ np.linalg.svd(P - P.mean(0), full_matrices=False)[2].T, axis=0)
+    rng = np.random.default_rng(0)
+    lo, hi = hand.joint_limits[:, 0], hand.joint_limits[:, 1]
+    tips = hand.fk(lo + (hi - lo) * rng.random((512, hand.dof)), fingers)[0]
+    span = float(np.max(np.linalg.norm(tips[:, :, None] - tips[:, None, :], axis=-1)))
+    if widths.min() > span:
+        raise ValueError(
+            f"the object is too large for the {hand.name} hand: its seen surface is at least "
+            f"{widths.min():.3f} m across, the pads of {list(fingers)} span at most {span:.3f} m"
+        )
+
+
+def _judge(gp, hand, nlp, checker, fingers, x, par, opt) -> dict:
+    """The stage-3 tests and the synthesis figures of one solve."""
+    from ..planning.wrenches import contact_centre_distance, form_closure, primitive_wrenches
+
+    lo, hi = hand.joint_limits[:, 0], hand.joint_limits[:, 1]
+    joints = np.clip(x[6 : 6 + hand.dof], lo, hi)
+    hand2obj = nlp.pose(x, par)
+    pads_n = nlp.kinematics(x, par)[0]
+    pads_m = gp.to_metric(pads_n)
+    pr = gp.predict(pads_m)
+    dist = np.abs(pr.d) / np.maximum(np.linalg.norm(pr.w, axis=1), 1e-12) * gp.scale_
+    normals = pr.w / np.maximum(np.linalg.norm(pr.w, axis=1, keepdims=True), 1e-12)
+    other, pad, table = checker.depth(joints, hand2obj, fingers)
+    collides = bool(other > checker.tolerance_m or pad > checker.pad_depth_m or table > checker.tolerance_m)
+    selfc = bool(hand.self_collision(joints)[0])
+    ct = form_closure(primitive_wrenches(pads_n, normals, opt.mu, opt.cone_edges))
+    _, U = hand.fk(joints, fingers)
+    cos = -np.einsum("ij,kj,ki->k", hand2obj[:3, :3], U[0], normals)
+    ang = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+    passed = bool(
+        not collides
+        and not selfc
+        and dist.max() <= opt.max_pad_distance_m
+        and ct.closure
+        and pr.cov.max() <= opt.s_thresh * 1.05
+    )
+    return {
+        "passed": passed,
+        "collision": collides,
+        "self_collision": selfc,
+        "depth_m": max(other, table),
+        "pad_distance_m": dist.tolist(),
+        "pad_angle_deg": ang.tolist(),
+        "variances": pr.cov.tolist(),
+        "closure": bool(ct.closure),
+        "closure_margin": float(ct.margin),
+        "Q_cm": 100.0 * contact_centre_distance(pads_n) * gp.scale_,
+        "joints": joints,
+        "hand2obj": hand2obj,
+        "contacts_m": pads_m,
+        "contacts_n": pads_n,
+        "normals": normals,
+        "phi": x[6 + hand.dof :].reshape(len(fingers), -1),
+        "fingers": fingers,
+        "hand": hand.name,
+        "mu": opt.mu,
+        "s_thresh": opt.s_thresh,
+    }
+
+
+def _record(index: int, r: dict):
+    """A GraspConfigurations record (CONFIGS.json) of a kept solve."""
+    from ..ik.configuration import HandConfiguration
+    from ..ik.configure import GraspConfigurations
+    from ..planning.planner import GraspCandidate
+    from ..planning.wrenches import epsilon_quality, primitive_wrenches
+
+    W = primitive_wrenches(r["contacts_n"], r["normals"], r["mu"], r["phi"].shape[1])
+    g = GraspCandidate(
+        contacts_m=r["contacts_m"],
+        normals=r["normals"],
+        contacts_n=r["contacts_n"],
+        variances=np.asarray(r["variances"]),
+        Q_cm=r["Q_cm"],
+        epsilon=epsilon_quality(W),
+        phi=r["phi"],
+        s_thresh=r["s_thresh"],
+        mu=r["mu"],
+        start=int(r["seed"]),
+        iterations=int(r["evaluations"]),
+        seconds=float(r["seconds"]),
+        status="synthesized",
+        violation=float(r["violation"]),
+    )
+    figures = {
+        k: r[k]
+        for k in (
+            "pad_distance_m",
+            "closure_margin",
+            "seconds",
+            "evaluations",
+            "violation",
+            "seed",
+            "seed_kind",
+        )
+    }
+    figures["status"] = "passed"
+    cfg = HandConfiguration(
+        hand=r["hand"],
+        joints=np.asarray(r["joints"]),
+        hand2obj=np.asarray(r["hand2obj"]),
+        fingers=tuple(r["fingers"]),
+        likelihood=0.0,
+        min_mahalanobis=0.0,
+        error_before_m=np.asarray(r["pad_distance_m"]),
+        error_after_m=np.asarray(r["pad_distance_m"]),
+        collision=False,
+        grasp_index=index,
+        pad_angle_deg=np.asarray(r["pad_angle_deg"]),
+        depth_m=float(r["depth_m"]),
+        synthesis=figures,
+    )
+    return GraspConfigurations(
+        index=index,
+        grasp=g,
+        feasible=True,
+        seconds=float(r["seconds"]),
+        configurations=(cfg,),
+        assignments=1,
+        feasible_assignments=1,
+        colliding=0,
+        self_colliding=0,
+        refined=1,
+    )
+
+
+def _reason(attempts) -> str:
+    if not attempts:
+        return "no synthesis was started"
+    n = len(attempts)
+    far = sum(max(a["pad_distance_m"]) > 0.002 for a in attempts)
+    col = sum(a["collision"] for a in attempts)
+    selfc = sum(a["self_collision"] for a in attempts)
+    open_ = sum(not a["closure"] for a in attempts)
+    return (
+        f"none of {n} syntheses passed: {far} left a pad off the GP surface, {col} collided with "
+        f"the GP shape or the table, {selfc} self-collided, {open_} were not in form closure"
+    )

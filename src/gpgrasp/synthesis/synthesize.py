@@ -139,7 +139,7 @@ def sample_seeds(gp, hand, n: int, rng: np.random.Generator, fingers=None, table
     fingers = tuple(fingers or hand.contact_fingers)
     P, N = gp.surface_points_m, gp.normals_
     ok = N[:, 2] > -0.3 if table_z_obj is not None else np.ones(len(P), dtype=bool)
-    if not ok.any():
+    if n == 0 or not ok.any():
         return np.zeros((0, 4, 4)), np.zeros((0, hand.dof))
     idx = np.flatnonzero(ok)[rng.integers(ok.sum(), size=n)]
     lo, hi = hand.joint_limits[:, 0], hand.joint_limits[:, 1]

@@ -1,0 +1,128 @@
+"""Hand-aware synthesis: CasADi kinematics against the hand's FK, every gradient against finite
+differences, the returned configurations against the stage-3 collision test, bad input."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from gpgrasp.hands import Hand
+from gpgrasp.ik.collision import HandClearance, SignedDistanceGrid
+from gpgrasp.objects import load_object
+from gpgrasp.sensing import sample_surface
+from gpgrasp.shape.gpis import GPIS
+from gpgrasp.synthesis import SynthesisOptions, synthesize_grasps
+from gpgrasp.synthesis.gp_terms import clearance_terms, pad_terms
+from gpgrasp.synthesis.kinematics import HandExpressions, rotation_from_omega
+from gpgrasp.synthesis.problem import HandGraspNLP
+
+
+@pytest.fixture(scope="module")
+def cylinder_gp():
+    obj = load_object("cylinder")
+    cloud = sample_surface(obj.mesh, 60, np.random.default_rng(0))
+    return GPIS().fit(cloud.points, cloud.normals), float(obj.mesh.bounds[0, 2])
+
+
+@pytest.mark.parametrize("name", ["barrett", "allegro"])
+def test_casadi_fk_equals_hand_fk(name):
+    hand = Hand.load(name)
+    hx = HandExpressions(hand)
+    q = ca.SX.sym("q", hand.dof)
+    fr = hx.frames(q)
+    P, N = hx.pads(q, hand.fingers, fr)
+    L, order = hx.link_points(q, 0.012, frames=fr)
+    F = ca.Function("f", [q], [P, N, L])
+    lo, hi = hand.joint_limits.T
+    for qq in lo + (hi - lo) * np.random.default_rng(1).random((5, hand.dof)):
+        p, n, lk = (np.asarray(a) for a in F(qq))
+        p0, n0 = hand.fk(qq)
+        assert np.abs(p - p0[0]).max() < 1e-9
+        assert np.abs(n - n0[0]).max() < 1e-9
+        assert np.abs(lk - hand.surface_points(qq, 0.012).points[0][order]).max() < 1e-9
+
+
+def test_rotation_from_omega_is_a_rotation():
+    for w in np.random.default_rng(2).normal(size=(5, 3)):
+        R = rotation_from_omega(w)
+        assert np.allclose(R @ R.T, np.eye(3), atol=1e-12) and np.isclose(np.linalg.det(R), 1.0)
+    assert np.allclose(rotation_from_omega(np.zeros(3)), np.eye(3))
+
+
+def test_gp_terms_match_finite_differences(cylinder_gp):
+    gp, _ = cylinder_gp
+    X = np.random.default_rng(3).normal(size=(4, 3)) * 0.6
+    v, J = pad_terms(gp, X)
+    d, g = clearance_terms(gp, X)
+    h = 1e-6
+    for c in range(3):
+        e = np.zeros(3)
+        e[c] = h
+        fd = (pad_terms(gp, X + e)[0] - pad_terms(gp, X - e)[0]) / (2 * h)
+        assert np.abs(fd - J[:, :, c]).max() < 1e-5 * max(1.0, np.abs(J).max())
+        fdd = (clearance_terms(gp, X + e)[0] - clearance_terms(gp, X - e)[0]) / (2 * h)
+        assert np.abs(fdd - g[:, c]).max() < 1e-6
+    pr = gp.predict(X, normalized=True)
+    assert np.allclose(v[:, 0], pr.d) and np.allclose(v[:, 4], pr.cov) and np.allclose(d, pr.d)
+
+
+@pytest.mark.parametrize("name", ["barrett", "allegro"])
+def test_nlp_jacobian_matches_finite_differences(cylinder_gp, name):
+    """Pad points, pad normals, link clearance, table, wrench rows: the whole chain."""
+    gp, table = cylinder_gp
+    hand = Hand.load(name)
+    nlp = HandGraspNLP(gp, hand, hand.contact_fingers, SynthesisOptions(), table)
+    lo, hi = hand.joint_limits.T
+    T = np.eye(4)
+    T[:3, :3] = np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0.0]]).T
+    T[:3, 3] = gp.center_ + np.array([0.0, -0.12, 0.0])
+    x0, par = nlp.seed_vector(T, (lo + hi) / 2)
+    x0[3:6] = [0.1, -0.2, 0.05]
+    x0[6 + hand.dof :] = np.random.default_rng(0).random(nlp.k * nlp.m) / (nlp.k * nlp.m)
+    _, J = nlp.evaluate(x0[None], par[None])
+    h = 1e-6
+    fd = np.empty_like(J[0])
+    for j in range(nlp.nx):
+        e = np.zeros(nlp.nx)
+        e[j] = h
+        up = nlp.evaluate((x0 + e)[None], par[None], jac=False)[0][0]
+        dn = nlp.evaluate((x0 - e)[None], par[None], jac=False)[0][0]
+        fd[:, j] = (up - dn) / (2 * h)
+    assert np.abs(fd - J[0]).max() < 1e-5 * max(1.0, np.abs(J).max())
+
+
+def test_synthesis_never_returns_a_colliding_configuration(cylinder_gp):
+    gp, table = cylinder_gp
+    hand = Hand.load("allegro")
+    res = synthesize_grasps(gp, hand, table_z_obj=table, options=SynthesisOptions(seeds=3))
+    assert res.started == 3 and len(res.attempts) == 3
+    assert (res.reason is None) == bool(res.grasps)
+    checker = HandClearance(hand, SignedDistanceGrid.from_gp(gp), table)
+    for g in res.grasps:
+        c = g.configurations[0]
+        assert not checker.collides(c.joints, c.hand2obj, c.fingers)
+        assert not hand.self_collision(c.joints)[0]
+        assert max(c.synthesis["pad_distance_m"]) <= 0.002
+        assert gp.surface_distance_m(g.grasp.contacts_m).max() <= 0.002
+
+
+def test_object_too_large_is_a_value_error():
+    obj = load_object("sphere")
+    cloud = sample_surface(obj.mesh, 60, np.random.default_rng(0))
+    gp = GPIS().fit(cloud.points * 20.0, cloud.normals)  # a 2 m ball
+    with pytest.raises(ValueError, match="too large"):
+        synthesize_grasps(gp, "barrett", options=SynthesisOptions(seeds=1))
+
+
+def test_no_seed_gives_an_empty_result_with_its_reason(cylinder_gp):
+    gp, table = cylinder_gp
+    res = synthesize_grasps(gp, "barrett", table_z_obj=table, options=SynthesisOptions(seeds=0))
+    assert res.grasps == () and "no seed" in res.reason
+
+
+def test_bad_options_are_value_errors():
+    with pytest.raises(ValueError):
+        SynthesisOptions(max_pad_angle_deg=95.0)
+    with pytest.raises(ValueError):
+        SynthesisOptions(seeds=-1)

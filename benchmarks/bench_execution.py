@@ -33,9 +33,10 @@ import time
 import numpy as np
 
 from _common import emit, machine, parser, shared_objects
-from gpgrasp.execution import TrialSettings, run_tables, simulate_grasps
+from gpgrasp.execution import TrialSettings, simulate_grasps
+from gpgrasp.experiments.execution_tables import run_tables
 from gpgrasp.hands import Hand
-from gpgrasp.ik import configure_grasps
+from gpgrasp.ik import CollisionOptions, ConfigureOptions, ScreenOptions, configure_grasps
 from gpgrasp.ik.collision import SignedDistanceGrid
 from gpgrasp.ik.configure import configuration_provider
 from gpgrasp.objects import load_object
@@ -78,9 +79,10 @@ def throughput(hand_name: str, trials: int, workers: int) -> dict:
     grasp = _cylinder_grasp(angles, z)
     sd = SignedDistanceGrid.from_mesh(load_object("cylinder").mesh)
     relaxed = {} if hand_name == "allegro" else {"max_error_m": None, "max_pad_angle_deg": None}
-    (r,) = configure_grasps(
-        [grasp], hand, signed_distance=sd, table_z_obj=0.0, keep_colliding=True, **relaxed
+    options = ConfigureOptions(
+        screen=ScreenOptions(**relaxed), collision=CollisionOptions(keep_colliding=True)
     )
+    (r,) = configure_grasps([grasp], hand, signed_distance=sd, table_z_obj=0.0, options=options)
     if r.best is None:
         return {"hand": hand_name, "trials": 0, "note": "no configuration for the throughput grasp"}
     cfg = r.best
@@ -89,10 +91,10 @@ def throughput(hand_name: str, trials: int, workers: int) -> dict:
         hand_name, "cylinder", [(0, grasp, [cfg])], trials=1, workers=1, settings=settings
     )  # warm
     t = time.perf_counter()
-    sim, _ = simulate_grasps(hand_name, "cylinder", [(0, grasp, [cfg])], trials=trials, workers=workers)
+    sim = simulate_grasps(hand_name, "cylinder", [(0, grasp, [cfg])], trials=trials, workers=workers)
     wall = time.perf_counter() - t
     t = time.perf_counter()
-    one, _ = simulate_grasps(hand_name, "cylinder", [(0, grasp, [cfg])], trials=2, workers=1)
+    one = simulate_grasps(hand_name, "cylinder", [(0, grasp, [cfg])], trials=2, workers=1)
     single = (time.perf_counter() - t) / len(one.trials)
     rates = {r["controller"]: 100.0 * r["successes"] / r["trials"] for r in sim.results()}
     return {

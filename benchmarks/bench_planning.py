@@ -95,7 +95,9 @@ def main() -> None:
             rng=np.random.default_rng(args.seed),
             evaluate=False,
         ).gp
-        res = plan_grasps(gp, starts=args.starts, s_thresh=args.s_thresh, seed=args.seed)
+        res = plan_grasps(
+            gp, starts=args.starts, s_thresh=args.s_thresh, seed=args.seed, normal_thresh_deg=None
+        )  # the paper's planner (Table 4)
         s = res.summary()
         n_sl = min(args.slsqp_starts, args.starts)
         P0 = initial_contacts(gp, args.starts, 3, np.random.default_rng(args.seed), "paper")[:n_sl]

@@ -12,6 +12,7 @@ import json
 import os
 import tempfile
 import zipfile
+import zlib
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 
@@ -19,12 +20,68 @@ import numpy as np
 
 __all__ = [
     "atomic_write",
+    "check_writable",
     "load_versioned_npz",
     "read_json",
     "save_versioned_npz",
     "to_json",
     "write_json",
 ]
+
+
+def _probe(folder: Path) -> str | None:
+    """Why no file can be created in ``folder``, or None if one can (created and removed again).
+
+    A real probe, since ``os.access`` answers yes to root everywhere, /proc included.
+    """
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".gpgrasp-probe-", dir=folder)
+    except OSError as exc:
+        return exc.strerror or type(exc).__name__
+    os.close(fd)
+    os.unlink(tmp)
+    return None
+
+
+def check_writable(
+    path: str | os.PathLike, *, what: str = "output", folder: bool = False, parents: bool = False
+) -> Path:
+    """Fail early, before any work, when ``path`` cannot be written; return it as a ``Path``.
+
+    Parameters
+    ----------
+    path : path
+        A file to write or, with ``folder``, a result folder to create or fill.
+    what : str
+        What ``path`` is, for the message (``"cannot write {what} {path}: ..."``).
+    folder : bool
+        ``path`` is a folder: an existing one must take a new file; a new one needs its parent to.
+    parents : bool
+        With ``folder``: missing parents are created later too, so the nearest existing ancestor
+        must take a new folder.
+
+    Raises ``ValueError`` naming the path and why: a missing or unwritable folder, a folder where a
+    file goes or a file where a folder goes. Nothing is left behind.
+    """
+    p = Path(path)
+    if folder and p.exists():
+        if not p.is_dir():
+            raise ValueError(f"cannot write {what} {p}: a file of that name exists")
+        parent = p
+    else:
+        if not folder and p.is_dir():
+            raise ValueError(f"cannot write {what} {p}: it is a folder")
+        parent = p.parent if str(p.parent) else Path(".")
+        if folder and parents:
+            while not parent.exists() and parent != parent.parent:
+                parent = parent.parent
+    if not parent.is_dir():
+        why = "is not a folder" if parent.exists() else "does not exist"
+        raise ValueError(f"cannot write {what} {p}: folder {parent} {why}")
+    why = _probe(parent)
+    if why is not None:
+        raise ValueError(f"cannot write {what} {p}: folder {parent} is not writable ({why})")
+    return p
 
 
 @contextlib.contextmanager
@@ -113,13 +170,27 @@ def load_versioned_npz(path: str | os.PathLike, kind: str, schema: int) -> tuple
         raise ValueError(f"{kind} file {path} does not exist")
     try:
         with np.load(path, allow_pickle=False) as z:
+            if not isinstance(z, np.lib.npyio.NpzFile):
+                raise ValueError("it holds one array, not an archive")
             arrays = {k: z[k] for k in z.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+    except (
+        OSError,
+        ValueError,
+        EOFError,
+        KeyError,
+        zipfile.BadZipFile,
+        zlib.error,
+        NotImplementedError,
+    ) as exc:
         raise ValueError(f"{path} is not a readable gpgrasp {kind} file: {exc}") from None
     if "__kind__" not in arrays or "__schema__" not in arrays:
         raise ValueError(f"{path} is not a gpgrasp {kind} file (no kind/schema tag)")
-    got_kind = str(arrays.pop("__kind__"))
-    got_schema = int(arrays.pop("__schema__"))
+    got_kind = _tag(arrays.pop("__kind__"), str)
+    got_schema = _tag(arrays.pop("__schema__"), int)
+    if got_kind is None or got_schema is None:
+        raise ValueError(
+            f"{path} is not a gpgrasp {kind} file (its kind/schema tag is not a name and a number)"
+        )
     if got_kind != kind:
         raise ValueError(f"{path} holds a gpgrasp {got_kind!r}, not a {kind!r}")
     if got_schema != schema:
@@ -127,5 +198,20 @@ def load_versioned_npz(path: str | os.PathLike, kind: str, schema: int) -> tuple
             f"{path} has {kind} schema {got_schema}, this gpgrasp reads schema {schema}; "
             "re-create the file with this version"
         )
-    meta = json.loads(str(arrays.pop("__meta__", np.array("{}"))))
+    text = _tag(arrays.pop("__meta__", np.array("{}")), str)
+    try:
+        meta = json.loads(text) if text is not None else None
+    except json.JSONDecodeError:
+        meta = None
+    if not isinstance(meta, dict):
+        raise ValueError(f"{path} is not a valid gpgrasp {kind} file: its metadata is not a JSON object")
     return arrays, meta
+
+
+def _tag(a: np.ndarray, kind: type):
+    """The scalar of a 0-d tag array as ``kind`` (str or int), or None where it is not one."""
+    if a.shape != ():
+        return None
+    if kind is str:
+        return str(a) if a.dtype.kind == "U" else None
+    return int(a) if a.dtype.kind in "iu" else None

@@ -7,7 +7,7 @@ with status 2; nothing is written in that case.
 from __future__ import annotations
 
 import argparse
-import os
+import math
 import sys
 from pathlib import Path
 
@@ -30,19 +30,16 @@ def _print_json(data) -> None:
     print(to_json(data))
 
 
-def _check_out(path, *, what: str = "output") -> Path | None:
-    """Fail early (before any work) when an output file cannot be written."""
+def _check_out(path, *, what: str = "output", folder: bool = False, parents: bool = False) -> Path | None:
+    """Fail early (before any work) when an output file or folder cannot be written; None passes.
+
+    Every command that writes checks its outputs here (:func:`gpgrasp._io.check_writable`).
+    """
     if path is None:
         return None
-    p = Path(path)
-    folder = p.parent if str(p.parent) else Path(".")
-    if not folder.is_dir():
-        raise ValueError(f"cannot write {what} {p}: folder {folder} does not exist")
-    if not os.access(folder, os.W_OK):
-        raise ValueError(f"cannot write {what} {p}: folder {folder} is not writable")
-    if p.is_dir():
-        raise ValueError(f"cannot write {what} {p}: it is a folder")
-    return p
+    from ._io import check_writable
+
+    return check_writable(path, what=what, folder=folder, parents=parents)
 
 
 # ----------------------------------------------------------------------------- model
@@ -136,7 +133,10 @@ def _add_model(sub) -> None:
     _add_view_args(p)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="model file to write (.npz)")
-    p.add_argument("--mesh", help="also write the GP surface (.ply with variance, .obj or .stl)")
+    p.add_argument(
+        "--mesh",
+        help="also write the GP surface (.ply with per-vertex variance and normal_std, .obj or .stl)",
+    )
     p.add_argument("--figure", help="also write a Fig. 4 style PNG")
     p.add_argument("--resolution", type=int, default=64, help="marching-cubes grid size (default 64)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -159,6 +159,33 @@ def run_planning(gp, args, *, progress: bool):
         workers=args.workers,
         progress=progress,
         solver=getattr(args, "solver", "batched"),
+        normal_thresh_deg=getattr(args, "normal_thresh", None),
+        normal_mode=getattr(args, "normal_mode", "filter"),
+    )
+
+
+def _normal_thresh_arg(text: str):
+    """``--normal-thresh``: degrees, or ``none`` to lift the cap (checked by _check_normal_thresh)."""
+    return None if text.strip().lower() == "none" else float(text)
+
+
+def _check_normal_thresh(value):
+    if value is None:
+        return None
+    from .planning.planner import check_normal_thresh_deg
+
+    try:
+        return check_normal_thresh_deg(value)
+    except ValueError as exc:
+        raise ValueError(str(exc).replace("normal_thresh_deg", "--normal-thresh")) from None
+
+
+def _add_normal_args(p) -> None:
+    p.add_argument(
+        "--normal-thresh",
+        type=_normal_thresh_arg,
+        default=40.0,
+        help="cap on the angular std of each contact's normal, degrees, or 'none' (default 40)",
     )
 
 
@@ -187,6 +214,7 @@ def _cmd_plan(args) -> int:
     fig_out = _check_out(args.figure, what="figure")
     check_int("--starts", args.starts, minimum=1)
     check_positive("--s-thresh", args.s_thresh)
+    _check_normal_thresh(args.normal_thresh)
     check_positive("--mu", args.mu)
     check_int("--contacts", args.contacts, minimum=2)
     check_choice("--init", args.init, ("paper", "surface"))
@@ -227,6 +255,13 @@ def _add_plan(sub) -> None:
         "--s-thresh", type=float, default=0.03, help="bound on f_cov at the contacts (default 0.03)"
     )
     p.add_argument("--mu", type=float, default=0.8, help="friction coefficient (default 0.8)")
+    _add_normal_args(p)
+    p.add_argument(
+        "--normal-mode",
+        choices=("filter", "constraint"),
+        default="filter",
+        help="normal cap as a filter on the solutions (default) or as NLP constraints (slower)",
+    )
     p.add_argument("--contacts", type=int, default=3, help="number of contacts (default 3)")
     p.add_argument("--init", default="paper", help="initial guesses: paper (ball of radius 0.1) or surface")
     p.add_argument("--seed", type=int, default=0)
@@ -255,6 +290,7 @@ def _pipeline_from_args(args):
         distance_m=args.distance,
         noise_m=args.noise,
         s_thresh=args.s_thresh,
+        normal_thresh_deg=_check_normal_thresh(args.normal_thresh),
         controller=args.controller,
         select=args.select,
         seed=args.seed,
@@ -284,9 +320,14 @@ def _print_run(result, as_json: bool) -> None:
 
 
 def _cmd_run(args) -> int:
-    result = _pipeline_from_args(args).run(
-        args.object, args.out or f"gpgrasp-output/{Path(args.object).stem}", progress=not args.json
-    )
+    default = args.out is None
+    out = Path(args.out or f"gpgrasp-output/{Path(args.object).stem}")
+    # the default gpgrasp-output/ is created on demand; a folder given must have its parent
+    _check_out(out, what="result folder", folder=True, parents=default)
+    pipeline = _pipeline_from_args(args)
+    if default:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    result = pipeline.run(args.object, out, progress=not args.json)
     _print_run(result, args.json)
     return 0
 
@@ -307,6 +348,7 @@ def _add_pipeline_args(p: argparse.ArgumentParser, *, quick_default: bool, azimu
     p.add_argument(
         "--s-thresh", type=float, default=0.03, help="bound on f_cov at the contacts (default 0.03)"
     )
+    _add_normal_args(p)
     p.add_argument(
         "--controller",
         choices=("uncertainty", "position", "both"),
@@ -355,6 +397,7 @@ DEMO_AZIMUTH_DEG = 210.0
 
 def _cmd_demo(args) -> int:
     args.object = "jug"
+    _check_out(args.out, what="result folder", folder=True)
     result = _pipeline_from_args(args).run("jug", args.out, progress=not args.json)
     _print_run(result, args.json)
     return 0
@@ -421,7 +464,7 @@ def _cmd_simulate(args) -> int:
         if first is None:
             raise ValueError(f"{args.configs} holds no grasp with a configuration: nothing to animate")
         record = (first, controllers[0], 0)
-    sim, recorded = simulate_grasps(
+    sim = simulate_grasps(
         hand,
         args.object,
         data["grasps"],
@@ -436,7 +479,7 @@ def _cmd_simulate(args) -> int:
     if anim is not None:
         from .execution.animation import write_animation
 
-        write_animation(recorded, anim)
+        write_animation(sim.recorded, anim)
     out = sim.to_dict()
     out["configs"] = str(args.configs)
     if anim is not None:
@@ -461,6 +504,9 @@ def _cmd_simulate(args) -> int:
         rate = sim.success_rate(c)
         if rate is not None:
             print(f"{c}: {100 * rate:.1f} % stable grasps after lifting")
+    for r in sim.results():
+        for why, n in r["force_fallbacks"].items():
+            print(f"grasp {r['grasp']} ({r['controller']}): {n} trial(s) with {why}")
     for s in sim.skipped:
         print(f"grasp {s['grasp']} skipped: {s['reason']}")
     if anim is not None:
@@ -478,6 +524,7 @@ def _executor(args):
 def _cmd_reproduce(args) -> int:
     from .experiments.reproduce import reproduce
 
+    _check_out(args.out, what="output folder", folder=True, parents=True)
     ex = _executor(args)
     try:
         summary = reproduce(args.out, quick=args.quick, executor=ex, seed=args.seed, progress=not args.json)
@@ -518,6 +565,7 @@ def _cmd_batch(args) -> int:
     from .experiments.reproduce import batch
 
     sources = _batch_sources(args.objects)
+    _check_out(args.out, what="output folder", folder=True, parents=True)
     ex = _executor(args)
     try:
         summary = batch(
@@ -603,7 +651,6 @@ def _add_hand(sub) -> None:
 
 
 def _run_hand(args) -> int:
-    from pathlib import Path
 
     import numpy as np
 
@@ -618,9 +665,8 @@ def _run_hand(args) -> int:
         raise ValueError("--pose goes with --figure FIG.png")
     if args.sample is not None and args.sample < 1:
         raise ValueError(f"--sample must be >= 1, got {args.sample}")
-    for opt, path in (("--out", args.out), ("--figure", args.figure)):
-        if path and not (Path(path).parent if str(Path(path).parent) else Path(".")).is_dir():
-            raise ValueError(f"{opt} {path}: folder {Path(path).parent} does not exist")
+    _check_out(args.out, what="samples file")
+    _check_out(args.figure, what="figure")
     hand = Hand.load(args.hand)
     result: dict = {"hand": hand.name}
     lines: list[str] = []
@@ -886,13 +932,19 @@ def _add_ik(sub) -> None:
         metavar="Z",
         help="height of the table in the object frame (metres): the hand stays above it",
     )
+    # defaults None: the library's (gpgrasp.ik.options.ScreenOptions), read in _run_ik
     p.add_argument(
         "--samples",
         type=int,
-        default=64,
-        help="joint vectors drawn from p(Theta | L, N) per assignment (default 64)",
+        default=None,
+        help="joint vectors drawn from p(Theta | L, N) per assignment (default: ScreenOptions.samples, 64)",
     )
-    p.add_argument("--candidates", type=int, default=12, help="most refinements per grasp (default 12)")
+    p.add_argument(
+        "--candidates",
+        type=int,
+        default=None,
+        help="most refinements per grasp (default: ScreenOptions.candidates, 6)",
+    )
     p.add_argument(
         "--paper",
         action="store_true",
@@ -904,50 +956,44 @@ def _add_ik(sub) -> None:
 
 
 def _run_ik(args) -> int:
-    from ._io import read_json, to_json, write_json
+    from dataclasses import replace
+
+    from ._io import to_json, write_json
     from .hands import Hand
     from .ik.configure import configurations_document, configure_grasps, resolve_ik_model
-    from .planning.planner import GraspCandidate
+    from .ik.options import CollisionOptions, ConfigureOptions, ScreenOptions
+    from .planning.planner import load_grasps
     from .shape.gpis import GPIS
     from .shape.meshing import surface_mesh
 
     out = _check_out(args.out, what="configurations")
     fig = _check_out(args.figure, what="figure")
-    doc = read_json(args.grasps, what="grasps file")
-    if (
-        not isinstance(doc, dict)
-        or doc.get("kind") != "gpgrasp-grasps"
-        or not isinstance(doc.get("grasps"), list)
-    ):
-        raise ValueError(
-            f"{args.grasps} is not a gpgrasp grasps file (kind 'gpgrasp-grasps' with a grasps list)"
-        )
-    grasps = []
-    for i, g in enumerate(doc["grasps"]):
-        try:
-            grasps.append(GraspCandidate.from_dict(g))
-        except ValueError as exc:
-            raise ValueError(f"{args.grasps}: grasp {i}: {exc}") from None
+    grasps = load_grasps(args.grasps)
     gp = GPIS.load(args.model)
     hand = Hand.load(args.hand)
     ks = sorted({g.k for g in grasps})
-    if len(ks) > 1:
-        raise ValueError(f"{args.grasps} mixes grasps of {ks} contacts")
     model = resolve_ik_model(hand, args.ik, ks[0] if ks else None)
     surface = surface_mesh(gp)
+    defaults = ConfigureOptions()
+    samples = defaults.screen.samples if args.samples is None else args.samples
+    options = ConfigureOptions(
+        screen=ScreenOptions(
+            samples=0 if args.paper else samples,
+            candidates=defaults.screen.candidates if args.candidates is None else args.candidates,
+            infeasible="skip" if args.paper else "refine",
+        ),
+        refine=None if args.refine == "none" else replace(defaults.refine, method=args.refine),
+        collision=CollisionOptions(keep_colliding=args.keep_colliding),
+    )
     results = configure_grasps(
         grasps,
         hand,
         gp,
         model,
         surface=surface,
-        refine=None if args.refine == "none" else args.refine,
-        keep_colliding=args.keep_colliding,
-        progress=not args.json,
         table_z_obj=args.table_z,
-        samples=0 if args.paper else args.samples,
-        candidates=args.candidates,
-        infeasible="skip" if args.paper else "refine",
+        options=options,
+        progress=not args.json,
     )
     ik_path = args.ik if args.ik else f"built-in ({hand.name})"
     document = configurations_document(
@@ -991,6 +1037,94 @@ def _run_ik(args) -> int:
     return 0
 
 
+# ----------------------------------------------------------------------------- numeric flags
+def _finite(flag, v):
+    if not math.isfinite(v):
+        raise ValueError(f"{flag} must be a finite number, got {v}")
+
+
+def _positive(flag, v):
+    if not (math.isfinite(v) and v > 0):
+        raise ValueError(f"{flag} must be a finite number > 0, got {v}")
+
+
+def _nonnegative(flag, v):
+    if not (math.isfinite(v) and v >= 0):
+        raise ValueError(f"{flag} must be a finite number >= 0, got {v}")
+
+
+def _at_least(minimum: int):
+    def check(flag, v):
+        if v < minimum:
+            raise ValueError(f"{flag} must be >= {minimum}, got {v}")
+
+    return check
+
+
+def _in_range(lo: float, hi: float, *, open_lo: bool = False, open_hi: bool = False):
+    def check(flag, v):
+        above = v > lo if open_lo else v >= lo
+        below = v < hi if open_hi else v <= hi
+        if not (math.isfinite(v) and above and below):
+            interval = f"{'(' if open_lo else '['}{lo:g}, {hi:g}{')' if open_hi else ']'}"
+            raise ValueError(f"{flag} must be in {interval}, got {v}")
+
+    return check
+
+
+def _cv_folds(flag, v):
+    if v < 0 or v == 1:
+        raise ValueError(f"{flag} must be 0 (off) or >= 2, got {v}")
+
+
+# every numeric option of every command, checked in main() before a command starts any work;
+# a command's own later checks (and the library's) stay, these only name the flag
+_NUMERIC_FLAGS: dict = {
+    "azimuth": ("--azimuth", _finite),
+    "elevation": ("--elevation", _finite),
+    "distance": ("--distance", _positive),
+    "noise": ("--noise", _nonnegative),
+    "points": ("--points", _at_least(3)),
+    "psi_factor": ("--psi-factor", _positive),
+    "sigma": ("--sigma", _positive),
+    "resolution": ("--resolution", _at_least(8)),
+    "seed": ("--seed", _at_least(0)),
+    "starts": ("--starts", _at_least(1)),
+    "s_thresh": ("--s-thresh", _positive),
+    "mu": ("--mu", _positive),
+    "contacts": ("--contacts", _at_least(2)),
+    "workers": ("--workers", _at_least(1)),
+    "grasps": ("--grasps", _at_least(1)),
+    "trials": ("--trials", _at_least(1)),
+    "sample": ("--sample", _at_least(1)),
+    "train_fraction": ("--train-fraction", _in_range(0.0, 1.0, open_lo=True, open_hi=True)),
+    "bic_samples": ("--bic-samples", _at_least(1)),
+    "fit_samples": ("--fit-samples", _at_least(1)),
+    "cv": ("--cv", _cv_folds),
+    "pad_angle": ("--pad-angle", _in_range(0.0, 180.0, open_lo=True)),
+    "max_radius": ("--max-radius", _nonnegative),
+    "hold_fraction": ("--hold-fraction", _in_range(0.0, 1.0)),
+    "table_z": ("--table-z", _finite),
+    "candidates": ("--candidates", _at_least(1)),
+}
+# the same name means another thing (or another lower bound) in some commands
+_NUMERIC_FLAGS_BY_COMMAND: dict = {
+    ("train-ik", "samples"): ("--samples", _at_least(1)),
+    ("ik", "samples"): ("--samples", _at_least(0)),
+}
+
+
+def _check_numeric_flags(args: argparse.Namespace) -> None:
+    """Raise ``ValueError`` naming the first numeric flag with a value its command cannot use."""
+    for dest, value in vars(args).items():
+        if value is None or isinstance(value, bool) or not isinstance(value, int | float):
+            continue
+        rule = _NUMERIC_FLAGS_BY_COMMAND.get((args.command, dest)) or _NUMERIC_FLAGS.get(dest)
+        if rule is not None:
+            flag, check = rule
+            check(flag, value)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
@@ -1008,6 +1142,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        _check_numeric_flags(args)
         return int(args.func(args) or 0)
     except ValueError as exc:
         print(f"gpgrasp: error: {exc}", file=sys.stderr)

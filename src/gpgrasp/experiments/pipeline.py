@@ -20,13 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .._io import write_json
+from .._io import check_writable, write_json
 from .._validation import check_choice, check_int, check_nonnegative, check_positive
 
 __all__ = ["PROFILES", "Pipeline", "PipelineResult"]
 
 #: Grasps configured at a time (stage 3 stops once enough are realizable).
-CONFIGURE_GROUP = 8
 
 #: Per-stage effort: ``quick`` is the demo and the CI's profile, ``full`` the paper's.
 PROFILES = {
@@ -53,6 +52,7 @@ class Pipeline:
     points: int = 1000
     noise_m: float = 0.0
     s_thresh: float = 0.03
+    normal_thresh_deg: float | None = 40.0  # gpgrasp.planning.planner.NORMAL_THRESH_DEG
     mu: float = 0.8
     controller: str = "both"
     select: str = "confident"
@@ -68,6 +68,10 @@ class Pipeline:
         check_choice("controller", self.controller, ("uncertainty", "position", "both"))
         check_choice("select", self.select, ("confident", "variance"))
         check_positive("s_thresh", self.s_thresh)
+        if self.normal_thresh_deg is not None:
+            from ..planning.planner import check_normal_thresh_deg
+
+            check_normal_thresh_deg(self.normal_thresh_deg)
         check_positive("mu", self.mu)
         check_positive("distance_m", self.distance_m)
         check_nonnegative("noise_m", self.noise_m)
@@ -115,13 +119,8 @@ class PipelineResult:
 
 def _prepare_out(out: Path) -> Path:
     """Check that ``out`` can be created or replaced; return a fresh temporary folder beside it."""
+    check_writable(out, what="the result folder", folder=True)
     parent = out.parent if str(out.parent) else Path(".")
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"cannot write the result folder {out}: a file of that name exists")
-    if not parent.is_dir():
-        raise ValueError(f"cannot write the result folder {out}: {parent} does not exist")
-    if not os.access(parent, os.W_OK):
-        raise ValueError(f"cannot write the result folder {out}: {parent} is not writable")
     return Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=parent))
 
 
@@ -224,6 +223,7 @@ class _Stages:
             seed=cfg.seed,
             workers=cfg.workers,
             progress=self.progress,
+            normal_thresh_deg=cfg.normal_thresh_deg,
         )
         res.meta = {"model": "model.npz"}
         write_json(self.dir / "grasps.json", res.to_dict())
@@ -251,8 +251,8 @@ class _Stages:
             raise ValueError(f"planning found no grasp on {self.obj.name}: {res.reason}")
 
     def configure(self) -> None:
-        from ..ik import configure_grasps
-        from ..ik.collision import SignedDistanceGrid
+        from ..execution import realizable_grasps
+        from ..ik import ConfigureOptions, ScreenOptions, configure_in_groups
         from ..ik.configure import configurations_document
         from ..ik.figure import plot_configurations
 
@@ -265,26 +265,14 @@ class _Stages:
         # groups, stopping once cfg.grasps are realizable (the rest would not be executed).
         sign = -1.0 if cfg.select == "variance" else 1.0
         order = sorted(range(len(grasps)), key=lambda i: (sign * float(grasps[i].variances.sum()), i))
-        sd = SignedDistanceGrid.from_gp(self.gp)
-        results = []
-        for start in range(0, len(order), CONFIGURE_GROUP):
-            idx = order[start : start + CONFIGURE_GROUP]
-            part = configure_grasps(
-                [grasps[i] for i in idx],
-                self.hand,
-                self.gp,
-                signed_distance=sd,
-                seed=cfg.seed,
-                degenerate="skip",
-                **self._ik_options(),
-            )
-            results += [replace(r, index=i) for i, r in zip(idx, part, strict=True)]
-            if sum(r.best is not None for r in results) >= cfg.grasps:
-                break
+        options = ConfigureOptions(screen=ScreenOptions(seed=cfg.seed, degenerate="skip"))
+        results = configure_in_groups(
+            grasps, self.hand, self.gp, order, cfg.grasps, table_z_obj=self._table_z(), options=options
+        )
         doc = configurations_document(results, self.hand, model_path="model.npz", grasps_file="grasps.json")
         write_json(self.dir / "configs.json", doc)
         self.configs = results
-        realizable = [r for r in results if r.best is not None]
+        realizable = realizable_grasps(results)
         plot_configurations(
             self.hand,
             realizable or results,
@@ -308,11 +296,11 @@ class _Stages:
                 f"no planned grasp on {self.obj.name} has a collision-free {self.hand.name} configuration "
                 f"({len(results)} grasps tried); try more starts (--starts) or another view"
             )
-        self.selected = realizable[: cfg.grasps]  # already in the chosen order
+        self.selected = realizable_grasps(results, cfg.grasps)  # already in the chosen order
 
-    def _ik_options(self) -> dict:
-        """Stage-3 options the pipeline knows: the table under the object (the mesh's lowest point)."""
-        return {"table_z_obj": float(self.obj.mesh.bounds[0, 2])}
+    def _table_z(self) -> float:
+        """The table under the object in stage 3: the mesh's lowest point."""
+        return float(self.obj.mesh.bounds[0, 2])
 
     def execute(self) -> None:
         from ..execution import simulate_grasps
@@ -326,7 +314,7 @@ class _Stages:
         t0 = time.perf_counter()
         grasps = [(r.index, r.grasp, list(r.configurations)) for r in self.selected]
         first = grasps[0][0]
-        sim, recorded = simulate_grasps(
+        sim = simulate_grasps(
             self.cfg.hand,
             self._object_source(),
             grasps,
@@ -337,7 +325,8 @@ class _Stages:
             progress=self.progress,
             record=(first, cfg.controllers[0], 0),
         )
-        sim.meta = {"configs": "configs.json"}
+        recorded = sim.recorded
+        sim = replace(sim, meta={**sim.meta, "configs": "configs.json"}, recorded=None)
         write_json(self.dir / "trials.json", sim.to_dict())
         if recorded is not None:
             write_animation(
@@ -387,6 +376,7 @@ class _Stages:
         from .report import (
             contact_traces,
             mesh_trace,
+            normal_std_trace,
             points_trace,
             render_report,
             scene_figure,
@@ -405,6 +395,8 @@ class _Stages:
             points_trace(self.gp.surface_points_m, "training points", color="black", size=2.5),
             *contact_traces(g.contacts_m, g.normals, 0.3 * radius, name=f"grasp {chosen.index}"),
         ]
+        if (std_trace := normal_std_trace(self.surface)) is not None:
+            traces.insert(1, std_trace)
         for name, mesh, _ in hand_link_meshes(self.hand, conf.joints, conf.hand2obj):
             traces.append(mesh_trace(mesh, name, color="steelblue", opacity=0.6))
         fig = scene_figure(

@@ -20,12 +20,12 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .._io import read_json, write_json
+from .._io import check_writable, read_json, write_json
 from .executor import LocalPool, run_cells
 
 __all__ = [
@@ -106,6 +106,7 @@ def plan_cell(cell: dict) -> dict:
         seed=cell["seed"],
         contacts=cell.get("contacts", 3),
         workers=cell.get("workers", 1),
+        normal_thresh_deg=None,  # the paper's planner (Table 4): no cap on the normals' uncertainty
     )
     res.meta = {"model": cell["model"]}
     write_json(cell["grasps"], res.to_dict())
@@ -115,8 +116,8 @@ def plan_cell(cell: dict) -> dict:
 def select_cell(cell: dict) -> dict:
     """Hand configurations for the planned grasps, taken in the paper's order (largest summed
     variance first) until ``grasps_per_cell`` are realizable; save and return them."""
-    from ..ik import configure_grasps
-    from ..ik.collision import SignedDistanceGrid
+    from ..execution.runner import realizable_grasps
+    from ..ik import ConfigureOptions, ScreenOptions, configure_in_groups
     from ..ik.configure import configurations_document
     from ..objects import load_object
     from ..planning.planner import GraspCandidate
@@ -129,26 +130,12 @@ def select_cell(cell: dict) -> dict:
     if cell.get("max_tried"):
         order = order[: int(cell["max_tried"])]
     table_z = float(load_object(cell["source"]).mesh.bounds[0, 2])
-    sd = SignedDistanceGrid.from_gp(gp)  # once for the cell, not per group
-    chosen, tried = [], []
     t0 = time.perf_counter()
-    for start in range(0, len(order), 8):  # in small groups: stop once enough are realizable
-        idx = order[start : start + 8]
-        results = configure_grasps(
-            [grasps[i] for i in idx],
-            cell["hand"],
-            gp,
-            signed_distance=sd,
-            table_z_obj=table_z,
-            degenerate="skip",
-        )
-        for i, r in zip(idx, results, strict=True):
-            r = replace(r, index=i)
-            tried.append(r)
-            if r.best is not None and len(chosen) < cell["grasps_per_cell"]:
-                chosen.append(r)
-        if len(chosen) >= cell["grasps_per_cell"]:
-            break
+    options = ConfigureOptions(screen=ScreenOptions(degenerate="skip"))
+    tried = configure_in_groups(
+        grasps, cell["hand"], gp, order, cell["grasps_per_cell"], table_z_obj=table_z, options=options
+    )
+    chosen = realizable_grasps(tried, cell["grasps_per_cell"])
     write_json(
         cell["configs"],
         configurations_document(chosen, cell["hand"], model_path=cell["model"], grasps_file=cell["grasps"]),
@@ -157,7 +144,7 @@ def select_cell(cell: dict) -> dict:
         "planned": len(grasps),
         "tried": len(tried),
         "feasible": int(sum(r.feasible for r in tried)),
-        "realizable": int(sum(r.best is not None for r in tried)),
+        "realizable": len(realizable_grasps(tried)),
         "chosen": [r.index for r in chosen],
         "summed_variance": [float(np.sum(r.grasp.variances)) for r in chosen],
         "seconds": round(time.perf_counter() - t0, 3),
@@ -200,8 +187,8 @@ def ik_cell(cell: dict) -> dict:
 
 
 def trial_cell(cell: dict) -> dict:
-    """One simulated execution (:func:`gpgrasp.execution.trials.run_trial`)."""
-    from ..execution.trials import run_trial
+    """One simulated execution (:func:`gpgrasp.execution.trial.run_trial`)."""
+    from ..execution.trial import run_trial
 
     return run_trial(cell).to_dict()
 
@@ -288,7 +275,7 @@ class ExperimentGrid:
         return self._run(select_cell, cells, "hand configurations")
 
     def trial_cells(self) -> list[dict]:
-        from ..execution.trials import cells_for
+        from ..execution.runner import cells_for, realizable_grasps
         from ..ik.configure import load_configurations
 
         cells = []
@@ -296,9 +283,8 @@ class ExperimentGrid:
             for s in self.profile.s_thresholds:
                 for hand in self.profile.hands:
                     path = self.work / "configs" / f"{label}-{s:g}-{hand}.json"
-                    chosen = [
-                        (r.index, r.grasp, r.best) for r in load_configurations(path)[1] if r.best is not None
-                    ]
+                    _, results = load_configurations(path)
+                    chosen = [(r.index, r.grasp, r.best) for r in realizable_grasps(results)]
                     for c in cells_for(
                         hand,
                         src,
@@ -619,12 +605,8 @@ def reproduce(
 
     profile = profile or PROFILES["quick" if quick else "full"]
     objects = objects or default_objects(profile.shared)
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"cannot write into {out}: it is a file")
+    out = check_writable(out, what="output folder", folder=True, parents=True)
     out.mkdir(parents=True, exist_ok=True)
-    if not os.access(out, os.W_OK):
-        raise ValueError(f"cannot write into {out}")
     grid = ExperimentGrid(objects, profile, out / "work", seed, executor=executor, progress=progress)
     t0 = time.perf_counter()
     timings = {}
@@ -683,7 +665,7 @@ def batch(
         stem = Path(src).stem if Path(src).suffix else str(src)
         labels[stem] = labels.get(stem, 0) + 1
         objects.append((stem if labels[stem] == 1 else f"{stem}-{labels[stem]}", str(src)))
-    out = Path(out)
+    out = check_writable(out, what="output folder", folder=True, parents=True)
     out.mkdir(parents=True, exist_ok=True)
     grid = ExperimentGrid(objects, profile, out / "work", seed, executor=executor, progress=progress)
     t0 = time.perf_counter()

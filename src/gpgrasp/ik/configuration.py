@@ -57,6 +57,10 @@ class HandConfiguration:
 
     @classmethod
     def from_dict(cls, d: dict) -> HandConfiguration:
+        if not isinstance(d, dict):
+            raise ValueError(
+                f"not a hand configuration record: an object was expected, got {type(d).__name__}"
+            )
         try:
             cfg = cls(
                 hand=str(d["hand"]),
@@ -74,7 +78,7 @@ class HandConfiguration:
                 approach=None if d.get("approach") is None else Approach.from_dict(d["approach"]),
                 synthesis=None if d.get("synthesis") is None else dict(d["synthesis"]),
             )
-        except (KeyError, TypeError) as exc:
+        except (KeyError, TypeError, OverflowError) as exc:
             raise ValueError(f"not a hand configuration record: {exc}") from None
         if (
             cfg.joints.ndim != 1
@@ -83,6 +87,11 @@ class HandConfiguration:
             or (cfg.approach is not None and cfg.approach.open_joints.shape != cfg.joints.shape)
         ):
             raise ValueError("hand configuration record has inconsistent arrays")
+        for name in ("joints", "likelihood", "min_mahalanobis", "error_before_m", "error_after_m"):
+            if not np.isfinite(getattr(cfg, name)).all():
+                raise ValueError(
+                    f"hand configuration record: {name} must be finite, got {getattr(cfg, name)}"
+                )
         return cfg
 
 

@@ -21,7 +21,21 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-__all__ = ["HandExpressions", "palm_to_object", "rotation_from_omega"]
+__all__ = ["HandExpressions", "palm_to_object", "rotation_from_omega", "surface_template"]
+
+
+def surface_template(hand, spacing_m: float):
+    """The hand's surface-point template (:class:`gpgrasp.hands.surface.SurfaceTemplate`) at
+    ``spacing_m``, shared with ``Hand.surface_points``: ``(bodies, points, normals, geom, body,
+    finger, on_pad)``."""
+    from ..hands.surface import SurfaceTemplate
+
+    spacing_m = float(spacing_m)
+    cache = hand._surface_cache
+    if spacing_m not in cache:
+        cache[spacing_m] = SurfaceTemplate(hand, hand._kin, spacing_m)
+    t = cache[spacing_m]
+    return t.bodies, t.points, t.normals, t.geom, t.body, t.finger, t.on_pad
 
 
 def rotation_from_omega(omega, R0=None):
@@ -58,8 +72,10 @@ class HandExpressions:
     def __init__(self, hand):
         self.hand = hand
         self._tree = hand._tree
-        self._A = np.asarray(hand._A, dtype=np.float64)
-        self._b = np.asarray(hand._b, dtype=np.float64)
+        self._kin = hand._kin
+        # the couplings, q_full = A q + b, read off the hand's own map (it is affine)
+        self._b = hand.full_joints(np.zeros(hand.dof))[0]
+        self._A = np.column_stack([hand.full_joints(e)[0] - self._b for e in np.eye(hand.dof)])
 
     def frames(self, q):
         """Palm-frame ``(R, p)`` of every step of the tree for the symbolic ``q`` (dof,)."""
@@ -98,15 +114,15 @@ class HandExpressions:
         frames = frames or self.frames(q)
         pts, nrm = [], []
         for f in fingers:
-            R, p = self._body_frame(frames, self.hand._finger_body[f])
-            pts.append((R @ ca.DM(self.hand._finger_tip[f]) + p).T)
-            nrm.append((R @ ca.DM(self.hand._finger_normal[f])).T)
+            R, p = self._body_frame(frames, self._kin.finger_body[f])
+            pts.append((R @ ca.DM(self._kin.finger_tip[f]) + p).T)
+            nrm.append((R @ ca.DM(self._kin.finger_normal[f])).T)
         return ca.vertcat(*pts), ca.vertcat(*nrm)
 
     def link_points(self, q, spacing_m: float, keep=None, frames=None):
         """Points (P, 3) of the hand's collision surface (``keep``: a boolean mask of them)."""
         frames = frames or self.frames(q)
-        bodies, lp, _, _, bidx, _, _ = self.hand._surface_template(float(spacing_m))
+        bodies, lp, _, _, bidx, _, _ = surface_template(self.hand, spacing_m)
         keep = np.ones(len(lp), dtype=bool) if keep is None else np.asarray(keep, dtype=bool)
         out = []
         for k, b in enumerate(bodies):

@@ -38,7 +38,7 @@ import numpy as np
 from ..planning.nlp import NORMAL_EPS
 from ..planning.wrenches import reference_frame
 from .gp_terms import clearance_terms, has_normal_uncertainty, normal_uncertainty_terms, pad_terms
-from .kinematics import HandExpressions, rotation_from_omega
+from .kinematics import HandExpressions, rotation_from_omega, surface_template
 
 __all__ = ["IPOPT_SYNTHESIS", "OMEGA_BOUND", "HandGraspNLP"]
 
@@ -158,10 +158,10 @@ class HandGraspNLP:
         # link points: coarse on every link, fine (the stage-3 test's spacing) on the contact
         # fingers' pad links, where a tilted pad's rim meets the surface first; the pads left out
         cidx = [hand.fingers.index(f) for f in self.fingers]
-        pad_bodies = {hand._finger_body[f] for f in self.fingers}
+        pad_bodies = {hand._kin.finger_body[f] for f in self.fingers}
         parts, body_parts = [], []
         for spacing, fine in ((options.link_spacing_m, False), (options.pad_link_spacing_m, True)):
-            bodies, _, _, _, bidx, fidx, on_pad = hand._surface_template(float(spacing))
+            bodies, _, _, _, bidx, fidx, on_pad = surface_template(hand, spacing)
             on_pad_body = np.isin(np.asarray(bodies)[bidx], list(pad_bodies))
             keep = ~(on_pad & np.isin(fidx, cidx)) & (on_pad_body if fine else ~on_pad_body)
             pts, order = hx.link_points(q, spacing, keep=keep, frames=frames)

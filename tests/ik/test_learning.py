@@ -10,7 +10,7 @@ import pytest
 from gpgrasp import __version__
 from gpgrasp._io import load_versioned_npz, save_versioned_npz
 from gpgrasp.cli import build_parser
-from gpgrasp.ik.learning import IK_KIND, IK_SCHEMA, MODELS_DIR, IKModel, _mae, train_ik, training_data
+from gpgrasp.ik.learning import IK_KIND, IK_SCHEMA, MODELS_DIR, IKModel, joint_mae, train_ik, training_data
 
 HELD_OUT = 3000  # fresh configurations (another seed than any training run) to compare models on
 
@@ -60,7 +60,7 @@ def test_shipped_models_load_with_their_provenance(hand_ik):
 
 def test_recorded_errors_hold_on_fresh_data(hand_ik, fresh):
     hand, model = hand_ik
-    mae, _ = _mae(model, fresh[hand.name])
+    mae, _ = joint_mae(model, fresh[hand.name])
     recorded = np.array([model.meta["mae_rad"][n] for n in model.joint_names])
     np.testing.assert_allclose(mae, recorded, rtol=0.15, atol=0.01)
 
@@ -83,8 +83,8 @@ def test_the_recipe_reproduces_the_quality_on_a_small_sample(hand_ik, fresh):
         grasp_like=model.grasp_like,
     )
     G = fresh[hand.name]
-    shipped, _ = _mae(model, G)
-    quick, _ = _mae(small, G)
+    shipped, _ = joint_mae(model, G)
+    quick, _ = joint_mae(small, G)
     assert quick.mean() < 1.2 * shipped.mean(), (quick, shipped)
     # and better than answering the middle of every joint's range: much better for the Barrett,
     # whose joints (L, N) determine; the Allegro's 12 joints are not determined by the 6 numbers

@@ -157,7 +157,7 @@ def ik_cell(cell: dict) -> dict:
     (overall, with its spread over ten parts) and for the first four test cases.
     """
     from ..hands import Hand
-    from ..ik.learning import IKModel, _mae, training_data
+    from ..ik.learning import IKModel, joint_mae, training_data
 
     hand = Hand.load(cell["hand"])
     model = IKModel.for_hand(hand)
@@ -165,7 +165,7 @@ def ik_cell(cell: dict) -> dict:
     samples = hand.sample(int(cell["n"]), rng, progress=False, grasp_like=model.grasp_like)
     G = training_data(hand, samples, model.fingers)
     h = len(model.joint_index)
-    mae, spread = _mae(model, G)
+    mae, spread = joint_mae(model, G)
     lo, hi = model.joint_limits[:, 0], model.joint_limits[:, 1]
     cases = G[:4]
     pred = np.clip(model.predict(cases[:, h:]), lo, hi)

@@ -207,10 +207,11 @@ class Hand:
 
     def finger_joint_indices(self, finger: str) -> np.ndarray:
         """Indices into the actuated vector of the joints that move ``finger``'s tip."""
-        self._check_finger(finger)
+        self.check_finger(finger)
         return self._kin.finger_joints[finger].copy()
 
-    def _check_finger(self, finger) -> str:
+    def check_finger(self, finger) -> str:
+        """``finger`` if the hand has it, else a ValueError listing the hand's fingers."""
         if finger not in self._kin.finger_body:
             raise ValueError(f"{self.name} has no finger {finger!r}; its fingers are {list(self.fingers)}")
         return finger
@@ -227,17 +228,17 @@ class Hand:
         if isinstance(fingers, str):
             names = (fingers,)
         for f in names:
-            self._check_finger(f)
+            self.check_finger(f)
         return self._kin.fk(self._as_q(q), names)
 
     def jacobian(self, q, finger: str) -> np.ndarray:
         """d(tip position)/d(actuated q) (B, 3, dof), palm frame; 0 for joints of other fingers."""
-        self._check_finger(finger)
+        self.check_finger(finger)
         return self._kin.jacobian(self._as_q(q), finger)
 
     def normal_jacobian(self, q, finger: str) -> np.ndarray:
         """d(pad normal)/d(actuated joints) (B, 3, dof), palm frame."""
-        self._check_finger(finger)
+        self.check_finger(finger)
         return self._kin.normal_jacobian(self._as_q(q), finger)
 
     def body_frames(self, q, bodies=None):
@@ -259,7 +260,8 @@ class Hand:
 
     # -- collision and sampling -----------------------------------------------------------
 
-    def _checker(self, margin_m: float) -> SelfCollisionChecker:
+    def collision_checker(self, margin_m: float) -> SelfCollisionChecker:
+        """The self-collision checker keeping links ``margin_m`` apart (one per margin, cached)."""
         if margin_m not in self._checkers:
             self._checkers[margin_m] = SelfCollisionChecker(self.model, self._collision_geoms, margin_m)
         return self._checkers[margin_m]
@@ -272,7 +274,7 @@ class Hand:
         """
         margin_m = check_nonnegative("margin_m", margin_m)
         q = self.check_joints(q)
-        return self._checker(margin_m).check(self.qpos(q))
+        return self.collision_checker(margin_m).check(self.qpos(q))
 
     def self_contacts(self, q) -> list[tuple[str, str, float]]:
         """The touching geom pairs ``(geom1, geom2, distance_m)`` of one configuration."""
@@ -280,7 +282,7 @@ class Hand:
         if q.shape[0] != 1:
             raise ValueError(f"self_contacts takes one configuration, got {q.shape[0]}")
         m = self.model
-        pairs = self._checker(0.0).contacts(self.qpos(q)[0])
+        pairs = self.collision_checker(0.0).contacts(self.qpos(q)[0])
         return [(m.geom(a).name or str(a), m.geom(b).name or str(b), d) for a, b, d in pairs]
 
     def sample(self, n: int, rng, progress: bool = True, grasp_like=None) -> HandSamples:

@@ -115,7 +115,7 @@ def _grasp_like_fingers(hand, grasp_like):
         raise ValueError(f"grasp_like must be a GraspLike, got {grasp_like!r}")
     fingers = grasp_like.fingers or hand.contact_fingers
     for f in fingers:
-        hand._check_finger(f)
+        hand.check_finger(f)
     return fingers
 
 
@@ -124,7 +124,7 @@ class _Draws:
 
     def __init__(self, hand, n: int, grasp_like, test_fingers):
         self.hand, self.n, self.grasp_like, self.test_fingers = hand, n, grasp_like, test_fingers
-        self.checker = hand._checker(0.0)
+        self.checker = hand.collision_checker(0.0)
         self.kept, self.count, self.drawn, self.accept = [], 0, 0, 0.7
         self.passed_test, self.tested = 0, 0
 

@@ -143,7 +143,7 @@ class SignedDistanceGrid:
         """
         from scipy.ndimage import distance_transform_edt, label
 
-        gp._check_fitted()
+        gp.check_fitted()
         h = check_positive("spacing_m", spacing_m)
         r_m = check_positive("radius_n", radius_n) * gp.scale_
         n = int(np.ceil(2 * r_m / h)) + 1

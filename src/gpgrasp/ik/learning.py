@@ -44,6 +44,7 @@ __all__ = [
     "builtin_model_path",
     "contact_joint_indices",
     "fit_mixture",
+    "joint_mae",
     "select_components",
     "train_ik",
     "training_data",
@@ -501,7 +502,7 @@ def _to_units(gm, mean: np.ndarray, scale: np.ndarray):
     return w, mu, S
 
 
-def _mae(model: IKModel, G: np.ndarray, parts: int = 10) -> tuple[np.ndarray, np.ndarray]:
+def joint_mae(model: IKModel, G: np.ndarray, parts: int = 10) -> tuple[np.ndarray, np.ndarray]:
     """Mean absolute joint error (h,) of GMR (clipped into the limits) on G, and its spread.
 
     The spread is the standard deviation of the MAE over ``parts`` disjoint parts of G.
@@ -653,7 +654,7 @@ def train_ik(
             for f in folds:
                 keep = np.setdiff1d(np.arange(bic_samples), f)
                 gm = fit_mixture(Z_bic[keep], m, seed, reg_covar=reg_covar)
-                errs.append(_mae(make(gm), G_train[f], parts=1)[0].mean())
+                errs.append(joint_mae(make(gm), G_train[f], parts=1)[0].mean())
                 bar.update(1)
             cv[m] = float(np.mean(errs))
         bar.close()
@@ -680,7 +681,7 @@ def train_ik(
     t_fit = time.perf_counter() - t0
 
     model = make(gm)
-    mae, mae_spread = _mae(model, G_test)
+    mae, mae_spread = joint_mae(model, G_test)
     seconds = time.perf_counter() - t_start
     recipe = {
         "samples": samples,

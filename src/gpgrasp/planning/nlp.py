@@ -113,7 +113,7 @@ class GraspNLP:
         normal_thresh: float | None = None,
         w_min: float = 0.0,
     ):
-        gp._check_fitted()
+        gp.check_fitted()
         self.gp = gp
         self.k = check_int("contacts", k, minimum=2)
         self.m = check_int("cone edges", m, minimum=3)

@@ -497,7 +497,7 @@ def plan_grasps(
         IPOPT) and re-checks them. ``constraint`` finds grasps where ``filter`` finds none but
         costs about 30 times the planning time (cylinder, 100 starts, a 30 deg cap).
     """
-    gp._check_fitted()
+    gp.check_fitted()
     starts = check_int("starts", starts, minimum=1)
     check_positive("s_thresh", s_thresh)
     check_positive("mu", mu)

@@ -221,7 +221,8 @@ class GPIS:
         self.max_jitter = max_jitter
 
     # ------------------------------------------------------------------ fitting
-    def _check_params(self) -> None:
+    def check_params(self) -> None:
+        """Raise a ValueError naming the first hyperparameter out of its range."""
         check_positive("sigma", self.sigma)
         check_positive("psi_factor", self.psi_factor)
         check_int("n_outer", self.n_outer, minimum=0)
@@ -249,7 +250,7 @@ class GPIS:
         ``center`` and ``scale`` fix the normalization (default: from ``points``), so that a
         filtered subset can be fitted in the frame of the whole cloud.
         """
-        self._check_params()
+        self.check_params()
         P = as_points("points", points, min_count=3)
         Nrm = as_unit_vectors("normals", normals)
         if len(Nrm) != len(P):
@@ -284,7 +285,7 @@ class GPIS:
         """
         from .selection import select_informative
 
-        self._check_params()
+        self.check_params()
         P = as_points("points", points, min_count=3)
         Nrm = as_unit_vectors("normals", normals)
         if len(Nrm) != len(P):
@@ -337,25 +338,26 @@ class GPIS:
         self.jitter_ = jit
         self.normals_ = Nrm.copy()
 
-    def _check_fitted(self) -> None:
+    def check_fitted(self) -> None:
+        """Raise a ValueError unless the model is fitted (or loaded)."""
         if not hasattr(self, "L_"):
             raise ValueError("this GPIS is not fitted yet: call fit() or GPIS.load() first")
 
     # -------------------------------------------------------------- frames
     def to_normalized(self, x_m) -> np.ndarray:
         """Metres in the input frame to the GP's normalized frame."""
-        self._check_fitted()
+        self.check_fitted()
         return (np.asarray(x_m, dtype=np.float64) - self.center_) / self.scale_
 
     def to_metric(self, x_n) -> np.ndarray:
         """The GP's normalized frame to metres in the input frame."""
-        self._check_fitted()
+        self.check_fitted()
         return np.asarray(x_n, dtype=np.float64) * self.scale_ + self.center_
 
     @property
     def n_train(self) -> int:
         """Number of surface training points."""
-        self._check_fitted()
+        self.check_fitted()
         return int(self.n_surface_)
 
     @property
@@ -365,7 +367,7 @@ class GPIS:
         The thin-plate kernel is a covariance only for distances up to psi; a query farther than
         psi from some training input gets meaningless (even negative) variances.
         """
-        self._check_fitted()
+        self.check_fitted()
         return float(self.psi_ - np.linalg.norm(self.X_, axis=1).max())
 
     @property
@@ -403,7 +405,7 @@ class GPIS:
             :attr:`GPPrediction.normal_std` follows. With ``hess`` its derivative ``grad_w_cov``
             comes too.
         """
-        self._check_fitted()
+        self.check_fitted()
         Xq = as_points("x", x, min_count=0)
         if not normalized:
             Xq = (Xq - self.center_) / self.scale_
@@ -557,7 +559,7 @@ class GPIS:
         The mean needs no triangular solve, so this costs a fraction of ``predict(x, hess=True)``;
         the batched planner differences it for the curvature of the wrench constraints.
         """
-        self._check_fitted()
+        self.check_fitted()
         Xq = as_points("x", x, min_count=1)
         if not normalized:
             Xq = (Xq - self.center_) / self.scale_
@@ -682,7 +684,7 @@ class GPIS:
     # ------------------------------------------------------------- save / load
     def save(self, path: str | os.PathLike, meta: dict | None = None) -> None:
         """Write the model as a versioned ``.npz`` (atomically)."""
-        self._check_fitted()
+        self.check_fitted()
         arrays = {
             "X_n": self.X_,
             "y": self.y_,
@@ -720,7 +722,7 @@ class GPIS:
             raise ValueError(f"{path} is missing the parameters {lacking}: not a complete GPIS model")
         gp = cls(**{k: params[k] for k in names[:-1]})
         try:
-            gp._check_params()
+            gp.check_params()
             jitter_used = check_nonnegative("jitter_used", params["jitter_used"])
         except ValueError as exc:
             raise ValueError(f"{path} has a bad parameter: {exc}") from None

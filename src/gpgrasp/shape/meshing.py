@@ -53,7 +53,7 @@ def surface_mesh(
     """
     from skimage.measure import marching_cubes
 
-    gp._check_fitted()
+    gp.check_fitted()
     res = check_int("resolution", resolution, minimum=8)
     axis = np.linspace(-extent, extent, res)
     grid = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), axis=-1).reshape(-1, 3)

@@ -210,7 +210,7 @@ def model_source(
     from ..sensing import load_cloud
 
     gp = gp or GPIS()
-    gp._check_params()
+    gp.check_params()
     points = check_int("points", points, minimum=3)
     if is_cloud_file(source):
         cloud = load_cloud(source).subsample(points, rng)

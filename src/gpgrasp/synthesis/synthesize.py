@@ -193,7 +193,7 @@ def synthesize_grasps(
     from .problem import HandGraspNLP
 
     t_all = time.perf_counter()
-    gp._check_fitted()
+    gp.check_fitted()
     hand = _as_hand(hand)
     opt = options or SynthesisOptions()
     if not isinstance(opt, SynthesisOptions):

@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from gpgrasp._pool import THREAD_ENV, imap, start_method, worker_count
+from gpgrasp._pool import THREAD_ENV, Progress, imap, start_method, worker_count
 
 
 def seeded_draw(seed: int) -> dict:
@@ -67,8 +67,8 @@ def test_the_start_method_is_spawn_once_ray_is_loaded():
 
 def test_the_progress_bar_counts_the_weights(capsys):
     items = [[1, 2], [3], [4, 5, 6]]
-    bar = {"progress": True, "desc": "parts", "total": 6, "weight": lambda n: n}
-    out = [r for _, r in imap(len, items, workers=1, **bar)]
+    bar = Progress(desc="parts", total=6, weight=lambda n: n)
+    out = [r for _, r in imap(len, items, workers=1, progress=bar)]
     assert out == [2, 1, 3]
     err = capsys.readouterr().err
     assert "parts" in err and "6/6" in err

@@ -21,10 +21,11 @@ import os
 import sys
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass
 
 from ._validation import check_int
 
-__all__ = ["THREAD_ENV", "imap", "limit_threads", "one_thread", "start_method", "worker_count"]
+__all__ = ["THREAD_ENV", "Progress", "imap", "limit_threads", "one_thread", "start_method", "worker_count"]
 
 #: The variables that set the thread count of the BLAS and OpenMP libraries as they load.
 THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
@@ -87,6 +88,17 @@ def _thread_env() -> Iterator[None]:
                 os.environ[name] = value
 
 
+@dataclass(frozen=True)
+class Progress:
+    """A tqdm bar over a pool's items: its label ``desc`` and ``unit``, its ``total`` (default: the
+    number of items) and ``weight``, what a result adds to it (default 1)."""
+
+    desc: str = "items"
+    unit: str = "item"
+    total: int | None = None
+    weight: Callable | None = None
+
+
 def imap(
     fn: Callable,
     items: Iterable,
@@ -96,11 +108,7 @@ def imap(
     initargs: Sequence = (),
     local: Callable | None = None,
     ordered: bool = True,
-    progress: bool = False,
-    desc: str = "items",
-    unit: str = "item",
-    total: int | None = None,
-    weight: Callable | None = None,
+    progress: Progress | bool = False,
 ) -> Iterator[tuple]:
     """Yield ``(item, fn(item))`` for every item, over worker processes.
 
@@ -120,18 +128,18 @@ def imap(
         workers' initializer.
     ordered : bool
         Results in item order (default), or as they finish.
-    progress, desc, unit : bool, str, str
-        A tqdm bar over the items, its label and unit.
-    total, weight : int, callable, optional
-        The bar's total (default: the number of items) and what a result adds to it (default 1).
+    progress : Progress or bool
+        A tqdm bar over the items (``True``: the default :class:`Progress`).
     """
     items = list(items)
     n = worker_count(workers, len(items))
-    bar = None
+    bar, weight = None, None
     if progress:
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=len(items) if total is None else total, desc=desc, unit=unit)
+        bar_s = progress if isinstance(progress, Progress) else Progress()
+        total = len(items) if bar_s.total is None else bar_s.total
+        bar, weight = tqdm(total=total, desc=bar_s.desc, unit=bar_s.unit), bar_s.weight
     try:
         for item, result in _results(fn, items, n, initializer, initargs, local, ordered):
             if bar is not None:

@@ -94,7 +94,8 @@ def _cmd_model(args) -> int:
     if mesh_out is not None and mesh_out.suffix.lower() not in (".ply", ".obj", ".stl"):
         raise ValueError(f"--mesh must end in .ply, .obj or .stl, got {mesh_out.name}")
     rng = np.random.default_rng(args.seed)
-    obj, result = build_model(args, rng)
+    result = build_model(args, rng)
+    obj = result.obj
     surface = None
     if mesh_out is not None or fig_out is not None:
         from .shape.meshing import surface_mesh

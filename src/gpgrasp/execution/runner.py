@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .._pool import imap, worker_count
+from .._pool import Progress, imap, worker_count
 from .._validation import check_choice, check_int
 from ..ik.configuration import HandConfiguration
 from ..planning.planner import GraspCandidate
@@ -94,7 +94,10 @@ def run_trials(
         for c in {(c["hand"], c["object"], repr(c.get("settings"))): c for c in cells}.values():
             get_scene(str(c["hand"]), str(c["object"]), TrialSettings.from_dict(c.get("settings")))
     return [
-        r for _, r in imap(run_trial, cells, workers=workers, progress=progress, desc="trials", unit="trial")
+        r
+        for _, r in imap(
+            run_trial, cells, workers=workers, progress=progress and Progress(desc="trials", unit="trial")
+        )
     ]
 
 

@@ -96,7 +96,7 @@ class Pipeline:
         return run_pipeline(self, obj, out, progress=progress)
 
 
-@dataclass
+@dataclass(frozen=True)
 class PipelineResult:
     """Where the run's files are, each stage's seconds and headline figures, and the best grasp."""
 
@@ -145,14 +145,19 @@ def run_pipeline(cfg: Pipeline, obj_source, out, *, progress: bool = False) -> P
     hand = Hand.load(cfg.hand)
     tmp = _prepare_out(out)
     try:
-        result = PipelineResult(out=out, settings={"object": str(obj_source), **asdict(cfg)})
-        stages = _Stages(cfg, obj, hand, tmp, result, progress)
+        stages = _Stages(cfg, obj, hand, tmp, progress)
         stages.model()
         stages.plan()
         stages.configure()
         stages.execute()
         stages.report()
-        result.files = sorted([p.name for p in tmp.iterdir()] + ["summary.json"])
+        result = PipelineResult(
+            out=out,
+            settings={"object": str(obj_source), **asdict(cfg)},
+            stages=stages.stages,
+            files=sorted([p.name for p in tmp.iterdir()] + ["summary.json"]),
+            best=stages.best,
+        )
         write_json(tmp / "summary.json", result.summary())
         _finish_out(tmp, out)
     except BaseException:
@@ -164,9 +169,11 @@ def run_pipeline(cfg: Pipeline, obj_source, out, *, progress: bool = False) -> P
 class _Stages:
     """The stages of one run, each writing its files into the temporary folder."""
 
-    def __init__(self, cfg: Pipeline, obj, hand, folder: Path, result: PipelineResult, progress: bool):
-        self.cfg, self.obj, self.hand, self.dir, self.result = cfg, obj, hand, folder, result
+    def __init__(self, cfg: Pipeline, obj, hand, folder: Path, progress: bool):
+        self.cfg, self.obj, self.hand, self.dir = cfg, obj, hand, folder
         self.progress = progress
+        self.stages: dict = {}  # per stage: its seconds and headline figures
+        self.best: dict | None = None  # the grasp lifted most often
         self.rng = np.random.default_rng(cfg.seed)
 
     def _say(self, msg: str) -> None:
@@ -174,7 +181,7 @@ class _Stages:
             print(msg, flush=True)
 
     def _timed(self, name: str, figures: dict, t0: float) -> None:
-        self.result.stages[name] = {"seconds": round(time.perf_counter() - t0, 3), **figures}
+        self.stages[name] = {"seconds": round(time.perf_counter() - t0, 3), **figures}
 
     def model(self) -> None:
         from ..shape.gpis import GPIS
@@ -352,7 +359,7 @@ class _Stages:
                     "success_rate": rate,
                     "by_controller": {c: r["successes"] / max(r["trials"], 1) for c, r in per.items()},
                 }
-        self.result.best = best
+        self.best = best
         totals = {
             c: [
                 sum(r["successes"] for r in rows if r["controller"] == c),
@@ -387,7 +394,7 @@ class _Stages:
         )
 
         cfg = self.cfg
-        best = self.result.best
+        best = self.best
         chosen = next((r for r in self.selected if best and r.index == best["grasp"]), self.selected[0])
         g, conf = chosen.grasp, chosen.best
         radius = float(self.obj.mesh.extents.max()) / 2
@@ -404,7 +411,7 @@ class _Stages:
         fig = scene_figure(
             traces, title=f"{self.obj.name}: grasp {chosen.index} with the {self.hand.name} hand"
         )
-        stages = self.result.stages
+        stages = self.stages
         sections = [
             (
                 "Summary",

@@ -29,7 +29,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from .._pool import imap, worker_count
+from .._pool import Progress, imap, worker_count
 from .._validation import check_choice, check_int, check_nonnegative, check_positive
 from ..shape.gpis import GPIS
 from .batched import STATUS, solve_batched
@@ -558,11 +558,7 @@ def plan_grasps(
         initializer=_worker_init,
         initargs=(_gp_state(gp), settings),
         local=lambda batch: _run_batch(here(), batch),
-        progress=progress,
-        desc="planning",
-        unit="start",
-        total=starts,
-        weight=len,
+        progress=progress and Progress(desc="planning", unit="start", total=starts, weight=len),
     ):
         results.extend(part)
     records: list[StartRecord] = []

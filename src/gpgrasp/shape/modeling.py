@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -85,9 +85,14 @@ def view_cloud(mesh: trimesh.Trimesh, view: ViewSpec, n: int, rng: np.random.Gen
     )
 
 
-@dataclass
+@dataclass(frozen=True, eq=False)
 class ModelResult:
-    """A fitted model with what it was made from and how long each part took."""
+    """A fitted model with what it was made from and how long each part took.
+
+    ``obj`` is the object whose mesh was viewed (:func:`model_source` sets it; None for a point
+    cloud, which has no true shape to judge against). A value: extend it with
+    :func:`dataclasses.replace`.
+    """
 
     gp: GPIS
     cloud: PointCloud
@@ -97,6 +102,7 @@ class ModelResult:
     filter_seconds: float
     fit_seconds: float
     metrics: dict = field(default_factory=dict)
+    obj: object | None = None
 
     def summary(self) -> dict:
         out = {
@@ -143,12 +149,17 @@ def model_from_mesh(
         gp.fit(cloud.points, cloud.normals)
         filt_s, fit_s = 0.0, time.perf_counter() - t0
     poses = view.camera_poses(mesh)
-    result = ModelResult(
-        gp=gp, cloud=cloud, filter=fres, view=view, poses=poses, filter_seconds=filt_s, fit_seconds=fit_s
+    metrics = evaluate_model(gp, mesh, poses, view.intrinsics, eval_points, rng) if evaluate else {}
+    return ModelResult(
+        gp=gp,
+        cloud=cloud,
+        filter=fres,
+        view=view,
+        poses=poses,
+        filter_seconds=filt_s,
+        fit_seconds=fit_s,
+        metrics=metrics,
     )
-    if evaluate:
-        result.metrics = evaluate_model(gp, mesh, poses, view.intrinsics, eval_points, rng)
-    return result
 
 
 def evaluate_model(
@@ -202,10 +213,10 @@ def model_source(
     filter: bool = True,
     gp: GPIS | None = None,
     rng: np.random.Generator,
-):
+) -> ModelResult:
     """The shape stage for any source: a built-in name or mesh file (viewed by ``view``, judged
-    against the true mesh) or a point cloud file (used as it is). Returns ``(GraspObject or None,
-    ModelResult)``."""
+    against the true mesh) or a point cloud file (used as it is). The result's ``obj`` is the
+    object viewed (None for a cloud)."""
     from ..objects import load_object
     from ..sensing import load_cloud
 
@@ -228,9 +239,10 @@ def model_source(
             filter_seconds=secs if fres else 0.0,
             fit_seconds=0.0 if fres else secs,
         )
-        return None, result
+        return result
     obj = load_object(source)
-    return obj, model_from_mesh(obj.mesh, view or ViewSpec(), points=points, filter=filter, gp=gp, rng=rng)
+    res = model_from_mesh(obj.mesh, view or ViewSpec(), points=points, filter=filter, gp=gp, rng=rng)
+    return replace(res, obj=obj)
 
 
 def model_meta(obj, result: ModelResult, source, seed) -> dict:

@@ -813,7 +813,7 @@ def _run_train_ik(args) -> int:
     from ._io import to_json
     from .hands import Hand
     from .ik.figure import plot_bic
-    from .ik.learning import command_line, train_ik
+    from .ik.learning import TrainRecipe, command_line, train_ik
 
     out = _check_out(args.out, what="IK model")
     if out.suffix.lower() != ".npz":
@@ -854,8 +854,7 @@ def _run_train_ik(args) -> int:
         argv += ["--grasp-like", "--pad-angle", args.pad_angle, "--max-radius", args.max_radius]
         argv += ["--hold-fraction", args.hold_fraction]
     argv += ["--seed", args.seed, "--out", args.out]
-    model = train_ik(
-        hand,
+    recipe = TrainRecipe(
         samples=args.samples,
         train_fraction=args.train_fraction,
         components=comps,
@@ -865,10 +864,9 @@ def _run_train_ik(args) -> int:
         cv_folds=args.cv,
         seed=args.seed,
         fingers=args.fingers,
-        progress=True,
-        command=command_line(argv),
         grasp_like=grasp_like,
     )
+    model = train_ik(hand, recipe, progress=True, command=command_line(argv))
     model.save(out)
     plot_bic(model, fig)
     meta = model.meta

@@ -287,9 +287,11 @@ def test_four_fingers(allegro, synthetic_grasp):
 
     In the 10-D query space of four contacts the paper's f_i < 2 passes few of the hand's own
     configurations; f_i < 4 passes about as many as f_i < 2 does in the 6-D space of three."""
-    from gpgrasp.ik.learning import train_ik
+    from gpgrasp.ik.learning import TrainRecipe, train_ik
 
-    model = train_ik(allegro, samples=6000, components=6, fingers=allegro.fingers, seed=1, progress=False)
+    model = train_ik(
+        allegro, TrainRecipe(samples=6000, components=6, fingers=allegro.fingers, seed=1), progress=False
+    )
     assert model.k == 4 and len(model.joint_index) == 16 and model.means.shape[1] == 16 + 4 + 6
     grasps = [synthetic_grasp(allegro, allegro.fingers, s)[0] for s in range(6)]
     options = ConfigureOptions(screen=ScreenOptions(feasible_f=4.0), collision=CollisionOptions(check=False))

@@ -10,7 +10,16 @@ import pytest
 from gpgrasp import __version__
 from gpgrasp._io import load_versioned_npz, save_versioned_npz
 from gpgrasp.cli import build_parser
-from gpgrasp.ik.learning import IK_KIND, IK_SCHEMA, MODELS_DIR, IKModel, joint_mae, train_ik, training_data
+from gpgrasp.ik.learning import (
+    IK_KIND,
+    IK_SCHEMA,
+    MODELS_DIR,
+    IKModel,
+    TrainRecipe,
+    joint_mae,
+    train_ik,
+    training_data,
+)
 
 HELD_OUT = 3000  # fresh configurations (another seed than any training run) to compare models on
 
@@ -71,17 +80,16 @@ def test_the_recipe_reproduces_the_quality_on_a_small_sample(hand_ik, fresh):
     samples instead of 10^6 and no BIC sweep) comes within 20 % of the shipped model's held-out MAE."""
     hand, model = hand_ik
     r = model.meta["recipe"]
-    small = train_ik(
-        hand,
+    recipe = TrainRecipe(
         samples=25_000,
         train_fraction=r["train_fraction"],
         components=model.n_components,
         reg_covar=r["reg_covar"],
         seed=r["seed"],
         fingers=r["fingers"],
-        progress=False,
         grasp_like=model.grasp_like,
     )
+    small = train_ik(hand, recipe, progress=False)
     G = fresh[hand.name]
     shipped, _ = joint_mae(model, G)
     quick, _ = joint_mae(small, G)
@@ -143,8 +151,10 @@ def test_no_builtin_model_for_other_fingers(allegro):
 
 def test_train_arguments(barrett):
     with pytest.raises(ValueError, match="train_fraction must be < 1"):
-        train_ik(barrett, samples=100, train_fraction=1.5, components=2, progress=False)
+        train_ik(barrett, TrainRecipe(samples=100, train_fraction=1.5, components=2), progress=False)
     with pytest.raises(ValueError, match="components must be an integer"):
-        train_ik(barrett, samples=100, components="many", progress=False)
+        train_ik(barrett, TrainRecipe(samples=100, components="many"), progress=False)
     with pytest.raises(ValueError, match="no finger 'thumb'"):
-        train_ik(barrett, samples=100, components=2, fingers=["thumb", "f1", "f2"], progress=False)
+        train_ik(
+            barrett, TrainRecipe(samples=100, components=2, fingers=("thumb", "f1", "f2")), progress=False
+        )

@@ -41,6 +41,7 @@ __all__ = [
     "MODELS_DIR",
     "IKModel",
     "MixtureRegression",
+    "TrainRecipe",
     "builtin_model_path",
     "contact_joint_indices",
     "fit_mixture",
@@ -517,80 +518,78 @@ def joint_mae(model: IKModel, G: np.ndarray, parts: int = 10) -> tuple[np.ndarra
 DEFAULT_M_GRID = (5, 10, 15, 20, 25, 30, 35, 40, 45, 50, 55, 60)
 
 
-def train_ik(
-    hand,
-    *,
-    samples: int = 1_000_000,
-    train_fraction: float = 0.4,
-    components: int | str = "auto",
-    m_grid=DEFAULT_M_GRID,
-    bic_samples: int = 20_000,
-    fit_samples: int | None = None,
-    cv_folds: int = 0,
-    cv_candidates: int = 3,
-    reg_covar: float = 1e-6,
-    seed: int = 0,
-    fingers=None,
-    progress: bool = True,
-    command: str | None = None,
-    data=None,
-    grasp_like=None,
-) -> IKModel:
-    """Train the hand IK mixture of ``hand`` for ``fingers`` (paper Sec. 6.3).
+@dataclass(frozen=True)
+class TrainRecipe:
+    """How an IK model is trained (paper Sec. 6.3); recorded in the model as ``meta["recipe"]``.
 
-    Parameters
-    ----------
-    hand : Hand
-        The hand; ``samples`` self-collision-free configurations are drawn with ``hand.sample``
-        from ``numpy.random.default_rng(seed)``. The first ``train_fraction`` of them train, the
-        rest test (the paper: 10^6 samples, 4 x 10^5 train, 6 x 10^5 test).
-    components : "auto" or int
-        m. ``"auto"``: the smallest BIC over ``m_grid``, fitted on the first ``bic_samples``
-        training configurations (then, with ``cv_folds`` >= 2, the ``cv_candidates`` best by BIC
-        are compared by ``cv_folds``-fold cross-validation of the joint error on those samples).
-    fit_samples : int, optional
-        Training configurations used by the final EM fit (default: all of the training set); it
-        starts from the BIC fit of the chosen m when there is one.
-    reg_covar : float
-        scikit-learn's covariance regularization (on the standardized data).
-    command : str, optional
-        The command line that made the model, recorded in its metadata.
-    data : HandSamples, optional
-        Use these samples instead of drawing them (``samples`` and ``seed`` are then recorded as
-        given, for provenance; a ``grasp_like`` test recorded in their meta is taken over).
-    grasp_like : GraspLike, optional
-        Draw grasp-like configurations only (:class:`~gpgrasp.hands.grasp_like.GraspLike`: the
-        contact fingers' pads face each other, the fingertips span an object's size), the
-        guided sampling the paper's Sec. 6.3 suggests; the test is recorded in the model
-        (``meta["sampling"]``). The held-out test set comes from the same distribution.
+    ``samples`` self-collision-free configurations are drawn with ``hand.sample`` from
+    ``numpy.random.default_rng(seed)``; the first ``train_fraction`` of them train, the rest test
+    (the paper: 10^6 samples, 4 x 10^5 train, 6 x 10^5 test). ``components``: m, or ``"auto"``,
+    the smallest BIC over ``m_grid`` fitted on the first ``bic_samples`` training configurations
+    (then, with ``cv_folds`` >= 2, the ``cv_candidates`` best by BIC compared by ``cv_folds``-fold
+    cross-validation of the joint error on those samples). ``fit_samples``: training
+    configurations of the final EM fit (default all; it starts from the BIC fit of the chosen m
+    when there is one). ``reg_covar``: scikit-learn's covariance regularization (on the
+    standardized data). ``fingers``: the fingers the model places (default: the hand's contact
+    fingers). ``grasp_like``: draw grasp-like configurations only
+    (:class:`~gpgrasp.hands.grasp_like.GraspLike`: the contact fingers' pads face each other, the
+    fingertips span an object's size), the guided sampling the paper's Sec. 6.3 suggests; the held-out
+    test set comes from the same distribution.
     """
-    from tqdm import tqdm
 
-    from .. import __version__
+    samples: int = 1_000_000
+    train_fraction: float = 0.4
+    components: int | str = "auto"
+    m_grid: tuple = DEFAULT_M_GRID
+    bic_samples: int = 20_000
+    fit_samples: int | None = None
+    cv_folds: int = 0
+    cv_candidates: int = 3
+    reg_covar: float = 1e-6
+    seed: int = 0
+    fingers: tuple | None = None
+    grasp_like: object | None = None
 
-    t_start = time.perf_counter()
-    fingers = _check_fingers(hand, fingers)
-    samples = check_int("samples", samples, minimum=20)
-    check_positive("train_fraction", train_fraction)
-    if not train_fraction < 1:
-        raise ValueError(f"train_fraction must be < 1, got {train_fraction}")
-    n_train = round(samples * train_fraction)
+
+@dataclass(frozen=True)
+class _Plan:
+    """A recipe checked against its hand, with the sizes it implies."""
+
+    fingers: tuple
+    samples: int
+    n_train: int
+    components: int | str
+    grid: list
+    bic_samples: int
+    fit_n: int
+    cv_folds: int
+    grasp_like: object | None
+
+
+def _check_recipe(hand, r: TrainRecipe) -> _Plan:
+    """Every field of ``r`` checked (a ValueError naming it), the split and the grid settled."""
+    fingers = _check_fingers(hand, r.fingers)
+    samples = check_int("samples", r.samples, minimum=20)
+    check_positive("train_fraction", r.train_fraction)
+    if not r.train_fraction < 1:
+        raise ValueError(f"train_fraction must be < 1, got {r.train_fraction}")
+    n_train = round(samples * r.train_fraction)
     if n_train < 10 or samples - n_train < 10:
-        raise ValueError(f"{samples} samples split {train_fraction:g} leave too few to train or test")
-    if components != "auto":
-        components = check_int("components", components, minimum=1)
-    grid = sorted({check_int("m_grid entry", m, minimum=1) for m in m_grid})
-    bic_samples = min(check_int("bic_samples", bic_samples, minimum=10), n_train)
+        raise ValueError(f"{samples} samples split {r.train_fraction:g} leave too few to train or test")
+    components = r.components if r.components == "auto" else check_int("components", r.components, minimum=1)
+    grid = sorted({check_int("m_grid entry", m, minimum=1) for m in r.m_grid})
+    bic_samples = min(check_int("bic_samples", r.bic_samples, minimum=10), n_train)
     fit_n = (
-        n_train if fit_samples is None else min(check_int("fit_samples", fit_samples, minimum=10), n_train)
+        n_train
+        if r.fit_samples is None
+        else min(check_int("fit_samples", r.fit_samples, minimum=10), n_train)
     )
-    cv_folds = check_int("cv_folds", cv_folds, minimum=0)
+    cv_folds = check_int("cv_folds", r.cv_folds, minimum=0)
     if cv_folds == 1:
         raise ValueError("cv_folds must be 0 (off) or >= 2")
-    check_positive("reg_covar", reg_covar)
+    check_positive("reg_covar", r.reg_covar)
     grid = [m for m in grid if m * 2 <= bic_samples] or [min(grid)]
-
-    t0 = time.perf_counter()
+    grasp_like = r.grasp_like
     if grasp_like is not None:
         from ..hands.grasp_like import GraspLike
 
@@ -598,16 +597,22 @@ def train_ik(
             raise ValueError(f"grasp_like must be a GraspLike, got {grasp_like!r}")
         if grasp_like.fingers is None:  # the other fields stay as given
             grasp_like = replace(grasp_like, fingers=tuple(fingers))
+    return _Plan(fingers, samples, n_train, components, grid, bic_samples, fit_n, cv_folds, grasp_like)
+
+
+def _draw_samples(hand, r: TrainRecipe, plan: _Plan, data, progress: bool):
+    """The recipe's samples (drawn, or ``data`` checked against the recipe) and their sampling record."""
     if data is None:
-        data = hand.sample(samples, np.random.default_rng(seed), progress=progress, grasp_like=grasp_like)
-    elif len(data) != samples:
-        raise ValueError(f"data holds {len(data)} samples, not {samples}")
-    elif grasp_like is not None and data.meta.get("grasp_like") != grasp_like.to_dict():
+        data = hand.sample(
+            plan.samples, np.random.default_rng(r.seed), progress=progress, grasp_like=plan.grasp_like
+        )
+    elif len(data) != plan.samples:
+        raise ValueError(f"data holds {len(data)} samples, not {plan.samples}")
+    elif plan.grasp_like is not None and data.meta.get("grasp_like") != plan.grasp_like.to_dict():
         raise ValueError(
-            f"data were not drawn with the grasp-like test {grasp_like.to_dict()} "
+            f"data were not drawn with the grasp-like test {plan.grasp_like.to_dict()} "
             f"(their meta: {data.meta.get('grasp_like')})"
         )
-    t_sample = time.perf_counter() - t0
     sampling = {"kind": "uniform", "self_collision_free": True}
     if data.meta.get("grasp_like") is not None:
         sampling = {
@@ -616,100 +621,137 @@ def train_ik(
             "test": data.meta["grasp_like"],
             "passed_fraction": data.meta.get("grasp_like_fraction"),
         }
-    G = training_data(hand, data, fingers)
-    G_train, G_test = G[:n_train], G[n_train:]
+    return data, sampling
+
+
+def _choose_components(Z_bic, G_bic, make, r: TrainRecipe, plan: _Plan, progress: bool, name: str):
+    """m by BIC over the grid (Fig. 6 b/d), then optionally by cross-validation among the best;
+    returns ``(m, bic, bic_fits, cv, bic_seconds, cv_seconds)``."""
+    from tqdm import tqdm
+
+    t0 = time.perf_counter()
+    bic_fits: dict[int, object] = {}
+    bic: dict[int, float] = {}
+    chosen = plan.components
+    if plan.components == "auto":
+        bic, bic_fits = select_components(
+            Z_bic, plan.grid, r.seed, reg_covar=r.reg_covar, progress=progress, desc=f"BIC {name}"
+        )
+        ranked = sorted(bic, key=bic.get)
+        chosen = ranked[0]
+    t_bic = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    cv = {}
+    if plan.components == "auto" and plan.cv_folds >= 2:
+        n = len(Z_bic)
+        cands = ranked[: max(1, r.cv_candidates)]
+        folds = np.array_split(np.arange(n), plan.cv_folds)
+        bar = tqdm(total=len(cands) * plan.cv_folds, desc="cross-validation", disable=not progress)
+        for m in cands:
+            errs = []
+            for f in folds:
+                keep = np.setdiff1d(np.arange(n), f)
+                gm = fit_mixture(Z_bic[keep], m, r.seed, reg_covar=r.reg_covar)
+                errs.append(joint_mae(make(gm), G_bic[f], parts=1)[0].mean())
+                bar.update(1)
+            cv[m] = float(np.mean(errs))
+        bar.close()
+        chosen = min(cv, key=cv.get)
+    return chosen, bic, bic_fits, cv, t_bic, time.perf_counter() - t0
+
+
+def _final_fit(Z_all, chosen: int, bic_fits: dict, r: TrainRecipe, plan: _Plan, progress: bool):
+    """The EM fit of m = ``chosen`` on the training set, from the BIC fit where there is one."""
+    from tqdm import tqdm
+
+    init = None
+    if chosen in bic_fits and plan.fit_n > plan.bic_samples:
+        g0 = bic_fits[chosen]
+        init = (g0.weights_, g0.means_, g0.covariances_)
+    if chosen in bic_fits and plan.fit_n <= plan.bic_samples:
+        gm = bic_fits[chosen]
+        gm.n_iter_total_ = getattr(gm, "n_iter_total_", gm.n_iter_)
+        return gm
+    bar = tqdm(desc=f"EM m={chosen} on {plan.fit_n}", unit="iter", disable=not progress)
+
+    def tick(done):
+        bar.update(done - bar.n)
+
+    gm = fit_mixture(Z_all[: plan.fit_n], chosen, r.seed, reg_covar=r.reg_covar, init=init, progress=tick)
+    bar.close()
+    return gm
+
+
+def train_ik(
+    hand,
+    recipe: TrainRecipe | None = None,
+    *,
+    progress: bool = True,
+    command: str | None = None,
+    data=None,
+) -> IKModel:
+    """Train the hand IK mixture of ``hand`` by ``recipe`` (:class:`TrainRecipe`; paper Sec. 6.3).
+
+    ``command`` (the command line that made the model) is recorded in its metadata; ``data``
+    (:class:`~gpgrasp.hands.samples.HandSamples`) are used instead of drawing samples (the
+    recipe's ``samples`` and ``seed`` are then recorded as given, for provenance; a
+    ``grasp_like`` test recorded in their meta is taken over).
+    """
+    from .. import __version__
+
+    r = recipe or TrainRecipe()
+    t_start = time.perf_counter()
+    plan = _check_recipe(hand, r)
+    t0 = time.perf_counter()
+    data, sampling = _draw_samples(hand, r, plan, data, progress)
+    t_sample = time.perf_counter() - t0
+    G = training_data(hand, data, plan.fingers)
+    G_train, G_test = G[: plan.n_train], G[plan.n_train :]
     Z_all, mean, scale = _standardize(G_train)
-    idx = contact_joint_indices(hand, fingers)
+    idx = contact_joint_indices(hand, plan.fingers)
     names = tuple(hand.joint_names[i] for i in idx)
     limits = hand.joint_limits[idx].copy()
 
     def make(gm, meta=None) -> IKModel:
         w, mu, S = _to_units(gm, mean, scale)
-        return IKModel(hand.name, fingers, names, idx, limits, w, mu, S, meta or {})
+        return IKModel(hand.name, plan.fingers, names, idx, limits, w, mu, S, meta or {})
 
-    # -- BIC over the grid (Fig. 6 b/d) -------------------------------------------------
+    b = plan.bic_samples
+    chosen, bic, bic_fits, cv, t_bic, t_cv = _choose_components(
+        Z_all[:b], G_train[:b], make, r, plan, progress, hand.name
+    )
     t0 = time.perf_counter()
-    bic_fits: dict[int, object] = {}
-    bic: dict[int, float] = {}
-    Z_bic = Z_all[:bic_samples]
-    if components == "auto":
-        bic, bic_fits = select_components(
-            Z_bic, grid, seed, reg_covar=reg_covar, progress=progress, desc=f"BIC {hand.name}"
-        )
-        ranked = sorted(bic, key=bic.get)
-        chosen = ranked[0]
-    else:
-        chosen = components
-    t_bic = time.perf_counter() - t0
-
-    # -- optional cross-validation among the best by BIC --------------------------------
-    t0 = time.perf_counter()
-    cv = {}
-    if components == "auto" and cv_folds >= 2:
-        cands = ranked[: max(1, cv_candidates)]
-        folds = np.array_split(np.arange(bic_samples), cv_folds)
-        bar = tqdm(total=len(cands) * cv_folds, desc="cross-validation", disable=not progress)
-        for m in cands:
-            errs = []
-            for f in folds:
-                keep = np.setdiff1d(np.arange(bic_samples), f)
-                gm = fit_mixture(Z_bic[keep], m, seed, reg_covar=reg_covar)
-                errs.append(joint_mae(make(gm), G_train[f], parts=1)[0].mean())
-                bar.update(1)
-            cv[m] = float(np.mean(errs))
-        bar.close()
-        chosen = min(cv, key=cv.get)
-    t_cv = time.perf_counter() - t0
-
-    # -- the final fit on the training set ----------------------------------------------
-    t0 = time.perf_counter()
-    init = None
-    if chosen in bic_fits and fit_n > bic_samples:
-        g0 = bic_fits[chosen]
-        init = (g0.weights_, g0.means_, g0.covariances_)
-    if chosen in bic_fits and fit_n <= bic_samples:
-        gm = bic_fits[chosen]
-        gm.n_iter_total_ = getattr(gm, "n_iter_total_", gm.n_iter_)
-    else:
-        bar = tqdm(desc=f"EM m={chosen} on {fit_n}", unit="iter", disable=not progress)
-
-        def tick(done):
-            bar.update(done - bar.n)
-
-        gm = fit_mixture(Z_all[:fit_n], chosen, seed, reg_covar=reg_covar, init=init, progress=tick)
-        bar.close()
+    gm = _final_fit(Z_all, chosen, bic_fits, r, plan, progress)
     t_fit = time.perf_counter() - t0
-
     model = make(gm)
     mae, mae_spread = joint_mae(model, G_test)
-    seconds = time.perf_counter() - t_start
-    recipe = {
-        "samples": samples,
-        "train_fraction": train_fraction,
-        "components": components,
-        "m_grid": list(grid),
-        "bic_samples": bic_samples,
-        "fit_samples": fit_samples,
-        "cv_folds": cv_folds,
-        "cv_candidates": cv_candidates,
-        "reg_covar": reg_covar,
-        "seed": seed,
-        "fingers": list(fingers),
-        "grasp_like": None if grasp_like is None else grasp_like.to_dict(),
+    recipe_rec = {
+        "samples": plan.samples,
+        "train_fraction": r.train_fraction,
+        "components": plan.components,
+        "m_grid": list(plan.grid),
+        "bic_samples": plan.bic_samples,
+        "fit_samples": r.fit_samples,
+        "cv_folds": plan.cv_folds,
+        "cv_candidates": r.cv_candidates,
+        "reg_covar": r.reg_covar,
+        "seed": r.seed,
+        "fingers": list(plan.fingers),
+        "grasp_like": None if plan.grasp_like is None else plan.grasp_like.to_dict(),
     }
     meta = {
         "gpgrasp_version": __version__,
         "command": command,
-        "recipe": recipe,
-        "seed": seed,
-        "samples": samples,
-        "n_train": n_train,
-        "n_test": samples - n_train,
-        "split": f"first {n_train} train, last {samples - n_train} test",
-        "fit_samples": fit_n,
+        "recipe": recipe_rec,
+        "seed": r.seed,
+        "samples": plan.samples,
+        "n_train": plan.n_train,
+        "n_test": plan.samples - plan.n_train,
+        "split": f"first {plan.n_train} train, last {plan.samples - plan.n_train} test",
+        "fit_samples": plan.fit_n,
         "components": chosen,
         "bic": {str(m): v for m, v in bic.items()},
-        "bic_samples": bic_samples if bic else 0,
+        "bic_samples": plan.bic_samples if bic else 0,
         "cv_mae_rad": {str(m): v for m, v in cv.items()},
         "mae_rad": dict(zip(names, mae.tolist(), strict=True)),
         "mae_spread_rad": dict(zip(names, mae_spread.tolist(), strict=True)),
@@ -720,7 +762,7 @@ def train_ik(
         "rejected_fraction": data.rejected_fraction,
         "sampling": sampling,
         "seconds": {
-            "total": seconds,
+            "total": time.perf_counter() - t_start,
             "sampling": t_sample,
             "bic": t_bic,
             "cross_validation": t_cv,
@@ -728,7 +770,7 @@ def train_ik(
         },
     }
     return IKModel(
-        hand.name, fingers, names, idx, limits, model.weights, model.means, model.covariances, meta
+        hand.name, plan.fingers, names, idx, limits, model.weights, model.means, model.covariances, meta
     )
 
 

@@ -299,6 +299,23 @@ def _pipeline_from_args(args):
         grasps=args.grasps,
         trials=args.trials,
         workers=args.workers,
+        mass_kg=_check_mass(args.mass_kg),
+    )
+
+
+def _check_mass(mass_kg):
+    from ._validation import check_positive
+
+    return None if mass_kg is None else check_positive("--mass-kg", mass_kg)
+
+
+def _add_mass_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--mass-kg",
+        type=float,
+        default=None,
+        help="the object's mass as you know it, for the desired forces (default: estimated from the "
+        "GP's volume x 500 kg/m^3, with a wider uncertainty)",
     )
 
 
@@ -375,6 +392,7 @@ def _add_pipeline_args(p: argparse.ArgumentParser, *, quick_default: bool, azimu
         "--trials", type=int, default=None, help="trials per grasp and controller (overrides the profile)"
     )
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    _add_mass_arg(p)
     p.add_argument("--json", action="store_true", help="print one JSON summary")
 
 
@@ -441,6 +459,7 @@ def _add_simulate(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the trial seeds (default 0)")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
     p.add_argument("--no-disturbance", action="store_true", help="skip the six-direction disturbance test")
+    _add_mass_arg(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--animation", metavar="OUT.html", help="also write a plotly replay of one trial")
     p.set_defaults(func=_cmd_simulate)
@@ -454,10 +473,23 @@ def _cmd_simulate(args) -> int:
         raise ValueError(f"--trials must be >= 1, got {args.trials}")
     if args.workers is not None and args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    mass_kg = _check_mass(args.mass_kg)
     data = load_configurations(args.configs)
     hand = resolve_hand(data["hand"], data.get("model"))
     controllers = ("uncertainty", "position") if args.controller == "both" else (args.controller,)
     settings = TrialSettings(disturbance=not args.no_disturbance)
+    if mass_kg is not None:
+        settings, mass_note = settings.knowing(mass_kg=mass_kg), "given (--mass-kg)"
+    else:  # the robot's mass from the shape model the configurations were planned on
+        from dataclasses import replace
+
+        from .execution.knowledge import mass_from_model
+
+        estimate, mass_note = mass_from_model(data.get("model"), relative_to=args.configs)
+        if estimate is not None:
+            settings = replace(settings, nominal_mass_kg=estimate, nominal_mass_source="estimated")
+        else:
+            mass_note += f"; the prior {settings.prior_mass_kg:g} kg assumed"
     record = None
     if anim is not None:
         first = next((i for i, _, cfgs in data["grasps"] if cfgs), None)
@@ -482,12 +514,15 @@ def _cmd_simulate(args) -> int:
         write_animation(sim.recorded, anim)
     out = sim.to_dict()
     out["configs"] = str(args.configs)
+    robot_mass = settings.robot_mass()
+    out["robot_mass"] = {"mass_kg": robot_mass[0], "rel_sigma": robot_mass[1], "source": mass_note}
     if anim is not None:
         out["animation"] = str(anim)
     if args.json:
         _print_json(out)
         return 0
     print(f"{sim.hand} on {args.object}: {len(sim.trials)} trials in {sim.seconds:.1f} s")
+    print(f"mass assumed by the robot: {robot_mass[0]:.3f} kg +- {100 * robot_mass[1]:.0f} % ({mass_note})")
     print(
         f"{'grasp':>5s} {'controller':>11s} {'stable':>7s} {'disturb.':>8s} {'force N':>8s} "
         f"{'close s':>8s} {'s/trial':>8s}  failures"

@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass, field
 
 from .._validation import check_choice, check_nonnegative, check_positive
 from .controller import ControllerParams
+from .knowledge import ESTIMATED_MASS_REL_SIGMA, PRIOR_MASS_KG
 from .scene import SceneOptions
 
 __all__ = ["TrialSettings"]
@@ -34,8 +35,14 @@ class TrialSettings:
     y), ``yaw_noise_deg``, ``friction_rel`` (uniform, relative), ``sensor_noise_n`` (Gaussian, on
     every reading). Desired forces (:func:`~gpgrasp.execution.controller.force_distribution`):
     ``safety``, ``f_min_n``, ``mass_rel_sigma``, ``mu_rel_sigma``; ``contact_n`` is the filtered
-    force above which a finger counts as touching for the grip regulator. The object: ``mass_kg``,
-    ``density_kg_m3``, ``friction`` override the object's own values.
+    force above which a finger counts as touching for the grip regulator.
+
+    What the robot knows of the mass (:mod:`gpgrasp.execution.knowledge`): ``nominal_mass_kg``,
+    given by the user (``nominal_mass_source="given"``, relative uncertainty ``mass_rel_sigma``) or
+    estimated from the GP's volume (``"estimated"``, relative uncertainty
+    ``estimated_mass_rel_sigma``); without one, ``prior_mass_kg`` with the estimated uncertainty.
+    The simulated object (the physics and the judge only): ``mass_kg``, ``density_kg_m3``,
+    ``friction`` override the object's own values; the robot never reads them.
 
     Thresholds of the trial's decisions: the object is placed ``rest_clearance_m`` above its rest
     height (it settles onto the table); the approach *pushed* the object when it moved more than
@@ -73,6 +80,10 @@ class TrialSettings:
     mu_rel_sigma: float = 0.2
     contact_n: float = 0.2
     filter_s: float = 0.03
+    nominal_mass_kg: float | None = None
+    nominal_mass_source: str = "given"
+    estimated_mass_rel_sigma: float = ESTIMATED_MASS_REL_SIGMA
+    prior_mass_kg: float = PRIOR_MASS_KG
     mass_kg: float | None = None
     density_kg_m3: float | None = None
     friction: float | None = None
@@ -116,6 +127,7 @@ class TrialSettings:
             "f_min_n",
             "mass_rel_sigma",
             "mu_rel_sigma",
+            "estimated_mass_rel_sigma",
             "contact_n",
             "filter_s",
             "rest_clearance_m",
@@ -124,6 +136,10 @@ class TrialSettings:
         ):
             check_nonnegative(name, getattr(self, name))
         check_positive("safety", self.safety)
+        check_positive("prior_mass_kg", self.prior_mass_kg)
+        check_choice("nominal_mass_source", self.nominal_mass_source, ("given", "estimated"))
+        if self.nominal_mass_kg is not None:
+            check_positive("nominal_mass_kg", self.nominal_mass_kg)
         check_choice("pregrasp", self.pregrasp, ("planned", "normals", "open"))
         if self.friction_rel >= 1:
             raise ValueError(f"friction_rel must be < 1, got {self.friction_rel}")
@@ -136,6 +152,30 @@ class TrialSettings:
                     f"{name} {getattr(self, name)} must be a whole number of time steps "
                     f"of {self.scene.timestep}"
                 )
+
+    def robot_mass(self) -> tuple[float, float, str]:
+        """``(mass_kg, relative sigma, source)`` the robot plans its forces with (eq. 28)."""
+        if self.nominal_mass_kg is None:
+            return float(self.prior_mass_kg), self.estimated_mass_rel_sigma, "prior"
+        if self.nominal_mass_source == "estimated":
+            return float(self.nominal_mass_kg), self.estimated_mass_rel_sigma, "estimated"
+        return float(self.nominal_mass_kg), self.mass_rel_sigma, "given"
+
+    def knowing(self, *, mass_kg: float | None = None, gp=None) -> TrialSettings:
+        """These settings with the robot's mass: ``mass_kg`` where the user gave it, else the
+        estimate from the GP ``gp`` (:func:`~gpgrasp.execution.knowledge.estimate_mass_kg`), else
+        unchanged."""
+        from dataclasses import replace
+
+        if mass_kg is not None:
+            return replace(
+                self, nominal_mass_kg=check_positive("mass_kg", mass_kg), nominal_mass_source="given"
+            )
+        if gp is not None:
+            from .knowledge import estimate_mass_kg
+
+            return replace(self, nominal_mass_kg=estimate_mass_kg(gp), nominal_mass_source="estimated")
+        return self
 
     def to_dict(self) -> dict:
         d = asdict(self)

@@ -102,7 +102,9 @@ class TrialResult:
     (noise-free). ``closing_seconds`` is simulated time, ``wall_seconds`` the trial's wall time.
     ``force_fallback`` is None when ``desired_forces_n`` hold the weight inside the friction cones
     (:func:`~gpgrasp.execution.controller.force_distribution`), else why they are the
-    friction-only fallback's (one force for every finger).
+    friction-only fallback's (one force for every finger). ``assumed_mass_kg`` is the mass the
+    desired forces were planned with and ``mass_source`` where it came from ("given", "estimated"
+    from the GP's volume, or the "prior"; :meth:`TrialSettings.robot_mass`).
     """
 
     grasp: int
@@ -124,6 +126,8 @@ class TrialResult:
     wall_seconds: float
     perturbation: dict
     force_fallback: str | None = None
+    assumed_mass_kg: float | None = None
+    mass_source: str | None = None
     frames: dict | None = field(default=None, repr=False, compare=False)
 
     def to_dict(self) -> dict:
@@ -382,6 +386,8 @@ class Trial:
             hold_forces_n=hold_forces,
             desired_forces_n=tuple(float(v) for v in self.forces.f_d),
             force_fallback=self.force_fallback,
+            assumed_mass_kg=float(self.forces.mass_kg),
+            mass_source=self.s.robot_mass()[2],
             fingers_in_contact=closing.in_contact,
             closing_seconds=closing.steps * self.s.control_dt,
             closing_timed_out=bool(closing.timed_out),
@@ -442,9 +448,11 @@ class Trial:
                 self.q_open[cols] = hand.zero_pose[cols]
 
     def _desired_forces(self, centre_m: np.ndarray) -> tuple[ForceDistribution, str | None]:
-        """Eq. (28)'s distribution about the GP's centre, or the recorded friction-only fallback."""
+        """Eq. (28)'s distribution about the GP's centre with the mass the robot assumes
+        (:meth:`TrialSettings.robot_mass`, never the simulated object's), or the recorded
+        friction-only fallback."""
         s, grasp = self.s, self.grasp
-        mass_kg = self.scene.obj.mass_kg
+        mass_kg, mass_rel_sigma, _ = s.robot_mass()
         try:
             forces = force_distribution(
                 grasp.contacts_m,
@@ -455,12 +463,12 @@ class Trial:
                 gravity_dir=self.obj2world_nom[:3, :3].T @ np.array([0.0, 0.0, -1.0]),
                 safety=s.safety,
                 f_min_n=s.f_min_n,
-                mass_rel_sigma=s.mass_rel_sigma,
+                mass_rel_sigma=mass_rel_sigma,
                 mu_rel_sigma=s.mu_rel_sigma,
             )
             return forces, None
         except ValueError as exc:  # recorded: the trial says its forces are the fallback's
-            forces = _fallback_forces(len(grasp.contacts_m), mass_kg, grasp.mu, s)
+            forces = _fallback_forces(len(grasp.contacts_m), mass_kg, mass_rel_sigma, grasp.mu, s)
             return forces, f"friction-only desired forces: {exc}"
 
     def settle(self, perturbation: dict) -> None:
@@ -591,19 +599,21 @@ class Trial:
         self.table_force = max(self.table_force, self.scene.contact_summary()["hand_table_force_n"])
 
 
-def _fallback_forces(k: int, mass_kg: float, mu: float, s: TrialSettings) -> ForceDistribution:
+def _fallback_forces(
+    k: int, mass_kg: float, mass_rel_sigma: float, mu: float, s: TrialSettings
+) -> ForceDistribution:
     """Desired forces where no distribution inside the cones holds the weight about the assumed
     centre (a grasp in form closure on the model need not hold the mass): every finger the normal
     force that would hold ``safety`` times the weight by friction alone, shared by the k contacts,
     with the stated relative uncertainties; the simulation then judges the grasp."""
     f = max(s.f_min_n, s.safety * mass_kg * GRAVITY_M_S2 / (k * mu))
-    var = f**2 * (s.mass_rel_sigma**2 + s.mu_rel_sigma**2)
+    var = f**2 * (mass_rel_sigma**2 + s.mu_rel_sigma**2)
     return ForceDistribution(
         f_d=np.full(k, f),
         variance=np.full(k, var),
         mass_kg=mass_kg,
         mu=mu,
         safety=s.safety,
-        mass_rel_sigma=s.mass_rel_sigma,
+        mass_rel_sigma=mass_rel_sigma,
         mu_rel_sigma=s.mu_rel_sigma,
     )

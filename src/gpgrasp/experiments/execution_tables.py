@@ -92,7 +92,7 @@ def run_tables(
                         controllers=controllers,
                         trials=trials,
                         seed=seed,
-                        settings=settings,
+                        settings=settings.knowing(gp=gp),  # the robot's mass from the GP
                         workers=workers,
                         progress=progress,
                     )

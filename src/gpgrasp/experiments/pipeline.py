@@ -41,7 +41,9 @@ class Pipeline:
     ``select`` orders the planned grasps for stage 3 and execution: ``"confident"`` (the default)
     the smallest summed variance first, the grasps most likely to hold; ``"variance"`` the
     largest first, the paper's choice for Tables 6 and 7 (Sec. 6.5), which stresses the
-    controllers with the least certain contacts.
+    controllers with the least certain contacts. ``mass_kg`` is the object's mass as the user
+    knows it (the desired forces of eq. 28); without it the execution estimates it from the GP's
+    volume (:mod:`gpgrasp.execution.knowledge`).
     """
 
     hand: str = "allegro"
@@ -62,6 +64,7 @@ class Pipeline:
     grasps: int | None = None
     trials: int | None = None
     workers: int | None = None
+    mass_kg: float | None = None
 
     def __post_init__(self):
         check_choice("view", self.view, ("full", "partial"))
@@ -73,6 +76,8 @@ class Pipeline:
 
             check_normal_thresh_deg(self.normal_thresh_deg)
         check_positive("mu", self.mu)
+        if self.mass_kg is not None:
+            check_positive("mass_kg", self.mass_kg)
         check_positive("distance_m", self.distance_m)
         check_nonnegative("noise_m", self.noise_m)
         for name in ("azimuth_deg", "elevation_deg"):
@@ -303,7 +308,7 @@ class _Stages:
         return float(self.obj.mesh.bounds[0, 2])
 
     def execute(self) -> None:
-        from ..execution import simulate_grasps
+        from ..execution import TrialSettings, simulate_grasps
         from ..execution.animation import write_animation
 
         cfg = self.cfg
@@ -321,6 +326,8 @@ class _Stages:
             controllers=cfg.controllers,
             trials=cfg.trials,
             seed=cfg.seed,
+            # what the robot knows of the mass: the user's, else the GP's volume x a density prior
+            settings=TrialSettings().knowing(mass_kg=cfg.mass_kg, gp=self.gp),
             workers=cfg.workers,
             progress=self.progress,
             record=(first, cfg.controllers[0], 0),

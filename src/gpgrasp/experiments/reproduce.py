@@ -276,10 +276,14 @@ class ExperimentGrid:
 
     def trial_cells(self) -> list[dict]:
         from ..execution.runner import cells_for, realizable_grasps
+        from ..execution.settings import TrialSettings
         from ..ik.configure import load_configurations
+        from ..shape.gpis import GPIS
 
         cells = []
         for label, src in self.objects:
+            # what the robot knows of the mass: the partial-view GP's volume x the density prior
+            settings = TrialSettings().knowing(gp=GPIS.load(self.model_path(label, "partial")))
             for s in self.profile.s_thresholds:
                 for hand in self.profile.hands:
                     path = self.work / "configs" / f"{label}-{s:g}-{hand}.json"
@@ -292,6 +296,7 @@ class ExperimentGrid:
                         controllers=self.controllers,
                         trials=self.profile.trials,
                         seed=self.seed,
+                        settings=settings,
                     ):
                         c["key"] = (
                             f"trial/{label}/{s:g}/{hand}/{c['grasp_index']}/{c['controller']}/{c['seed']}"

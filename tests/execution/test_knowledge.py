@@ -1,0 +1,68 @@
+"""What the robot knows: the desired forces and targets come from the GP and the assumed mass,
+never from the simulated object's true mass."""
+
+import numpy as np
+import pytest
+
+from gpgrasp.execution import TrialSettings
+from gpgrasp.execution.knowledge import DENSITY_PRIOR_KG_M3, estimate_mass_kg, mass_from_model
+from gpgrasp.execution.trial import Trial, get_scene
+from gpgrasp.objects import load_object
+from gpgrasp.sensing import sample_surface
+from gpgrasp.shape.gpis import GPIS
+
+
+def _planned(grasp, cfg, settings, seed=3):
+    trial = Trial(
+        get_scene("allegro", "cylinder", settings), grasp, cfg, "uncertainty", seed, 0, settings, False
+    )
+    trial.perturb()
+    trial.plan()
+    return trial
+
+
+def test_the_controller_inputs_do_not_change_with_the_true_mass(allegro_grasp):
+    grasp, cfg = allegro_grasp
+    light = TrialSettings(mass_kg=0.1, nominal_mass_kg=0.4)
+    heavy = TrialSettings(mass_kg=1.5, nominal_mass_kg=0.4)
+    a, b = _planned(grasp, cfg, light), _planned(grasp, cfg, heavy)
+    assert a.scene.mass_kg == pytest.approx(0.1) and b.scene.mass_kg == pytest.approx(
+        1.5
+    )  # the physics differs
+    np.testing.assert_array_equal(a.forces.f_d, b.forces.f_d)
+    for key, value in a.targets.to_dict().items():
+        np.testing.assert_array_equal(value, b.targets.to_dict()[key], err_msg=key)
+    np.testing.assert_array_equal(a.q_open, b.q_open)
+    # and they do change with the mass the robot assumes (the test can fail)
+    c = _planned(grasp, cfg, TrialSettings(mass_kg=0.1, nominal_mass_kg=1.2))
+    assert c.forces.f_d.max() > a.forces.f_d.max() * 1.5
+
+
+def test_without_a_mass_the_prior_is_assumed_with_the_wider_uncertainty(allegro_grasp):
+    grasp, cfg = allegro_grasp
+    s = TrialSettings()
+    assert s.robot_mass() == (s.prior_mass_kg, s.estimated_mass_rel_sigma, "prior")
+    given = s.knowing(mass_kg=0.25)
+    assert given.robot_mass() == (0.25, s.mass_rel_sigma, "given")
+    t = _planned(grasp, cfg, s)
+    assert t.forces.mass_kg == s.prior_mass_kg and t.forces.mass_rel_sigma == s.estimated_mass_rel_sigma
+    with pytest.raises(ValueError, match="mass_kg"):
+        s.knowing(mass_kg=-1.0)
+    with pytest.raises(ValueError, match="nominal_mass_source"):
+        TrialSettings(nominal_mass_source="weighed")
+
+
+def test_the_mass_estimate_is_the_gp_volume_times_the_density_prior(tmp_path):
+    mesh = load_object("cylinder").mesh
+    cloud = sample_surface(mesh, 300, np.random.default_rng(0))
+    gp = GPIS().fit(cloud.points, cloud.normals)
+    m = estimate_mass_kg(gp)
+    # a GP of the whole cylinder encloses its volume within 25 %
+    assert abs(m / (DENSITY_PRIOR_KG_M3 * mesh.volume) - 1.0) < 0.25
+    s = TrialSettings().knowing(gp=gp)
+    assert s.robot_mass() == (pytest.approx(m), s.estimated_mass_rel_sigma, "estimated")
+    gp.save(tmp_path / "model.npz")
+    est, note = mass_from_model("model.npz", relative_to=tmp_path / "CONFIGS.json")
+    assert est == pytest.approx(m) and "GP volume" in note
+    est, note = mass_from_model("absent.npz", relative_to=tmp_path / "CONFIGS.json")
+    assert est is None and "not found" in note

@@ -38,7 +38,7 @@ push direction for fingers in contact.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 from scipy.optimize import linprog
@@ -59,8 +59,11 @@ __all__ = [
     "force_distribution",
     "force_gain",
     "grip_velocity",
+    "guarded_velocity",
+    "past_contact",
     "position_covariance",
     "position_gain",
+    "search_distance",
     "uncertainty_velocity",
 ]
 
@@ -93,6 +96,16 @@ class ControllerParams:
     grip must reach its f_d within a fraction of a second whatever the force's variance, which
     eq. (28)'s C_F, meant for the closing, does not give where f_d is uncertain (1 N short
     presses on at 2 cm/s).
+
+    The guarded closing (:func:`search_distance`, :func:`guarded_velocity`): a finger that has come
+    within ``reach_tol_m`` of its planned contact along its push direction without touching goes
+    on along that direction, at ``search_speed`` (m/s) or faster, for at most ``search_sigmas`` standard
+    deviations of eq. (27)'s Sigma_cov along the push direction, at least ``search_floor_m``.
+    Three sigmas hold 99.7 % of where the GP puts the surface along the normal; the floor of 1 cm
+    stands for what Sigma_cov leaves out besides its own floor (the object's pose error, +-5 mm
+    in the trials, and the fingertip's). 2 cm/s covers a 1.5 cm search (3 x the 5 mm floor of
+    ``position_sigma_m``) in 0.75 s and moves 0.2 mm per control period, so the first touch
+    does not knock the object away.
     """
 
     alpha_p: float = 1.5e-4
@@ -106,13 +119,26 @@ class ControllerParams:
     max_joint_speed: float = 1.5
     damping: float = 0.01
     grip_gain: float = 0.02
+    search_sigmas: float = 3.0
+    search_floor_m: float = 0.01
+    search_speed: float = 0.02
 
     def __post_init__(self):
-        for name in ("alpha_p", "alpha_f", "position_sigma_m", "stop_force_n", "reach_tol_m", "grip_gain"):
+        for name in (
+            "alpha_p",
+            "alpha_f",
+            "position_sigma_m",
+            "stop_force_n",
+            "reach_tol_m",
+            "grip_gain",
+            "search_speed",
+        ):
             check_positive(name, getattr(self, name))
         for name in ("max_tip_speed", "max_joint_speed", "damping"):
             check_positive(name, getattr(self, name))
         check_nonnegative("force_sigma_n", self.force_sigma_n)
+        check_nonnegative("search_sigmas", self.search_sigmas)
+        check_nonnegative("search_floor_m", self.search_floor_m)
         if self.k_iso is not None:
             check_positive("k_iso", self.k_iso)
 
@@ -222,6 +248,34 @@ def grip_velocity(f_d, f_c, push_dirs, gain, in_contact) -> np.ndarray:
     df = np.maximum(np.asarray(f_d, dtype=np.float64) - np.asarray(f_c, dtype=np.float64), 0.0).reshape(-1, 1)
     v = gain * (df * push_dirs)
     return np.where(np.asarray(in_contact, dtype=bool)[:, None], v, 0.0)
+
+
+def search_distance(sigma_cov, push_dirs, n_sigma: float, floor_m: float) -> np.ndarray:
+    """How far past its planned contact a finger searches along its push direction (k,) metres:
+    ``n_sigma`` standard deviations of eq. (27)'s Sigma_cov along the push direction u,
+    ``sqrt(u^T Sigma_cov u)`` (``sigma_cov`` its diagonal (k, 3)), at least ``floor_m``."""
+    s = np.atleast_2d(np.asarray(sigma_cov, dtype=np.float64))
+    u = np.atleast_2d(np.asarray(push_dirs, dtype=np.float64))
+    check_nonnegative("n_sigma", n_sigma)
+    check_nonnegative("floor_m", floor_m)
+    return np.maximum(n_sigma * np.sqrt(np.sum(s * u * u, axis=1)), floor_m)
+
+
+def past_contact(x_d, x_c, push_dirs) -> np.ndarray:
+    """(k,) metres the fingertips ``x_c`` lie past their planned contacts ``x_d`` along the unit push
+    directions (negative: short of them)."""
+    d = np.atleast_2d(np.asarray(x_c, dtype=np.float64)) - np.atleast_2d(np.asarray(x_d, dtype=np.float64))
+    return np.sum(d * np.atleast_2d(push_dirs), axis=1)
+
+
+def guarded_velocity(v, push_dirs, searching, speed: float) -> np.ndarray:
+    """The guarded closing's fingertip velocities (k, 3): the controller's ``v``, with at least
+    ``speed`` along the push direction for the fingers ``searching`` for their contact (the law's
+    own component along it where faster, its other components kept)."""
+    u = np.asarray(push_dirs, dtype=np.float64)
+    along = np.sum(v * u, axis=1, keepdims=True)
+    boosted = v + np.maximum(speed - along, 0.0) * u
+    return np.where(np.asarray(searching, dtype=bool)[:, None], boosted, v)
 
 
 def damped_pinv(J: np.ndarray, damping: float) -> np.ndarray:
@@ -454,10 +508,14 @@ class _Closing:
             self._cols = np.stack(self.finger_joints)
             self._damp_eye = params.damping**2 * np.eye(3)
 
-    def joint_step(self, v: np.ndarray, J: np.ndarray, dof: int, dt: float) -> np.ndarray:
-        """dtheta = J^+ v dt of eq. (25), each finger through its own joints: (dof,)."""
+    def joint_step(self, v: np.ndarray, J: np.ndarray, dof: int, dt: float, blocked=None) -> np.ndarray:
+        """dtheta = J^+ v dt of eq. (25), each finger through its own joints: (dof,). The joints
+        ``blocked`` (dof,) bool, at a limit the first solution drives them into, are left out of
+        J and the rest solve for v again (a joint that cannot move gives no velocity)."""
         p = self.params
         v = _clip_norm(v, p.max_tip_speed)
+        if blocked is not None and np.any(blocked):
+            J = np.where(np.asarray(blocked, dtype=bool)[None, None, :], 0.0, J)
         dq = np.zeros(dof)
         if self._same_width:  # one batched solve: J^+ v = J^T (J J^T + d^2 I)^-1 v
             Js = np.take_along_axis(J, self._cols[:, None, :], axis=2)  # (k, 3, n)
@@ -471,6 +529,30 @@ class _Closing:
                 dq[cols] += damped_pinv(J[i][:, cols], p.damping) @ v[i] * dt
         return np.clip(dq, -p.max_joint_speed * dt, p.max_joint_speed * dt)
 
+    def step(
+        self, x_c, f_c, J, dof: int, dt: float, searching=None, at_lower=None, at_upper=None
+    ) -> tuple[np.ndarray, dict]:
+        """One control period: joint increments (dof,) and what the law used (``info``); the
+        fingers ``searching`` (guarded closing) move along their push directions at least at
+        ``search_speed``. ``at_lower`` / ``at_upper`` (dof,) bool: joints at their limits; those the
+        solution drives further in are left out and the rest solve again (:meth:`joint_step`)."""
+        v, info = self.velocity(x_c, f_c)
+        if searching is not None and np.any(searching):
+            v = guarded_velocity(v, self.targets.push, searching, self.params.search_speed)
+        dq = self.joint_step(v, J, dof, dt)
+        if at_lower is not None and at_upper is not None:
+            blocked = (np.asarray(at_lower) & (dq < 0)) | (np.asarray(at_upper) & (dq > 0))
+            if blocked.any():
+                dq = self.joint_step(v, J, dof, dt, blocked)
+                info["blocked_joints"] = blocked
+        return dq, info
+
+    def retarget(self, i: int, x_d_i) -> None:
+        """Move finger ``i``'s desired position to ``x_d_i`` (hand frame): where a search touched."""
+        x_d = self.targets.x_d.copy()
+        x_d[i] = x_d_i
+        self.targets = replace(self.targets, x_d=x_d)
+
     def grip_step(self, f_c, in_contact, J, dof, dt) -> np.ndarray:
         """The shared grip regulator (lift, hold, disturbances)."""
         t = self.targets
@@ -483,13 +565,10 @@ class UncertaintyController(_Closing):
 
     name = "uncertainty"
 
-    def velocity(self, x_c, f_c) -> tuple[np.ndarray, np.ndarray]:
+    def velocity(self, x_c, f_c) -> tuple[np.ndarray, dict]:
         t = self.targets
-        return uncertainty_velocity(t.x_d, x_c, t.f_d, f_c, t.push, t.K_P, t.C_F, t.sigma_cov)
-
-    def step(self, x_c, f_c, J, dof: int, dt: float) -> tuple[np.ndarray, dict]:
-        v, lam = self.velocity(x_c, f_c)
-        return self.joint_step(v, J, dof, dt), {"lam": lam}
+        v, lam = uncertainty_velocity(t.x_d, x_c, t.f_d, f_c, t.push, t.K_P, t.C_F, t.sigma_cov)
+        return v, {"lam": lam}
 
     def done(self, touching, stable) -> np.ndarray:
         """(k,) fingers whose closing is over: in contact with a stable force."""
@@ -505,13 +584,13 @@ class PositionController(_Closing):
         super().__init__(targets, params, finger_joints)
         self.stopped = np.zeros(len(targets.x_d), dtype=bool)
 
-    def step(self, x_c, f_c, J, dof: int, dt: float) -> tuple[np.ndarray, dict]:
+    def velocity(self, x_c, f_c) -> tuple[np.ndarray, dict]:
         p, t = self.params, self.targets
         e = t.x_d - np.atleast_2d(x_c)
         reached = np.linalg.norm(e, axis=1) <= p.reach_tol_m
         self.stopped |= (np.asarray(f_c) >= p.stop_force_n) | reached
         v = np.where(self.stopped[:, None], 0.0, p.isotropic_gain * e)
-        return self.joint_step(v, J, dof, dt), {"stopped": self.stopped.copy()}
+        return v, {"stopped": self.stopped.copy()}
 
     def done(self, touching, stable) -> np.ndarray:
         """(k,) fingers whose closing is over: stopped, and with a stable force if in contact."""

@@ -51,6 +51,16 @@ class TrialSettings:
     ``settled_s``; the object is *lifted* when its centre rose more than ``lifted_fraction`` of
     ``lift_m``; the hand *hit the table* when its contact force with the table exceeded
     ``table_force_n`` at any step of the approach or closing.
+
+    Guarded closing (``guarded``, both controllers): a finger that reached its planned contact
+    without touching searches along its push direction (``ControllerParams.search_*``) and
+    reports "finger missed" where the search ends without a touch; a finger not touching whose
+    tip moved less than ``stall_m`` in ``stall_s`` with one of its joints within
+    ``joint_limit_tol_rad`` of a limit reports "joint limit"; closing ends when every contact
+    finger touches with a stable force, and a trial whose closing failed does not lift. With
+    ``guarded=False`` the closing of the earlier releases: the controller's own end
+    (:meth:`UncertaintyController.done`, :meth:`PositionController.done`), and the lift after
+    the timeout whatever the fingers found.
     """
 
     control_dt: float = 0.01
@@ -94,6 +104,10 @@ class TrialSettings:
     stable_abs_n: float = 0.2
     lifted_fraction: float = 0.5
     table_force_n: float = 1.0
+    guarded: bool = True
+    stall_s: float = 0.3
+    stall_m: float = 0.001
+    joint_limit_tol_rad: float = 0.01
     controller: ControllerParams = field(default_factory=ControllerParams)
     scene: SceneOptions = field(default_factory=SceneOptions)
 
@@ -110,6 +124,8 @@ class TrialSettings:
             "pushed_turn_deg",
             "lifted_fraction",
             "table_force_n",
+            "stall_s",
+            "stall_m",
         ):
             check_positive(name, getattr(self, name))
         for name in (
@@ -133,6 +149,7 @@ class TrialSettings:
             "rest_clearance_m",
             "stable_rel",
             "stable_abs_n",
+            "joint_limit_tol_rad",
         ):
             check_nonnegative(name, getattr(self, name))
         check_positive("safety", self.safety)

@@ -6,8 +6,9 @@ a cluster executor (:mod:`gpgrasp.execution.runner` runs many). A trial is repro
 seed: the seed draws the trial's perturbations (object pose +-5 mm and +-5 degrees about the
 vertical, friction +-20 %, the touch sensors' noise), MuJoCo is deterministic, and everything a
 trial changes in the cached model is set again at its start. The robot plans and controls with
-what it knows (the grasp planned on the GP, the object's nominal pose); the perturbed pose and the
-true shape exist only in the physics and in the judge.
+what it knows (the grasp planned on the GP, the object's nominal pose, the mass it assumes:
+:meth:`TrialSettings.robot_mass`); the perturbed pose, the true shape, mass and friction exist
+only in the physics and in the judge.
 
 The phases (:class:`Trial`), all in simulated time, every duration and threshold a field of
 :class:`~gpgrasp.execution.settings.TrialSettings`:
@@ -21,11 +22,18 @@ The phases (:class:`Trial`), all in simulated time, every duration and threshold
 2. *approach* (``approach_s``, 0.8 s): the hand moves in a straight line (minimum-jerk timing) to
    the planned pose ``obj2world_nominal @ hand2obj``; the object counts as pushed when it moved
    more than ``pushed_shift_m`` or turned more than ``pushed_turn_deg``.
-3. *close*: the chosen controller (:mod:`gpgrasp.execution.controller`) every ``control_dt``
-   until every contact finger's closing is over (:meth:`UncertaintyController.done`: touching
-   with a stable force; :meth:`PositionController.done`: stopped, and stable if touching) for
-   ``settled_s``, a force being stable when its filtered value stayed within ``stable_rel`` of
-   its mean (at least ``stable_abs_n``) over that window; or until ``closing_timeout_s``.
+3. *close*: the chosen controller (:mod:`gpgrasp.execution.controller`) every ``control_dt``,
+   guarded (``guarded``, the default): a finger that reached its planned contact along its push
+   direction without touching goes on along it (at least ``search_speed``) for up to
+   :func:`~gpgrasp.execution.controller.search_distance` (3 sigma of eq. 27's Sigma_cov, at least
+   1 cm), then stops the closing with "finger missed"; a finger driven into a joint limit that
+   stalled reports "joint limit"; joints at a limit are left out of the pseudo-inverse. Closing
+   ends when every contact finger touches with a stable force for ``settled_s`` (a force being
+   stable when its filtered value stayed within ``stable_rel`` of its mean, at least
+   ``stable_abs_n``), or at ``closing_timeout_s``: with every finger touching the hand lifts,
+   else "closing timeout". A trial whose closing failed does not lift. Unguarded, the closing of
+   earlier releases (:meth:`UncertaintyController.done`, :meth:`PositionController.done`; lift
+   after the timeout whatever the fingers found).
 4. *lift* ``lift_m`` in ``lift_s`` and *hold* ``hold_s``, with the shared grip regulator on.
 5. *judge* (the paper's "stable grasp after lifting"): at the end of the hold the object is in the
    hand (touching it, off the table, its centre risen more than ``lifted_fraction`` of the lift),
@@ -59,6 +67,8 @@ from .controller import (
     ForceDistribution,
     finger_targets,
     force_distribution,
+    past_contact,
+    search_distance,
 )
 from .scene import Scene, prepare_object
 from .settings import TrialSettings
@@ -92,8 +102,8 @@ class TrialResult:
     """The outcome of one trial.
 
     ``success`` is the paper's stable grasp after lifting; ``reason`` says why not (None on
-    success): "object pushed on approach", "hand hit the table", "finger missed", "closing
-    timeout", "object dropped", "object slipped". ``disturbance`` maps each direction to pass/fail
+    success): "object pushed on approach", "hand hit the table", "finger missed", "joint limit",
+    "closing timeout", "object dropped", "object slipped". ``disturbance`` maps each direction to pass/fail
     (empty if the test was off); ``disturbance_success`` is True when all six pass.
     ``shift_m`` / ``turn_deg`` are the object's motion relative to the hand from lift-off to the
     end of the hold. ``contact_forces_n`` are the contact fingers' normal forces on the object at
@@ -104,7 +114,13 @@ class TrialResult:
     (:func:`~gpgrasp.execution.controller.force_distribution`), else why they are the
     friction-only fallback's (one force for every finger). ``assumed_mass_kg`` is the mass the
     desired forces were planned with and ``mass_source`` where it came from ("given", "estimated"
-    from the GP's volume, or the "prior"; :meth:`TrialSettings.robot_mass`).
+    from the GP's volume, or the "prior"; :meth:`TrialSettings.robot_mass`). Guarded closing
+    (``TrialSettings.guarded``): ``finger_status`` per contact finger ("contact", "no contact",
+    "finger missed", "joint limit"), ``searched_m`` how far each fingertip went past its planned
+    contact along its push direction, ``search_limit_m`` how far it was allowed to search;
+    ``lifted`` is False where the closing failed (the reason says why: "finger missed", "joint
+    limit", "closing timeout") and the hand did not lift (``shift_m``, ``turn_deg`` and
+    ``hold_forces_n`` are then 0, every disturbance direction fails).
     """
 
     grasp: int
@@ -128,6 +144,10 @@ class TrialResult:
     force_fallback: str | None = None
     assumed_mass_kg: float | None = None
     mass_source: str | None = None
+    lifted: bool = True
+    finger_status: tuple = ()
+    searched_m: tuple = ()
+    search_limit_m: tuple = ()
     frames: dict | None = field(default=None, repr=False, compare=False)
 
     def to_dict(self) -> dict:
@@ -140,6 +160,9 @@ class TrialResult:
             "hold_forces_n",
             "desired_forces_n",
             "fingers_in_contact",
+            "finger_status",
+            "searched_m",
+            "search_limit_m",
         ):
             d[key] = list(d[key])
         return d
@@ -270,6 +293,10 @@ class _Closing:
     q_target: np.ndarray
     state: np.ndarray
     f_filt: np.ndarray
+    failure: str | None = None
+    finger_status: tuple = ()
+    searched_m: tuple = ()
+    search_limit_m: tuple = ()
 
 
 class Trial:
@@ -359,10 +386,16 @@ class Trial:
         self.settle(perturbation)
         pushed = self.approach()
         closing = self.close()
-        shift, turn, in_hand, hold_forces = self.lift_and_hold(closing)
-        success = bool(in_hand and shift < self.s.max_shift_m and turn < self.s.max_turn_deg)
-        reason = None if success else self._failure(pushed, closing, in_hand)
-        disturbance = self.disturb(closing) if self.s.disturbance else {}
+        if closing.failure is None:
+            shift, turn, in_hand, hold_forces = self.lift_and_hold(closing)
+            success = bool(in_hand and shift < self.s.max_shift_m and turn < self.s.max_turn_deg)
+            reason = None if success else self._failure(pushed, closing, in_hand)
+            disturbance = self.disturb(closing) if self.s.disturbance else {}
+        else:  # the closing failed: the robot knows it and does not lift
+            shift, turn, in_hand, hold_forces = 0.0, 0.0, False, (0.0,) * len(self.fingers)
+            success = False
+            reason = self._failure(pushed, closing, in_hand)
+            disturbance = dict.fromkeys(DISTURBANCE_DIRECTIONS, False) if self.s.disturbance else {}
         frames = None
         if self.frames is not None:
             frames = {
@@ -391,6 +424,10 @@ class Trial:
             fingers_in_contact=closing.in_contact,
             closing_seconds=closing.steps * self.s.control_dt,
             closing_timed_out=bool(closing.timed_out),
+            lifted=closing.failure is None,
+            finger_status=closing.finger_status,
+            searched_m=closing.searched_m,
+            search_limit_m=closing.search_limit_m,
             wall_seconds=time.perf_counter() - t_wall,
             perturbation=perturbation,
             frames=frames,
@@ -495,38 +532,102 @@ class Trial:
         return shift > s.pushed_shift_m or turn > s.pushed_turn_deg
 
     def close(self) -> _Closing:
-        """Run the controller until every contact finger's closing is over, or the timeout."""
+        """Run the controller until every contact finger's closing is over, a finger's guarded
+        closing failed (missed, joint limit), or the timeout (see :class:`TrialSettings`)."""
         s, scene, ctl = self.s, self.scene, self.ctl
+        k = len(self.fingers)
         q_target = self.q_open.copy()
         need = max(1, round(s.settled_s / s.control_dt))
-        history = np.zeros((need, len(self.fingers)))
-        done, steps = False, 0
+        n_stall = max(1, round(s.stall_s / s.control_dt))
+        history = np.zeros((need, k))
+        tips = np.zeros((n_stall, k, 3))
+        x_plan, push = self.targets.x_d.copy(), self.targets.push
+        limit_m = search_distance(
+            self.targets.sigma_cov, push, s.controller.search_sigmas, s.controller.search_floor_m
+        )
+        searched = np.zeros(k)
+        status = ["closing"] * k
+        done, failed, steps = False, False, 0
         for steps in range(1, round(s.closing_timeout_s / s.control_dt) + 1):
             x_c, J, f_c = self._read()
             f = self._filter(f_c, s.control_dt)
-            dq, info = ctl.step(x_c, f_c, J, self.hand.dof, s.control_dt)
+            searching = None
+            if s.guarded:
+                past = past_contact(x_plan, x_c, push)
+                searched = np.maximum(searched, past)
+                searching = (f < s.contact_n) & (past >= -s.controller.reach_tol_m)
+                for i in range(k):
+                    if status[i] == "searching" and f[i] >= s.contact_n:  # the search touched here
+                        ctl.retarget(i, x_c[i])
+                    if searching[i] and past[i] >= limit_m[i]:
+                        status[i] = "finger missed"
+                    else:
+                        status[i] = "searching" if searching[i] else "closing"
+            if s.guarded:
+                q, tol = scene.joints(), s.joint_limit_tol_rad
+                lower, upper = q <= scene.joint_lo + tol, q >= scene.joint_hi - tol
+                dq, info = ctl.step(x_c, f_c, J, self.hand.dof, s.control_dt, searching, lower, upper)
+            else:
+                dq, info = ctl.step(x_c, f_c, J, self.hand.dof, s.control_dt)
+            if s.guarded:
+                tips[(steps - 1) % n_stall] = x_c
+                if steps >= n_stall:
+                    for i in self._at_joint_limit(tips, f, dq):
+                        status[i] = "joint limit"
+                failed = any(st in ("finger missed", "joint limit") for st in status)
             if self.trace is not None:
                 self.trace.append((float(scene.data.time), x_c.copy(), f_c.copy(), info))
+            if failed:
+                break
             q_target = self._target(q_target + dq)
             scene.set_ctrl(q_target)
             self._advance("closing")
             self._watch_table()
             history[(steps - 1) % need] = f
-            if steps >= need and ctl.done(*self._settled(history)).all():
-                done = True
-                break
+            if steps >= need:
+                touching, stable = self._settled(history)
+                over = touching & stable if s.guarded else ctl.done(touching, stable)
+                if over.all():
+                    done = True
+                    break
         contact = scene.contact_summary()
         forces = scene.finger_object_forces()
+        in_contact = tuple(bool(contact["fingers"][i]) for i in self._finger_idx)
+        failure = next((st for st in status if st in ("finger missed", "joint limit")), None)
+        if failure is None and not done and s.guarded and not (self.f_filt >= s.contact_n).all():
+            failure = "closing timeout"  # a finger still not touching: the robot does not lift
+        final = tuple(
+            st if st in ("finger missed", "joint limit") else ("contact" if c else "no contact")
+            for st, c in zip(status, in_contact, strict=True)
+        )
         return _Closing(
             steps=steps,
-            timed_out=not done,
-            in_contact=tuple(bool(contact["fingers"][i]) for i in self._finger_idx),
+            timed_out=not done and not failed,
+            in_contact=in_contact,
             contact_forces=tuple(float(forces[i]) for i in self._finger_idx),
             sensed_forces=tuple(float(v) for v in scene.touch(self.fingers)),
             q_target=q_target,
             state=scene.get_state(),
             f_filt=self.f_filt.copy(),
+            failure=failure,
+            finger_status=final,
+            searched_m=tuple(float(max(v, 0.0)) for v in searched),
+            search_limit_m=tuple(float(v) for v in limit_m),
         )
+
+    def _at_joint_limit(self, tips: np.ndarray, f: np.ndarray, dq: np.ndarray) -> list[int]:
+        """Fingers not touching whose tip moved less than ``stall_m`` over the window ``tips``
+        (n, k, 3) while the controller drives one of their own joints (``dq``) into a limit it
+        is within ``joint_limit_tol_rad`` of."""
+        s, sc = self.s, self.scene
+        q, tol = sc.joints(), s.joint_limit_tol_rad
+        at_limit = ((q <= sc.joint_lo + tol) & (dq < 0)) | ((q >= sc.joint_hi - tol) & (dq > 0))
+        moved = np.linalg.norm(tips.max(axis=0) - tips.min(axis=0), axis=1)
+        return [
+            i
+            for i, cols in enumerate(self.ctl.finger_joints)
+            if f[i] < s.contact_n and moved[i] < s.stall_m and len(cols) and at_limit[cols].any()
+        ]
 
     def _settled(self, history: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(touching, stable) per finger over the window of filtered forces ``history``."""
@@ -566,6 +667,8 @@ class Trial:
             return "object pushed on approach"
         if self.table_force > self.s.table_force_n:
             return "hand hit the table"
+        if closing.failure is not None:
+            return closing.failure
         if not all(closing.in_contact):
             return "finger missed"
         if closing.timed_out:

@@ -1,0 +1,73 @@
+"""Guarded closing: a finger that reaches its planned contact without touching searches along its
+push direction (3 sigma of eq. 27's Sigma_cov, at least 1 cm), and reports a miss beyond that."""
+
+import numpy as np
+import pytest
+
+from gpgrasp.execution import TrialSettings, run_trial
+from gpgrasp.execution.controller import guarded_velocity, past_contact, search_distance
+
+FAST = TrialSettings(disturbance=False, hold_s=0.5)
+SEEDS = (0, 1, 2, 3)
+
+
+def _cell(grasp, cfg, controller, seed, settings=FAST):
+    return {
+        "hand": "allegro",
+        "object": "cylinder",
+        "grasp_index": 0,
+        "grasp": grasp.to_dict(),
+        "configuration": cfg.to_dict(),
+        "controller": controller,
+        "seed": seed,
+        "settings": settings.to_dict(),
+    }
+
+
+def test_search_distance_is_three_sigma_along_the_push_with_a_floor():
+    u = np.array([[1.0, 0.0, 0.0], [0.0, 0.6, 0.8]])
+    sigma = np.array([[4e-4, 1.0, 1.0], [1.0, 1e-6, 1e-6]])  # m^2 on each axis
+    np.testing.assert_allclose(search_distance(sigma, u, 3.0, 0.01), [0.06, 0.01])
+    np.testing.assert_allclose(past_contact([[0, 0, 0]], [[0.02, 0.5, 0]], [[1.0, 0, 0]]), [0.02])
+    v = np.array([[0.0, 0.01, 0.0], [0.05, 0.0, 0.0]])
+    g = guarded_velocity(v, [[1.0, 0, 0], [1.0, 0, 0]], [True, True], 0.02)
+    np.testing.assert_allclose(g, [[0.02, 0.01, 0.0], [0.05, 0.0, 0.0]])  # at least 2 cm/s along u
+    np.testing.assert_allclose(guarded_velocity(v, [[1.0, 0, 0]] * 2, [False, False], 0.02), v)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("controller", ["uncertainty", "position"])
+def test_guarded_closing_reaches_a_surface_1cm_beyond_the_plan(grasp_1cm_beyond, controller):
+    grasp, cfg = grasp_1cm_beyond
+    rs = [run_trial(_cell(grasp, cfg, controller, s)) for s in SEEDS]
+    # every finger ends touching in at least 3 of 4 trials and none reports a miss; a finger went
+    # 0.4-1.6 cm past its planned contact (the thumb, the surface 1 cm beyond it with +-5 mm of
+    # pose noise, or a finger opposite where the first touches slid the object towards the thumb)
+    touched = [r for r in rs if all(st == "contact" for st in r.finger_status)]
+    assert len(touched) >= 3, [(r.reason, r.finger_status, r.searched_m) for r in rs]
+    assert not any(r.reason == "finger missed" for r in rs), [r.reason for r in rs]
+    for r in touched:
+        assert r.lifted
+        assert 0.004 < max(r.searched_m) < 0.016, r.searched_m
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("controller", ["uncertainty", "position"])
+def test_guarded_closing_reports_a_miss_3cm_beyond_and_does_not_lift(grasp_3cm_beyond, controller):
+    grasp, cfg = grasp_3cm_beyond
+    for seed in SEEDS[:3]:
+        r = run_trial(_cell(grasp, cfg, controller, seed))
+        assert r.reason == "finger missed", (r.reason, r.finger_status, r.searched_m)
+        assert not r.lifted and not r.success and r.hold_forces_n == (0.0, 0.0, 0.0)
+        for st, went, limit in zip(r.finger_status, r.searched_m, r.search_limit_m, strict=True):
+            if st == "finger missed":  # stopped at its limit (3 sigma, >= 1 cm), one control period past
+                assert limit >= 0.01 and limit <= went < limit + 0.003, (went, limit)
+        assert r.closing_seconds < 2.5  # it stopped on the miss, not on the timeout
+
+
+def test_unguarded_closing_lifts_whatever_the_fingers_found(grasp_3cm_beyond):
+    grasp, cfg = grasp_3cm_beyond
+    r = run_trial(
+        _cell(grasp, cfg, "position", 0, TrialSettings(disturbance=False, hold_s=0.5, guarded=False))
+    )
+    assert r.lifted and not r.success

@@ -7,7 +7,7 @@ import pytest
 from gpgrasp.execution import TrialSettings, run_trial
 from gpgrasp.execution.controller import guarded_velocity, past_contact, search_distance
 
-FAST = TrialSettings(disturbance=False, hold_s=0.5)
+FAST = TrialSettings(disturbance=False, hold_s=0.5, guarded=True)
 SEEDS = (0, 1, 2, 3)
 
 

@@ -104,7 +104,7 @@ class TrialSettings:
     stable_abs_n: float = 0.2
     lifted_fraction: float = 0.5
     table_force_n: float = 1.0
-    guarded: bool = True
+    guarded: bool = False  # opt-in: on the jug demo grasps it lowers the success rate (see the commit)
     stall_s: float = 0.3
     stall_m: float = 0.001
     joint_limit_tol_rad: float = 0.01

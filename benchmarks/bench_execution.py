@@ -29,12 +29,13 @@ from __future__ import annotations
 import os
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 
 from _common import emit, machine, parser, shared_objects
 from gpgrasp.execution import TrialSettings, simulate_grasps
-from gpgrasp.experiments.execution_tables import run_tables
+from gpgrasp.experiments.execution_tables import TablesOptions, run_tables
 from gpgrasp.hands import Hand
 from gpgrasp.ik import CollisionOptions, ConfigureOptions, ScreenOptions, configure_grasps
 from gpgrasp.ik.collision import SignedDistanceGrid
@@ -159,18 +160,15 @@ def main() -> int:
     t6, t7 = [], []
     provider = configuration_provider()
     if not args.throughput_only:
-        res = run_tables(
-            objects,
-            args.hands,
-            provider,
+        opts = TablesOptions(
             s_thresholds=(0.03, 0.06, 0.10),
             grasps_per_cell=3,
             trials=args.trials,
             starts=args.starts,
             seed=args.seed,
-            workers=args.workers,
             provider_label=provider.label,
         )
+        res = run_tables(objects, args.hands, provider, opts, workers=args.workers)
         cells = res["cells"]
         for label, _ in objects:
             for s in (0.03, 0.06, 0.10):
@@ -185,19 +183,10 @@ def main() -> int:
             row["paper_unc_%"], row["paper_pos_%"] = PAPER_T7.get(label, (None, None))
             t7.append(row)
         # diagnostic: the cylinder seen whole (no unseen side), S_thresh 0.03, the same trials
-        diag = run_tables(
-            [("cylinder", "cylinder")],
-            args.hands,
-            provider,
-            s_thresholds=(0.03,),
-            grasps_per_cell=3,
-            trials=args.trials,
-            starts=args.starts,
-            seed=args.seed,
-            workers=args.workers,
-            provider_label=provider.label,
-            view="full",
-        )["cells"]
+        diag_opts = replace(opts, s_thresholds=(0.03,), view="full")
+        diag = run_tables([("cylinder", "cylinder")], args.hands, provider, diag_opts, workers=args.workers)[
+            "cells"
+        ]
         full = _table7_row(diag, "cylinder", "cylinder (full view)", args.hands)
         full["paper_unc_%"], full["paper_pos_%"] = None, None
         t7.append(full)

@@ -35,7 +35,7 @@ import warnings
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.linalg import cho_solve, cholesky
+from scipy.linalg import cho_solve, cholesky, solve_triangular
 from scipy.linalg.blas import dgemm as _dgemm
 from scipy.linalg.blas import dtrsm as _dtrsm
 from scipy.linalg.lapack import dtrtrs as _dtrtrs
@@ -48,11 +48,22 @@ from .._validation import (
     check_nonnegative,
     check_positive,
 )
-from .kernels import largest_pairwise_distance, train_covariance
+from .kernels import cross_covariance, largest_pairwise_distance, train_covariance
 
-__all__ = ["GPIS", "PSI_FACTOR_DEFAULT", "SCHEMA", "GPPrediction", "fibonacci_sphere", "normal_std"]
+__all__ = [
+    "GPIS",
+    "PSI_FACTOR_DEFAULT",
+    "SCHEMA",
+    "SCHEMA_UPDATED",
+    "GPPrediction",
+    "TouchNoise",
+    "fibonacci_sphere",
+    "normal_std",
+]
 
 SCHEMA = 1
+SCHEMA_UPDATED = 2  # a model changed by GPIS.update: its factor's row order and per-row noise stored too
+_UNIT_TOL = 1e-6  # how far from length 1 a measured normal given to GPIS.update may be
 PSI_FACTOR_DEFAULT = 1.5
 _CHUNK = 512
 _COV_CHUNK = 1024  # points per chunk when f_cov is wanted (the blocked solve gains from long panels)
@@ -146,6 +157,39 @@ def normal_std(w: np.ndarray, w_cov: np.ndarray) -> np.ndarray:
     wn = np.linalg.norm(w, axis=1)
     with np.errstate(divide="ignore"):
         return np.where(wn > 0.0, np.sqrt(tv) / np.where(wn > 0.0, wn, 1.0), np.inf)
+
+
+@dataclass(frozen=True)
+class TouchNoise:
+    """Noise of the observations :meth:`GPIS.update` adds, and the target of free-space points.
+
+    Standard deviations in the GP's output units, as ``GPIS.sigma`` (f_d is in normalized units,
+    so a touch's position error of ``e`` metres along the normal is about ``e / scale_``).
+
+    surface : float
+        f_d = 0 at a touched point (default 0.01, the fit's sigma).
+    normal : float
+        Each component of grad f_d = the measured unit normal (default 0.05: a normal from touch is
+        less sure than one from a dense cloud).
+    outside : float
+        f_d = ``outside_value`` at a free-space point (default 0.5: the point is known to be
+        outside, not how far; a loose value observation pulls f_d up without forcing a slope).
+    outside_value : float
+        The target of free-space points (> 0; default 1.0, the value of the outer sphere's points,
+        :meth:`GPIS.fixed_points`).
+    """
+
+    surface: float = 0.01
+    normal: float = 0.05
+    outside: float = 0.5
+    outside_value: float = 1.0
+
+    def __post_init__(self):
+        for name in ("surface", "normal", "outside", "outside_value"):
+            check_positive(f"TouchNoise.{name}", getattr(self, name))
+
+    def to_dict(self) -> dict:
+        return {k: float(getattr(self, k)) for k in ("surface", "normal", "outside", "outside_value")}
 
 
 class _BlockedFactor:
@@ -336,10 +380,206 @@ class GPIS:
         self.alpha_ = cho_solve((L, True), y, check_finite=False)
         self.jitter_ = jit
         self.normals_ = Nrm.copy()
+        self.perm_ = None  # the factor's rows are the layout's (see update)
+        self.noise_var_ = None  # sigma^2 on every row
+        self.updates_ = []
 
     def _check_fitted(self) -> None:
         if not hasattr(self, "L_"):
             raise ValueError("this GPIS is not fitted yet: call fit() or GPIS.load() first")
+
+    # ------------------------------------------------------------ touch update
+    def update(self, points=None, normals=None, *, outside=None, noise=None, normalized=False) -> GPIS:
+        """Add observations from touch to the training set, by a block update of the factor.
+
+        Parameters
+        ----------
+        points : array (k, 3), optional
+            Touched surface points (metres, input frame; normalized with ``normalized``): f_d = 0.
+        normals : array (k, 3), optional
+            Their measured outward unit normals (grad f_d = normal, as the fit's normals). Without
+            them the touched points are value observations only.
+        outside : array (j, 3), optional
+            Free-space points, e.g. along a finger's path that met nothing: value observations
+            f_d = ``noise.outside_value`` (> 0, the outer sphere's convention).
+        noise : TouchNoise, optional
+            Standard deviations of the new observations (default ``TouchNoise()``).
+
+        The model's normalization (``center_``, ``scale_``) and kernel parameter ``psi_`` stay
+        fixed, so f_d and f_cov keep their scale: variances before and after compare directly.
+        The model's ``jitter_`` is added to the new rows too, so the updated model is the GP of
+        ``K(X_) + diag(noise_var_) + jitter_ I`` on the union, as a refit would give.
+
+        Row order. :meth:`predict` builds cross covariances in the layout of
+        :mod:`gpgrasp.shape.kernels`: values of every input ``X_``, then gradients of the first
+        ``n_surface_`` inputs. So a touched point with a normal enters ``X_`` at ``n_surface_``
+        (its value row in the middle of the value block, before the fixed points) and its
+        gradient rows at the end; value-only points enter at the end of ``X_`` (before the
+        gradient block). The factor instead keeps its rows in the order the observations came,
+        each update's rows appended below the old ones:
+
+            L_new = [[L, 0], [B^T, C]],  B = L^-1 K_old,new,  C = chol(K_new,new + noise - B^T B)
+
+        (no refit; the old factor is reused as it is). ``perm_`` records the order: factor row
+        ``i`` is layout row ``perm_[i]``, i.e. ``L_ L_^T = K[perm_][:, perm_]``. Predictions gather
+        their right-hand sides into that order before the triangular solves (norms of ``L^-1 k``
+        do not depend on it) and scatter ``K^-1 k`` back; ``y_``, ``alpha_``, ``X_`` and
+        ``noise_var_`` stay in the layout. A fitted model has ``perm_ = None``.
+
+        Returns self. Each call is recorded in ``updates_`` (counts of each kind, the noise) and
+        saved with the model.
+        """
+        self._check_fitted()
+        if noise is None:
+            noise = TouchNoise()
+        if not isinstance(noise, TouchNoise):
+            raise ValueError(f"noise must be a TouchNoise, got {type(noise).__name__}")
+        P, Nrm, Po = self._touch_inputs(points, normals, outside, normalized)
+        with_normal = Nrm is not None
+        Pa = P if with_normal else np.zeros((0, 3))
+        Pv = np.vstack([np.zeros((0, 3)) if with_normal else P, Po])
+        kb = 0 if with_normal else len(P)
+        yv = np.concatenate([np.zeros(kb), np.full(len(Po), float(noise.outside_value))])
+        var_v = np.concatenate([np.full(kb, noise.surface**2), np.full(len(Po), noise.outside**2)])
+        self._append_observations(
+            Pa, np.zeros((0, 3)) if Nrm is None else Nrm, Pv, yv, var_v, noise.surface**2, noise.normal**2
+        )
+        self.updates_ = [
+            *getattr(self, "updates_", []),
+            {"with_normal": len(Pa), "value_only": kb, "outside": len(Po), "noise": noise.to_dict()},
+        ]
+        return self
+
+    def _touch_inputs(self, points, normals, outside, normalized):
+        """Checked ``(points_n, normals or None, outside_n)`` of :meth:`update`, in the normalized frame."""
+        P = np.zeros((0, 3)) if points is None else as_points("points", points, min_count=0)
+        Po = np.zeros((0, 3)) if outside is None else as_points("outside", outside, min_count=0)
+        Nrm = None
+        if normals is not None:
+            Nrm = as_points("normals", normals, min_count=0)
+            if len(Nrm) != len(P):
+                raise ValueError(f"points and normals differ in length: {len(P)} and {len(Nrm)}")
+            length = np.linalg.norm(Nrm, axis=1)
+            off = np.abs(length - 1.0) > _UNIT_TOL
+            if off.any():
+                i = int(np.flatnonzero(off)[0])
+                raise ValueError(f"normals must be unit vectors, row {i} has length {length[i]:.6g}")
+        if len(P) + len(Po) == 0:
+            raise ValueError("update needs at least one point (points or outside), got none")
+        if not normalized:
+            P, Po = (P - self.center_) / self.scale_, (Po - self.center_) / self.scale_
+        radius = self.valid_radius_n
+        for name, Q in (("points", P), ("outside", Po)):
+            r = np.linalg.norm(Q, axis=1)
+            if len(r) and r.max() > radius:
+                i = int(np.argmax(r))
+                raise ValueError(
+                    f"{name}[{i}] lies {r[i]:.4g} from the centre (normalized frame), outside the "
+                    f"valid radius {radius:.4g} of this model (where the kernel is a covariance)"
+                )
+        new = np.vstack([P, Po])
+        if len(new) > 1:
+            far = largest_pairwise_distance(new)
+            if far > self.psi_:
+                raise ValueError(
+                    f"the new points span {far:.4g} (normalized frame), more than psi = "
+                    f"{self.psi_:.4g}: the kernel is no covariance at that distance"
+                )
+        return P, Nrm, Po
+
+    def _append_observations(self, Pa, Na, Pv, yv, var_v, var_a, var_w) -> None:
+        """Block Cholesky update (the layout and row order of :meth:`update`).
+
+        ``Pa`` (ka, 3) normalized points with unit normals ``Na`` (value noise ``var_a``, gradient
+        noise ``var_w``); ``Pv`` (kv, 3) value-only points with targets ``yv`` and noise ``var_v``.
+        """
+        X, ns, psi, L = self.X_, self.n_surface_, self.psi_, self.L_
+        n, N = len(X), len(self.y_)
+        ka, kv = len(Pa), len(Pv)
+        k = ka + kv
+        Xn = np.vstack([Pa, Pv])  # new inputs, the first ka with normals
+        # the new observations in their factor order: values of Xn, then gradients of Pa (kernels.py)
+        K_nn = train_covariance(Xn, ka, psi)  # eqs. (2)-(6)
+        var_n = np.concatenate([np.full(ka, var_a), var_v, np.full(3 * ka, var_w)])
+        K_nn[np.diag_indices_from(K_nn)] += var_n + float(self.jitter_)
+        cc = cross_covariance(Xn, X, ns, psi)  # (k, 4, N): cov of the new outputs with the old layout
+        K_on = np.empty((N, k + 3 * ka))
+        K_on[:, :k] = cc[:, 0, :].T
+        K_on[:, k:] = cc[:ka, 1:, :].reshape(3 * ka, N).T
+        perm = self._perm()
+        B = solve_triangular(L, K_on if perm is None else K_on[perm], lower=True, check_finite=False)
+        S = K_nn - B.T @ B  # the Schur complement of the old rows
+        try:
+            C = cholesky(S, lower=True, check_finite=False)
+        except np.linalg.LinAlgError:
+            raise ValueError(
+                "the new observations' covariance given the model (K_new,new + noise - B^T B) is not "
+                "positive definite: they repeat what the model knows to round-off; raise their noise"
+            ) from None
+        M = N + len(var_n)
+        L_new = np.zeros((M, M), order="F")
+        L_new[:N, :N] = L
+        L_new[N:, :N] = B.T
+        L_new[N:, N:] = C
+        # where the old and the new rows go in the new layout
+        n_new = n + k
+        old2new = np.concatenate([np.arange(ns), np.arange(ns, n) + ka, n_new + np.arange(3 * ns)])
+        new_rows = np.concatenate(
+            [ns + np.arange(ka), n + ka + np.arange(kv), n_new + 3 * ns + np.arange(3 * ka)]
+        )
+        perm_new = np.concatenate([old2new if perm is None else old2new[perm], new_rows])
+        y = np.empty(M)
+        y[old2new] = self.y_
+        y[new_rows] = np.concatenate([np.zeros(ka), yv, Na.reshape(-1)])
+        noise_var = np.empty(M)
+        noise_var[old2new] = self._noise_var()
+        noise_var[new_rows] = var_n
+        alpha = np.empty(M)
+        alpha[perm_new] = cho_solve((L_new, True), y[perm_new], check_finite=False)
+        self.X_ = np.vstack([X[:ns], Pa, X[ns:], Pv])
+        self.n_surface_ = ns + ka
+        self.normals_ = np.vstack([self.normals_, Na])
+        self.y_ = y
+        self.noise_var_ = noise_var
+        self.L_ = L_new
+        self.perm_ = perm_new
+        self.alpha_ = alpha
+        for key in ("_factor_key", "_small_key", "_order_key"):  # ids of freed arrays may come back
+            self.__dict__.pop(key, None)
+
+    def _noise_var(self) -> np.ndarray:
+        """The noise variance added to each training row, in the layout (without ``jitter_``)."""
+        nv = getattr(self, "noise_var_", None)
+        return np.full(len(self.y_), float(self.sigma) ** 2) if nv is None else nv
+
+    def _perm(self):
+        """``perm_`` (factor row i is layout row perm_[i]) or None where they agree."""
+        return getattr(self, "perm_", None)
+
+    def _order(self):
+        """``(perm, inverse)`` of the factor's rows, or ``(None, None)``; checked once per factor.
+
+        The check, ``L (L^T alpha[perm]) = y[perm]`` to round-off, catches a factor copied
+        without its ``perm_`` (its variances would be silently wrong).
+        """
+        key = (id(self.L_), id(self.alpha_))
+        if getattr(self, "_order_key", None) != key:
+            perm = self._perm()
+            a = self.alpha_ if perm is None else self.alpha_[perm]
+            y = self.y_ if perm is None else self.y_[perm]
+            t = self.L_.T @ a
+            r = self.L_ @ t - y
+            # backward error of a Cholesky solve: |E| <~ N eps |L| |L^T|, so |r| <~ N eps tr(K) |a|
+            bound = 1e-8 * (np.linalg.norm(y) + float((self.L_**2).sum()) * np.linalg.norm(a))
+            if not np.linalg.norm(r) <= bound:
+                raise ValueError(
+                    "the GPIS factor L_ does not solve K alpha_ = y_ in the row order perm_ "
+                    f"(residual {np.linalg.norm(r):.3g}): a model copied without its perm_?"
+                )
+            self._inv = None if perm is None else np.argsort(perm)
+            self._order_key = key
+        perm = self._perm()
+        return perm, self._inv
 
     # -------------------------------------------------------------- frames
     def to_normalized(self, x_m) -> np.ndarray:
@@ -514,6 +754,9 @@ class GPIS:
             np.multiply(Rs[:, :, None, :], Rs[:, None, :, :], out=Gw)
             Gw *= -inv_rho.T[:, None, None, :]
             Gw[:, [0, 1, 2], [0, 1, 2], :] -= c6s.T[:, None, :]
+        perm, inv = self._order()
+        if perm is not None:  # into the factor's row order (update); the norms below do not see it
+            buf = buf[perm]
         V = buf.reshape(N, groups * m).T  # (r m, N), Fortran-ordered: one right-hand side a row
         self._factor().forward(V)  # rows become L^-1 k*
         v0 = buf[:, 0, :]
@@ -523,6 +766,8 @@ class GPIS:
             out["w_cov"] = 6.0 * psi * np.eye(3) - np.einsum("jci,jbi->icb", vw, vw)  # eqs. (5), (8)
         if want_grad:
             Y = self._factor().backward(np.asfortranarray(V[:m]))  # rows K^-1 k*
+            if inv is not None:
+                Y = Y[:, inv]  # back into the layout
             r_s = x[:, None, :] - Xs[None, :, :]
             bd = Y[:, :n]  # (m, n)
             B = Y[:, n:].reshape(m, ns, 3)
@@ -617,8 +862,13 @@ class GPIS:
         kstar = np.empty((n + 3 * ns, m), order="F")
         kstar[:n] = kv.T
         kstar[n:] = (c6s[:, :, None] * D).reshape(m, 3 * ns).T
+        perm, inv = self._order()
+        if perm is not None:
+            kstar = np.asfortranarray(kstar[perm])
         v, _ = _dtrtrs(self.L_, kstar, lower=1)  # L v = k* (L is Fortran-ordered: no copy)
         beta, _ = _dtrtrs(self.L_, v, lower=1, trans=1)  # L^T beta = v
+        if inv is not None:
+            beta = beta[inv]
         cov = psi**3 - (v * v).sum(0)
         cb = c6 * beta[:n].T
         B = beta[n:].T.reshape(m, ns, 3)
@@ -650,8 +900,13 @@ class GPIS:
         Hs += c6[:, :ns, None, None] * np.eye(3)  # H(r_j), (m, ns, 3, 3) [c, b]
         Kw[n:] = -Hs.transpose(1, 3, 0, 2).reshape(3 * ns, m, 3)  # rows 3j + b, column c
         flat = Kw.reshape(N, 3 * m, order="F")
+        perm, inv = self._order()
+        if perm is not None:
+            flat = np.asfortranarray(flat[perm])
         v, _ = _dtrtrs(self.L_, flat, lower=1)
         Bw, _ = _dtrtrs(self.L_, v, lower=1, trans=1)
+        if inv is not None:
+            Bw = np.asfortranarray(Bw[inv])
         v = v.reshape(N, m, 3, order="F")
         Bw = Bw.reshape(N, m, 3, order="F")
         S = 6.0 * psi * np.eye(3) - np.einsum("jmc,jmb->mcb", v, v)
@@ -681,8 +936,15 @@ class GPIS:
 
     # ------------------------------------------------------------- save / load
     def save(self, path: str | os.PathLike, meta: dict | None = None) -> None:
-        """Write the model as a versioned ``.npz`` (atomically)."""
+        """Write the model as a versioned ``.npz`` (atomically).
+
+        A fitted model is schema :data:`SCHEMA`; one changed by :meth:`update` is schema
+        :data:`SCHEMA_UPDATED`, with the factor's row order ``perm`` and each row's ``noise_var``
+        too, and its updates listed in the parameters (an older reader refuses it rather than
+        misreading the factor).
+        """
         self._check_fitted()
+        self._order()  # a factor that does not match its row order is not written
         arrays = {
             "X_n": self.X_,
             "y": self.y_,
@@ -703,13 +965,28 @@ class GPIS:
             "max_jitter": float(self.max_jitter),
             "jitter_used": float(self.jitter_),
         }
-        save_versioned_npz(path, "gpis", SCHEMA, arrays, {"params": params, **(meta or {})})
+        schema = SCHEMA
+        if self._perm() is not None:
+            schema = SCHEMA_UPDATED
+            arrays["perm"] = self.perm_
+            arrays["noise_var"] = self._noise_var()
+            params["updates"] = list(getattr(self, "updates_", []))
+        save_versioned_npz(path, "gpis", schema, arrays, {"params": params, **(meta or {})})
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> GPIS:
         """Read a model written by :meth:`save`; the schema and every shape are checked."""
-        arrays, meta = load_versioned_npz(path, "gpis", SCHEMA)
+        try:
+            arrays, meta = load_versioned_npz(path, "gpis", SCHEMA)
+            schema = SCHEMA
+        except ValueError as exc:  # an updated model (the message names the schema found)
+            if f"gpis schema {SCHEMA_UPDATED}," not in str(exc):
+                raise
+            arrays, meta = load_versioned_npz(path, "gpis", SCHEMA_UPDATED)
+            schema = SCHEMA_UPDATED
         need = ("X_n", "y", "n_surface", "psi", "L", "alpha", "center", "scale", "normals")
+        if schema == SCHEMA_UPDATED:
+            need += ("perm", "noise_var")
         missing = [k for k in need if k not in arrays]
         params = meta.get("params")
         if missing or not isinstance(params, dict):
@@ -724,6 +1001,10 @@ class GPIS:
             jitter_used = check_nonnegative("jitter_used", params["jitter_used"])
         except ValueError as exc:
             raise ValueError(f"{path} has a bad parameter: {exc}") from None
+        updates = params.get("updates", []) if schema == SCHEMA_UPDATED else []
+        n_value_only = _count_value_only(updates)
+        if n_value_only is None:
+            raise ValueError(f"{path} has a bad list of updates: not a valid GPIS model")
         a = {k: arrays[k] for k in need}
         for k, v in a.items():
             if v.dtype.kind not in "iuf":
@@ -748,8 +1029,17 @@ class GPIS:
             and a["normals"].shape == (ns, 3)
             and a["psi"].shape == ()
             and a["scale"].shape == ()
-            and len(X) == ns + 1 + int(gp.n_outer)
+            and len(X) == ns + 1 + int(gp.n_outer) + n_value_only
         )
+        if shapes_ok and schema == SCHEMA_UPDATED:
+            perm = a["perm"]
+            shapes_ok = (
+                perm.shape == (N,)
+                and perm.dtype.kind in "iu"
+                and np.array_equal(np.sort(perm), np.arange(N))
+                and a["noise_var"].shape == (N,)
+                and bool((a["noise_var"] > 0).all())
+            )
         if not shapes_ok:
             raise ValueError(f"{path} has inconsistent array shapes: not a valid GPIS model")
         if not (a["scale"] > 1e-9 and a["psi"] > 0 and (np.diag(a["L"]) > 0).all()):
@@ -766,8 +1056,28 @@ class GPIS:
         gp.scale_ = float(arrays["scale"])
         gp.normals_ = arrays["normals"]
         gp.jitter_ = jitter_used
+        gp.perm_ = np.asarray(a["perm"], dtype=np.int64) if schema == SCHEMA_UPDATED else None
+        gp.noise_var_ = a["noise_var"] if schema == SCHEMA_UPDATED else None
+        gp.updates_ = updates
         gp.meta_ = {k: v for k, v in meta.items() if k != "params"}
+        try:
+            gp._order()
+        except ValueError as exc:
+            raise ValueError(f"{path}: {exc}: not a valid GPIS model") from None
         return gp
+
+
+def _count_value_only(updates) -> int | None:
+    """Value-only inputs the recorded ``updates`` added to ``X_``, or None if the list is malformed."""
+    if not isinstance(updates, list):
+        return None
+    total = 0
+    for u in updates:
+        counts = [u.get(k) for k in ("with_normal", "value_only", "outside")] if isinstance(u, dict) else []
+        if len(counts) != 3 or not all(isinstance(c, int) and c >= 0 for c in counts):
+            return None
+        total += counts[1] + counts[2]
+    return total
 
 
 def _cholesky_with_jitter(K: np.ndarray, jitter: float, max_jitter: float) -> tuple[np.ndarray, float]:

@@ -441,9 +441,14 @@ class GPIS:
         kb = 0 if with_normal else len(P)
         yv = np.concatenate([np.zeros(kb), np.full(len(Po), float(noise.outside_value))])
         var_v = np.concatenate([np.full(kb, noise.surface**2), np.full(len(Po), noise.outside**2)])
-        self._append_observations(
-            Pa, np.zeros((0, 3)) if Nrm is None else Nrm, Pv, yv, var_v, noise.surface**2, noise.normal**2
-        )
+        from threadpoolctl import threadpool_limits
+
+        # the solves are small (N x 4k): one BLAS thread is as fast, and spares a busy machine
+        # the threads' contention (a median of 100+ ms instead of 2-6 ms measured on 2 loaded cores)
+        with threadpool_limits(1, user_api="blas"):
+            self._append_observations(
+                Pa, np.zeros((0, 3)) if Nrm is None else Nrm, Pv, yv, var_v, noise.surface**2, noise.normal**2
+            )
         self.updates_ = [
             *getattr(self, "updates_", []),
             {"with_normal": len(Pa), "value_only": kb, "outside": len(Po), "noise": noise.to_dict()},

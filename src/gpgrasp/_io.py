@@ -159,12 +159,16 @@ def save_versioned_npz(
         np.savez_compressed(fh, **payload)
 
 
-def load_versioned_npz(path: str | os.PathLike, kind: str, schema: int) -> tuple[dict, dict]:
-    """Load a file written by :func:`save_versioned_npz`, checking its kind and schema.
+def load_versioned_npz(
+    path: str | os.PathLike, kind: str, schema: int | tuple[int, ...]
+) -> tuple[dict, dict]:
+    """Load a file written by :func:`save_versioned_npz`, checking its kind and schema (one, or
+    a tuple of those the reader knows; ``meta["__schema__"]`` then says which it was).
 
     Returns ``(arrays, meta)``. A missing file, a file that is not an archive, an archive of
     another kind or schema: a ``ValueError`` that says which.
     """
+    schemas = schema if isinstance(schema, tuple) else (schema,)
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"{kind} file {path} does not exist")
@@ -193,9 +197,10 @@ def load_versioned_npz(path: str | os.PathLike, kind: str, schema: int) -> tuple
         )
     if got_kind != kind:
         raise ValueError(f"{path} holds a gpgrasp {got_kind!r}, not a {kind!r}")
-    if got_schema != schema:
+    if got_schema not in schemas:
+        known = " or ".join(str(v) for v in schemas)
         raise ValueError(
-            f"{path} has {kind} schema {got_schema}, this gpgrasp reads schema {schema}; "
+            f"{path} has {kind} schema {got_schema}, this gpgrasp reads schema {known}; "
             "re-create the file with this version"
         )
     text = _tag(arrays.pop("__meta__", np.array("{}")), str)
@@ -205,6 +210,8 @@ def load_versioned_npz(path: str | os.PathLike, kind: str, schema: int) -> tuple
         meta = None
     if not isinstance(meta, dict):
         raise ValueError(f"{path} is not a valid gpgrasp {kind} file: its metadata is not a JSON object")
+    if len(schemas) > 1:
+        meta["__schema__"] = got_schema
     return arrays, meta
 
 

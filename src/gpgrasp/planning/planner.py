@@ -273,6 +273,8 @@ def _gp_state(gp: GPIS) -> dict:
         "scale_": gp.scale_,
         "normals_": gp.normals_,
         "jitter_": gp.jitter_,
+        # the factor's row order and the rows' noise after GPIS.update (None / absent when fitted)
+        **{k: getattr(gp, k) for k in ("perm_", "noise_var_", "updates_") if hasattr(gp, k)},
     }
 
 

@@ -110,11 +110,12 @@ def test_model_command_reports_skipped_filter_points(tmp_path, capsys):
     P, N, idx = twin_cloud()
     cloud, out = tmp_path / "twins.xyz", tmp_path / "m.npz"
     np.savetxt(cloud, np.hstack([P, N]))
-    assert main(["model", str(cloud), "--sigma", "1e-8", "--out", str(out), "--json"]) == 0
+    fixed = ["--sigma", "1e-8", "--noise-m", "none"]  # the noise estimate would raise sigma
+    assert main(["model", str(cloud), *fixed, "--out", str(out), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["filter_skipped"] == len(idx) and summary["filter_skip_reason"] == SKIP_REASON
     assert summary["filter_padded"] == 0
     recorded = GPIS.load(out).meta_["summary"]
     assert recorded["filter_skipped"] == len(idx) and recorded["filter_skip_reason"] == SKIP_REASON
-    assert main(["model", str(cloud), "--sigma", "1e-8", "--out", str(out)]) == 0
+    assert main(["model", str(cloud), *fixed, "--out", str(out)]) == 0
     assert f"filter_skip_reason: {SKIP_REASON}" in capsys.readouterr().out

@@ -62,13 +62,53 @@ def _add_view_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sigma", type=float, default=0.01, help="GP output noise (default 0.01)")
 
 
+def _noise_m(text: str | None) -> float | str | None:
+    """``--noise-m``: ``auto`` (estimate), ``none`` (the paper's fixed sigma and tolerances) or metres."""
+    if text is None or text == "auto":
+        return "auto"
+    if text == "none":
+        return None
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not (math.isfinite(v) and v >= 0):
+        raise ValueError(f"--noise-m must be auto, none or metres >= 0, got {text!r}")
+    return v
+
+
 def build_model(args, rng):
     """Shared by ``model``, ``demo`` and ``run``: the object, its view and the fitted GPIS."""
     from .shape.gpis import GPIS, PSI_FACTOR_DEFAULT
-    from .shape.modeling import ViewSpec, model_source
+    from .shape.modeling import ViewSpec, model_depth, model_source
 
     psi_factor = PSI_FACTOR_DEFAULT if args.psi_factor is None else args.psi_factor
     gp = GPIS(sigma=args.sigma, psi_factor=psi_factor)
+    noise_m = _noise_m(getattr(args, "noise_m", None))
+    sources = args.object if isinstance(args.object, list) else [args.object]
+    if getattr(args, "intrinsics", None):
+        from .depth import DepthOptions, load_depth_views
+
+        views = load_depth_views(sources, args.intrinsics, args.cam2world, args.mask, args.depth_scale)
+        result = model_depth(
+            views,
+            points=args.points,
+            filter=not args.no_filter,
+            gp=gp,
+            rng=rng,
+            noise_m=noise_m,
+            options=DepthOptions(table=args.table),
+            depth_scale=args.depth_scale,
+        )
+        return None, result
+    depth_flags = [f for f, v in (("--cam2world", "cam2world"), ("--mask", "mask")) if getattr(args, v, None)]
+    if depth_flags or any(Path(s).suffix.lower() == ".png" for s in sources):
+        what = ", ".join(depth_flags) if depth_flags else f"depth image {sources[0]}"
+        raise ValueError(f"{what} needs --intrinsics K.json (the depth camera's pinhole intrinsics)")
+    if len(sources) > 1:
+        raise ValueError(
+            f"{len(sources)} inputs given: only depth images (with --intrinsics) fuse; give one object"
+        )
     view = ViewSpec(
         view=args.view,
         azimuth_deg=args.azimuth,
@@ -76,13 +116,16 @@ def build_model(args, rng):
         distance=args.distance,
         noise=args.noise,
     )
-    return model_source(args.object, view, points=args.points, filter=not args.no_filter, gp=gp, rng=rng)
+    return model_source(
+        sources[0], view, points=args.points, filter=not args.no_filter, gp=gp, rng=rng, noise_m=noise_m
+    )
 
 
 def model_meta(obj, result, args) -> dict:
     from .shape.modeling import model_meta as meta
 
-    return meta(obj, result, args.object, args.seed)
+    source = args.object if not isinstance(args.object, list) else " ".join(map(str, args.object))
+    return meta(obj, result, source, args.seed)
 
 
 def _cmd_model(args) -> int:
@@ -109,8 +152,11 @@ def _cmd_model(args) -> int:
     if fig_out is not None:
         from .shape.meshing import plot_gpis
 
-        plot_gpis(result.gp, surface, fig_out, title=f"{args.object} ({result.view.view} view)")
-    summary = {"object": str(args.object), **result.summary(), "model": str(out)}
+        label = (
+            Path(str(args.object[0])).name if len(args.object) == 1 else f"{len(args.object)} depth images"
+        )
+        plot_gpis(result.gp, surface, fig_out, title=f"{label} ({result.view_name} view)")
+    summary = {"object": " ".join(map(str, args.object)), **result.summary(), "model": str(out)}
     if args.json:
         _print_json(summary)
     else:
@@ -125,10 +171,49 @@ def _add_model(sub) -> None:
         "model",
         help="fit a GP implicit surface to a view of an object (stage 1)",
         description="View OBJECT (a built-in name, a mesh path, or a point cloud "
-        ".ply/.xyz/.npy), filter the cloud and fit the GPIS.",
+        ".ply/.xyz/.npy), or read depth images (with --intrinsics), filter the cloud and fit the GPIS.",
     )
     p.add_argument(
-        "object", help="built-in object (cylinder, spray_bottle, jug, sphere, box), mesh or cloud file"
+        "object",
+        nargs="+",
+        help="built-in object (cylinder, spray_bottle, jug, sphere, box), mesh or cloud file; "
+        "or DEPTH.png|DEPTH.npy ... with --intrinsics (several fuse into one cloud)",
+    )
+    d = p.add_argument_group("depth images")
+    d.add_argument(
+        "--intrinsics",
+        action="append",
+        metavar="K.json",
+        help="pinhole intrinsics JSON {fx, fy, cx, cy, width, height}: once, or once per image",
+    )
+    d.add_argument(
+        "--cam2world",
+        action="append",
+        metavar="T.json",
+        help="camera pose JSON (4x4, OpenCV axes): once per image, or one file with a list "
+        "(default: identity, the model in the camera frame)",
+    )
+    d.add_argument(
+        "--depth-scale",
+        type=float,
+        default=0.001,
+        help="metres per unit of a 16-bit PNG (default 0.001: millimetres); a float .npy is metres",
+    )
+    d.add_argument(
+        "--mask", action="append", metavar="MASK.png", help="object mask, nonzero = object (per image)"
+    )
+    d.add_argument(
+        "--table",
+        choices=("auto", "none"),
+        default="auto",
+        help="find the table plane by RANSAC and remove it (default auto)",
+    )
+    p.add_argument(
+        "--noise-m",
+        default="auto",
+        metavar="auto|none|METRES",
+        help="the cloud's noise: auto (estimated from local plane fits, default), none (fixed sigma "
+        "and tolerances), or metres; it sets the GP's sigma and the filter's tolerances",
     )
     _add_view_args(p)
     p.add_argument("--seed", type=int, default=0)
@@ -1084,6 +1169,7 @@ _NUMERIC_FLAGS: dict = {
     "elevation": ("--elevation", _finite),
     "distance": ("--distance", _positive),
     "noise": ("--noise", _nonnegative),
+    "depth_scale": ("--depth-scale", _positive),
     "points": ("--points", _at_least(3)),
     "psi_factor": ("--psi-factor", _positive),
     "sigma": ("--sigma", _positive),

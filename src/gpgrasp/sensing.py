@@ -30,7 +30,9 @@ from ._validation import (
 __all__ = [
     "CameraIntrinsics",
     "DepthImage",
+    "NoiseEstimate",
     "PointCloud",
+    "estimate_noise",
     "estimate_normals",
     "full_view",
     "load_cloud",
@@ -289,6 +291,51 @@ def estimate_normals(points, k: int = 16, viewpoints=None) -> np.ndarray:
     flip = np.einsum("ij,ij->i", normals, towards) < 0
     normals[flip] *= -1.0
     return normals
+
+
+@dataclass(frozen=True)
+class NoiseEstimate:
+    """How noisy a cloud is, from plane fits on each point's ``k`` nearest neighbours.
+
+    ``noise_m`` is the robust (median) RMS residual of those fits, corrected for the 3 degrees of
+    freedom a plane takes: the noise *normal to the surface* in metres (depth noise along rays
+    shows as its normal component, about 0.8 of it on a cylinder's seen half). ``radius_m`` is the
+    median neighbourhood radius, and ``normal_error_deg`` the error that noise puts in a PCA
+    normal on such a neighbourhood, ``2 sqrt(2) noise / (radius sqrt(k))`` (the slope error of a
+    least-squares plane through k points spread evenly over a disc).
+    """
+
+    noise_m: float
+    radius_m: float
+    k: int
+    normal_error_deg: float
+
+    def to_dict(self) -> dict:
+        return {
+            "noise_m": round(self.noise_m, 7),
+            "radius_m": round(self.radius_m, 6),
+            "k": self.k,
+            "normal_error_deg": round(self.normal_error_deg, 3),
+        }
+
+
+def estimate_noise(points, k: int = 16) -> NoiseEstimate:
+    """The cloud's noise normal to its surface (:class:`NoiseEstimate`), from local plane fits.
+
+    On a curved surface the fit's residual also holds the curvature over the neighbourhood (about
+    0.3 mm at k = 16 on 1,000 points of a 10 cm can), so a clean cloud reads a little above zero.
+    """
+    from scipy.spatial import cKDTree
+
+    P = as_points("points", points, min_count=4)
+    k = min(check_int("k", k, minimum=4), len(P))
+    dist, nbr = cKDTree(P).query(P, k=k)
+    Q = P[nbr] - P[nbr].mean(axis=1, keepdims=True)
+    smallest = np.linalg.eigvalsh(np.einsum("nki,nkj->nij", Q, Q))[:, 0]
+    noise = float(np.median(np.sqrt(np.maximum(smallest, 0.0) / (k - 3))))
+    radius = float(np.median(dist[:, -1]))
+    err = np.degrees(2.0 * np.sqrt(2.0) * noise / (max(radius, 1e-12) * np.sqrt(k)))
+    return NoiseEstimate(noise_m=noise, radius_m=radius, k=k, normal_error_deg=float(min(err, 90.0)))
 
 
 def visible_mask(

@@ -9,6 +9,10 @@ predicted well when its first-order distance to the GP surface, ``|f_d| / ||f_w|
 Each step appends four observations (``d`` and the three normal components) to the factor by a
 block Cholesky update, and the raw points' cross covariances grow by four columns, so no step
 refits: a step costs O(N^2 + M N) for N observations and M raw points.
+
+On a noisy cloud the tolerances must not be tighter than the noise, or every noisy point looks
+mispredicted and the filter keeps points up to its cap: :meth:`Tolerances.for_noise` widens
+them to ``n_sigma`` times the measured noise (never below the clean-cloud defaults).
 """
 
 from __future__ import annotations
@@ -18,10 +22,24 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import cho_solve, cholesky, solve_triangular
 
-from .._validation import as_points, as_unit_vectors, check_int, check_positive
+from .._validation import as_points, as_unit_vectors, check_int, check_nonnegative, check_positive
 from .kernels import cross_covariance, largest_pairwise_distance, train_covariance
 
-__all__ = ["SKIP_REASON", "FilterResult", "select_informative"]
+__all__ = [
+    "NOISE_SIGMAS",
+    "SKIP_REASON",
+    "TOL_DISTANCE",
+    "TOL_NORMAL_DEG",
+    "FilterResult",
+    "Tolerances",
+    "select_informative",
+]
+
+#: The filter's tolerances on a clean cloud: 2 % of the object's radius (normalized units), 45 degrees.
+TOL_DISTANCE = 0.02
+TOL_NORMAL_DEG = 45.0
+#: A point within this many noise standard deviations of the GP surface is predicted well.
+NOISE_SIGMAS = 3.0
 
 
 #: Why the filter skips a point: its four observations add nothing the factor can hold.
@@ -56,6 +74,33 @@ class FilterResult:
         return out
 
 
+@dataclass(frozen=True)
+class Tolerances:
+    """The filter's tolerances: distance in normalized units, normal angle in degrees."""
+
+    tol_distance: float = TOL_DISTANCE
+    tol_normal_deg: float = TOL_NORMAL_DEG
+
+    def __post_init__(self):
+        check_positive("tol_distance", self.tol_distance)
+        if not 0 < check_positive("tol_normal_deg", self.tol_normal_deg) <= 180:
+            raise ValueError(f"tol_normal_deg must be in (0, 180], got {self.tol_normal_deg}")
+
+    def for_noise(self, noise_n: float, normal_error_deg: float = 0.0, n_sigma: float = NOISE_SIGMAS):
+        """These tolerances widened to ``n_sigma`` x the noise: ``noise_n`` (normalized units)
+        for the distance, ``normal_error_deg`` (the normals' expected error) for the angle."""
+        noise_n = check_nonnegative("noise_n", noise_n)
+        normal_error_deg = check_nonnegative("normal_error_deg", normal_error_deg)
+        n_sigma = check_positive("n_sigma", n_sigma)
+        return Tolerances(
+            tol_distance=max(self.tol_distance, n_sigma * noise_n),
+            tol_normal_deg=min(max(self.tol_normal_deg, n_sigma * normal_error_deg), 90.0),
+        )
+
+    def to_dict(self) -> dict:
+        return {"tol_distance": round(self.tol_distance, 6), "tol_normal_deg": round(self.tol_normal_deg, 3)}
+
+
 def _grown(a: np.ndarray, shape: tuple) -> np.ndarray:
     """A zero array of ``shape`` with ``a`` copied into its leading corner."""
     out = np.zeros(shape)
@@ -71,8 +116,8 @@ def select_informative(
     *,
     sigma: float,
     psi_factor: float,
-    tol_distance: float = 0.02,
-    tol_normal_deg: float = 45.0,
+    tol_distance: float = TOL_DISTANCE,
+    tol_normal_deg: float = TOL_NORMAL_DEG,
     max_points: int = 300,
 ) -> FilterResult:
     """Greedy selection of informative surface points, in the GP's normalized frame.

@@ -149,7 +149,7 @@ def _read_image(p: Path, what: str) -> np.ndarray:
             return np.load(p, allow_pickle=False)
         import imageio.v3 as iio
 
-        return iio.imread(p)
+        return iio.imread(p, extension=".png")
     except Exception as exc:  # imageio and NumPy raise many kinds of errors on bad files
         first = (str(exc).splitlines() or [type(exc).__name__])[0]
         raise ValueError(f"{what} {p} cannot be read: {first}") from None

@@ -8,7 +8,6 @@ import json
 import numpy as np
 import pytest
 import trimesh
-from scipy.spatial import cKDTree
 
 from gpgrasp.cli import main
 from gpgrasp.depth import (
@@ -67,7 +66,7 @@ def test_png_round_trip_back_projects_onto_the_cameras_points(tmp_path, cylinder
     K2, (T2,) = load_intrinsics(tmp_path / "K.json"), load_poses(tmp_path / "T.json")
     assert K2 == K
     np.testing.assert_allclose(T2, T)
-    P, pix = backproject(z, K2, T2)
+    P, _ = backproject(z, K2, T2)
     assert len(P) == len(img.points) > 500
     err = np.linalg.norm(P - img.points, axis=1)  # the same pixels in the same (row-major) order
     assert err.max() < 1e-3 and err.mean() < 4e-4
@@ -139,7 +138,7 @@ def test_bad_depth_images_name_the_file(tmp_path):
     with pytest.raises(ValueError, match="16-bit"):
         load_depth(tmp_path / "u8.png")
     (tmp_path / "junk.png").write_bytes(b"not a png")
-    with pytest.raises(ValueError, match="junk.png cannot be read"):
+    with pytest.raises(ValueError, match=r"junk\.png cannot be read"):
         load_depth(tmp_path / "junk.png")
     with pytest.raises(ValueError, match="does not exist"):
         load_depth(tmp_path / "none.png")
@@ -232,8 +231,8 @@ def test_two_views_fuse_into_one_cloud_of_both_sides(on_table, cylinder, tmp_pat
     side = np.abs(both.cloud.points[:, 2] - 0.06) < 0.04
     assert np.median(np.einsum("ij,ij->i", both.cloud.normals[side, :2], radial[side])) > 0.95
     # a list of poses in one file fuses the same way
-    for i, T in enumerate(Ts):
-        save_depth_png(tmp_path / f"d{i}.png", views[i].depth)
+    for i, view in enumerate(views):
+        save_depth_png(tmp_path / f"d{i}.png", view.depth)
     (tmp_path / "T.json").write_text(json.dumps([T.tolist() for T in Ts]))
     save_intrinsics(tmp_path / "K.json", K)
     loaded = load_depth_views(

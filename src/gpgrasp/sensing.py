@@ -295,13 +295,15 @@ def estimate_normals(points, k: int = 16, viewpoints=None) -> np.ndarray:
 
 @dataclass(frozen=True)
 class NoiseEstimate:
-    """How noisy a cloud is, from plane fits on each point's ``k`` nearest neighbours.
+    """How noisy a cloud is, from quadric fits on each point's ``k`` nearest neighbours.
 
-    ``noise_m`` is the robust (median) RMS residual of those fits, corrected for the 3 degrees of
-    freedom a plane takes: the noise *normal to the surface* in metres (depth noise along rays
-    shows as its normal component, about 0.8 of it on a cylinder's seen half). ``radius_m`` is the
-    median neighbourhood radius, and ``normal_error_deg`` the error that noise puts in a PCA
-    normal on such a neighbourhood, ``2 sqrt(2) noise / (radius sqrt(k))`` (the slope error of a
+    ``noise_m`` is the robust (median) RMS residual of those fits, corrected for the 6 degrees of
+    freedom a quadric takes: the noise *normal to the surface* in metres (depth noise along rays
+    shows as its normal component, about 0.8 of it on a cylinder's seen half). Where the noise
+    nears the point spacing it reads low (the nearest neighbours are then picked partly by the
+    noise): 4 mm on a plane of 3.7 mm spacing reads 2.8 mm. ``radius_m`` is the median
+    neighbourhood radius, and ``normal_error_deg`` the error that noise puts in a PCA normal on
+    such a neighbourhood, ``2 sqrt(2) noise / (radius sqrt(k))`` (the slope error of a
     least-squares plane through k points spread evenly over a disc).
     """
 
@@ -320,19 +322,26 @@ class NoiseEstimate:
 
 
 def estimate_noise(points, k: int = 16) -> NoiseEstimate:
-    """The cloud's noise normal to its surface (:class:`NoiseEstimate`), from local plane fits.
+    """The cloud's noise normal to its surface (:class:`NoiseEstimate`).
 
-    On a curved surface the fit's residual also holds the curvature over the neighbourhood (about
-    0.3 mm at k = 16 on 1,000 points of a 10 cm can), so a clean cloud reads a little above zero.
+    Each neighbourhood is put in its PCA frame and the height fitted by a quadric in the two
+    tangent coordinates, so that the surface's curvature does not count as noise (a plane fit
+    reads 0.47 mm on 1,000 clean points of a 5 cm sphere, the quadric 0.01 mm).
     """
     from scipy.spatial import cKDTree
 
-    P = as_points("points", points, min_count=4)
-    k = min(check_int("k", k, minimum=4), len(P))
+    P = as_points("points", points, min_count=8)
+    k = min(check_int("k", k, minimum=8), len(P))
     dist, nbr = cKDTree(P).query(P, k=k)
     Q = P[nbr] - P[nbr].mean(axis=1, keepdims=True)
-    smallest = np.linalg.eigvalsh(np.einsum("nki,nkj->nij", Q, Q))[:, 0]
-    noise = float(np.median(np.sqrt(np.maximum(smallest, 0.0) / (k - 3))))
+    _, vecs = np.linalg.eigh(np.einsum("nki,nkj->nij", Q, Q))
+    L = np.einsum("nki,nij->nkj", Q, vecs)  # (height, tangent, tangent) per neighbour
+    h, a, b = L[..., 0], L[..., 1], L[..., 2]
+    A = np.stack([np.ones_like(a), a, b, a * a, a * b, b * b], axis=-1)
+    AtA = np.einsum("nki,nkj->nij", A, A) + 1e-30 * np.eye(6)
+    coef = np.linalg.solve(AtA, np.einsum("nki,nk->ni", A, h)[..., None])[..., 0]
+    resid = h - np.einsum("nki,ni->nk", A, coef)
+    noise = float(np.median(np.sqrt((resid**2).sum(axis=1) / (k - 6))))
     radius = float(np.median(dist[:, -1]))
     err = np.degrees(2.0 * np.sqrt(2.0) * noise / (max(radius, 1e-12) * np.sqrt(k)))
     return NoiseEstimate(noise_m=noise, radius_m=radius, k=k, normal_error_deg=float(min(err, 90.0)))

@@ -33,6 +33,7 @@ from hypothesis import strategies as st
 from cylinder_grasps import cylinder_grasp
 from gpgrasp._io import save_versioned_npz
 from gpgrasp.cli import main
+from gpgrasp.depth import load_depth, load_depth_views, load_intrinsics, load_mask, load_poses
 from gpgrasp.execution import load_configurations as load_configurations_exec
 from gpgrasp.hands import Hand
 from gpgrasp.ik import HandConfiguration, IKModel
@@ -395,6 +396,179 @@ def test_bad_point_clouds(workdir, case, suffix):
             assert rc == 2 and str(path) in err and len(err.strip().splitlines()) == 1, err
             _no_output(out)
     count("clouds")
+
+
+# -------------------------------------------------------------------------------- depth images
+DEPTH_HW = (24, 32)
+DEPTH_K = {"fx": 40.0, "fy": 40.0, "cx": 15.5, "cy": 11.5, "width": 32, "height": 24}
+
+
+def _valid_depth() -> np.ndarray:
+    """A plane 0.5 m away with a bump in the middle (metres)."""
+    v, u = np.mgrid[: DEPTH_HW[0], : DEPTH_HW[1]]
+    return 0.5 - 0.03 * np.exp(-((u - 16.0) ** 2 + (v - 12.0) ** 2) / 30.0)
+
+
+def _png(path: Path, a: np.ndarray) -> Path:
+    import imageio.v3 as iio
+
+    iio.imwrite(path, a, extension=".png", plugin="pillow")
+    return path
+
+
+@st.composite
+def bad_depth_inputs(draw, d: Path):
+    """(which file is bad, its path, the valid others): intrinsics, depth image, pose or mask."""
+    which = draw(st.sampled_from(["intrinsics", "depth", "pose", "mask"]))
+    files = {
+        "depth": d / "depth.npy",
+        "intrinsics": d / "K.json",
+        "pose": None,
+        "mask": None,
+    }
+    np.save(files["depth"], _valid_depth())
+    write_json_text(files["intrinsics"], DEPTH_K)
+    if which == "intrinsics":
+        doc: object = dict(DEPTH_K)
+        kind = draw(st.sampled_from(["missing", "focal", "size", "mismatch", "type", "not_object", "text"]))
+        key = draw(st.sampled_from(sorted(DEPTH_K)))
+        if kind == "missing":
+            del doc[key]
+        elif kind == "focal":
+            doc[draw(st.sampled_from(["fx", "fy"]))] = draw(st.sampled_from([0.0, -1.0, -577.3, -1e-9]))
+        elif kind == "size":
+            doc[draw(st.sampled_from(["width", "height"]))] = draw(st.sampled_from([0, -32, 31.5, 1e9 + 0.5]))
+        elif kind == "mismatch":
+            w = draw(st.sampled_from(["width", "height"]))
+            doc[w] = DEPTH_K[w] + draw(st.sampled_from([-1, 1, 8, -20]))
+        elif kind == "type":
+            doc[key] = draw(st.sampled_from(["40", None, True, [40], {"v": 1}]))
+        elif kind == "not_object":
+            doc = draw(st.sampled_from([[], [1, 2, 3], "K", 3.5, None]))
+        if kind == "text":
+            files["intrinsics"].write_text(draw(st.sampled_from(["", "{", "fx: 40", "\x00\x01"])))
+        else:
+            write_json_text(files["intrinsics"], doc)
+        return which, files
+    if which == "depth":
+        kind = draw(st.sampled_from(["zero_png", "zero", "nan", "negative", "ndim", "u8", "junk", "empty"]))
+        z = _valid_depth()
+        if kind == "zero_png":
+            files["depth"] = _png(d / "depth.png", np.zeros(DEPTH_HW, dtype=np.uint16))
+        elif kind == "u8":
+            files["depth"] = _png(d / "depth.png", np.full(DEPTH_HW, 200, dtype=np.uint8))
+        elif kind in ("junk", "empty"):
+            files["depth"] = d / draw(st.sampled_from(["depth.png", "depth.npy"]))
+            files["depth"].write_bytes(b"" if kind == "empty" else draw(st.binary(min_size=1, max_size=64)))
+        else:
+            if kind == "zero":
+                z = np.zeros(DEPTH_HW)
+            elif kind == "nan":
+                z = np.full(DEPTH_HW, draw(st.sampled_from([math.nan, math.inf])))
+            elif kind == "negative":
+                z[draw(st.integers(0, DEPTH_HW[0] - 1)), draw(st.integers(0, DEPTH_HW[1] - 1))] = draw(
+                    st.sampled_from([-1e-3, -0.5, -math.inf])
+                )
+            else:
+                z = np.stack([z, z], axis=-1)
+            files["depth"] = d / "depth.npy"
+            np.save(files["depth"], z)
+        return which, files
+    if which == "pose":
+        T = np.eye(4)
+        kind = draw(st.sampled_from(["shape", "scale", "reflect", "row", "nan", "text", "key"]))
+        doc = T.tolist()
+        if kind == "shape":
+            doc = np.eye(draw(st.sampled_from([3, 5])))[: draw(st.integers(1, 3))].tolist()
+        elif kind == "scale":
+            doc = np.diag([draw(st.sampled_from([2.0, 0.5, 0.0])), 1.0, 1.0, 1.0]).tolist()
+        elif kind == "reflect":
+            doc = np.diag([1.0, 1.0, -1.0, 1.0]).tolist()
+        elif kind == "row":
+            T[3, draw(st.integers(0, 2))] = 1.0
+            doc = T.tolist()
+        elif kind == "nan":
+            doc = [[float("nan")] * 4] * 4
+        elif kind == "key":
+            doc = {"pose": T.tolist()}
+        files["pose"] = d / "T.json"
+        if kind == "nan":
+            files["pose"].write_text(json.dumps(doc))  # NaN as JSON's NaN literal
+        elif kind == "text":
+            files["pose"].write_text(draw(st.sampled_from(["", "[[1, 0]", "identity"])))
+        else:
+            write_json_text(files["pose"], doc)
+        return which, files
+    kind = draw(st.sampled_from(["zero", "size", "ndim", "junk"]))
+    files["mask"] = d / draw(st.sampled_from(["mask.png", "mask.npy"]))
+    if kind == "junk":
+        files["mask"].write_bytes(draw(st.binary(min_size=0, max_size=64)))
+        return which, files
+    shape = {"zero": DEPTH_HW, "size": (DEPTH_HW[0] + 1, DEPTH_HW[1]), "ndim": (*DEPTH_HW, 2)}[kind]
+    a = np.zeros(shape, dtype=np.uint8)
+    if kind != "zero":
+        a[...] = 255
+    if files["mask"].suffix == ".png" and kind != "ndim":
+        _png(files["mask"], a)
+    else:
+        files["mask"] = d / "mask.npy"
+        np.save(files["mask"], a)
+    return which, files
+
+
+def _load_views(files: dict):
+    return load_depth_views(
+        [files["depth"]],
+        [files["intrinsics"]],
+        None if files["pose"] is None else [files["pose"]],
+        None if files["mask"] is None else [files["mask"]],
+    )
+
+
+def test_the_valid_depth_base_loads(workdir):
+    d = fresh(workdir)
+    np.save(d / "depth.npy", _valid_depth())
+    write_json_text(d / "K.json", DEPTH_K)
+    (view,) = _load_views({"depth": d / "depth.npy", "intrinsics": d / "K.json", "pose": None, "mask": None})
+    assert view.depth.shape == DEPTH_HW and np.isfinite(view.depth).all()
+    out = d / "m.npz"
+    rc, _, err = cli(["model", d / "depth.npy", "--intrinsics", d / "K.json", "--points", "60", "--out", out])
+    assert rc == 0, err
+    count("depth")
+
+
+@fuzz(80)
+@given(data=st.data())
+def test_bad_depth_inputs(workdir, data):
+    d = fresh(workdir)
+    which, files = data.draw(bad_depth_inputs(d))
+    bad = files[which]
+    loader = {
+        "intrinsics": load_intrinsics,
+        "depth": load_depth,
+        "pose": load_poses,
+        "mask": lambda p: load_mask(p, DEPTH_HW),
+    }[which]
+    if not (which == "intrinsics" and _intrinsics_load(bad)):  # else: only its size is off the image's
+        assert_value_error(loader, bad)
+    assert_value_error(lambda p: _load_views(files), bad)
+    out = d / "model.npz"
+    argv = ["model", files["depth"], "--intrinsics", files["intrinsics"], "--points", "60", "--out", out]
+    if files["pose"] is not None:
+        argv += ["--cam2world", files["pose"]]
+    if files["mask"] is not None:
+        argv += ["--mask", files["mask"]]
+    assert_rejected(argv, [bad], out)
+    count("depth")
+
+
+def _intrinsics_load(path: Path) -> bool:
+    """Whether the intrinsics file is valid on its own (a width or height off the image's only)."""
+    try:
+        load_intrinsics(path)
+    except ValueError:
+        return False
+    return True
 
 
 # --------------------------------------------------------------------------------- model files
@@ -802,7 +976,10 @@ def valid_inputs(workdir, gp_file, allegro_hand):
     meshes = d / "meshes"
     meshes.mkdir(exist_ok=True)
     _box().export(meshes / "box.stl")
+    np.save(d / "depth.npy", _valid_depth())
     return {
+        "depth": str(d / "depth.npy"),
+        "intrinsics": str(write_json_text(d / "K.json", DEPTH_K)),
         "model": str(gp_file),
         "grasps": str(write_json_text(d / "grasps.json", grasps_doc())),
         "configs": str(write_json_text(d / "configs.json", configs_doc(allegro_hand))),
@@ -813,6 +990,7 @@ def valid_inputs(workdir, gp_file, allegro_hand):
 # (command line before the flag, where it writes, flag, bad values: a list of floats or an int strategy)
 def flag_cases(v: dict, out: str):
     model = ["model", "cylinder", "--out", f"{out}/m.npz"]
+    depth = ["model", v["depth"], "--intrinsics", v["intrinsics"], "--out", f"{out}/m.npz"]
     plan = ["plan", v["model"], "--out", f"{out}/g.json"]
     run = ["run", "cylinder", "--quick", "--out", f"{out}/run"]
     demo = ["demo", "--out", f"{out}/demo"]
@@ -836,6 +1014,8 @@ def flag_cases(v: dict, out: str):
         (model, "--psi-factor", POSITIVE),
         (model, "--sigma", POSITIVE),
         (model, "--resolution", _ints_below(8)),
+        (depth, "--depth-scale", POSITIVE),
+        (depth, "--points", _ints_below(3)),
     ]
     for base in (run, demo):
         cases += [
@@ -889,7 +1069,10 @@ def flag_cases(v: dict, out: str):
 
 def _flag_case_ids():
     return [
-        f"{b[0]} {f}" for b, f, _ in flag_cases({"model": "", "grasps": "", "configs": "", "meshes": ""}, "")
+        f"{b[0]}{' depth' if '--intrinsics' in b else ''} {f}"
+        for b, f, _ in flag_cases(
+            {"model": "", "grasps": "", "configs": "", "meshes": "", "depth": "", "intrinsics": ""}, ""
+        )
     ]
 
 
@@ -915,7 +1098,7 @@ def test_bad_numeric_flags(workdir, valid_inputs, case):
 def test_fuzz_case_count():
     """At least 500 generated cases ran (only meaningful when the whole module ran)."""
     ran = sum(CASES.values())
-    expected = {"bases", "meshes", "clouds", "models", "grasps", "configs", "ik-models", "flags"}
+    expected = {"bases", "meshes", "clouds", "depth", "models", "grasps", "configs", "ik-models", "flags"}
     if not expected <= set(CASES):
         pytest.skip(f"only part of the module ran: {dict(CASES)}")
     print(f"fuzz: {ran} generated cases: {dict(CASES)}")

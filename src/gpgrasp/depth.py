@@ -149,7 +149,9 @@ def _read_image(p: Path, what: str) -> np.ndarray:
             return np.load(p, allow_pickle=False)
         import imageio.v3 as iio
 
-        return iio.imread(p, extension=".png")
+        return iio.imread(
+            p.read_bytes(), extension=".png", plugin="pillow"
+        )  # bytes: no handle left open on a bad file
     except Exception as exc:  # imageio and NumPy raise many kinds of errors on bad files
         first = (str(exc).splitlines() or [type(exc).__name__])[0]
         raise ValueError(f"{what} {p} cannot be read: {first}") from None
@@ -200,7 +202,7 @@ def save_depth_png(path: str | os.PathLike, depth_m, depth_scale: float = 0.001)
             f"depth must be within 0 and {UINT16_MAX * depth_scale:g} m at depth_scale {depth_scale:g}"
         )
     with atomic_write(path, "wb", suffix=".png") as fh:
-        iio.imwrite(fh, units.astype(np.uint16), extension=".png")
+        iio.imwrite(fh, units.astype(np.uint16), extension=".png", plugin="pillow")
 
 
 def load_mask(path: str | os.PathLike, shape: tuple[int, int]) -> np.ndarray:

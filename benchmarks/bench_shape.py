@@ -1,6 +1,7 @@
 """Table 3 of the paper: points kept by the filter, filter and fit seconds, query rate, accuracy.
 
     python benchmarks/bench_shape.py [--json] [--view partial|full]
+    python benchmarks/bench_shape.py --noise-sweep [--json] [--seed S]
 
 For each object: 1,000 raw points from the view, the informative-point filter, the GPIS fit, the
 query rate of f_d + f_w + f_cov (points/s, batched; beside it the same queries with scipy's
@@ -8,6 +9,14 @@ unblocked ``solve_triangular`` in place of the blocked solve, and the ratio), th
 normal's covariance too (``w_cov=True``) and the surface error on 2,000 fresh true surface points.
 The paper's Table 3 (full laser-scanned clouds): 59-71 points kept, 16-25 s of filtering and
 0.3-0.5 s of modelling on a 2.4 GHz machine.
+
+``--noise-sweep``: one partial view (azimuth 30, elevation 20, 0.6 m) with 0, 1, 2 and 3 mm of
+Gaussian depth noise along the rays, its 1,000 points given PCA normals (no true normals, as a
+real sensor), modelled twice: with the noise estimated (``noise_m="auto"``: the GP's sigma and the
+filter's tolerances set from it) and with the paper's fixed sigma 0.01 and tolerances. Columns:
+the estimated noise, points kept, the filter's and the final fit's seconds, noise estimate +
+filter + fit as wall and as CPU seconds, and the mean surface error on the seen side and on the
+whole true surface (2,000 fresh points). Run it with ``OMP_NUM_THREADS=1`` on a shared machine.
 """
 
 from __future__ import annotations
@@ -19,7 +28,8 @@ from scipy.linalg import solve_triangular
 
 from _common import emit, parser, shared_objects
 from gpgrasp.objects import load_object
-from gpgrasp.shape.modeling import ViewSpec, model_from_mesh
+from gpgrasp.shape.gpis import GPIS
+from gpgrasp.shape.modeling import ViewSpec, evaluate_model, fit_cloud, model_from_mesh, view_cloud
 
 PAPER = {
     "cylinder": (59, 24.51, 0.34),
@@ -69,11 +79,50 @@ def query_rates(gp, rng) -> dict:
     }
 
 
+NOISE_SWEEP_MM = (0.0, 1.0, 2.0, 3.0)
+
+
+def noise_sweep(objects, seed: int) -> list[dict]:
+    """Noise estimate + filter + fit timed as wall and as CPU seconds of this process (with a
+    single BLAS thread the CPU time is the wall time of an unloaded core)."""
+    rows = []
+    for label, src in objects:
+        mesh = load_object(src).mesh
+        for noise_mm in NOISE_SWEEP_MM:
+            view = ViewSpec(view="partial", noise=noise_mm / 1000.0, normals="pca")
+            row = {"object": label, "noise_mm": noise_mm}
+            for tag, noise_m in (("", "auto"), ("fixed_", None)):
+                rng = np.random.default_rng(seed)
+                cloud = view_cloud(mesh, view, 1000, rng)
+                w0, c0 = time.perf_counter(), time.process_time()
+                res = fit_cloud(cloud, GPIS(), noise_m=noise_m)
+                wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+                poses = view.camera_poses(mesh)
+                metrics = evaluate_model(res.gp, mesh, poses, view.intrinsics, 2000, rng)
+                if noise_m is not None:
+                    row["est_mm"] = round(res.noise["noise_m"] * 1000.0, 3)
+                row[f"{tag}kept"] = res.gp.n_train
+                row[f"{tag}filter_s"] = round(res.filter_seconds, 3)
+                row[f"{tag}fit_s"] = round(res.fit_seconds, 4)
+                row[f"{tag}wall_s"] = round(wall, 3)
+                row[f"{tag}cpu_s"] = round(cpu, 3)
+                row[f"{tag}err_seen_mm"] = metrics["surface_error_seen_mm"]
+                row[f"{tag}err_mm"] = metrics["surface_error_mm"]
+            rows.append(row)
+    return rows
+
+
 def main() -> None:
     p = parser(__doc__.splitlines()[0])
     p.add_argument("--view", choices=("full", "partial"), default="full")
+    p.add_argument("--noise-sweep", action="store_true", help="partial PCA-normal views, 0-3 mm noise")
     args = p.parse_args()
     objects = [(n, n) for n in ("cylinder", "jug", "spray_bottle")] + shared_objects(["bunny", "mustard"])
+    if args.noise_sweep:
+        rows = noise_sweep([*objects, *shared_objects(["coffee_can"])], args.seed)
+        title = "Noise sweep (one partial view, 1,000 points, PCA normals; estimated noise vs fixed)"
+        emit(title, list(rows[0]), rows, args.json)
+        return
     rows = []
     for label, src in objects:
         rng = np.random.default_rng(args.seed)

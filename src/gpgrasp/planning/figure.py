@@ -7,7 +7,6 @@ import os
 import numpy as np
 import trimesh
 
-from .._io import atomic_write
 from .planner import GraspCandidate
 
 __all__ = ["plot_grasps"]
@@ -24,15 +23,14 @@ def plot_grasps(
     """Draw up to ``panels`` grasps, one per panel, on ``surface`` coloured by its ``variance``
     vertex attribute. Saved as PNG when ``path`` is given; returns the figure."""
     import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    from .._plotting import new_figure, save_png
 
     shown = grasps[:panels]
     cols = max(1, min(len(shown), 2))
     rows = max(1, int(np.ceil(len(shown) / cols)))
-    fig = plt.figure(figsize=(4.2 * cols, 3.8 * rows))
+    fig = new_figure(figsize=(4.2 * cols, 3.8 * rows))
     var = np.asarray(surface.vertex_attributes.get("variance", np.zeros(len(surface.vertices))))
     vmax = float(max(var.max(initial=0.0), 1e-12))
     cmap = matplotlib.colormaps["viridis"]
@@ -59,7 +57,5 @@ def plot_grasps(
     if title:
         fig.suptitle(title)
     if path is not None:
-        with atomic_write(path, "wb", suffix=".png") as fh:
-            fig.savefig(fh, format="png", dpi=110, bbox_inches="tight")
-        plt.close(fig)
+        save_png(fig, path)
     return fig

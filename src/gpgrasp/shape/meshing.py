@@ -114,10 +114,9 @@ def plot_gpis(
     and predicted normals at some of them. Saved as PNG when ``path`` is given; returns the figure.
     """
     import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    from .._plotting import new_figure, save_png
 
     var = mesh.vertex_attributes.get("variance")
     if var is None:
@@ -125,7 +124,7 @@ def plot_gpis(
     vmax = float(max(var.max(), 1e-12))
     face_var = np.asarray(var)[mesh.faces].mean(axis=1)
     cmap = matplotlib.colormaps["viridis"]
-    fig = plt.figure(figsize=(6.4, 5.6))
+    fig = new_figure(figsize=(6.4, 5.6))
     ax = fig.add_subplot(111, projection="3d")
     coll = Poly3DCollection(mesh.triangles, facecolors=cmap(face_var / vmax), edgecolors="none", alpha=0.85)
     ax.add_collection3d(coll)
@@ -156,7 +155,5 @@ def plot_gpis(
     if title:
         ax.set_title(title)
     if path is not None:
-        with atomic_write(path, "wb", suffix=".png") as fh:
-            fig.savefig(fh, format="png", dpi=120, bbox_inches="tight")
-        plt.close(fig)
+        save_png(fig, path)
     return fig

@@ -32,7 +32,7 @@ __all__ = [
     "with_contact_fingers",
 ]
 
-BUILTIN_HANDS = ("barrett", "allegro")
+BUILTIN_HANDS = ("barrett", "allegro", "leap")
 MODELS_DIR = Path(__file__).with_name("models")
 LIMIT_TOL = 1e-9  # radians (or metres) a joint may sit outside its limits before it is an error
 

@@ -8,9 +8,14 @@ import pytest
 from gpgrasp.hands import Hand
 
 
-@pytest.fixture(scope="session", params=["barrett", "allegro"])
-def hand(request, barrett, allegro) -> Hand:
-    return {"barrett": barrett, "allegro": allegro}[request.param]
+@pytest.fixture(scope="session")
+def leap() -> Hand:
+    return Hand.load("leap")
+
+
+@pytest.fixture(scope="session", params=["barrett", "allegro", "leap"])
+def hand(request, barrett, allegro, leap) -> Hand:
+    return {"barrett": barrett, "allegro": allegro, "leap": leap}[request.param]
 
 
 @pytest.fixture

@@ -87,4 +87,5 @@ def test_self_collision_equals_mujoco_contacts(hand, poses):
         mujoco.mj_forward(m, d)
         expected[i] = any(d.contact[k].dist < 0 for k in range(d.ncon))
     np.testing.assert_array_equal(flags, expected)
-    assert 0.05 < flags.mean() < 0.7  # both outcomes occur
+    # both outcomes occur (the LEAP hand, +-60 deg abduction, collides in about 3 poses in 4)
+    assert 0.05 < flags.mean() < 0.9

@@ -21,8 +21,9 @@ def spec_with(tmp_path, old: str, new: str, text: str = BARRETT_SPEC):
 
 
 def test_builtins_load():
-    assert BUILTIN_HANDS == ("barrett", "allegro")
+    assert BUILTIN_HANDS == ("barrett", "allegro", "leap")
     assert Hand.load("barrett").dof == 4 and Hand.load("allegro").dof == 16
+    assert Hand.load("leap").dof == 16
 
 
 def test_unknown_hand_and_missing_files(tmp_path):

@@ -18,10 +18,10 @@ def test_geometry_masses_materials(hand):
     assert m.nmesh == 0 and set(m.geom_type.tolist()) <= PRIMITIVES
     assert np.all(m.geom_matid >= 0)  # a plain material on every link
     total = m.body_subtreemass[m.body("palm").id]
-    expected = {"barrett": 0.98, "allegro": 1.03}[hand.name]  # kg
+    expected = {"barrett": 0.98, "allegro": 1.03, "leap": 0.746}[hand.name]  # kg
     assert total == pytest.approx(expected, abs=0.02)
     for b in range(1, m.nbody):  # every link has a positive, physical inertia
-        assert m.body_mass[b] > 0.005
+        assert m.body_mass[b] > 0.0025  # the LEAP thumb's bracket: 3 g, published
         I = m.body_inertia[b]
         assert np.all(I > 0) and I.max() <= I.min() + I[np.argsort(I)[1]] + 1e-12
     assert m.nsensor == len(hand.fingers)

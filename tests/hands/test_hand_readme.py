@@ -47,7 +47,7 @@ def test_readme_names_the_allegro_default():
     assert Hand.load("allegro").contact_fingers == ("thumb", "index", "middle")
 
 
-@pytest.mark.parametrize("hand_name", ["barrett", "allegro"])
+@pytest.mark.parametrize("hand_name", ["barrett", "allegro", "leap"])
 def test_readme_joint_table_matches(hand_name):
     hand = Hand.load(hand_name)
     row = next(line for line in README.read_text().splitlines() if line.startswith(f"| `{hand_name}`"))

@@ -11,8 +11,7 @@
   as redistributed in whats-lab/dexterous-hand-urdf leap_hand/leap_hand_right.urdf).
 
   Frame of the root body "palm" = gpgrasp's palm frame: origin on the palm's front face, under
-  the middle finger's abduction axis, 50 mm behind the MCP-forward axes' line of the published
-  palm link; z out of the palm (the side the fingers close to), x towards the fingertips, y
+  the middle finger's abduction axis, 42.9 mm behind the MCP forward axes; z out of the palm (the side the fingers close to), x towards the fingertips, y
   from the index towards the ring finger. This is the published palm link ("palm_lower")
   turned half a turn about its x axis and moved by (-0.05, -0.03689, -0.0345) m in it.
   Every finger body has z along the link and flexes about +y, closing towards its +x side (the

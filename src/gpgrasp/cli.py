@@ -334,7 +334,7 @@ def _cmd_run(args) -> int:
 
 def _add_pipeline_args(p: argparse.ArgumentParser, *, quick_default: bool, azimuth: float = 30.0) -> None:
     p.add_argument(
-        "--hand", default="allegro", help="allegro, barrett or a hand spec .toml (default allegro)"
+        "--hand", default="allegro", help="allegro, barrett, leap or a hand spec .toml (default allegro)"
     )
     p.add_argument(
         "--view", choices=("partial", "full"), default="partial", help="camera view (default partial)"
@@ -619,7 +619,9 @@ def _add_batch(sub) -> None:
     p = sub.add_parser("batch", help="the pipeline over your own objects (a folder or list of meshes)")
     p.add_argument("objects", help="a folder of meshes (OBJ/STL/PLY) or a .txt file listing mesh paths")
     p.add_argument("--out", required=True, help="output folder (cells.jsonl, batch.md/.csv, summary.json)")
-    p.add_argument("--hand", default="allegro", help="allegro, barrett or a hand spec (default allegro)")
+    p.add_argument(
+        "--hand", default="allegro", help="allegro, barrett, leap or a hand spec (default allegro)"
+    )
     p.add_argument(
         "--s-thresh", type=float, default=0.03, help="bound on f_cov at the contacts (default 0.03)"
     )
@@ -635,11 +637,11 @@ def _add_hand(sub) -> None:
         "hand",
         help="hand models: summary, sampled configuration sets, figures",
         description=(
-            "Inspect a hand (built-in barrett or allegro, or a spec .toml), sample self-collision-"
+            "Inspect a hand (built-in barrett, allegro or leap, or a spec .toml), sample self-collision-"
             "free configurations uniformly in its joint space (paper Sec. 6.3), or draw it."
         ),
     )
-    p.add_argument("hand", metavar="NAME_OR_SPEC", help="barrett, allegro, or a hand spec .toml")
+    p.add_argument("hand", metavar="NAME_OR_SPEC", help="barrett, allegro, leap, or a hand spec .toml")
     p.add_argument("--info", action="store_true", help="DOF, limits, fingers, zero-pose tips")
     p.add_argument("--sample", type=int, metavar="N", help="sample N collision-free poses")
     p.add_argument("--out", metavar="SAMPLES.npz", help="where --sample writes its samples")
@@ -730,7 +732,9 @@ def _add_train_ik(sub) -> None:
             "(paper Sec. 4.1 and 6.3). Writes a versioned .npz and a BIC plot (Fig. 6 b/d)."
         ),
     )
-    p.add_argument("--hand", required=True, metavar="NAME_OR_SPEC", help="barrett, allegro, or a spec .toml")
+    p.add_argument(
+        "--hand", required=True, metavar="NAME_OR_SPEC", help="barrett, allegro, leap, or a spec .toml"
+    )
     p.add_argument("--samples", type=int, default=1_000_000, help="configurations drawn (default 10^6)")
     p.add_argument(
         "--train-fraction",
@@ -913,7 +917,9 @@ def _add_ik(sub) -> None:
         ),
     )
     p.add_argument("grasps", metavar="GRASPS.json", help="planned grasps (the planner's output)")
-    p.add_argument("--hand", required=True, metavar="NAME_OR_SPEC", help="barrett, allegro, or a spec .toml")
+    p.add_argument(
+        "--hand", required=True, metavar="NAME_OR_SPEC", help="barrett, allegro, leap, or a spec .toml"
+    )
     p.add_argument("--ik", metavar="IK.npz", help="IK model (default: the built-in one of the hand)")
     p.add_argument(
         "--model", required=True, metavar="MODEL.npz", help="the GP shape model the grasps were planned on"

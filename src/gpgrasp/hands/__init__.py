@@ -1,8 +1,8 @@
 """Robot hands: MuJoCo models plus a spec, batched kinematics, self-collision, sampling.
 
 The groundwork of the learned hand inverse kinematics (paper Sec. 4, 6.3) and of simulated
-execution. Built-in hands: ``barrett`` (BH8-282, 4 DOF) and ``allegro`` (16 DOF); any other hand
-comes from an MJCF or URDF model and a spec file (:meth:`Hand.from_files`).
+execution. Built-in hands: ``barrett`` (BH8-282, 4 DOF), ``allegro`` and ``leap`` (16 DOF); any
+other hand comes from an MJCF or URDF model and a spec file (:meth:`Hand.from_files`).
 """
 
 from .grasp_like import GraspLike, pad_opposition

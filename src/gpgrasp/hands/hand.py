@@ -81,7 +81,7 @@ class Hand:
 
     @classmethod
     def load(cls, name_or_spec: str | os.PathLike, contact_fingers=None) -> Hand:
-        """A built-in hand (``"barrett"``, ``"allegro"``) or one from a spec ``.toml`` file.
+        """A built-in hand (``"barrett"``, ``"allegro"``, ``"leap"``) or one from a spec ``.toml`` file.
 
         A spec names its model file relative to itself. ``contact_fingers`` overrides the spec's
         3-contact default (e.g. ``["thumb", "index", "ring"]``).

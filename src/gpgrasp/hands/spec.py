@@ -3,8 +3,8 @@
 A spec is a TOML file beside (or pointing at) an MJCF or URDF model. It names the actuated joints
 and their limits, the joint couplings, the palm frame, and per finger the distal body, the
 fingertip contact point and pad normal in that body's frame and the touch sensor. See the
-built-in ``models/barrett.toml`` and ``models/allegro.toml``, and the README section "Add your
-own hand". This module only reads and checks the file; checking it against the model is
+built-in ``models/barrett.toml``, ``models/allegro.toml`` and ``models/leap.toml``, and the README
+section "Add your own hand". This module only reads and checks the file; checking it against the model is
 :class:`gpgrasp.hands.Hand`'s job.
 
 Keys (metres, radians)::

@@ -40,3 +40,8 @@ def barrett() -> Hand:
 @pytest.fixture(scope="session")
 def allegro() -> Hand:
     return Hand.load("allegro")
+
+
+@pytest.fixture(scope="session")
+def leap() -> Hand:
+    return Hand.load("leap")

@@ -8,11 +8,6 @@ import pytest
 from gpgrasp.hands import Hand
 
 
-@pytest.fixture(scope="session")
-def leap() -> Hand:
-    return Hand.load("leap")
-
-
 @pytest.fixture(scope="session", params=["barrett", "allegro", "leap"])
 def hand(request, barrett, allegro, leap) -> Hand:
     return {"barrett": barrett, "allegro": allegro, "leap": leap}[request.param]

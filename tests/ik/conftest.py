@@ -18,10 +18,16 @@ def allegro_ik(allegro) -> IKModel:
     return IKModel.for_hand(allegro)
 
 
-@pytest.fixture(scope="session", params=["barrett", "allegro"])
-def hand_ik(request, barrett, allegro, barrett_ik, allegro_ik):
-    """(hand, its shipped IK model) for both built-in hands."""
-    return {"barrett": (barrett, barrett_ik), "allegro": (allegro, allegro_ik)}[request.param]
+@pytest.fixture(scope="session")
+def leap_ik(leap) -> IKModel:
+    return IKModel.for_hand(leap)
+
+
+@pytest.fixture(scope="session", params=["barrett", "allegro", "leap"])
+def hand_ik(request, barrett, allegro, leap, barrett_ik, allegro_ik, leap_ik):
+    """(hand, its shipped IK model) for every built-in hand."""
+    models = {"barrett": (barrett, barrett_ik), "allegro": (allegro, allegro_ik), "leap": (leap, leap_ik)}
+    return models[request.param]
 
 
 @pytest.fixture

@@ -22,7 +22,7 @@ def fresh():
     from gpgrasp.hands import Hand
 
     out = {}
-    for name in ("barrett", "allegro"):
+    for name in ("barrett", "allegro", "leap"):
         hand = Hand.load(name)
         test = IKModel.for_hand(hand).grasp_like
         s = hand.sample(HELD_OUT, np.random.default_rng(2024), progress=False, grasp_like=test)
@@ -90,7 +90,7 @@ def test_the_recipe_reproduces_the_quality_on_a_small_sample(hand_ik, fresh):
     # whose joints (L, N) determine; the Allegro's 12 joints are not determined by the 6 numbers
     # of (L, N) and its error is near what any regressor of (L, N) can do (benchmarks/bench_ik.py)
     middle = np.abs(G[:, : len(model.joint_index)] - model.joint_limits.mean(1)).mean()
-    assert shipped.mean() < {"barrett": 0.4, "allegro": 0.85}[hand.name] * middle
+    assert shipped.mean() < {"barrett": 0.4, "allegro": 0.85, "leap": 0.9}[hand.name] * middle
 
 
 def test_save_load_round_trip(tmp_path, barrett_ik):

@@ -9,9 +9,9 @@ import pytest
 from gpgrasp.hands.mj_kinematics import HandKinematics
 
 
-@pytest.fixture(params=["barrett", "allegro"])
-def hand(request, barrett, allegro):
-    return {"barrett": barrett, "allegro": allegro}[request.param]
+@pytest.fixture(params=["barrett", "allegro", "leap"])
+def hand(request, barrett, allegro, leap):
+    return {"barrett": barrett, "allegro": allegro, "leap": leap}[request.param]
 
 
 def _poses(hand, rng, n):

@@ -16,9 +16,9 @@ from gpgrasp.ik.refine import (
 )
 
 
-@pytest.fixture(params=["barrett", "allegro"])
-def hand(request, barrett, allegro):
-    return {"barrett": barrett, "allegro": allegro}[request.param]
+@pytest.fixture(params=["barrett", "allegro", "leap"])
+def hand(request, barrett, allegro, leap):
+    return {"barrett": barrett, "allegro": allegro, "leap": leap}[request.param]
 
 
 def test_fast_kinematics_equals_fk(hand, rng):

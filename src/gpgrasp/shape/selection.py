@@ -144,35 +144,13 @@ def select_informative(
     check_positive("tol_normal_deg", tol_normal_deg)
     max_points = min(check_int("max_points", max_points, minimum=1), len(P))
     cos_tol = np.cos(np.radians(tol_normal_deg))
-    M, F = len(P), len(fixed_X)
     psi = float(psi_factor) * largest_pairwise_distance(np.vstack([P, fixed_X]))
-    s2 = float(sigma) ** 2
-
-    Nmax = F + 4 * max_points
-    cap = min(Nmax, F + 4 * 64)  # grown by doubling: touching memory is what costs here
-    L = np.zeros((cap, cap))
-    y = np.zeros(cap)
-    # cross covariance of every raw point's (d, w) with every observation so far: (M, 4, cap)
-    Kc = np.zeros((M, 4, cap))
-    K0 = train_covariance(fixed_X, 0, psi) + s2 * np.eye(F)
-    L[:F, :F] = cholesky(K0, lower=True)
-    y[:F] = fixed_y
-    Kc[:, :, :F] = cross_covariance(P, fixed_X, 0, psi)
-    N = F
+    factor = _GreedyFactor(P, Nrm, fixed_X, fixed_y, psi, float(sigma) ** 2, max_points)
     chosen: list[int] = []
     skipped: list[int] = []
-    available = np.ones(M, dtype=bool)
-
-    def errors(N):
-        alpha = cho_solve((L[:N, :N], True), y[:N], check_finite=False)
-        pred = Kc[:, :, :N] @ alpha  # (M, 4)
-        wn = np.linalg.norm(pred[:, 1:], axis=1)
-        dist = np.abs(pred[:, 0]) / np.maximum(wn, 1e-12)
-        cos = np.einsum("ij,ij->i", pred[:, 1:], Nrm) / np.maximum(wn, 1e-12)
-        return dist, cos
-
+    available = np.ones(len(P), dtype=bool)
     converged = False
-    dist, cos = errors(N)
+    dist, cos = factor.errors()
     while True:
         score = np.maximum(dist / tol_distance, (1.0 - cos) / (1.0 - cos_tol))
         score[~available] = -np.inf
@@ -182,37 +160,12 @@ def select_informative(
             break
         if len(chosen) >= max_points:
             break
-        # block Cholesky update with the 4 observations of the worst point
-        xk = P[worst : worst + 1]
-        if N + 4 > cap:
-            cap = min(Nmax, 2 * cap)
-            L = _grown(L, (cap, cap))
-            y = _grown(y, (cap,))
-            Kc = _grown(Kc, (M, 4, cap))
-        K_on = np.empty((N, 4))
-        K_on[:F] = cross_covariance(xk, fixed_X, 0, psi)[0].T
-        if chosen:
-            n_c = len(chosen)
-            blk = cross_covariance(xk, P[chosen], n_c, psi)[0]  # (4, n_c + 3 n_c)
-            inter = np.concatenate([blk[:, :n_c, None], blk[:, n_c:].reshape(4, n_c, 3)], axis=2)
-            K_on[F:] = inter.reshape(4, 4 * n_c).T  # observations in the order (d, w) per point
-        K_nn = train_covariance(xk, 1, psi) + s2 * np.eye(4)
-        B = solve_triangular(L[:N, :N], K_on, lower=True, check_finite=False)
-        S = K_nn - B.T @ B
         available[worst] = False
-        try:
-            C = cholesky(S, lower=True)
-        except np.linalg.LinAlgError:
+        if not factor.add(worst, chosen):
             skipped.append(worst)  # numerically redundant with the set: skipped, and reported
             continue
-        L[N : N + 4, :N] = B.T
-        L[N : N + 4, N : N + 4] = C
-        y[N] = 0.0
-        y[N + 1 : N + 4] = Nrm[worst]
-        Kc[:, :, N : N + 4] = cross_covariance(P, xk, 1, psi)
-        N += 4
         chosen.append(worst)
-        dist, cos = errors(N)
+        dist, cos = factor.errors()
 
     rest = available.copy()
     rest[chosen] = False
@@ -227,3 +180,65 @@ def select_informative(
         skipped=np.array(skipped, dtype=np.int64),
         skip_reason=SKIP_REASON if skipped else None,
     )
+
+
+class _GreedyFactor:
+    """The growing training set of the greedy filter: the Cholesky factor ``L`` of its
+    covariance (the fixed points, then (d, w) per chosen point), its targets ``y`` and the cross
+    covariance ``Kc`` of every raw point's (d, w) with it, grown by doubling (touching memory is
+    what costs here) and extended by a block Cholesky update of 4 rows per point."""
+
+    def __init__(self, P, Nrm, fixed_X, fixed_y, psi: float, s2: float, max_points: int):
+        self.P, self.Nrm, self.fixed_X, self.psi, self.s2 = P, Nrm, fixed_X, psi, s2
+        M, F = len(P), len(fixed_X)
+        self.F, self.Nmax = F, F + 4 * max_points
+        self.cap = min(self.Nmax, F + 4 * 64)
+        self.L = np.zeros((self.cap, self.cap))
+        self.y = np.zeros(self.cap)
+        self.Kc = np.zeros((M, 4, self.cap))  # (M, 4, cap)
+        K0 = train_covariance(fixed_X, 0, psi) + s2 * np.eye(F)
+        self.L[:F, :F] = cholesky(K0, lower=True)
+        self.y[:F] = fixed_y
+        self.Kc[:, :, :F] = cross_covariance(P, fixed_X, 0, psi)
+        self.N = F
+
+    def errors(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every raw point's distance to the predicted surface and cosine to its normal."""
+        N = self.N
+        alpha = cho_solve((self.L[:N, :N], True), self.y[:N], check_finite=False)
+        pred = self.Kc[:, :, :N] @ alpha  # (M, 4)
+        wn = np.linalg.norm(pred[:, 1:], axis=1)
+        dist = np.abs(pred[:, 0]) / np.maximum(wn, 1e-12)
+        cos = np.einsum("ij,ij->i", pred[:, 1:], self.Nrm) / np.maximum(wn, 1e-12)
+        return dist, cos
+
+    def add(self, k: int, chosen: list[int]) -> bool:
+        """Add raw point ``k`` (value 0, gradient its normal); False where its Schur complement
+        is not positive definite (the point is redundant with the set), the factor unchanged."""
+        P, F, N, psi = self.P, self.F, self.N, self.psi
+        xk = P[k : k + 1]
+        if N + 4 > self.cap:
+            self.cap = min(self.Nmax, 2 * self.cap)
+            self.L = _grown(self.L, (self.cap, self.cap))
+            self.y = _grown(self.y, (self.cap,))
+            self.Kc = _grown(self.Kc, (len(P), 4, self.cap))
+        K_on = np.empty((N, 4))
+        K_on[:F] = cross_covariance(xk, self.fixed_X, 0, psi)[0].T
+        if chosen:
+            n_c = len(chosen)
+            blk = cross_covariance(xk, P[chosen], n_c, psi)[0]  # (4, n_c + 3 n_c)
+            inter = np.concatenate([blk[:, :n_c, None], blk[:, n_c:].reshape(4, n_c, 3)], axis=2)
+            K_on[F:] = inter.reshape(4, 4 * n_c).T  # observations in the order (d, w) per point
+        K_nn = train_covariance(xk, 1, psi) + self.s2 * np.eye(4)
+        B = solve_triangular(self.L[:N, :N], K_on, lower=True, check_finite=False)
+        try:
+            C = cholesky(K_nn - B.T @ B, lower=True)
+        except np.linalg.LinAlgError:
+            return False
+        self.L[N : N + 4, :N] = B.T
+        self.L[N : N + 4, N : N + 4] = C
+        self.y[N] = 0.0
+        self.y[N + 1 : N + 4] = self.Nrm[k]
+        self.Kc[:, :, N : N + 4] = cross_covariance(P, xk, 1, psi)
+        self.N = N + 4
+        return True

@@ -1,17 +1,23 @@
-"""Grasps judged on the TRUE shape: frictional form closure with the true mesh's normals, with and
-without the cap on the normal's angular uncertainty (``normal_thresh_deg``, ``w_min``).
+"""Grasps judged on the TRUE shape: frictional form closure with the true mesh's normals, for the
+paper's planner, the normal cap alone, and the cap with narrowed friction cones (a margin).
 
     python benchmarks/bench_normals.py [--json] [--starts 200] [--azimuths 120 240]
-    python benchmarks/bench_normals.py --choose [--thresholds 20 25 30 35 45]
+    python benchmarks/bench_normals.py --choose [--margins 0 5 10 15] [--modes constraint filter]
 
 Each planned grasp's contacts are moved to their closest points on the true mesh; the primitive
 wrenches there, with the true face normals (mu 0.8, 8 edges, torques about the model's origin over
 its radius, as the planner's own check) go to the form-closure LP of
 :mod:`gpgrasp.planning.wrenches`. Models: partial views (1,000 raw points, the informative filter)
 of the built-in objects at the given camera azimuths, and the shared meshes in ../shared/objects
-(bunny, YCB mustard bottle, coffee can, cracker box; skipped where absent). ``--choose`` sweeps the
-cap on the built-in objects at azimuth 30 deg only, the data the default was chosen on; the default
-run reports other azimuths and the shared meshes, which the choice never saw.
+(bunny, YCB mustard bottle, coffee can, cracker box; skipped where absent). Columns: ``grasps`` kept
+(distinct) of ``starts``, ``true_closure_pct`` of those, ``normal_err_deg_p90`` the 90th percentile
+over kept grasps of their largest angle between the GP's and the true normal, ``wall_s`` the
+planning time and ``time_ratio`` it over the paper's planner's on the same model.
+
+``--choose`` sweeps the margin (and where the margin enters: NLP constraint or filter) on the
+built-in objects at azimuth 30 deg only, the data the defaults were chosen on; the default run
+reports other azimuths and the shared meshes, which the choice never saw, for the paper's planner,
+the cap alone (margin 0) and the defaults (cap and :data:`NORMAL_MARGIN_DEG`).
 """
 
 from __future__ import annotations
@@ -21,12 +27,13 @@ import trimesh
 
 from _common import emit, parser, shared_objects
 from gpgrasp.objects import load_object
-from gpgrasp.planning.planner import NORMAL_THRESH_DEG, W_MIN, plan_grasps
+from gpgrasp.planning.planner import NORMAL_MARGIN_DEG, NORMAL_THRESH_DEG, W_MIN, plan_grasps
 from gpgrasp.planning.wrenches import form_closure, primitive_wrenches
 from gpgrasp.shape.modeling import ViewSpec, model_from_mesh
 
 BUILT_IN = ("cylinder", "jug", "spray_bottle", "sphere", "box")
 SHARED = ["bunny", "mustard", "coffee_can", "cracker_box"]
+PAPER = {"normal_thresh_deg": None, "w_min": 0.0, "normal_margin_deg": 0.0}
 
 
 def true_closure(gp, grasp, mesh: trimesh.Trimesh, mu: float = 0.8, m: int = 8) -> bool:
@@ -37,21 +44,34 @@ def true_closure(gp, grasp, mesh: trimesh.Trimesh, mu: float = 0.8, m: int = 8) 
     return form_closure(W).closure
 
 
-def run_one(label, mesh, view, seed, starts, thresh, w_min) -> dict:
-    gp = model_from_mesh(mesh, view, rng=np.random.default_rng(seed), evaluate=False).gp
-    res = plan_grasps(gp, starts=starts, seed=seed, normal_thresh_deg=thresh, w_min=w_min)
+def normal_error_deg(grasp, mesh: trimesh.Trimesh) -> float:
+    """Largest angle (degrees) between a contact's GP normal and the true normal at its closest point."""
+    _, _, tri = trimesh.proximity.closest_point(mesh, grasp.contacts_m)
+    cos = np.einsum("ij,ij->i", mesh.face_normals[tri], grasp.normals)
+    return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))).max())
+
+
+def run_one(label, mesh, view, gp, seed, starts, planner: dict, setting: str) -> dict:
+    res = plan_grasps(gp, starts=starts, seed=seed, **planner)
     ok = [true_closure(gp, g, mesh) for g in res.grasps]
-    std = [np.degrees(g.normal_std.max()) for g in res.grasps]
+    err = [normal_error_deg(g, mesh) for g in res.grasps]
     return {
         "object": label,
         "azimuth": view.azimuth_deg if view.view == "partial" else None,
-        "cap_deg": thresh,
-        "w_min": w_min,
+        "setting": setting,
+        "cap_deg": planner.get("normal_thresh_deg", NORMAL_THRESH_DEG),
+        "margin_deg": res.settings["normal_margin_deg"],
+        "mode": res.settings["margin_mode"] if res.settings["normal_margin_deg"] > 0 else None,
+        "starts": starts,
         "grasps": len(res.grasps),
-        "true_closure_pct": round(100.0 * np.mean(ok), 1) if ok else None,
-        "max_normal_std_deg": round(float(np.max(std)), 1) if std else None,
+        "true_closure_pct": round(100.0 * float(np.mean(ok)), 1) if ok else None,
+        "normal_err_deg_p90": round(float(np.percentile(err, 90)), 1) if err else None,
         "wall_s": round(res.seconds, 2),
     }
+
+
+def model(mesh, view, seed):
+    return model_from_mesh(mesh, view, rng=np.random.default_rng(seed), evaluate=False).gp
 
 
 def meshes(names):
@@ -60,30 +80,59 @@ def meshes(names):
     return out
 
 
+def with_ratio(rows: list[dict]) -> list[dict]:
+    """``time_ratio``: each row's planning time over the paper's planner's on the same model."""
+    base = {(r["object"], r["azimuth"]): r["wall_s"] for r in rows if r["setting"] == "paper"}
+    for r in rows:
+        r["time_ratio"] = round(r["wall_s"] / max(base[(r["object"], r["azimuth"])], 1e-9), 2)
+    return rows
+
+
+def overall(rows: list[dict]) -> dict:
+    """Per setting: the worst object's true closure and the grasps and time summed over objects."""
+    out = {}
+    for setting in dict.fromkeys(r["setting"] for r in rows):
+        rs = [r for r in rows if r["setting"] == setting]
+        pct = [r["true_closure_pct"] for r in rs]
+        out[setting] = {
+            "min_true_closure_pct": None if None in pct else min(pct),
+            "objects_without_grasps": sum(p is None for p in pct),
+            "grasps": sum(r["grasps"] for r in rs),
+            "wall_s": round(sum(r["wall_s"] for r in rs), 1),
+        }
+    return out
+
+
 def main() -> None:
     p = parser(__doc__.splitlines()[0])
     p.add_argument("--starts", type=int, default=200)
     p.add_argument("--azimuths", type=float, nargs="+", default=[120.0, 240.0])
-    p.add_argument("--choose", action="store_true", help="sweep the cap on the built-ins at azimuth 30")
-    p.add_argument("--thresholds", type=float, nargs="+", default=[20.0, 25.0, 30.0, 35.0, 45.0])
+    p.add_argument("--choose", action="store_true", help="sweep the margin on the built-ins at azimuth 30")
+    p.add_argument("--margins", type=float, nargs="+", default=[0.0, 5.0, 10.0, 15.0])
+    p.add_argument("--modes", nargs="+", choices=("constraint", "filter"), default=["constraint", "filter"])
     args = p.parse_args()
     rows = []
     if args.choose:
-        for name in BUILT_IN:
-            mesh = load_object(name).mesh
-            for t in [None, *args.thresholds]:
-                w_min = 0.0 if t is None else W_MIN
-                rows.append(run_one(name, mesh, ViewSpec(azimuth_deg=30.0), args.seed, args.starts, t, w_min))
-        title = f"choosing the normal cap (built-ins, azimuth 30, {args.starts} starts)"
+        cases = [(n, load_object(n).mesh, ViewSpec(azimuth_deg=30.0)) for n in BUILT_IN]
+        settings = [("paper", PAPER)] + [
+            (f"margin {d:g} {mode}", {"normal_margin_deg": d, "margin_mode": mode})
+            for d in args.margins
+            for mode in (args.modes if d > 0 else args.modes[:1])
+        ]
+        title = f"choosing the closure margin (built-ins, azimuth 30, {args.starts} starts)"
     else:
         cases = [(n, m, ViewSpec(azimuth_deg=a)) for n, m in meshes(BUILT_IN) for a in args.azimuths]
-        for label, mesh, view in cases:
-            base = run_one(label, mesh, view, args.seed, args.starts, None, 0.0)
-            capped = run_one(label, mesh, view, args.seed, args.starts, NORMAL_THRESH_DEG, W_MIN)
-            capped["time_ratio"] = round(capped["wall_s"] / max(base["wall_s"], 1e-9), 2)
-            rows += [base, capped]
-        title = f"true-mesh closure (mu 0.8), {args.starts} starts, cap {NORMAL_THRESH_DEG} deg vs none"
-    emit(title, list(max(rows, key=len)), rows, args.json)
+        settings = [("paper", PAPER), ("cap", {"normal_margin_deg": 0.0}), ("default", {})]
+        title = (
+            f"true-mesh closure (mu 0.8), {args.starts} starts: the paper's planner, the cap "
+            f"{NORMAL_THRESH_DEG:g} deg (w_min {W_MIN:g}), and the cap with a {NORMAL_MARGIN_DEG:g} deg"
+            " margin"
+        )
+    for label, mesh, view in cases:
+        gp = model(mesh, view, args.seed)
+        rows += [run_one(label, mesh, view, gp, args.seed, args.starts, kw, name) for name, kw in settings]
+    rows = with_ratio(rows)
+    emit(title, list(rows[0]), rows, args.json, {"overall": overall(rows)})
 
 
 if __name__ == "__main__":

@@ -205,7 +205,9 @@ def test_ipopt_alone_agrees_with_the_batched_route(cylinder_gp, plan):
 def test_the_normal_cap_keeps_only_trusted_grasps_and_records_their_normals(cylinder_gp, plan):
     plan_uncapped = plan
     cap = 45.0
-    capped = plan_grasps(cylinder_gp, starts=24, s_thresh=0.06, seed=3, workers=1, normal_thresh_deg=cap)
+    capped = plan_grasps(
+        cylinder_gp, starts=24, s_thresh=0.06, seed=3, workers=1, normal_thresh_deg=cap, normal_margin_deg=0.0
+    )
     by_start = {g.start: g for g in plan_uncapped.grasps}
     assert capped.grasps and len(capped.grasps) < len(plan_uncapped.grasps)
     for g in capped.grasps:

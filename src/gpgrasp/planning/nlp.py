@@ -10,6 +10,8 @@ coefficients of each contact) and the problem is
                 f_cov(p_i) <= S_thresh                                   eq. (12)
                 sum_ij phi_ij w_ij(p_i, n_i) = 0,  sum_ij phi_ij = 1,
                 phi_ij >= phi_min > 0                                    eq. (13)
+                  (cone edges of coefficient mu_eff = narrowed_mu(mu, margin, m): robust to
+                   ``margin`` of normal error; mu_eff = mu with margin 0, the paper's)
                 ||p_i - p_j||^2 >= d_min^2                               (distinct fingertips)
                 -b <= p_i <= b  (b = the outer training sphere: the kernel's valid region)
                 tv(p_i) <= theta_max^2 |f_w(p_i)|^2       (trusted normals, with ``normal_thresh``)
@@ -44,7 +46,7 @@ import numpy as np
 from .._geometry import skew
 from .._validation import check_int, check_nonnegative, check_positive
 from ..shape.gpis import GPIS, GPPrediction
-from .wrenches import reference_frame
+from .wrenches import narrowed_mu, reference_frame
 
 __all__ = ["NORMAL_EPS", "GraspNLP"]
 
@@ -100,6 +102,10 @@ class GraspNLP:
         Cap on the normal's angular standard deviation at every contact, radians (default none).
     w_min : float
         Least |f_w| at a contact (normalized frame; 0 disables the row).
+    margin : float
+        Angular margin of the closure constraint, radians (:func:`~gpgrasp.planning.wrenches.
+        narrowed_mu`): eq. (13)'s cone edges get coefficient ``mu_eff``, so a solution stays in
+        closure for true normals within ``margin`` of the GP's. 0 (default) is the paper's.
     """
 
     def __init__(
@@ -112,12 +118,15 @@ class GraspNLP:
         d_min_m: float = 0.02,
         normal_thresh: float | None = None,
         w_min: float = 0.0,
+        margin: float = 0.0,
     ):
         gp._check_fitted()
         self.gp = gp
         self.k = check_int("contacts", k, minimum=2)
         self.m = check_int("cone edges", m, minimum=3)
         self.mu = check_positive("mu", mu)
+        self.margin = float(margin)
+        self.mu_eff = narrowed_mu(self.mu, self.margin, self.m, name="margin")  # eq. (13)'s cones
         self.phi_min = (0.1 / (self.k * self.m)) if phi_min is None else check_positive("phi_min", phi_min)
         if self.phi_min * self.k * self.m >= 1.0:
             raise ValueError(f"phi_min must be below 1/(k m) = {1 / (self.k * self.m):.4g}, got {phi_min}")
@@ -186,7 +195,7 @@ class GraspNLP:
 
     def _assemble(self, X, PAR, pr, jac):
         """:meth:`evaluate` from the GP prediction ``pr`` at the contacts."""
-        k, m, mu = self.k, self.m, self.mu
+        k, m, mu = self.k, self.m, self.mu_eff
         B = len(X)
         K = B * k
         P = X[:, : 3 * k].reshape(K, 3)

@@ -36,15 +36,17 @@ from ..shape.gpis import GPIS
 from .batched import STATUS, solve_batched
 from .nlp import GraspNLP
 from .problem import IpoptSolver
-from .wrenches import epsilon_quality, form_closure, primitive_wrenches, rotate_min
+from .wrenches import epsilon_quality, form_closure, narrowed_mu, primitive_wrenches, rotate_min
 
 __all__ = [
+    "NORMAL_MARGIN_DEG",
     "NORMAL_THRESH_DEG",
     "SCHEMA",
     "W_MIN",
     "GraspCandidate",
     "PlanResult",
     "StartRecord",
+    "check_normal_margin_deg",
     "check_normal_thresh_deg",
     "initial_contacts",
     "load_grasps",
@@ -58,6 +60,12 @@ KEEP_VIOLATION = 1e-4  # largest constraint violation (normalized units) of a ke
 NORMAL_THRESH_DEG = 40.0
 #: Default least |f_w| at a contact (normalized frame, where |f_w| is about 1 on the known surface).
 W_MIN = 0.3
+#: Default angular margin of the closure test, degrees: grasps must be in closure with friction
+#: cones narrowed by it (:func:`~gpgrasp.planning.wrenches.narrowed_mu`), so they stay in closure
+#: for true normals that far from the GP's; chosen on the built-in objects' partial views at
+#: azimuth 30 deg (``benchmarks/bench_normals.py --choose``). Applies with the normal cap; the
+#: paper's planner (``normal_thresh_deg=None``) has margin 0.
+NORMAL_MARGIN_DEG = 10.0
 PARALLEL_MIN_STARTS = 64  # fewer starts are solved in this process
 
 
@@ -72,7 +80,10 @@ class GraspCandidate:
     primitive wrenches (torques about the object origin over the object radius). ``normal_std``
     (k,) is the angular standard deviation of each contact's normal (radians,
     :func:`gpgrasp.shape.gpis.normal_std`) and ``w_norm`` (k,) |f_w| there (normalized frame);
-    both are None in records written before they existed.
+    both are None in records written before they existed. ``cone_margin`` (k,) is the angular
+    margin (radians) of each contact's narrowed cone in the closure test and ``mu_eff`` (k,) its
+    coefficient (:func:`~gpgrasp.planning.wrenches.narrowed_mu`): the grasp is in closure for
+    true normals within ``cone_margin`` of ``normals``; None in older records (margin 0).
     """
 
     contacts_m: np.ndarray
@@ -91,6 +102,8 @@ class GraspCandidate:
     violation: float
     normal_std: np.ndarray | None = None
     w_norm: np.ndarray | None = None
+    cone_margin: np.ndarray | None = None
+    mu_eff: np.ndarray | None = None
 
     @property
     def k(self) -> int:
@@ -124,7 +137,7 @@ class GraspCandidate:
                 "status": str(d["status"]),
                 "violation": float(d["violation"]),
             }
-            for key in ("normal_std", "w_norm"):
+            for key in _OPTIONAL_ARRAYS:
                 if d.get(key) is not None:
                     arrays[key] = np.asarray(d[key], dtype=np.float64)
         except KeyError as exc:
@@ -137,7 +150,7 @@ class GraspCandidate:
             ("normals", (k, 3)),
             ("contacts_n", (k, 3)),
             ("variances", (k,)),
-            *((key, (k,)) for key in ("normal_std", "w_norm") if key in arrays),
+            *((key, (k,)) for key in _OPTIONAL_ARRAYS if key in arrays),
         ):
             if k < 1 or arrays[name].shape != shape:
                 raise ValueError(
@@ -152,6 +165,9 @@ class GraspCandidate:
             if not np.isfinite(value).all():
                 raise ValueError(f"grasp record: {name} must be finite, got {np.asarray(value).tolist()}")
         return cls(**arrays, **rest)
+
+
+_OPTIONAL_ARRAYS = ("normal_std", "w_norm", "cone_margin", "mu_eff")  # (k,), absent in older files
 
 
 def load_grasps(path: str | os.PathLike) -> list[GraspCandidate]:
@@ -201,6 +217,7 @@ class StartRecord:
     duplicate_of: int | None = None
     max_normal_std_deg: float | None = None
     min_w_norm: float | None = None
+    robust_closure: bool | None = None
 
 
 @dataclass
@@ -247,6 +264,13 @@ class PlanResult:
             "grasps": [g.to_dict() for g in self.grasps],
             "starts": [asdict(r) for r in self.starts],
         }
+
+
+def check_normal_margin_deg(value, mu: float = 0.8, m: int = 8) -> float:
+    """The closure test's angular margin in degrees: finite, in [0, atan(mu cos(pi/m))), else a
+    ValueError naming it."""
+    narrowed_mu(mu, math.radians(check_nonnegative("normal_margin_deg", value)), m, name="normal_margin_deg")
+    return float(value)
 
 
 def check_normal_thresh_deg(value) -> float:
@@ -331,6 +355,7 @@ class _StartSolver:
     def __init__(self, gp: GPIS, settings: dict):
         self.gp = gp
         self.s = settings
+        self.margin = math.radians(settings.get("normal_margin_deg") or 0.0)
         self.nlp = GraspNLP(
             gp,
             k=settings["contacts"],
@@ -342,6 +367,7 @@ class _StartSolver:
             if settings.get("normal_thresh_deg") is None or settings.get("normal_mode") != "constraint"
             else math.radians(settings["normal_thresh_deg"]),
             w_min=settings.get("w_min", 0.0) if settings.get("normal_mode") == "constraint" else 0.0,
+            margin=self.margin if settings.get("margin_mode") == "constraint" else 0.0,
         )
         self.ipopt = IpoptSolver(self.nlp, settings.get("ipopt_options"))
         self._warm = None
@@ -405,13 +431,19 @@ class _StartSolver:
         W = primitive_wrenches(P, normals, nlp.mu, m, tangents=tangents) if ok else np.zeros((k * m, 6))
         closure = form_closure(W).closure if ok else False
         eps = epsilon_quality(W) if closure else 0.0
+        # robust closure (see wrenches.narrowed_mu): the same contacts with cones narrowed by the margin
+        margin = np.full(k, self.margin)
+        mu_eff = narrowed_mu(nlp.mu, margin, m)
+        robust = closure
+        if closure and self.margin > 0:
+            robust = form_closure(primitive_wrenches(P, normals, mu_eff, m, tangents=tangents)).closure
         q_cm = float(np.linalg.norm(P.mean(0)) * gp.scale_ * 100.0)
         cap = self.s.get("normal_thresh_deg")
         trusted = bool(
             (cap is None or np.degrees(normal_std.max()) <= cap + 1e-6)
             and pred.w_norm.min() >= self.s.get("w_min", 0.0) - 1e-9
         )
-        kept = bool(converged and violation <= KEEP_VIOLATION and closure and trusted)
+        kept = bool(converged and violation <= KEEP_VIOLATION and closure and robust and trusted)
         rec = StartRecord(
             start=int(index),
             converged=bool(converged),
@@ -426,6 +458,7 @@ class _StartSolver:
             kept=kept,
             max_normal_std_deg=float(np.degrees(normal_std.max())),
             min_w_norm=float(pred.w_norm.min()),
+            robust_closure=bool(robust) if self.margin > 0 else None,
         )
         if not kept:
             return rec, None
@@ -446,6 +479,8 @@ class _StartSolver:
             violation=violation,
             normal_std=normal_std.copy(),
             w_norm=pred.w_norm,
+            cone_margin=margin,
+            mu_eff=mu_eff,
         )
         return rec, cand
 
@@ -493,6 +528,8 @@ def plan_grasps(
     normal_thresh_deg: float | None = NORMAL_THRESH_DEG,
     w_min: float = W_MIN,
     normal_mode: str = "filter",
+    normal_margin_deg: float | None = None,
+    margin_mode: str = "constraint",
 ) -> PlanResult:
     """Plan grasps on ``gp`` from ``starts`` initial guesses (see the module docstring).
 
@@ -537,6 +574,16 @@ def plan_grasps(
         them; ``constraint`` puts them in the NLP of both solvers (the batched interior point and
         IPOPT) and re-checks them. ``constraint`` finds grasps where ``filter`` finds none but
         costs about 30 times the planning time (cylinder, 100 starts, a 30 deg cap).
+    normal_margin_deg : float, optional
+        Angular margin of the closure test, degrees, in [0, atan(mu cos(pi/m))): a grasp is kept
+        only if it is in form closure with every friction cone narrowed to ``mu_eff =
+        narrowed_mu(mu, margin, m)`` (:mod:`gpgrasp.planning.wrenches`), hence in closure for any
+        true normals within the margin of the GP's. Default: :data:`NORMAL_MARGIN_DEG` with the
+        normal cap, 0 (the paper's cones) when ``normal_thresh_deg`` is None.
+    margin_mode : {"constraint", "filter"}
+        ``constraint`` (default) builds eq. (13)'s cone edges with ``mu_eff`` in the NLP of both
+        solvers (no extra cost per iteration); ``filter`` solves with ``mu`` and re-checks the
+        closure with ``mu_eff``.
     """
     gp._check_fitted()
     starts = check_int("starts", starts, minimum=1)
@@ -551,6 +598,10 @@ def plan_grasps(
         check_normal_thresh_deg(normal_thresh_deg)
     check_nonnegative("w_min", w_min)
     check_choice("normal_mode", normal_mode, ("filter", "constraint"))
+    if normal_margin_deg is None:
+        normal_margin_deg = 0.0 if normal_thresh_deg is None else NORMAL_MARGIN_DEG
+    normal_margin_deg = check_normal_margin_deg(normal_margin_deg, mu, cone_edges)
+    check_choice("margin_mode", margin_mode, ("constraint", "filter"))
     settings = {
         "solver": solver,
         "starts": starts,
@@ -567,6 +618,9 @@ def plan_grasps(
         "normal_thresh_deg": None if normal_thresh_deg is None else float(normal_thresh_deg),
         "w_min": float(w_min),
         "normal_mode": normal_mode,
+        "normal_margin_deg": normal_margin_deg,
+        "mu_eff": narrowed_mu(mu, math.radians(normal_margin_deg), cone_edges),
+        "margin_mode": margin_mode,
     }
     t0 = time.perf_counter()
     # the best any contact can do: the smallest variance on the surface (at the training points)

@@ -11,6 +11,11 @@ Conventions (used by the planner too):
   radius of the object's cloud (its largest distance from the centroid, the GP's normalization
   scale), so in the GP's normalized frame the torque is simply ``p x f``.
 * Frictional form closure (eq. 13): the origin lies strictly inside the convex hull of all ``w_ij``.
+* Robust closure under normal error: the m-edge cone of coefficient ``mu_eff =``
+  :func:`narrowed_mu` ``(mu, delta, m)`` about a normal ``n'`` lies inside the m-edge cone of
+  coefficient mu about every normal within ``delta`` of ``n'`` (whatever either cone's tangent
+  basis), so form closure with the narrowed cones about the model's normals implies form closure
+  with the true cones for any true normals within ``delta_i`` of them, at the same contact points.
 * The Ferrari-Canny epsilon (Q1): the radius of the largest ball about the origin inside that hull.
 * The paper's objective, eq. (14), reported as the quality ``Q = || (1/k) sum_i p_i ||`` (in cm in
   Table 4): the distance of the contacts' centre from the object origin.
@@ -18,13 +23,14 @@ Conventions (used by the planner too):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import linprog
 from scipy.spatial import ConvexHull, QhullError
 
-from .._validation import as_points, as_unit_vectors, check_int, check_positive
+from .._validation import as_points, as_unit_vectors, check_finite_array, check_int, check_positive
 
 __all__ = [
     "ClosureTest",
@@ -32,6 +38,8 @@ __all__ = [
     "epsilon_quality",
     "form_closure",
     "friction_cone_edges",
+    "max_margin",
+    "narrowed_mu",
     "primitive_wrenches",
     "tangent_basis",
 ]
@@ -77,27 +85,85 @@ def rotate_min(a: np.ndarray, n: np.ndarray, v: np.ndarray) -> np.ndarray:
     return v + uv + np.cross(u, uv) / (1.0 + c)
 
 
+def max_margin(mu: float = 0.8, m: int = 8) -> float:
+    """The largest angular margin (radians, exclusive) that :func:`narrowed_mu` accepts:
+    ``atan(mu cos(pi / m))``, the half-angle of the circular cone inscribed in the m-edge cone."""
+    check_positive("mu", mu)
+    m = check_int("m", m, minimum=3)
+    return math.atan(mu * math.cos(math.pi / m))
+
+
+def narrowed_mu(mu: float, margin, m: int = 8, *, name: str = "margin"):
+    """The friction coefficient of the narrowed cone that is robust to ``margin`` of normal error.
+
+    The m-edge cone of coefficient ``mu_eff`` about a unit normal ``n'`` lies inside the m-edge cone
+    of coefficient ``mu`` about any unit normal ``n`` with ``angle(n, n') <= margin``, for any
+    tangent bases of the two: its rays lie within ``atan(mu_eff)`` of ``n'``, so within
+    ``atan(mu_eff) + margin`` of ``n``, and the m-edge cone about ``n`` contains the circular cone
+    of half-angle ``atan(mu cos(pi / m))`` (its cross-section's inscribed circle). Hence
+
+        mu_eff = tan(atan(mu cos(pi / m)) - margin)   for margin > 0,   mu  for margin = 0
+
+    (margin 0 trusts the model's normals and tangent bases as they are: the paper's cones).
+
+    Parameters
+    ----------
+    mu : float
+        The true friction coefficient.
+    margin : float or array
+        Angular margin(s), radians, each in ``[0, max_margin(mu, m))``.
+    m : int
+        Edges of the linearized cones.
+    name : str
+        The name a ``ValueError`` gives a bad margin (a flag's, say).
+    """
+    limit = max_margin(mu, m)
+    d = np.asarray(margin, dtype=np.float64)
+    check_finite_array(name, d)
+    if (d < 0).any() or (d >= limit).any():
+        bad = d.ravel()[np.argmax(((d < 0) | (d >= limit)).ravel())]
+        raise ValueError(
+            f"{name} must be in [0, {math.degrees(limit):.4g}) degrees (atan(mu cos(pi/m)) for mu {mu:g}, "
+            f"m {m}), got {math.degrees(bad):.6g} degrees"
+        )
+    out = np.where(d > 0, np.tan(limit - d), float(mu))
+    return float(out) if out.ndim == 0 else out
+
+
 def friction_cone_edges(
     normals,
-    mu: float = 0.8,
+    mu=0.8,
     m: int = 8,
     tangents: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
-    """Edges ``f_ij`` (k, m, 3) of the linearized friction cones at unit outward ``normals``."""
+    """Edges ``f_ij`` (k, m, 3) of the linearized friction cones at unit outward ``normals``;
+    ``mu`` is one coefficient or one per contact (k,)."""
     n = as_unit_vectors("normals", normals)
-    check_positive("mu", mu)
+    mu = _cone_mu(mu, len(n))
     m = check_int("m", m, minimum=3)
     t1, t2 = tangents if tangents is not None else tangent_basis(n)
     theta = 2.0 * np.pi * np.arange(m) / m
-    return -n[:, None, :] + mu * (
+    return -n[:, None, :] + mu[:, None, None] * (
         np.cos(theta)[None, :, None] * t1[:, None, :] + np.sin(theta)[None, :, None] * t2[:, None, :]
     )
+
+
+def _cone_mu(mu, k: int) -> np.ndarray:
+    """``mu`` as one positive coefficient per contact (k,)."""
+    a = np.asarray(mu, dtype=np.float64)
+    if a.ndim == 0:
+        return np.full(k, check_positive("mu", float(a)))
+    if a.shape != (k,):
+        raise ValueError(f"mu must be a number or one per contact ({k},), got shape {a.shape}")
+    for v in a:
+        check_positive("mu", v)
+    return a
 
 
 def primitive_wrenches(
     points,
     normals,
-    mu: float = 0.8,
+    mu=0.8,
     m: int = 8,
     *,
     origin=(0.0, 0.0, 0.0),
@@ -110,8 +176,8 @@ def primitive_wrenches(
     ----------
     points, normals : arrays (k, 3)
         Contact points and unit outward normals.
-    mu, m : float, int
-        Friction coefficient and number of cone edges.
+    mu, m : float or array (k,), int
+        Friction coefficient (one, or one per contact) and number of cone edges.
     origin, length : array (3,), float
         Torques are taken about ``origin`` and divided by ``length`` (the characteristic length).
     tangents : pair of (k, 3) arrays, optional

@@ -161,6 +161,8 @@ def run_planning(gp, args, *, progress: bool):
         solver=getattr(args, "solver", "batched"),
         normal_thresh_deg=getattr(args, "normal_thresh", None),
         normal_mode=getattr(args, "normal_mode", "filter"),
+        normal_margin_deg=getattr(args, "normal_margin", None),
+        margin_mode=getattr(args, "margin_mode", "constraint"),
     )
 
 
@@ -178,6 +180,18 @@ def _check_normal_thresh(value):
         return check_normal_thresh_deg(value)
     except ValueError as exc:
         raise ValueError(str(exc).replace("normal_thresh_deg", "--normal-thresh")) from None
+
+
+def _check_normal_margin(value, mu: float):
+    """``--normal-margin``: None (the planner's default) or degrees in [0, atan(mu cos(pi/8)))."""
+    if value is None:
+        return None
+    from .planning.planner import check_normal_margin_deg
+
+    try:
+        return check_normal_margin_deg(value, mu)
+    except ValueError as exc:
+        raise ValueError(str(exc).replace("normal_margin_deg", "--normal-margin")) from None
 
 
 def _add_normal_args(p) -> None:
@@ -216,6 +230,7 @@ def _cmd_plan(args) -> int:
     check_positive("--s-thresh", args.s_thresh)
     _check_normal_thresh(args.normal_thresh)
     check_positive("--mu", args.mu)
+    _check_normal_margin(args.normal_margin, args.mu)
     check_int("--contacts", args.contacts, minimum=2)
     check_choice("--init", args.init, ("paper", "surface"))
     if args.workers is not None:
@@ -261,6 +276,21 @@ def _add_plan(sub) -> None:
         choices=("filter", "constraint"),
         default="filter",
         help="normal cap as a filter on the solutions (default) or as NLP constraints (slower)",
+    )
+    p.add_argument(
+        "--normal-margin",
+        type=float,
+        default=None,
+        metavar="DEG",
+        help="closure robust to this much normal error, degrees: friction cones narrowed to "
+        "tan(atan(mu cos(pi/8)) - DEG) (default 10 with the normal cap: planner.NORMAL_MARGIN_DEG; "
+        "0 with --normal-thresh none)",
+    )
+    p.add_argument(
+        "--margin-mode",
+        choices=("constraint", "filter"),
+        default="constraint",
+        help="narrowed cones in the NLP's closure constraint (default) or as a re-check of the solutions",
     )
     p.add_argument("--contacts", type=int, default=3, help="number of contacts (default 3)")
     p.add_argument("--init", default="paper", help="initial guesses: paper (ball of radius 0.1) or surface")

@@ -92,3 +92,31 @@ def test_normal_rows_say_sigma_theta_below_the_cap(cylinder_gp):
 def test_bad_normal_settings_are_value_errors(cylinder_gp, kw):
     with pytest.raises(ValueError, match=r"normal_thresh|w_min"):
         GraspNLP(cylinder_gp, **kw)
+
+
+def test_a_margin_narrows_the_cones_of_eq_13(cylinder_gp):
+    margin = np.radians(10.0)
+    nlp = GraspNLP(cylinder_gp, k=3, margin=margin)
+    assert nlp.mu == 0.8 and nlp.mu_eff == pytest.approx(np.tan(np.arctan(0.8 * np.cos(np.pi / 8)) - margin))
+    same = GraspNLP(cylinder_gp, k=3, mu=nlp.mu_eff)
+    assert GraspNLP(cylinder_gp, k=3, margin=0.0).mu_eff == 0.8  # the paper's cones
+    rng = np.random.default_rng(5)
+    P0 = rng.uniform(-0.8, 0.8, size=(4, 3, 3))
+    X, PAR = nlp.initial_x(P0), nlp.parameters(P0, 0.03)
+    X[:, 9:] += rng.uniform(0, 0.01, size=X[:, 9:].shape)
+    out, J = nlp.evaluate(X, PAR)
+    out2, J2 = same.evaluate(X, PAR)
+    np.testing.assert_array_equal(out, out2)
+    np.testing.assert_array_equal(J, J2)
+    h = 1e-6
+    for i in range(nlp.nx):  # and its Jacobian is exact
+        e = np.zeros(nlp.nx)
+        e[i] = h
+        fd = (nlp.evaluate(X + e, PAR, jac=False)[0] - nlp.evaluate(X - e, PAR, jac=False)[0]) / (2 * h)
+        np.testing.assert_allclose(J[:, :, i], fd, rtol=1e-5, atol=2e-5, err_msg=f"column {i}")
+
+
+@pytest.mark.parametrize("bad", [-0.1, np.nan, np.radians(36.5)])
+def test_bad_margin_is_a_value_error_naming_it(cylinder_gp, bad):
+    with pytest.raises(ValueError, match="margin"):
+        GraspNLP(cylinder_gp, margin=bad)

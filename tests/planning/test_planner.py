@@ -6,8 +6,14 @@ import pytest
 from gpgrasp.cli import main
 from gpgrasp.objects import load_object
 from gpgrasp.planning.nlp import GraspNLP
-from gpgrasp.planning.planner import KEEP_VIOLATION, GraspCandidate, plan_grasps
-from gpgrasp.planning.wrenches import form_closure, primitive_wrenches
+from gpgrasp.planning.planner import (
+    KEEP_VIOLATION,
+    NORMAL_MARGIN_DEG,
+    NORMAL_THRESH_DEG,
+    GraspCandidate,
+    plan_grasps,
+)
+from gpgrasp.planning.wrenches import form_closure, narrowed_mu, primitive_wrenches
 from gpgrasp.shape.gpis import GPIS
 from gpgrasp.shape.modeling import ViewSpec, model_from_mesh
 
@@ -250,3 +256,92 @@ def test_bad_normal_thresh_is_a_value_error_naming_it(cylinder_gp, bad, tmp_path
     assert main(["plan", str(model), "--out", str(tmp_path / "g.json"), "--normal-thresh", str(bad)]) != 0
     assert "--normal-thresh" in capsys.readouterr().err
     assert not (tmp_path / "g.json").exists()
+
+
+# ------------------------------------------------------------------ narrowed cones (a margin)
+def _tilted(n: np.ndarray, max_angle: float, rng) -> np.ndarray:
+    """Unit rows ``n`` each tilted by a random angle up to ``max_angle`` about a random tangent axis."""
+    axis = np.cross(n, rng.normal(size=n.shape))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    a = rng.uniform(0, max_angle, len(n))[:, None]
+    return n * np.cos(a) + np.cross(axis, n) * np.sin(a)
+
+
+@pytest.mark.parametrize("solver", ["batched", "ipopt"])
+def test_with_a_margin_every_grasp_survives_normal_error_within_it(cylinder_gp, solver):
+    margin = 10.0
+    res = plan_grasps(
+        cylinder_gp, starts=12, s_thresh=0.06, seed=3, workers=1, solver=solver, normal_margin_deg=margin
+    )
+    assert res.grasps and res.settings["normal_margin_deg"] == margin
+    mu_eff = narrowed_mu(0.8, np.radians(margin), 8)
+    rng = np.random.default_rng(0)
+    for g in res.grasps:
+        np.testing.assert_allclose(g.cone_margin, np.radians(margin))
+        np.testing.assert_allclose(g.mu_eff, mu_eff)
+        for _ in range(20):  # any normals within the margin, any tangent basis: still in closure
+            W = primitive_wrenches(g.contacts_n, _tilted(g.normals, np.radians(margin), rng), g.mu, 8)
+            assert form_closure(W).closure
+    assert all(r.robust_closure is not None for r in res.starts)
+
+
+def test_the_margin_as_a_filter_only_removes(cylinder_gp):
+    kw = {"starts": 24, "s_thresh": 0.06, "seed": 3, "workers": 1, "normal_thresh_deg": 45.0}
+    plain = plan_grasps(cylinder_gp, normal_margin_deg=0.0, **kw)
+    filt = plan_grasps(cylinder_gp, normal_margin_deg=1.0, margin_mode="filter", **kw)
+    assert filt.grasps and {g.start for g in filt.grasps} <= {g.start for g in plain.grasps}
+    for g in filt.grasps:
+        assert form_closure(primitive_wrenches(g.contacts_n, g.normals, g.mu_eff, 8)).closure
+    assert [r.start for r in filt.starts if r.kept] == [
+        r.start for r in filt.starts if r.kept and r.robust_closure
+    ]
+
+
+def test_the_default_margin_comes_with_the_cap_and_the_paper_has_none(cylinder_gp, plan):
+    assert plan.settings["normal_margin_deg"] == 0.0 and plan.settings["mu_eff"] == 0.8
+    assert all(r.robust_closure is None for r in plan.starts)
+    for g in plan.grasps:  # the paper's cones
+        np.testing.assert_array_equal(g.mu_eff, 0.8)
+        np.testing.assert_array_equal(g.cone_margin, 0.0)
+    res = plan_grasps(cylinder_gp, starts=2, s_thresh=0.06, workers=1)
+    assert res.settings["normal_margin_deg"] == NORMAL_MARGIN_DEG
+    assert res.settings["normal_thresh_deg"] == NORMAL_THRESH_DEG
+
+
+def test_records_without_the_margin_fields_still_load(plan):
+    d = plan.grasps[0].to_dict()
+    for key in ("cone_margin", "mu_eff", "normal_std", "w_norm"):
+        del d[key]
+    back = GraspCandidate.from_dict(json.loads(json.dumps(d)))
+    assert back.cone_margin is None and back.mu_eff is None
+    d["mu_eff"] = [0.5, 0.5]
+    with pytest.raises(ValueError, match="mu_eff"):
+        GraspCandidate.from_dict(d)
+
+
+@pytest.mark.parametrize("bad", [-1.0, float("nan"), float("inf"), 36.5, 80.0])
+def test_bad_normal_margin_is_a_value_error_naming_it(cylinder_gp, bad, tmp_path, capsys):
+    with pytest.raises(ValueError, match="normal_margin_deg"):
+        plan_grasps(cylinder_gp, starts=2, normal_margin_deg=bad)
+    model = tmp_path / "m.npz"
+    cylinder_gp.save(model)
+    out = tmp_path / "g.json"
+    assert main(["plan", str(model), "--out", str(out), "--normal-margin", str(bad)]) == 2
+    assert "--normal-margin" in capsys.readouterr().err
+    assert not out.exists()
+    with pytest.raises(ValueError, match="margin_mode"):
+        plan_grasps(cylinder_gp, starts=2, margin_mode="both")
+
+
+def test_plan_command_records_the_margin(tmp_path, capsys, cylinder_gp):
+    model = tmp_path / "m.npz"
+    cylinder_gp.save(model)
+    out = tmp_path / "g.json"
+    args = ["plan", str(model), "--starts", "8", "--workers", "1", "--s-thresh", "0.06", "--out", str(out)]
+    assert main([*args, "--normal-margin", "7.5", "--json"]) == 0
+    data = json.loads(out.read_text())
+    assert data["settings"]["normal_margin_deg"] == 7.5 and data["schema"] == 1
+    assert data["grasps"] and all(np.allclose(g["cone_margin"], np.radians(7.5)) for g in data["grasps"])
+    with pytest.raises(SystemExit):
+        main(["plan", "--help"])
+    assert f"default {NORMAL_MARGIN_DEG:g} with the normal cap" in capsys.readouterr().out

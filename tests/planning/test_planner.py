@@ -290,8 +290,11 @@ def test_the_margin_as_a_filter_only_removes(cylinder_gp):
     plain = plan_grasps(cylinder_gp, normal_margin_deg=0.0, **kw)
     filt = plan_grasps(cylinder_gp, normal_margin_deg=1.0, margin_mode="filter", **kw)
     assert filt.grasps and {g.start for g in filt.grasps} <= {g.start for g in plain.grasps}
-    for g in filt.grasps:
-        assert form_closure(primitive_wrenches(g.contacts_n, g.normals, g.mu_eff, 8)).closure
+    rng = np.random.default_rng(1)
+    for g in filt.grasps:  # robust to normal error within the margin, with any tangent basis
+        for _ in range(20):
+            W = primitive_wrenches(g.contacts_n, _tilted(g.normals, np.radians(1.0), rng), g.mu, 8)
+            assert form_closure(W).closure
     assert [r.start for r in filt.starts if r.kept] == [
         r.start for r in filt.starts if r.kept and r.robust_closure
     ]

@@ -27,13 +27,22 @@ import trimesh
 
 from _common import emit, parser, shared_objects
 from gpgrasp.objects import load_object
-from gpgrasp.planning.planner import NORMAL_MARGIN_DEG, NORMAL_THRESH_DEG, W_MIN, plan_grasps
+from gpgrasp.planning.planner import (
+    FACING_MAX_DEG,
+    MIN_RADIUS_M,
+    NORMAL_MARGIN_DEG,
+    NORMAL_THRESH_DEG,
+    W_MIN,
+    plan_grasps,
+)
 from gpgrasp.planning.wrenches import form_closure, primitive_wrenches
 from gpgrasp.shape.modeling import ViewSpec, model_from_mesh
 
 BUILT_IN = ("cylinder", "jug", "spray_bottle", "sphere", "box")
 SHARED = ["bunny", "mustard", "coffee_can", "cracker_box"]
 PAPER = {"normal_thresh_deg": None, "w_min": 0.0, "normal_margin_deg": 0.0}
+#: the previous trusted-normal planner: the 40 deg cap on sigma_theta and the |f_w| floor only
+CAP40 = {"normal_thresh_deg": 40.0, "normal_margin_deg": 0.0, "min_radius_m": 0.0, "facing_max_deg": 180.0}
 
 
 def true_closure(gp, grasp, mesh: trimesh.Trimesh, mu: float = 0.8, m: int = 8) -> bool:
@@ -59,7 +68,7 @@ def run_one(label, mesh, view, gp, seed, starts, planner: dict, setting: str) ->
         "object": label,
         "azimuth": view.azimuth_deg if view.view == "partial" else None,
         "setting": setting,
-        "cap_deg": planner.get("normal_thresh_deg", NORMAL_THRESH_DEG),
+        "cap_deg": res.settings["normal_thresh_deg"],
         "margin_deg": res.settings["normal_margin_deg"],
         "mode": res.settings["margin_mode"] if res.settings["normal_margin_deg"] > 0 else None,
         "starts": starts,
@@ -109,24 +118,30 @@ def main() -> None:
     p.add_argument("--azimuths", type=float, nargs="+", default=[120.0, 240.0])
     p.add_argument("--choose", action="store_true", help="sweep the margin on the built-ins at azimuth 30")
     p.add_argument("--margins", type=float, nargs="+", default=[0.0, 5.0, 10.0, 15.0])
-    p.add_argument("--modes", nargs="+", choices=("constraint", "filter"), default=["constraint", "filter"])
+    p.add_argument("--modes", nargs="+", choices=("constraint", "filter"), default=["constraint"])
     args = p.parse_args()
     rows = []
     if args.choose:
         cases = [(n, load_object(n).mesh, ViewSpec(azimuth_deg=30.0)) for n in BUILT_IN]
-        settings = [("paper", PAPER)] + [
+        settings = [("paper", PAPER), ("cap40", CAP40)]
+        settings += [
             (f"margin {d:g} {mode}", {"normal_margin_deg": d, "margin_mode": mode})
             for d in args.margins
             for mode in (args.modes if d > 0 else args.modes[:1])
         ]
+        settings += [
+            ("default, no radius", {"min_radius_m": 0.0}),
+            ("default, no facing", {"facing_max_deg": 180.0}),
+            ("default, cap 40", {"normal_thresh_deg": 40.0}),
+        ]
         title = f"choosing the closure margin (built-ins, azimuth 30, {args.starts} starts)"
     else:
         cases = [(n, m, ViewSpec(azimuth_deg=a)) for n, m in meshes(BUILT_IN) for a in args.azimuths]
-        settings = [("paper", PAPER), ("cap", {"normal_margin_deg": 0.0}), ("default", {})]
+        settings = [("paper", PAPER), ("cap40", CAP40), ("default", {})]
         title = (
-            f"true-mesh closure (mu 0.8), {args.starts} starts: the paper's planner, the cap "
-            f"{NORMAL_THRESH_DEG:g} deg (w_min {W_MIN:g}), and the cap with a {NORMAL_MARGIN_DEG:g} deg"
-            " margin"
+            f"true-mesh closure (mu 0.8), {args.starts} starts: the paper's planner, the 40 deg cap alone, "
+            f"and the defaults (margin {NORMAL_MARGIN_DEG:g} deg, cap {NORMAL_THRESH_DEG:g} deg, w_min "
+            f"{W_MIN:g}, curvature radius >= {1000 * MIN_RADIUS_M:g} mm, facing <= {FACING_MAX_DEG:g} deg)"
         )
     for label, mesh, view in cases:
         gp = model(mesh, view, args.seed)

@@ -163,6 +163,8 @@ def run_planning(gp, args, *, progress: bool):
         normal_mode=getattr(args, "normal_mode", "filter"),
         normal_margin_deg=getattr(args, "normal_margin", None),
         margin_mode=getattr(args, "margin_mode", "constraint"),
+        min_radius_m=None if getattr(args, "min_radius", None) is None else args.min_radius / 1000.0,
+        facing_max_deg=getattr(args, "facing_max", None),
     )
 
 
@@ -198,8 +200,9 @@ def _add_normal_args(p) -> None:
     p.add_argument(
         "--normal-thresh",
         type=_normal_thresh_arg,
-        default=40.0,
-        help="cap on the angular std of each contact's normal, degrees, or 'none' (default 40)",
+        default=75.0,
+        help="cap on the angular std of each contact's normal, degrees, or 'none': the paper's "
+        "planner, without the margin and the curvature and facing checks (default 75)",
     )
 
 
@@ -221,7 +224,7 @@ def _table4(summary: dict) -> str:
 
 def _cmd_plan(args) -> int:
     from ._io import write_json
-    from ._validation import check_choice, check_int, check_positive
+    from ._validation import check_choice, check_int, check_nonnegative, check_positive
     from .shape.gpis import GPIS
 
     out = _check_out(args.out, what="grasps file")
@@ -231,6 +234,10 @@ def _cmd_plan(args) -> int:
     _check_normal_thresh(args.normal_thresh)
     check_positive("--mu", args.mu)
     _check_normal_margin(args.normal_margin, args.mu)
+    if args.min_radius is not None:
+        check_nonnegative("--min-radius", args.min_radius)
+    if args.facing_max is not None and not 0.0 < check_positive("--facing-max", args.facing_max) <= 180.0:
+        raise ValueError(f"--facing-max must be in (0, 180] degrees, got {args.facing_max!r}")
     check_int("--contacts", args.contacts, minimum=2)
     check_choice("--init", args.init, ("paper", "surface"))
     if args.workers is not None:
@@ -291,6 +298,22 @@ def _add_plan(sub) -> None:
         choices=("constraint", "filter"),
         default="constraint",
         help="narrowed cones in the NLP's closure constraint (default) or as a re-check of the solutions",
+    )
+    p.add_argument(
+        "--min-radius",
+        type=float,
+        default=None,
+        metavar="MM",
+        help="least radius of curvature of the GP surface at a contact, mm (default 8 with the "
+        "normal cap: planner.MIN_RADIUS_M; 0 lifts it)",
+    )
+    p.add_argument(
+        "--facing-max",
+        type=float,
+        default=None,
+        metavar="DEG",
+        help="largest angle between a contact's normal and the nearest observed normal, degrees "
+        "(default 90 with the normal cap: planner.FACING_MAX_DEG; 180 lifts it)",
     )
     p.add_argument("--contacts", type=int, default=3, help="number of contacts (default 3)")
     p.add_argument("--init", default="paper", help="initial guesses: paper (ball of radius 0.1) or surface")

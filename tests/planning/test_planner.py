@@ -11,6 +11,8 @@ from gpgrasp.planning.planner import (
     NORMAL_MARGIN_DEG,
     NORMAL_THRESH_DEG,
     GraspCandidate,
+    curvature_radius_m,
+    facing_deg,
     plan_grasps,
 )
 from gpgrasp.planning.wrenches import form_closure, narrowed_mu, primitive_wrenches
@@ -348,3 +350,70 @@ def test_plan_command_records_the_margin(tmp_path, capsys, cylinder_gp):
     with pytest.raises(SystemExit):
         main(["plan", "--help"])
     assert f"default {NORMAL_MARGIN_DEG:g} with the normal cap" in capsys.readouterr().out
+
+
+# ------------------------------------------------------------------ curvature and facing checks
+def test_curvature_radius_matches_finite_differences_of_the_normal_field(cylinder_gp):
+    """1 / radius is the largest |eigenvalue| of the shape operator: the derivative of the unit
+    normal f_w / |f_w| along the tangent plane, here by central differences."""
+    gp = cylinder_gp
+    P = gp.X_[: gp.n_surface_][::25] * 1.01  # near the surface, not on a training point
+
+    def unit_normal(x):
+        w = gp.predict(x, normalized=True, cov=False).w
+        return w / np.linalg.norm(w, axis=1, keepdims=True)
+
+    h = 1e-5
+    D = np.stack([(unit_normal(P + h * e) - unit_normal(P - h * e)) / (2 * h) for e in np.eye(3)], axis=2)
+    n = unit_normal(P)
+    T = np.eye(3)[None] - n[:, :, None] * n[:, None, :]
+    S = T @ D @ T
+    kappa = np.abs(np.linalg.eigvals(S)).max(axis=1)
+    np.testing.assert_allclose(curvature_radius_m(gp, P), gp.scale_ / kappa, rtol=1e-4)
+
+
+def test_facing_is_the_angle_to_the_nearest_observed_normal(cylinder_gp):
+    X = cylinder_gp.X_[: cylinder_gp.n_surface_][:20]
+    N = cylinder_gp.normals_[:20]
+    np.testing.assert_allclose(facing_deg(cylinder_gp, X, N), 0.0, atol=1e-5)
+    np.testing.assert_allclose(facing_deg(cylinder_gp, X, -N), 180.0, atol=1e-5)
+
+
+def test_robust_grasps_pass_the_curvature_and_facing_checks(cylinder_gp):
+    res = plan_grasps(
+        cylinder_gp, starts=12, s_thresh=0.06, seed=3, workers=1, min_radius_m=0.01, facing_max_deg=60
+    )
+    assert res.grasps
+    for g in res.grasps:
+        assert curvature_radius_m(cylinder_gp, g.contacts_n).min() >= 0.01
+        assert facing_deg(cylinder_gp, g.contacts_n, g.normals).max() <= 60
+    kept = [r for r in res.starts if r.kept]
+    assert all(r.min_radius_m >= 0.01 and r.max_facing_deg <= 60 for r in kept)
+    dropped = [r for r in res.starts if r.converged and r.robust_closure and not r.kept]
+    assert all(
+        r.min_radius_m < 0.01 or r.max_facing_deg > 60 or r.violation > KEEP_VIOLATION for r in dropped
+    )
+
+
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        ({"min_radius_m": -1.0}, "min_radius_m"),
+        ({"facing_max_deg": 0.0}, "facing_max_deg"),
+        ({"facing_max_deg": 200.0}, "facing_max_deg"),
+        ({"min_radius_m": float("nan")}, "min_radius_m"),
+    ],
+)
+def test_bad_trust_checks_are_value_errors_naming_them(cylinder_gp, kw, match, tmp_path, capsys):
+    with pytest.raises(ValueError, match=match):
+        plan_grasps(cylinder_gp, starts=2, **kw)
+    model = tmp_path / "m.npz"
+    cylinder_gp.save(model)
+    out = tmp_path / "g.json"
+    flag, value = (
+        {"min_radius_m": "--min-radius", "facing_max_deg": "--facing-max"}[match],
+        next(iter(kw.values())),
+    )
+    assert main(["plan", str(model), "--out", str(out), flag, str(value)]) == 2
+    assert flag in capsys.readouterr().err
+    assert not out.exists()

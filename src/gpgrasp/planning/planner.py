@@ -29,6 +29,7 @@ import time
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .._pool import imap, worker_count
 from .._validation import check_choice, check_int, check_nonnegative, check_positive
@@ -39,6 +40,8 @@ from .problem import IpoptSolver
 from .wrenches import epsilon_quality, form_closure, narrowed_mu, primitive_wrenches, rotate_min
 
 __all__ = [
+    "FACING_MAX_DEG",
+    "MIN_RADIUS_M",
     "NORMAL_MARGIN_DEG",
     "NORMAL_THRESH_DEG",
     "SCHEMA",
@@ -48,6 +51,8 @@ __all__ = [
     "StartRecord",
     "check_normal_margin_deg",
     "check_normal_thresh_deg",
+    "curvature_radius_m",
+    "facing_deg",
     "initial_contacts",
     "load_grasps",
     "plan_grasps",
@@ -57,7 +62,7 @@ SCHEMA = 1
 KEEP_VIOLATION = 1e-4  # largest constraint violation (normalized units) of a kept grasp
 #: Default cap on the normal's angular standard deviation at a contact, degrees; chosen on the
 #: built-in objects' partial views at azimuth 30 deg (``benchmarks/bench_normals.py --choose``).
-NORMAL_THRESH_DEG = 40.0
+NORMAL_THRESH_DEG = 75.0
 #: Default least |f_w| at a contact (normalized frame, where |f_w| is about 1 on the known surface).
 W_MIN = 0.3
 #: Default angular margin of the closure test, degrees: grasps must be in closure with friction
@@ -66,6 +71,14 @@ W_MIN = 0.3
 #: azimuth 30 deg (``benchmarks/bench_normals.py --choose``). Applies with the normal cap; the
 #: paper's planner (``normal_thresh_deg=None``) has margin 0.
 NORMAL_MARGIN_DEG = 10.0
+#: Default least radius of curvature of the GP surface at a contact, metres: where the surface bends
+#: tighter (an edge or crease the GP has rounded) its normal turns by more than the margin over a
+#: few millimetres of position error. Chosen with the margin; applies with the normal cap.
+MIN_RADIUS_M = 0.008
+#: Default largest angle between a contact's GP normal and the normal observed at the nearest
+#: training point, degrees: the GP surface must face like the data it comes from (not a membrane
+#: spanning a gap, such as a handle's hole, turned against the points around it).
+FACING_MAX_DEG = 90.0
 PARALLEL_MIN_STARTS = 64  # fewer starts are solved in this process
 
 
@@ -218,6 +231,8 @@ class StartRecord:
     max_normal_std_deg: float | None = None
     min_w_norm: float | None = None
     robust_closure: bool | None = None
+    min_radius_m: float | None = None
+    max_facing_deg: float | None = None
 
 
 @dataclass
@@ -279,6 +294,31 @@ def check_normal_thresh_deg(value) -> float:
     if not v < 90.0:
         raise ValueError(f"normal_thresh_deg must be below 90 degrees, got {value!r}")
     return v
+
+
+# ---------------------------------------------------------------------------- trusted contacts
+def curvature_radius_m(gp: GPIS, points_n: np.ndarray) -> np.ndarray:
+    """Radius of curvature (metres) of the GP surface's level set through each of ``points_n``
+    (n, 3, normalized frame): one over the largest absolute principal curvature, the eigenvalues
+    of the Hessian of f_d projected on the tangent plane, over |f_w|."""
+    pm = gp.predict_mean_derivatives(points_n, normalized=True)
+    s = np.maximum(np.linalg.norm(pm.w, axis=1), 1e-12)
+    n = pm.w / s[:, None]
+    T = np.eye(3)[None] - n[:, :, None] * n[:, None, :]
+    kappa = np.abs(np.linalg.eigvalsh(T @ pm.hess_d @ T / s[:, None, None])).max(axis=1)
+    return gp.scale_ / np.maximum(kappa, 1e-12)
+
+
+def facing_deg(
+    gp: GPIS, points_n: np.ndarray, normals: np.ndarray, tree: cKDTree | None = None
+) -> np.ndarray:
+    """Angle (degrees) between each unit normal (n, 3) at ``points_n`` (normalized frame) and the
+    observed normal of the nearest training surface point (``tree``: a KD-tree of those points)."""
+    if tree is None:
+        tree = cKDTree(gp.X_[: gp.n_surface_])
+    _, idx = tree.query(points_n)
+    cos = np.einsum("ij,ij->i", gp.normals_[idx], normals)
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
 
 
 # ---------------------------------------------------------------------------- starts
@@ -371,6 +411,7 @@ class _StartSolver:
         )
         self.ipopt = IpoptSolver(self.nlp, settings.get("ipopt_options"))
         self._warm = None
+        self._data = cKDTree(gp.X_[: gp.n_surface_])  # the training surface points, normalized
 
     @property
     def warm(self) -> IpoptSolver:
@@ -439,9 +480,13 @@ class _StartSolver:
             robust = form_closure(primitive_wrenches(P, normals, mu_eff, m, tangents=tangents)).closure
         q_cm = float(np.linalg.norm(P.mean(0)) * gp.scale_ * 100.0)
         cap = self.s.get("normal_thresh_deg")
+        radius = curvature_radius_m(gp, P) if ok else np.zeros(k)
+        facing = facing_deg(gp, P, normals, self._data) if ok else np.full(k, 180.0)
         trusted = bool(
             (cap is None or np.degrees(normal_std.max()) <= cap + 1e-6)
             and pred.w_norm.min() >= self.s.get("w_min", 0.0) - 1e-9
+            and radius.min() >= self.s.get("min_radius_m", 0.0)
+            and facing.max() <= self.s.get("facing_max_deg", 180.0)
         )
         kept = bool(converged and violation <= KEEP_VIOLATION and closure and robust and trusted)
         rec = StartRecord(
@@ -459,6 +504,8 @@ class _StartSolver:
             max_normal_std_deg=float(np.degrees(normal_std.max())),
             min_w_norm=float(pred.w_norm.min()),
             robust_closure=bool(robust) if self.margin > 0 else None,
+            min_radius_m=float(radius.min()),
+            max_facing_deg=float(facing.max()),
         )
         if not kept:
             return rec, None
@@ -530,6 +577,8 @@ def plan_grasps(
     normal_mode: str = "filter",
     normal_margin_deg: float | None = None,
     margin_mode: str = "constraint",
+    min_radius_m: float | None = None,
+    facing_max_deg: float | None = None,
 ) -> PlanResult:
     """Plan grasps on ``gp`` from ``starts`` initial guesses (see the module docstring).
 
@@ -584,6 +633,13 @@ def plan_grasps(
         ``constraint`` (default) builds eq. (13)'s cone edges with ``mu_eff`` in the NLP of both
         solvers (no extra cost per iteration); ``filter`` solves with ``mu`` and re-checks the
         closure with ``mu_eff``.
+    min_radius_m : float, optional
+        Least radius of curvature of the GP surface at every contact, metres (0 lifts it).
+        Default: :data:`MIN_RADIUS_M` with the normal cap, 0 without.
+    facing_max_deg : float, optional
+        Largest angle between a contact's normal and the observed normal at the nearest training
+        point, degrees, in (0, 180] (180 lifts it). Default: :data:`FACING_MAX_DEG` with the
+        normal cap, 180 without.
     """
     gp._check_fitted()
     starts = check_int("starts", starts, minimum=1)
@@ -602,6 +658,15 @@ def plan_grasps(
         normal_margin_deg = 0.0 if normal_thresh_deg is None else NORMAL_MARGIN_DEG
     normal_margin_deg = check_normal_margin_deg(normal_margin_deg, mu, cone_edges)
     check_choice("margin_mode", margin_mode, ("constraint", "filter"))
+    robust = normal_thresh_deg is not None  # the defaults of the trusted-normal checks apply
+    if min_radius_m is None:
+        min_radius_m = MIN_RADIUS_M if robust else 0.0
+    check_nonnegative("min_radius_m", min_radius_m)
+    if facing_max_deg is None:
+        facing_max_deg = FACING_MAX_DEG if robust else 180.0
+    check_positive("facing_max_deg", facing_max_deg)
+    if not facing_max_deg <= 180.0:
+        raise ValueError(f"facing_max_deg must be at most 180 degrees, got {facing_max_deg!r}")
     settings = {
         "solver": solver,
         "starts": starts,
@@ -621,6 +686,8 @@ def plan_grasps(
         "normal_margin_deg": normal_margin_deg,
         "mu_eff": narrowed_mu(mu, math.radians(normal_margin_deg), cone_edges),
         "margin_mode": margin_mode,
+        "min_radius_m": float(min_radius_m),
+        "facing_max_deg": float(facing_max_deg),
     }
     t0 = time.perf_counter()
     # the best any contact can do: the smallest variance on the surface (at the training points)

@@ -7,6 +7,12 @@ a linear program, the Ferrari-Canny epsilon and the paper's quality Q computed. 
 kept when IPOPT converged, every constraint holds within tolerance and the grasp is in form closure;
 kept grasps that coincide (same contacts up to finger order) are kept once.
 
+Trusted normals (with ``normal_thresh_deg``, the default): a kept grasp is also in closure with
+friction cones narrowed by an angular margin (:func:`~gpgrasp.planning.wrenches.narrowed_mu`,
+``NORMAL_MARGIN_DEG``), so in closure for any true normals that close to the GP's; its contacts lie
+where the GP surface bends no tighter than ``MIN_RADIUS_M`` and faces within ``FACING_MAX_DEG``
+of the observed normal nearest to them; and the normal's angular std and |f_w| are bounded.
+
 Solvers. ``solver="batched"`` (the default) advances every start of a worker's share together with
 the batched interior-point method of :mod:`gpgrasp.planning.batched`, then lets IPOPT finish each
 start warm-started from there (it accepts a converged start at once) and, for the few starts the
@@ -60,8 +66,9 @@ __all__ = [
 
 SCHEMA = 1
 KEEP_VIOLATION = 1e-4  # largest constraint violation (normalized units) of a kept grasp
-#: Default cap on the normal's angular standard deviation at a contact, degrees; chosen on the
-#: built-in objects' partial views at azimuth 30 deg (``benchmarks/bench_normals.py --choose``).
+#: Default cap on the normal's angular standard deviation at a contact, degrees. 40 deg kept no
+#: grasp on the sphere and 3 on the box (azimuth 30); with the margin and the checks below a loose
+#: cap does the work (``benchmarks/bench_normals.py --choose``).
 NORMAL_THRESH_DEG = 75.0
 #: Default least |f_w| at a contact (normalized frame, where |f_w| is about 1 on the known surface).
 W_MIN = 0.3
@@ -613,8 +620,9 @@ def plan_grasps(
     ipopt_options : dict, optional
         Extra IPOPT options.
     normal_thresh_deg : float or None
-        Cap on the angular standard deviation of every contact's normal, degrees (in (0, 90); None
-        lifts it). A constraint of the NLP, so both solvers honour it, and re-checked on the result.
+        Cap on the angular standard deviation of every contact's normal, degrees (in (0, 90)).
+        None is the paper's planner: no cap, and the margin and the curvature and facing checks
+        default to off.
     w_min : float
         Least |f_w| at a contact (normalized frame; 0 lifts it): no contact on a spurious zero level
         of f_d, where the normal is arbitrary.

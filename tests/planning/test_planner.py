@@ -6,8 +6,16 @@ import pytest
 from gpgrasp.cli import main
 from gpgrasp.objects import load_object
 from gpgrasp.planning.nlp import GraspNLP
-from gpgrasp.planning.planner import KEEP_VIOLATION, GraspCandidate, plan_grasps
-from gpgrasp.planning.wrenches import form_closure, primitive_wrenches
+from gpgrasp.planning.planner import (
+    KEEP_VIOLATION,
+    NORMAL_MARGIN_DEG,
+    NORMAL_THRESH_DEG,
+    GraspCandidate,
+    curvature_radius_m,
+    facing_deg,
+    plan_grasps,
+)
+from gpgrasp.planning.wrenches import form_closure, narrowed_mu, primitive_wrenches
 from gpgrasp.shape.gpis import GPIS
 from gpgrasp.shape.modeling import ViewSpec, model_from_mesh
 
@@ -205,7 +213,9 @@ def test_ipopt_alone_agrees_with_the_batched_route(cylinder_gp, plan):
 def test_the_normal_cap_keeps_only_trusted_grasps_and_records_their_normals(cylinder_gp, plan):
     plan_uncapped = plan
     cap = 45.0
-    capped = plan_grasps(cylinder_gp, starts=24, s_thresh=0.06, seed=3, workers=1, normal_thresh_deg=cap)
+    capped = plan_grasps(
+        cylinder_gp, starts=24, s_thresh=0.06, seed=3, workers=1, normal_thresh_deg=cap, normal_margin_deg=0.0
+    )
     by_start = {g.start: g for g in plan_uncapped.grasps}
     assert capped.grasps and len(capped.grasps) < len(plan_uncapped.grasps)
     for g in capped.grasps:
@@ -248,3 +258,169 @@ def test_bad_normal_thresh_is_a_value_error_naming_it(cylinder_gp, bad, tmp_path
     assert main(["plan", str(model), "--out", str(tmp_path / "g.json"), "--normal-thresh", str(bad)]) != 0
     assert "--normal-thresh" in capsys.readouterr().err
     assert not (tmp_path / "g.json").exists()
+
+
+# ------------------------------------------------------------------ narrowed cones (a margin)
+def _tilted(n: np.ndarray, max_angle: float, rng) -> np.ndarray:
+    """Unit rows ``n`` each tilted by a random angle up to ``max_angle`` about a random tangent axis."""
+    axis = np.cross(n, rng.normal(size=n.shape))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    a = rng.uniform(0, max_angle, len(n))[:, None]
+    return n * np.cos(a) + np.cross(axis, n) * np.sin(a)
+
+
+@pytest.mark.parametrize("solver", ["batched", "ipopt"])
+def test_with_a_margin_every_grasp_survives_normal_error_within_it(cylinder_gp, solver):
+    margin = 10.0
+    res = plan_grasps(
+        cylinder_gp, starts=12, s_thresh=0.06, seed=3, workers=1, solver=solver, normal_margin_deg=margin
+    )
+    assert res.grasps and res.settings["normal_margin_deg"] == margin
+    mu_eff = narrowed_mu(0.8, np.radians(margin), 8)
+    rng = np.random.default_rng(0)
+    for g in res.grasps:
+        np.testing.assert_allclose(g.cone_margin, np.radians(margin))
+        np.testing.assert_allclose(g.mu_eff, mu_eff)
+        for _ in range(20):  # any normals within the margin, any tangent basis: still in closure
+            W = primitive_wrenches(g.contacts_n, _tilted(g.normals, np.radians(margin), rng), g.mu, 8)
+            assert form_closure(W).closure
+    assert all(r.robust_closure is not None for r in res.starts)
+
+
+def test_the_margin_as_a_filter_only_removes(cylinder_gp):
+    kw = {"starts": 24, "s_thresh": 0.06, "seed": 3, "workers": 1, "normal_thresh_deg": 45.0}
+    plain = plan_grasps(cylinder_gp, normal_margin_deg=0.0, **kw)
+    filt = plan_grasps(cylinder_gp, normal_margin_deg=1.0, margin_mode="filter", **kw)
+    assert filt.grasps and {g.start for g in filt.grasps} <= {g.start for g in plain.grasps}
+    rng = np.random.default_rng(1)
+    for g in filt.grasps:  # robust to normal error within the margin, with any tangent basis
+        for _ in range(20):
+            W = primitive_wrenches(g.contacts_n, _tilted(g.normals, np.radians(1.0), rng), g.mu, 8)
+            assert form_closure(W).closure
+    assert [r.start for r in filt.starts if r.kept] == [
+        r.start for r in filt.starts if r.kept and r.robust_closure
+    ]
+
+
+def test_the_default_margin_comes_with_the_cap_and_the_paper_has_none(cylinder_gp, plan):
+    assert plan.settings["normal_margin_deg"] == 0.0 and plan.settings["mu_eff"] == 0.8
+    assert all(r.robust_closure is None for r in plan.starts)
+    for g in plan.grasps:  # the paper's cones
+        np.testing.assert_array_equal(g.mu_eff, 0.8)
+        np.testing.assert_array_equal(g.cone_margin, 0.0)
+    res = plan_grasps(cylinder_gp, starts=2, s_thresh=0.06, workers=1)
+    assert res.settings["normal_margin_deg"] == NORMAL_MARGIN_DEG
+    assert res.settings["normal_thresh_deg"] == NORMAL_THRESH_DEG
+
+
+def test_records_without_the_margin_fields_still_load(plan):
+    d = plan.grasps[0].to_dict()
+    for key in ("cone_margin", "mu_eff", "normal_std", "w_norm"):
+        del d[key]
+    back = GraspCandidate.from_dict(json.loads(json.dumps(d)))
+    assert back.cone_margin is None and back.mu_eff is None
+    d["mu_eff"] = [0.5, 0.5]
+    with pytest.raises(ValueError, match="mu_eff"):
+        GraspCandidate.from_dict(d)
+
+
+@pytest.mark.parametrize("bad", [-1.0, float("nan"), float("inf"), 36.5, 80.0])
+def test_bad_normal_margin_is_a_value_error_naming_it(cylinder_gp, bad, tmp_path, capsys):
+    with pytest.raises(ValueError, match="normal_margin_deg"):
+        plan_grasps(cylinder_gp, starts=2, normal_margin_deg=bad)
+    model = tmp_path / "m.npz"
+    cylinder_gp.save(model)
+    out = tmp_path / "g.json"
+    assert main(["plan", str(model), "--out", str(out), "--normal-margin", str(bad)]) == 2
+    assert "--normal-margin" in capsys.readouterr().err
+    assert not out.exists()
+    with pytest.raises(ValueError, match="margin_mode"):
+        plan_grasps(cylinder_gp, starts=2, margin_mode="both")
+
+
+def test_plan_command_records_the_margin(tmp_path, capsys, cylinder_gp):
+    model = tmp_path / "m.npz"
+    cylinder_gp.save(model)
+    out = tmp_path / "g.json"
+    args = ["plan", str(model), "--starts", "8", "--workers", "1", "--s-thresh", "0.06", "--out", str(out)]
+    assert main([*args, "--normal-margin", "7.5", "--json"]) == 0
+    data = json.loads(out.read_text())
+    assert data["settings"]["normal_margin_deg"] == 7.5 and data["schema"] == 1
+    assert data["grasps"] and all(np.allclose(g["cone_margin"], np.radians(7.5)) for g in data["grasps"])
+    with pytest.raises(SystemExit):
+        main(["plan", "--help"])
+    assert f"default {NORMAL_MARGIN_DEG:g} with the normal cap" in capsys.readouterr().out
+
+
+# ------------------------------------------------------------------ curvature and facing checks
+def test_curvature_radius_matches_finite_differences_of_the_normal_field(cylinder_gp):
+    """1 / radius is the largest |eigenvalue| of the shape operator: the derivative of the unit
+    normal f_w / |f_w| along the tangent plane, here by central differences."""
+    gp = cylinder_gp
+    P = gp.X_[: gp.n_surface_][::25] * 1.01  # near the surface, not on a training point
+
+    def unit_normal(x):
+        w = gp.predict(x, normalized=True, cov=False).w
+        return w / np.linalg.norm(w, axis=1, keepdims=True)
+
+    h = 1e-5
+    D = np.stack([(unit_normal(P + h * e) - unit_normal(P - h * e)) / (2 * h) for e in np.eye(3)], axis=2)
+    n = unit_normal(P)
+    T = np.eye(3)[None] - n[:, :, None] * n[:, None, :]
+    S = T @ D @ T
+    kappa = np.abs(np.linalg.eigvals(S)).max(axis=1)
+    np.testing.assert_allclose(curvature_radius_m(gp, P), gp.scale_ / kappa, rtol=1e-4)
+
+
+def test_facing_is_the_angle_to_the_nearest_observed_normal(cylinder_gp):
+    X = cylinder_gp.X_[: cylinder_gp.n_surface_][:20]
+    N = cylinder_gp.normals_[:20]
+    np.testing.assert_allclose(facing_deg(cylinder_gp, X, N), 0.0, atol=1e-5)
+    np.testing.assert_allclose(facing_deg(cylinder_gp, X, -N), 180.0, atol=1e-5)
+
+
+def test_robust_grasps_pass_the_curvature_and_facing_checks(cylinder_gp):
+    res = plan_grasps(
+        cylinder_gp, starts=12, s_thresh=0.06, seed=3, workers=1, min_radius_m=0.01, facing_max_deg=60
+    )
+    assert res.grasps
+    for g in res.grasps:
+        assert curvature_radius_m(cylinder_gp, g.contacts_n).min() >= 0.01
+        assert facing_deg(cylinder_gp, g.contacts_n, g.normals).max() <= 60
+    kept = [r for r in res.starts if r.kept]
+    assert all(r.min_radius_m >= 0.01 and r.max_facing_deg <= 60 for r in kept)
+    dropped = [r for r in res.starts if r.converged and r.robust_closure and not r.kept]
+    assert all(
+        r.min_radius_m < 0.01 or r.max_facing_deg > 60 or r.violation > KEEP_VIOLATION for r in dropped
+    )
+
+
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        ({"min_radius_m": -1.0}, "min_radius_m"),
+        ({"facing_max_deg": 0.0}, "facing_max_deg"),
+        ({"facing_max_deg": 200.0}, "facing_max_deg"),
+        ({"min_radius_m": float("nan")}, "min_radius_m"),
+    ],
+)
+def test_bad_trust_checks_are_value_errors_naming_them(cylinder_gp, kw, match, tmp_path, capsys):
+    with pytest.raises(ValueError, match=match):
+        plan_grasps(cylinder_gp, starts=2, **kw)
+    model = tmp_path / "m.npz"
+    cylinder_gp.save(model)
+    out = tmp_path / "g.json"
+    flag, value = (
+        {"min_radius_m": "--min-radius", "facing_max_deg": "--facing-max"}[match],
+        next(iter(kw.values())),
+    )
+    assert main(["plan", str(model), "--out", str(out), flag, str(value)]) == 2
+    assert flag in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_the_pipeline_plans_with_the_planners_default_cap():
+    from gpgrasp import Pipeline
+    from gpgrasp.planning.planner import NORMAL_THRESH_DEG
+
+    assert Pipeline().normal_thresh_deg == NORMAL_THRESH_DEG

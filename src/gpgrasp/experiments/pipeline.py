@@ -54,7 +54,7 @@ class Pipeline:
     points: int = 1000
     noise_m: float = 0.0
     s_thresh: float = 0.03
-    normal_thresh_deg: float | None = 40.0  # gpgrasp.planning.planner.NORMAL_THRESH_DEG
+    normal_thresh_deg: float | None = 75.0  # = gpgrasp.planning.planner.NORMAL_THRESH_DEG (a test checks)
     mu: float = 0.8
     controller: str = "both"
     select: str = "confident"

@@ -7,6 +7,12 @@ a linear program, the Ferrari-Canny epsilon and the paper's quality Q computed. 
 kept when IPOPT converged, every constraint holds within tolerance and the grasp is in form closure;
 kept grasps that coincide (same contacts up to finger order) are kept once.
 
+Trusted normals (with ``normal_thresh_deg``, the default): a kept grasp is also in closure with
+friction cones narrowed by an angular margin (:func:`~gpgrasp.planning.wrenches.narrowed_mu`,
+``NORMAL_MARGIN_DEG``), so in closure for any true normals that close to the GP's; its contacts lie
+where the GP surface bends no tighter than ``MIN_RADIUS_M`` and faces within ``FACING_MAX_DEG``
+of the observed normal nearest to them; and the normal's angular std and |f_w| are bounded.
+
 Solvers. ``solver="batched"`` (the default) advances every start of a worker's share together with
 the batched interior-point method of :mod:`gpgrasp.planning.batched`, then lets IPOPT finish each
 start warm-started from there (it accepts a converged start at once) and, for the few starts the
@@ -28,6 +34,7 @@ import time
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .._pool import Progress, imap, worker_count
 from .._validation import check_choice, check_int, check_nonnegative, check_positive
@@ -35,25 +42,46 @@ from ..shape.gpis import GPIS
 from .batched import STATUS, solve_batched
 from .nlp import GraspNLP
 from .problem import IpoptSolver
-from .wrenches import epsilon_quality, form_closure, primitive_wrenches, rotate_min
+from .wrenches import epsilon_quality, form_closure, narrowed_mu, primitive_wrenches, rotate_min
 
 __all__ = [
+    "FACING_MAX_DEG",
+    "MIN_RADIUS_M",
+    "NORMAL_MARGIN_DEG",
     "NORMAL_THRESH_DEG",
     "W_MIN",
     "GraspCandidate",
     "PlanResult",
     "StartRecord",
+    "check_normal_margin_deg",
     "check_normal_thresh_deg",
+    "curvature_radius_m",
+    "facing_deg",
     "initial_contacts",
     "plan_grasps",
 ]
 
 KEEP_VIOLATION = 1e-4  # largest constraint violation (normalized units) of a kept grasp
-#: Default cap on the normal's angular standard deviation at a contact, degrees; chosen on the
-#: built-in objects' partial views at azimuth 30 deg (``benchmarks/bench_normals.py --choose``).
-NORMAL_THRESH_DEG = 40.0
+#: Default cap on the normal's angular standard deviation at a contact, degrees. 40 deg kept no
+#: grasp on the sphere and 3 on the box (azimuth 30); with the margin and the checks below a loose
+#: cap does the work (``benchmarks/bench_normals.py --choose``).
+NORMAL_THRESH_DEG = 75.0
 #: Default least |f_w| at a contact (normalized frame, where |f_w| is about 1 on the known surface).
 W_MIN = 0.3
+#: Default angular margin of the closure test, degrees: grasps must be in closure with friction
+#: cones narrowed by it (:func:`~gpgrasp.planning.wrenches.narrowed_mu`), so they stay in closure
+#: for true normals that far from the GP's; chosen on the built-in objects' partial views at
+#: azimuth 30 deg (``benchmarks/bench_normals.py --choose``). Applies with the normal cap; the
+#: paper's planner (``normal_thresh_deg=None``) has margin 0.
+NORMAL_MARGIN_DEG = 10.0
+#: Default least radius of curvature of the GP surface at a contact, metres: where the surface bends
+#: tighter (an edge or crease the GP has rounded) its normal turns by more than the margin over a
+#: few millimetres of position error. Chosen with the margin; applies with the normal cap.
+MIN_RADIUS_M = 0.008
+#: Default largest angle between a contact's GP normal and the normal observed at the nearest
+#: training point, degrees: the GP surface must face like the data it comes from (not a membrane
+#: spanning a gap, such as a handle's hole, turned against the points around it).
+FACING_MAX_DEG = 90.0
 PARALLEL_MIN_STARTS = 64  # fewer starts are solved in this process
 
 
@@ -68,7 +96,10 @@ class GraspCandidate:
     primitive wrenches (torques about the object origin over the object radius). ``normal_std``
     (k,) is the angular standard deviation of each contact's normal (radians,
     :func:`gpgrasp.shape.gpis.normal_std`) and ``w_norm`` (k,) |f_w| there (normalized frame);
-    both are None in records written before they existed.
+    both are None in records written before they existed. ``cone_margin`` (k,) is the angular
+    margin (radians) of each contact's narrowed cone in the closure test and ``mu_eff`` (k,) its
+    coefficient (:func:`~gpgrasp.planning.wrenches.narrowed_mu`): the grasp is in closure for
+    true normals within ``cone_margin`` of ``normals``; None in older records (margin 0).
     """
 
     contacts_m: np.ndarray
@@ -87,6 +118,8 @@ class GraspCandidate:
     violation: float
     normal_std: np.ndarray | None = None
     w_norm: np.ndarray | None = None
+    cone_margin: np.ndarray | None = None
+    mu_eff: np.ndarray | None = None
 
     @property
     def k(self) -> int:
@@ -120,7 +153,7 @@ class GraspCandidate:
                 "status": str(d["status"]),
                 "violation": float(d["violation"]),
             }
-            for key in ("normal_std", "w_norm"):
+            for key in _OPTIONAL_ARRAYS:
                 if d.get(key) is not None:
                     arrays[key] = np.asarray(d[key], dtype=np.float64)
         except KeyError as exc:
@@ -133,7 +166,7 @@ class GraspCandidate:
             ("normals", (k, 3)),
             ("contacts_n", (k, 3)),
             ("variances", (k,)),
-            *((key, (k,)) for key in ("normal_std", "w_norm") if key in arrays),
+            *((key, (k,)) for key in _OPTIONAL_ARRAYS if key in arrays),
         ):
             if k < 1 or arrays[name].shape != shape:
                 raise ValueError(
@@ -148,6 +181,9 @@ class GraspCandidate:
             if not np.isfinite(value).all():
                 raise ValueError(f"grasp record: {name} must be finite, got {np.asarray(value).tolist()}")
         return cls(**arrays, **rest)
+
+
+_OPTIONAL_ARRAYS = ("normal_std", "w_norm", "cone_margin", "mu_eff")  # (k,), absent in older files
 
 
 @dataclass(frozen=True)
@@ -168,6 +204,9 @@ class StartRecord:
     duplicate_of: int | None = None
     max_normal_std_deg: float | None = None
     min_w_norm: float | None = None
+    robust_closure: bool | None = None
+    min_radius_m: float | None = None
+    max_facing_deg: float | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -208,12 +247,44 @@ class PlanResult:
         }
 
 
+def check_normal_margin_deg(value, mu: float = 0.8, m: int = 8) -> float:
+    """The closure test's angular margin in degrees: finite, in [0, atan(mu cos(pi/m))), else a
+    ValueError naming it."""
+    narrowed_mu(mu, math.radians(check_nonnegative("normal_margin_deg", value)), m, name="normal_margin_deg")
+    return float(value)
+
+
 def check_normal_thresh_deg(value) -> float:
     """The normal-uncertainty cap in degrees: finite, in (0, 90), else a ValueError naming it."""
     v = check_positive("normal_thresh_deg", value)
     if not v < 90.0:
         raise ValueError(f"normal_thresh_deg must be below 90 degrees, got {value!r}")
     return v
+
+
+# ---------------------------------------------------------------------------- trusted contacts
+def curvature_radius_m(gp: GPIS, points_n: np.ndarray) -> np.ndarray:
+    """Radius of curvature (metres) of the GP surface's level set through each of ``points_n``
+    (n, 3, normalized frame): one over the largest absolute principal curvature, the eigenvalues
+    of the Hessian of f_d projected on the tangent plane, over |f_w|."""
+    pm = gp.predict_mean_derivatives(points_n, normalized=True)
+    s = np.maximum(np.linalg.norm(pm.w, axis=1), 1e-12)
+    n = pm.w / s[:, None]
+    T = np.eye(3)[None] - n[:, :, None] * n[:, None, :]
+    kappa = np.abs(np.linalg.eigvalsh(T @ pm.hess_d @ T / s[:, None, None])).max(axis=1)
+    return gp.scale_ / np.maximum(kappa, 1e-12)
+
+
+def facing_deg(
+    gp: GPIS, points_n: np.ndarray, normals: np.ndarray, tree: cKDTree | None = None
+) -> np.ndarray:
+    """Angle (degrees) between each unit normal (n, 3) at ``points_n`` (normalized frame) and the
+    observed normal of the nearest training surface point (``tree``: a KD-tree of those points)."""
+    if tree is None:
+        tree = cKDTree(gp.X_[: gp.n_surface_])
+    _, idx = tree.query(points_n)
+    cos = np.einsum("ij,ij->i", gp.normals_[idx], normals)
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
 
 
 # ---------------------------------------------------------------------------- starts
@@ -292,6 +363,7 @@ class _StartSolver:
     def __init__(self, gp: GPIS, settings: dict):
         self.gp = gp
         self.s = settings
+        self.margin = math.radians(settings.get("normal_margin_deg") or 0.0)
         self.nlp = GraspNLP(
             gp,
             k=settings["contacts"],
@@ -303,9 +375,11 @@ class _StartSolver:
             if settings.get("normal_thresh_deg") is None or settings.get("normal_mode") != "constraint"
             else math.radians(settings["normal_thresh_deg"]),
             w_min=settings.get("w_min", 0.0) if settings.get("normal_mode") == "constraint" else 0.0,
+            margin=self.margin if settings.get("margin_mode") == "constraint" else 0.0,
         )
         self.ipopt = IpoptSolver(self.nlp, settings.get("ipopt_options"))
         self._warm = None
+        self._data = cKDTree(gp.X_[: gp.n_surface_])  # the training surface points, normalized
 
     @property
     def warm(self) -> IpoptSolver:
@@ -366,13 +440,23 @@ class _StartSolver:
         W = primitive_wrenches(P, normals, nlp.mu, m, tangents=tangents) if ok else np.zeros((k * m, 6))
         closure = form_closure(W).closure if ok else False
         eps = epsilon_quality(W) if closure else 0.0
+        # robust closure (see wrenches.narrowed_mu): the same contacts with cones narrowed by the margin
+        margin = np.full(k, self.margin)
+        mu_eff = narrowed_mu(nlp.mu, margin, m)
+        robust = closure
+        if closure and self.margin > 0:
+            robust = form_closure(primitive_wrenches(P, normals, mu_eff, m, tangents=tangents)).closure
         q_cm = float(np.linalg.norm(P.mean(0)) * gp.scale_ * 100.0)
         cap = self.s.get("normal_thresh_deg")
+        radius = curvature_radius_m(gp, P) if ok else np.zeros(k)
+        facing = facing_deg(gp, P, normals, self._data) if ok else np.full(k, 180.0)
         trusted = bool(
             (cap is None or np.degrees(normal_std.max()) <= cap + 1e-6)
             and pred.w_norm.min() >= self.s.get("w_min", 0.0) - 1e-9
+            and radius.min() >= self.s.get("min_radius_m", 0.0)
+            and facing.max() <= self.s.get("facing_max_deg", 180.0)
         )
-        kept = bool(converged and violation <= KEEP_VIOLATION and closure and trusted)
+        kept = bool(converged and violation <= KEEP_VIOLATION and closure and robust and trusted)
         rec = StartRecord(
             start=int(index),
             converged=bool(converged),
@@ -387,6 +471,9 @@ class _StartSolver:
             kept=kept,
             max_normal_std_deg=float(np.degrees(normal_std.max())),
             min_w_norm=float(pred.w_norm.min()),
+            robust_closure=bool(robust) if self.margin > 0 else None,
+            min_radius_m=float(radius.min()),
+            max_facing_deg=float(facing.max()),
         )
         if not kept:
             return rec, None
@@ -407,6 +494,8 @@ class _StartSolver:
             violation=violation,
             normal_std=normal_std.copy(),
             w_norm=pred.w_norm,
+            cone_margin=margin,
+            mu_eff=mu_eff,
         )
         return rec, cand
 
@@ -454,6 +543,10 @@ def plan_grasps(
     normal_thresh_deg: float | None = NORMAL_THRESH_DEG,
     w_min: float = W_MIN,
     normal_mode: str = "filter",
+    normal_margin_deg: float | None = None,
+    margin_mode: str = "constraint",
+    min_radius_m: float | None = None,
+    facing_max_deg: float | None = None,
 ) -> PlanResult:
     """Plan grasps on ``gp`` from ``starts`` initial guesses (see the module docstring).
 
@@ -488,8 +581,9 @@ def plan_grasps(
     ipopt_options : dict, optional
         Extra IPOPT options.
     normal_thresh_deg : float or None
-        Cap on the angular standard deviation of every contact's normal, degrees (in (0, 90); None
-        lifts it). A constraint of the NLP, so both solvers honour it, and re-checked on the result.
+        Cap on the angular standard deviation of every contact's normal, degrees (in (0, 90)).
+        None is the paper's planner: no cap, and the margin and the curvature and facing checks
+        default to off.
     w_min : float
         Least |f_w| at a contact (normalized frame; 0 lifts it): no contact on a spurious zero level
         of f_d, where the normal is arbitrary.
@@ -498,6 +592,23 @@ def plan_grasps(
         them; ``constraint`` puts them in the NLP of both solvers (the batched interior point and
         IPOPT) and re-checks them. ``constraint`` finds grasps where ``filter`` finds none but
         costs about 30 times the planning time (cylinder, 100 starts, a 30 deg cap).
+    normal_margin_deg : float, optional
+        Angular margin of the closure test, degrees, in [0, atan(mu cos(pi/m))): a grasp is kept
+        only if it is in form closure with every friction cone narrowed to ``mu_eff =
+        narrowed_mu(mu, margin, m)`` (:mod:`gpgrasp.planning.wrenches`), hence in closure for any
+        true normals within the margin of the GP's. Default: :data:`NORMAL_MARGIN_DEG` with the
+        normal cap, 0 (the paper's cones) when ``normal_thresh_deg`` is None.
+    margin_mode : {"constraint", "filter"}
+        ``constraint`` (default) builds eq. (13)'s cone edges with ``mu_eff`` in the NLP of both
+        solvers (no extra cost per iteration); ``filter`` solves with ``mu`` and re-checks the
+        closure with ``mu_eff``.
+    min_radius_m : float, optional
+        Least radius of curvature of the GP surface at every contact, metres (0 lifts it).
+        Default: :data:`MIN_RADIUS_M` with the normal cap, 0 without.
+    facing_max_deg : float, optional
+        Largest angle between a contact's normal and the observed normal at the nearest training
+        point, degrees, in (0, 180] (180 lifts it). Default: :data:`FACING_MAX_DEG` with the
+        normal cap, 180 without.
     """
     gp.check_fitted()
     starts = check_int("starts", starts, minimum=1)
@@ -512,6 +623,19 @@ def plan_grasps(
         check_normal_thresh_deg(normal_thresh_deg)
     check_nonnegative("w_min", w_min)
     check_choice("normal_mode", normal_mode, ("filter", "constraint"))
+    if normal_margin_deg is None:
+        normal_margin_deg = 0.0 if normal_thresh_deg is None else NORMAL_MARGIN_DEG
+    normal_margin_deg = check_normal_margin_deg(normal_margin_deg, mu, cone_edges)
+    check_choice("margin_mode", margin_mode, ("constraint", "filter"))
+    robust = normal_thresh_deg is not None  # the defaults of the trusted-normal checks apply
+    if min_radius_m is None:
+        min_radius_m = MIN_RADIUS_M if robust else 0.0
+    check_nonnegative("min_radius_m", min_radius_m)
+    if facing_max_deg is None:
+        facing_max_deg = FACING_MAX_DEG if robust else 180.0
+    check_positive("facing_max_deg", facing_max_deg)
+    if not facing_max_deg <= 180.0:
+        raise ValueError(f"facing_max_deg must be at most 180 degrees, got {facing_max_deg!r}")
     settings = {
         "solver": solver,
         "starts": starts,
@@ -528,6 +652,11 @@ def plan_grasps(
         "normal_thresh_deg": None if normal_thresh_deg is None else float(normal_thresh_deg),
         "w_min": float(w_min),
         "normal_mode": normal_mode,
+        "normal_margin_deg": normal_margin_deg,
+        "mu_eff": narrowed_mu(mu, math.radians(normal_margin_deg), cone_edges),
+        "margin_mode": margin_mode,
+        "min_radius_m": float(min_radius_m),
+        "facing_max_deg": float(facing_max_deg),
     }
     t0 = time.perf_counter()
     # the best any contact can do: the smallest variance on the surface (at the training points)

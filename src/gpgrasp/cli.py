@@ -190,6 +190,21 @@ def _add_normal_args(p) -> None:
     )
 
 
+def _add_s_thresh_args(p) -> None:
+    g = p.add_mutually_exclusive_group()
+    g.add_argument(
+        "--s-thresh", type=float, default=0.03, help="bound on f_cov at the contacts (default 0.03)"
+    )
+    g.add_argument(
+        "--s-thresh-relative",
+        type=float,
+        default=None,
+        metavar="FRACTION",
+        help="the bound as a fraction of the GP's prior variance psi^3 (the paper's 0.03 with "
+        "psi = D is 0.03 / D^3; see README)",
+    )
+
+
 def _table4(summary: dict) -> str:
     """Table 4's columns: grasps found of starts, seconds per trial, quality Q."""
     q = "-" if summary["Q_cm_mean"] is None else f"{summary['Q_cm_mean']:.3f} +- {summary['Q_cm_std']:.3f}"
@@ -217,6 +232,8 @@ def _cmd_plan(args) -> int:
     fig_out = _check_out(args.figure, what="figure")
     check_int("--starts", args.starts, minimum=1)
     check_positive("--s-thresh", args.s_thresh)
+    if args.s_thresh_relative is not None:
+        check_positive("--s-thresh-relative", args.s_thresh_relative)
     _check_normal_thresh(args.normal_thresh)
     check_positive("--mu", args.mu)
     check_int("--contacts", args.contacts, minimum=2)
@@ -224,6 +241,10 @@ def _cmd_plan(args) -> int:
     if args.workers is not None:
         check_int("--workers", args.workers, minimum=1)
     gp = GPIS.load(args.model)
+    if args.s_thresh_relative is not None:
+        from .experiments.pipeline import s_thresh_absolute
+
+        args.s_thresh = s_thresh_absolute(gp, args.s_thresh_relative)
     result = run_planning(gp, args, progress=not args.json)
     result = replace(result, meta={"model": str(args.model), "model_meta": getattr(gp, "meta_", {})})
     figure = None
@@ -254,9 +275,7 @@ def _add_plan(sub) -> None:
     )
     p.add_argument("model", help="model file from `gpgrasp model` (.npz)")
     p.add_argument("--starts", type=int, default=1000, help="initial guesses (default 1000)")
-    p.add_argument(
-        "--s-thresh", type=float, default=0.03, help="bound on f_cov at the contacts (default 0.03)"
-    )
+    _add_s_thresh_args(p)
     p.add_argument("--mu", type=float, default=0.8, help="friction coefficient (default 0.8)")
     _add_normal_args(p)
     p.add_argument(
@@ -293,6 +312,7 @@ def _pipeline_from_args(args):
         distance_m=args.distance,
         noise_m=args.noise,
         s_thresh=args.s_thresh,
+        s_thresh_relative=args.s_thresh_relative,
         normal_thresh_deg=_check_normal_thresh(args.normal_thresh),
         controller=args.controller,
         select=args.select,
@@ -365,9 +385,7 @@ def _add_pipeline_args(p: argparse.ArgumentParser, *, quick_default: bool, azimu
     p.add_argument("--elevation", type=float, default=20.0, help="camera elevation, degrees (default 20)")
     p.add_argument("--distance", type=float, default=0.6, help="camera distance, metres (default 0.6)")
     p.add_argument("--noise", type=float, default=0.0, help="depth noise std, metres (default 0)")
-    p.add_argument(
-        "--s-thresh", type=float, default=0.03, help="bound on f_cov at the contacts (default 0.03)"
-    )
+    _add_s_thresh_args(p)
     _add_normal_args(p)
     p.add_argument(
         "--controller",

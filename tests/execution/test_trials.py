@@ -254,3 +254,36 @@ def test_forces_inside_the_cones_are_no_fallback(allegro_grasp):
     r = run_trial(_cell(grasp, cfg, "position", seed=7))
     assert r.force_fallback is None and r.to_dict()["force_fallback"] is None
     assert len(set(r.desired_forces_n)) > 1  # the distribution's, one per contact
+
+
+def test_the_forces_are_planned_with_the_assumed_friction_not_the_true_one(allegro_grasp):
+    grasp, cfg = allegro_grasp
+    planner = run_trial(_cell(grasp, cfg, "position", seed=7, settings=replace(FAST, assumed_mu=None)))
+    low = run_trial(_cell(grasp, cfg, "position", seed=7, settings=replace(FAST, assumed_mu=0.4)))
+    slippery = run_trial(
+        _cell(grasp, cfg, "position", seed=7, settings=replace(FAST, assumed_mu=0.4, friction=0.3))
+    )
+    assert planner.assumed_mu == grasp.mu and low.assumed_mu == 0.4
+    # a lower assumed mu asks for larger normal forces (about 1/mu where the weight is held by friction)
+    assert np.mean(low.desired_forces_n) > 1.3 * np.mean(planner.desired_forces_n)
+    # the true friction moves the physics only: the robot's plan is the same
+    assert slippery.desired_forces_n == low.desired_forces_n
+    assert slippery.perturbation["friction"] != low.perturbation["friction"]
+    assert TrialSettings().assumed_mu == 0.5
+    with pytest.raises(ValueError, match="assumed_mu"):
+        TrialSettings(assumed_mu=0.0)
+    with pytest.raises(ValueError, match="friction"):
+        TrialSettings(friction=-0.1)
+
+
+def test_a_hand_the_table_stops_short_of_its_pose_is_blocked_on_approach(allegro_grasp):
+    grasp, cfg = allegro_grasp
+    ok = run_trial(_cell(grasp, cfg, "position", seed=2))
+    assert ok.approach_error_m < 0.005  # the weld's give: a few tenths of a millimetre to millimetres
+    down = np.array([0.0, 0.0, -0.06])
+    low_cfg = replace(cfg, hand2obj=cfg.hand2obj.copy())
+    low_cfg.hand2obj[:3, 3] += down  # the palm planned 6 cm lower: into the table
+    low = replace(grasp, contacts_m=grasp.contacts_m + down)
+    r = run_trial(_cell(low, low_cfg, "position", seed=2))
+    assert r.approach_error_m > FAST.blocked_m and not r.success
+    assert r.reason in ("hand blocked on approach", "object pushed on approach"), r.reason

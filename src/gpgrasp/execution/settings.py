@@ -34,7 +34,12 @@ class TrialSettings:
     Success: ``max_shift_m``, ``max_turn_deg``. Perturbations: ``pose_noise_m`` (uniform in x and
     y), ``yaw_noise_deg``, ``friction_rel`` (uniform, relative), ``sensor_noise_n`` (Gaussian, on
     every reading). Desired forces (:func:`~gpgrasp.execution.controller.force_distribution`):
-    ``safety``, ``f_min_n``, ``mass_rel_sigma``, ``mu_rel_sigma``; ``contact_n`` is the filtered
+    ``safety``, ``f_min_n``, ``mass_rel_sigma``, ``mu_rel_sigma``, planned with the friction
+    coefficient ``assumed_mu`` (None: the planner's, ``GraspCandidate.mu``). The robot does not know
+    the object's friction; 0.5 is a conservative value for a rubber or silicone fingertip on the
+    household materials the objects stand for (dry plastic, glass, painted metal and card lie
+    at about 0.5-1.0 against rubber), below the planner's 0.8, so that an object more slippery than
+    planned is still held: the normal forces grow as 1/mu. ``contact_n`` is the filtered
     force above which a finger counts as touching for the grip regulator.
 
     What the robot knows of the mass (:mod:`gpgrasp.execution.knowledge`): ``nominal_mass_kg``,
@@ -49,8 +54,10 @@ class TrialSettings:
     ``pushed_shift_m`` or turned more than ``pushed_turn_deg``; a finger's force is *stable* when
     its filtered value stayed within ``stable_rel`` of its mean (at least ``stable_abs_n``) over
     ``settled_s``; the object is *lifted* when its centre rose more than ``lifted_fraction`` of
-    ``lift_m``; the hand *hit the table* when its contact force with the table exceeded
-    ``table_force_n`` at any step of the approach or closing.
+    ``lift_m``; the hand was *blocked on approach* when the palm ended more than ``blocked_m``
+    from its planned pose (the arm's tracking error, which the robot reads from its encoders: the
+    true object where the model put free space); the hand *hit the table* when its contact force
+    with the table exceeded ``table_force_n`` at any step of the approach or closing.
 
     Guarded closing (``guarded``, both controllers): a finger that reached its planned contact
     without touching searches along its push direction (``ControllerParams.search_*``) and
@@ -88,6 +95,7 @@ class TrialSettings:
     f_min_n: float = 0.3
     mass_rel_sigma: float = 0.1
     mu_rel_sigma: float = 0.2
+    assumed_mu: float | None = 0.5
     contact_n: float = 0.2
     filter_s: float = 0.03
     nominal_mass_kg: float | None = None
@@ -104,6 +112,7 @@ class TrialSettings:
     stable_abs_n: float = 0.2
     lifted_fraction: float = 0.5
     table_force_n: float = 1.0
+    blocked_m: float = 0.01
     guarded: bool = False  # opt-in: on the jug demo grasps it lowers the success rate (see the commit)
     stall_s: float = 0.3
     stall_m: float = 0.001
@@ -126,6 +135,7 @@ class TrialSettings:
             "table_force_n",
             "stall_s",
             "stall_m",
+            "blocked_m",
         ):
             check_positive(name, getattr(self, name))
         for name in (
@@ -154,6 +164,10 @@ class TrialSettings:
             check_nonnegative(name, getattr(self, name))
         check_positive("safety", self.safety)
         check_positive("prior_mass_kg", self.prior_mass_kg)
+        if self.assumed_mu is not None:
+            check_positive("assumed_mu", self.assumed_mu)
+        if self.friction is not None:
+            check_positive("friction", self.friction)
         check_choice("nominal_mass_source", self.nominal_mass_source, ("given", "estimated"))
         if self.nominal_mass_kg is not None:
             check_positive("nominal_mass_kg", self.nominal_mass_kg)

@@ -102,7 +102,9 @@ class TrialResult:
     """The outcome of one trial.
 
     ``success`` is the paper's stable grasp after lifting; ``reason`` says why not (None on
-    success): "object pushed on approach", "hand hit the table", "finger missed", "joint limit",
+    success): "object pushed on approach", "hand blocked on approach" (the palm ended more than
+    ``TrialSettings.blocked_m`` from its planned pose, ``approach_error_m``: the object, where the
+    model did not put it, stopped the hand), "hand hit the table", "finger missed", "joint limit",
     "closing timeout", "object dropped", "object slipped". ``disturbance`` maps each direction to pass/fail
     (empty if the test was off); ``disturbance_success`` is True when all six pass.
     ``shift_m`` / ``turn_deg`` are the object's motion relative to the hand from lift-off to the
@@ -114,7 +116,8 @@ class TrialResult:
     (:func:`~gpgrasp.execution.controller.force_distribution`), else why they are the
     friction-only fallback's (one force for every finger). ``assumed_mass_kg`` is the mass the
     desired forces were planned with and ``mass_source`` where it came from ("given", "estimated"
-    from the GP's volume, or the "prior"; :meth:`TrialSettings.robot_mass`). Guarded closing
+    from the GP's volume, or the "prior"; :meth:`TrialSettings.robot_mass`); ``assumed_mu`` the
+    friction coefficient they were planned with (``TrialSettings.assumed_mu``). Guarded closing
     (``TrialSettings.guarded``): ``finger_status`` per contact finger ("contact", "no contact",
     "finger missed", "joint limit"), ``searched_m`` how far each fingertip went past its planned
     contact along its push direction, ``search_limit_m`` how far it was allowed to search;
@@ -144,10 +147,12 @@ class TrialResult:
     force_fallback: str | None = None
     assumed_mass_kg: float | None = None
     mass_source: str | None = None
+    assumed_mu: float | None = None
     lifted: bool = True
     finger_status: tuple = ()
     searched_m: tuple = ()
     search_limit_m: tuple = ()
+    approach_error_m: float = 0.0
     frames: dict | None = field(default=None, repr=False, compare=False)
 
     def to_dict(self) -> dict:
@@ -321,6 +326,7 @@ class Trial:
         self._next_frame = 0.0
         self.push = None  # the planned push directions, once known (rolling contact)
         self.table_force = 0.0
+        self.approach_error_m = 0.0
 
     # -- recording --------------------------------------------------------------------------
     def _capture(self, phase: str) -> None:
@@ -420,6 +426,7 @@ class Trial:
             desired_forces_n=tuple(float(v) for v in self.forces.f_d),
             force_fallback=self.force_fallback,
             assumed_mass_kg=float(self.forces.mass_kg),
+            assumed_mu=float(self.forces.mu),
             mass_source=self.s.robot_mass()[2],
             fingers_in_contact=closing.in_contact,
             closing_seconds=closing.steps * self.s.control_dt,
@@ -428,6 +435,7 @@ class Trial:
             finger_status=closing.finger_status,
             searched_m=closing.searched_m,
             search_limit_m=closing.search_limit_m,
+            approach_error_m=self.approach_error_m,
             wall_seconds=time.perf_counter() - t_wall,
             perturbation=perturbation,
             frames=frames,
@@ -485,17 +493,18 @@ class Trial:
                 self.q_open[cols] = hand.zero_pose[cols]
 
     def _desired_forces(self, centre_m: np.ndarray) -> tuple[ForceDistribution, str | None]:
-        """Eq. (28)'s distribution about the GP's centre with the mass the robot assumes
-        (:meth:`TrialSettings.robot_mass`, never the simulated object's), or the recorded
-        friction-only fallback."""
+        """Eq. (28)'s distribution about the GP's centre with the mass and friction the robot
+        assumes (:meth:`TrialSettings.robot_mass`, ``assumed_mu``; never the simulated object's), or
+        the recorded friction-only fallback."""
         s, grasp = self.s, self.grasp
         mass_kg, mass_rel_sigma, _ = s.robot_mass()
+        mu = grasp.mu if s.assumed_mu is None else s.assumed_mu
         try:
             forces = force_distribution(
                 grasp.contacts_m,
                 grasp.normals,
                 mass_kg=mass_kg,
-                mu=grasp.mu,
+                mu=mu,
                 com_m=centre_m,
                 gravity_dir=self.obj2world_nom[:3, :3].T @ np.array([0.0, 0.0, -1.0]),
                 safety=s.safety,
@@ -505,7 +514,7 @@ class Trial:
             )
             return forces, None
         except ValueError as exc:  # recorded: the trial says its forces are the fallback's
-            forces = _fallback_forces(len(grasp.contacts_m), mass_kg, mass_rel_sigma, grasp.mu, s)
+            forces = _fallback_forces(len(grasp.contacts_m), mass_kg, mass_rel_sigma, mu, s)
             return forces, f"friction-only desired forces: {exc}"
 
     def settle(self, perturbation: dict) -> None:
@@ -529,6 +538,7 @@ class Trial:
             self._advance("approach")
             self._watch_table()
         shift, turn = _relative_motion(obj_start, scene.object_pose(), scene.obj.com_m)
+        self.approach_error_m = float(np.linalg.norm(self._palm_offset()[1]))
         return shift > s.pushed_shift_m or turn > s.pushed_turn_deg
 
     def close(self) -> _Closing:
@@ -615,6 +625,12 @@ class Trial:
             search_limit_m=tuple(float(v) for v in limit_m),
         )
 
+    def _palm_offset(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(R, t)`` taking the planned palm frame into the palm's measured frame (the arm's
+        kinematics): where the palm stopped short of or gave way from its planned pose."""
+        T = np.linalg.inv(self.scene.palm_pose()) @ self.hand2world
+        return T[:3, :3], T[:3, 3]
+
     def _at_joint_limit(self, tips: np.ndarray, f: np.ndarray, dq: np.ndarray) -> list[int]:
         """Fingers not touching whose tip moved less than ``stall_m`` over the window ``tips``
         (n, k, 3) while the controller drives one of their own joints (``dq``) into a limit it
@@ -665,6 +681,8 @@ class Trial:
         """The first cause of a failed trial, in the order the phases could cause it."""
         if pushed:
             return "object pushed on approach"
+        if self.approach_error_m > self.s.blocked_m:
+            return "hand blocked on approach"
         if self.table_force > self.s.table_force_n:
             return "hand hit the table"
         if closing.failure is not None:

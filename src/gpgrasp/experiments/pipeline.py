@@ -23,7 +23,28 @@ import numpy as np
 from .._io import check_writable, write_json
 from .._validation import check_choice, check_int, check_nonnegative, check_positive
 
-__all__ = ["PROFILES", "Pipeline", "PipelineResult"]
+__all__ = ["PROFILES", "Pipeline", "PipelineResult", "s_thresh_absolute", "s_thresh_relative"]
+
+
+def s_thresh_absolute(gp, relative: float) -> float:
+    """The bound on f_cov that is ``relative`` times the GP's prior variance ``psi^3`` (eq. 6's
+    k(0), normalized units; ``psi = psi_factor x`` the training inputs' largest pairwise distance D).
+
+    The paper's S_thresh (0.03, 0.06, 0.10) are absolute under its kernel, psi = D: relative to the
+    prior they are 0.03 / D^3 etc. Under this package's psi = 1.5 D the same fraction is
+    1.5^3 = 3.375 times the paper's absolute value. The thin-plate posterior does not scale
+    exactly with psi^3 (the kernel's shape changes with psi), so the correspondence is the
+    prior's, not the posterior's.
+    """
+    from .._validation import check_positive
+
+    return check_positive("s_thresh_relative", relative) * float(gp.psi_) ** 3
+
+
+def s_thresh_relative(gp, s_thresh: float) -> float:
+    """``s_thresh`` as a fraction of the GP's prior variance psi^3 (see :func:`s_thresh_absolute`)."""
+    return float(s_thresh) / float(gp.psi_) ** 3
+
 
 #: Grasps configured at a time (stage 3 stops once enough are realizable).
 
@@ -54,6 +75,7 @@ class Pipeline:
     points: int = 1000
     noise_m: float = 0.0
     s_thresh: float = 0.03
+    s_thresh_relative: float | None = None
     normal_thresh_deg: float | None = 40.0  # gpgrasp.planning.planner.NORMAL_THRESH_DEG
     mu: float = 0.8
     controller: str = "both"
@@ -71,6 +93,8 @@ class Pipeline:
         check_choice("controller", self.controller, ("uncertainty", "position", "both"))
         check_choice("select", self.select, ("confident", "variance"))
         check_positive("s_thresh", self.s_thresh)
+        if self.s_thresh_relative is not None:
+            check_positive("s_thresh_relative", self.s_thresh_relative)
         if self.normal_thresh_deg is not None:
             from ..planning.planner import check_normal_thresh_deg
 
@@ -225,12 +249,19 @@ class _Stages:
         from ..planning.planner import plan_grasps
 
         cfg = self.cfg
-        self._say(f"[2/4] planning contacts from {cfg.starts} starts (S_thresh {cfg.s_thresh})")
+        s_thresh = cfg.s_thresh
+        if cfg.s_thresh_relative is not None:
+            s_thresh = s_thresh_absolute(self.gp, cfg.s_thresh_relative)
+        self.s_thresh = s_thresh
+        self._say(
+            f"[2/4] planning contacts from {cfg.starts} starts (S_thresh {s_thresh:.4g}, "
+            f"{s_thresh_relative(self.gp, s_thresh):.3g} of the prior variance psi^3)"
+        )
         t0 = time.perf_counter()
         res = plan_grasps(
             self.gp,
             starts=cfg.starts,
-            s_thresh=cfg.s_thresh,
+            s_thresh=s_thresh,
             mu=cfg.mu,
             contacts=len(self.hand.contact_fingers),
             seed=cfg.seed,
@@ -428,7 +459,8 @@ class _Stages:
                             "object": self.obj.name,
                             "hand": self.hand.name,
                             "view": cfg.view,
-                            "S_thresh": cfg.s_thresh,
+                            "S_thresh": self.s_thresh,
+                            "S_thresh / psi^3": s_thresh_relative(self.gp, self.s_thresh),
                             "best grasp": None if best is None else best["grasp"],
                             "best success rate": None if best is None else best["success_rate"],
                         }

@@ -93,6 +93,29 @@ def shape_cell(cell: dict) -> dict:
     return {**res.summary(), "query_points_per_s": round(len(q) / (time.perf_counter() - t0))}
 
 
+def _prior_variance(model_path) -> float | None:
+    """The GP's prior variance psi^3 (normalized units) of a saved model, None where it is absent."""
+    from ..shape.gpis import GPIS
+
+    try:
+        return float(GPIS.load(model_path).psi_) ** 3
+    except (OSError, ValueError):
+        return None
+
+
+def _object_friction(label: str, grid) -> float | str:
+    """The true (simulated) friction coefficient of an object of the grid."""
+    from ..execution.scene import DEFAULT_FRICTION
+    from ..objects import load_object
+
+    src = dict(grid.objects).get(label, label)
+    try:
+        f = load_object(src).friction
+    except (OSError, ValueError):
+        return "-"
+    return float(DEFAULT_FRICTION if f is None else f)
+
+
 def plan_cell(cell: dict) -> dict:
     """Plan on a saved model; save the grasps; return Table 4's figures."""
     from ..formats.grasps import save_grasps
@@ -332,11 +355,15 @@ class ExperimentGrid:
             k = (c["label"], float(c["s_thresh"]), c["hand"], c["controller"])
             groups.setdefault(k, []).append(r)
         rows = []
+        prior: dict = {}  # per object: the partial-view GP's prior variance psi^3
         for (label, s, hand, ctl), rs in sorted(groups.items()):
+            if label not in prior:
+                prior[label] = _prior_variance(self.model_path(label, "partial"))
             rows.append(
                 {
                     "object": label,
                     "s_thresh": s,
+                    "s_thresh_relative": None if prior[label] is None else s / prior[label],
                     "hand": hand,
                     "controller": ctl,
                     "trials": len(rs),
@@ -476,8 +503,11 @@ def table6(grid: ExperimentGrid):
     rows = []
     by = {(r["object"], r["s_thresh"], r["hand"], r["controller"]): r for r in grid.success_rows()}
     for label, _ in grid.objects:
+        prior = _prior_variance(grid.model_path(label, "partial"))
         for s in grid.profile.s_thresholds:
             row = {"object": label, "S_thresh <": s}
+            row["S_thresh / psi^3"] = "-" if prior is None else float(f"{s / prior:.3g}")
+            row["friction"] = _object_friction(label, grid)
             for hand in grid.profile.hands:
                 r = by.get((label, float(s), hand, "uncertainty"))
                 sel = _result(grid, f"select/{label}/{s:g}/{hand}") or {}
@@ -490,7 +520,14 @@ def table6(grid: ExperimentGrid):
         "Table 6: % stable grasps after lifting, uncertainty-aware controller",
         rows,
         seed=grid.seed,
-        notes=["'-' in a hand's column: no planned grasp of that band had a collision-free configuration."],
+        notes=[
+            "'-' in a hand's column: no planned grasp of that band had a collision-free configuration.",
+            "S_thresh / psi^3: the bound as a fraction of the GP's prior variance (psi = 1.5 D here; "
+            "the paper's 0.03/0.06/0.10 with psi = D are 0.03/D^3 etc. of its prior, i.e. 3.375 x "
+            "its values in absolute terms under psi = 1.5 D).",
+            "friction: the true friction of the simulated object (trials draw +-20 % about it); "
+            "the robot plans its forces with TrialSettings.assumed_mu.",
+        ],
     )
 
 
@@ -502,7 +539,7 @@ def table7(grid: ExperimentGrid):
     by = {(r["object"], r["s_thresh"], r["hand"], r["controller"]): r for r in grid.success_rows()}
     rows = []
     for label, _ in grid.objects:
-        row = {"object": label}
+        row = {"object": label, "friction": _object_friction(label, grid)}
         for hand in grid.profile.hands:
             for ctl, short in (("uncertainty", "unc."), ("position", "pos.")):
                 r = by.get((label, s, hand, ctl))

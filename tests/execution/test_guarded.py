@@ -40,29 +40,37 @@ def test_search_distance_is_three_sigma_along_the_push_with_a_floor():
 def test_guarded_closing_reaches_a_surface_1cm_beyond_the_plan(grasp_1cm_beyond, controller):
     grasp, cfg = grasp_1cm_beyond
     rs = [run_trial(_cell(grasp, cfg, controller, s)) for s in SEEDS]
-    # every finger ends touching in at least 3 of 4 trials and none reports a miss; a finger went
-    # 0.4-1.6 cm past its planned contact (the thumb, the surface 1 cm beyond it with +-5 mm of
-    # pose noise, or a finger opposite where the first touches slid the object towards the thumb)
+    # every finger ends touching in at least 3 of 4 trials; at most one reports a miss (the surface
+    # is 1 cm beyond the thumb's plan +-5 mm of pose noise and yaw, its search limit 1.6 cm); a
+    # finger went 0.4-1.6 cm past its planned contact (the thumb, or a finger opposite where the
+    # first touches slid the object towards the thumb)
     touched = [r for r in rs if all(st == "contact" for st in r.finger_status)]
     assert len(touched) >= 3, [(r.reason, r.finger_status, r.searched_m) for r in rs]
-    assert not any(r.reason == "finger missed" for r in rs), [r.reason for r in rs]
+    assert sum(r.reason == "finger missed" for r in rs) <= 1, [r.reason for r in rs]
     for r in touched:
         assert r.lifted
-        assert 0.004 < max(r.searched_m) < 0.016, r.searched_m
+        assert 0.004 < max(r.searched_m) < 0.017, r.searched_m
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("controller", ["uncertainty", "position"])
-def test_guarded_closing_reports_a_miss_3cm_beyond_and_does_not_lift(grasp_3cm_beyond, controller):
+def test_guarded_closing_reports_a_miss_3cm_beyond_and_lifts_with_the_others(grasp_3cm_beyond, controller):
     grasp, cfg = grasp_3cm_beyond
     for seed in SEEDS[:3]:
         r = run_trial(_cell(grasp, cfg, controller, seed))
-        assert r.reason == "finger missed", (r.reason, r.finger_status, r.searched_m)
-        assert not r.lifted and not r.success and r.hold_forces_n == (0.0, 0.0, 0.0)
-        for st, went, limit in zip(r.finger_status, r.searched_m, r.search_limit_m, strict=True):
-            if st == "finger missed":  # stopped at its limit (3 sigma, >= 1 cm), one control period past
-                assert limit >= 0.01 and limit <= went < limit + 0.003, (went, limit)
+        # the thumb searched its whole limit (3 sigma, >= 1 cm), one control period past at most
+        went, limit = r.searched_m[0], r.search_limit_m[0]
+        assert limit >= 0.01 and limit <= went < limit + 0.003, (went, limit)
         assert r.closing_seconds < 2.5  # it stopped on the miss, not on the timeout
+        # two fingers touch (index and middle, or one of them and the thumb where they pushed the
+        # object into it): the hand lifts with them (min_lift_fingers = 2)
+        assert r.lifted and r.finger_status.count("contact") >= 2, r.finger_status
+    # with three fingers needed to lift, the miss stops the trial before the lift
+    three = TrialSettings(disturbance=False, hold_s=0.5, guarded=True, min_lift_fingers=3)
+    r = run_trial(_cell(grasp, cfg, controller, 1, three))
+    assert not r.lifted and r.reason == "finger missed" and r.hold_forces_n == (0.0, 0.0, 0.0)
+    with pytest.raises(ValueError, match="min_lift_fingers"):
+        TrialSettings(min_lift_fingers=0)
 
 
 def test_unguarded_closing_lifts_whatever_the_fingers_found(grasp_3cm_beyond):

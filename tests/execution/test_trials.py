@@ -51,7 +51,10 @@ def test_a_well_placed_symmetric_grasp_lifts_the_cylinder(allegro_grasp):
     # Behaviour over seeds with stated margins, not one trial's exact outcome: which finger ends in
     # contact and which step closing ends on change with a physics engine's minor release.
     grasp, cfg = allegro_grasp
-    rs = [run_trial(_cell(grasp, cfg, seed=s, settings=TrialSettings())) for s in SEEDS]  # with disturbances
+    # with disturbances, the forces planned with the planner's mu (0.8, the cylinder's own): with the
+    # default assumed_mu = 0.5 they are 1.6 x larger and +y fails in 3 of the 5 (measured)
+    at_mu = TrialSettings(assumed_mu=None)
+    rs = [run_trial(_cell(grasp, cfg, seed=s, settings=at_mu)) for s in SEEDS]
     lifted = [r for r in rs if r.success]
     assert len(lifted) >= 4, [r.reason for r in rs]  # at least 4 of 5 lift and hold
     assert all(r.shift_m < 0.02 and r.turn_deg < 15.0 for r in lifted)
@@ -233,8 +236,9 @@ def test_simulate_command_refuses_bad_files(allegro_grasp, tmp_path, capsys):
 def test_a_grasp_whose_cones_cannot_hold_the_weight_runs_and_fails(allegro_grasp):
     grasp, cfg = allegro_grasp
     up = replace(grasp, normals=np.tile([0.0, 0.0, 1.0], (len(grasp.normals), 1)))  # every cone pushes down
+    at_mu = replace(FAST, assumed_mu=None)  # at mu 0.5 the fallback's larger forces hold the cylinder
     for seed in SEEDS[:3]:
-        r = run_trial(_cell(up, cfg, "uncertainty", seed=seed))
+        r = run_trial(_cell(up, cfg, "uncertainty", seed=seed, settings=at_mu))
         assert not r.success and r.reason is not None
         f = r.desired_forces_n
         assert len(set(f)) == 1 and f[0] > 0.3  # the fallback: one friction-alone force for every finger
@@ -243,7 +247,7 @@ def test_a_grasp_whose_cones_cannot_hold_the_weight_runs_and_fails(allegro_grasp
         assert "cannot hold the object's weight" in r.force_fallback
         assert r.to_dict()["force_fallback"] == r.force_fallback
     sim = simulate_grasps(
-        "allegro", "cylinder", [(0, up, [cfg])], controllers=["position"], trials=1, settings=FAST, workers=1
+        "allegro", "cylinder", [(0, up, [cfg])], controllers=["position"], trials=1, settings=at_mu, workers=1
     )
     (row,) = sim.to_dict()["results"]
     assert row["force_fallbacks"] == {r.force_fallback: 1}

@@ -530,15 +530,19 @@ class _Closing:
         return np.clip(dq, -p.max_joint_speed * dt, p.max_joint_speed * dt)
 
     def step(
-        self, x_c, f_c, J, dof: int, dt: float, searching=None, at_lower=None, at_upper=None
+        self, x_c, f_c, J, dof: int, dt: float, searching=None, at_lower=None, at_upper=None, hold=None
     ) -> tuple[np.ndarray, dict]:
         """One control period: joint increments (dof,) and what the law used (``info``); the
         fingers ``searching`` (guarded closing) move along their push directions at least at
-        ``search_speed``. ``at_lower`` / ``at_upper`` (dof,) bool: joints at their limits; those the
-        solution drives further in are left out and the rest solve again (:meth:`joint_step`)."""
+        ``search_speed``; the fingers ``hold`` (k,) bool (a search that ended, a finger at its
+        limits) stay where they are. ``at_lower`` / ``at_upper`` (dof,) bool: joints at their
+        limits; those the solution drives further in are left out and the rest solve again
+        (:meth:`joint_step`)."""
         v, info = self.velocity(x_c, f_c)
         if searching is not None and np.any(searching):
             v = guarded_velocity(v, self.targets.push, searching, self.params.search_speed)
+        if hold is not None and np.any(hold):
+            v = np.where(np.asarray(hold, dtype=bool)[:, None], 0.0, v)
         dq = self.joint_step(v, J, dof, dt)
         if at_lower is not None and at_upper is not None:
             blocked = (np.asarray(at_lower) & (dq < 0)) | (np.asarray(at_upper) & (dq > 0))

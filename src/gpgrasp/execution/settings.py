@@ -60,14 +60,17 @@ class TrialSettings:
     with the table exceeded ``table_force_n`` at any step of the approach or closing.
 
     Guarded closing (``guarded``, both controllers): a finger that reached its planned contact
-    without touching searches along its push direction (``ControllerParams.search_*``) and
-    reports "finger missed" where the search ends without a touch; a finger not touching whose
-    tip moved less than ``stall_m`` in ``stall_s`` with one of its joints within
-    ``joint_limit_tol_rad`` of a limit reports "joint limit"; closing ends when every contact
-    finger touches with a stable force, and a trial whose closing failed does not lift. With
-    ``guarded=False`` the closing of the earlier releases: the controller's own end
-    (:meth:`UncertaintyController.done`, :meth:`PositionController.done`), and the lift after
-    the timeout whatever the fingers found.
+    without touching searches along its push direction (``ControllerParams.search_*``); where the
+    search ends without a touch it reports "finger missed" and holds still; a finger not touching
+    whose tip moved less than ``stall_m`` in ``stall_s`` with one of its joints within
+    ``joint_limit_tol_rad`` of a limit reports "joint limit" and holds still. Closing ends when
+    every contact finger touches with a stable force or has given up, or at the timeout; the hand
+    then lifts where at least ``min_lift_fingers`` fingers touch (the grip regulator asking them
+    for eq. 28's share of the weight where their planned contacts alone hold it in their cones),
+    and a trial with fewer does not lift (the reason: the first finger's "finger missed" or
+    "joint limit", else "closing timeout"). With ``guarded=False`` the closing of the earlier
+    releases: the controller's own end (:meth:`UncertaintyController.done`,
+    :meth:`PositionController.done`), and the lift after the timeout whatever the fingers found.
     """
 
     control_dt: float = 0.01
@@ -114,6 +117,7 @@ class TrialSettings:
     table_force_n: float = 1.0
     blocked_m: float = 0.01
     guarded: bool = False  # opt-in: on the jug demo grasps it lowers the success rate (see the commit)
+    min_lift_fingers: int = 2
     stall_s: float = 0.3
     stall_m: float = 0.001
     joint_limit_tol_rad: float = 0.01
@@ -138,6 +142,8 @@ class TrialSettings:
             "blocked_m",
         ):
             check_positive(name, getattr(self, name))
+        if not isinstance(self.min_lift_fingers, int) or self.min_lift_fingers < 1:
+            raise ValueError(f"min_lift_fingers must be an integer >= 1, got {self.min_lift_fingers!r}")
         for name in (
             "settle_s",
             "approach_s",

@@ -50,7 +50,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
@@ -499,23 +499,38 @@ class Trial:
         s, grasp = self.s, self.grasp
         mass_kg, mass_rel_sigma, _ = s.robot_mass()
         mu = grasp.mu if s.assumed_mu is None else s.assumed_mu
+        self._centre_m = centre_m
         try:
-            forces = force_distribution(
-                grasp.contacts_m,
-                grasp.normals,
+            return self._forces_of(np.arange(grasp.k), raise_=True), None
+        except ValueError as exc:  # recorded: the trial says its forces are the fallback's
+            forces = _fallback_forces(len(grasp.contacts_m), mass_kg, mass_rel_sigma, mu, s)
+            return forces, f"friction-only desired forces: {exc}"
+
+    def _forces_of(self, fingers, raise_: bool = False) -> ForceDistribution | None:
+        """Eq. (28)'s distribution on the planned contacts of ``fingers`` (indices) alone, or None
+        (``raise_``: the ValueError) where they cannot hold the assumed weight in their cones."""
+        s, grasp = self.s, self.grasp
+        mass_kg, mass_rel_sigma, _ = s.robot_mass()
+        idx = np.asarray(fingers, dtype=int)
+        if len(idx) < 2 and not raise_:
+            return None
+        try:
+            return force_distribution(
+                grasp.contacts_m[idx],
+                grasp.normals[idx],
                 mass_kg=mass_kg,
-                mu=mu,
-                com_m=centre_m,
+                mu=grasp.mu if s.assumed_mu is None else s.assumed_mu,
+                com_m=self._centre_m,
                 gravity_dir=self.obj2world_nom[:3, :3].T @ np.array([0.0, 0.0, -1.0]),
                 safety=s.safety,
                 f_min_n=s.f_min_n,
                 mass_rel_sigma=mass_rel_sigma,
                 mu_rel_sigma=s.mu_rel_sigma,
             )
-            return forces, None
-        except ValueError as exc:  # recorded: the trial says its forces are the fallback's
-            forces = _fallback_forces(len(grasp.contacts_m), mass_kg, mass_rel_sigma, mu, s)
-            return forces, f"friction-only desired forces: {exc}"
+        except ValueError:
+            if raise_:
+                raise
+            return None
 
     def settle(self, perturbation: dict) -> None:
         """The object comes to rest at its perturbed pose; the hand waits at the pre-grasp."""
@@ -557,7 +572,8 @@ class Trial:
         )
         searched = np.zeros(k)
         status = ["closing"] * k
-        done, failed, steps = False, False, 0
+        gave_up = np.zeros(k, dtype=bool)  # guarded: a search that ended or a finger at its limits
+        done, steps = False, 0
         for steps in range(1, round(s.closing_timeout_s / s.control_dt) + 1):
             x_c, J, f_c = self._read()
             f = self._filter(f_c, s.control_dt)
@@ -565,30 +581,31 @@ class Trial:
             if s.guarded:
                 past = past_contact(x_plan, x_c, push)
                 searched = np.maximum(searched, past)
-                searching = (f < s.contact_n) & (past >= -s.controller.reach_tol_m)
+                searching = (f < s.contact_n) & (past >= -s.controller.reach_tol_m) & ~gave_up
                 for i in range(k):
+                    if gave_up[i]:
+                        continue
                     if status[i] == "searching" and f[i] >= s.contact_n:  # the search touched here
                         ctl.retarget(i, x_c[i])
                     if searching[i] and past[i] >= limit_m[i]:
-                        status[i] = "finger missed"
+                        status[i], gave_up[i], searching[i] = "finger missed", True, False
                     else:
                         status[i] = "searching" if searching[i] else "closing"
             if s.guarded:
                 q, tol = scene.joints(), s.joint_limit_tol_rad
                 lower, upper = q <= scene.joint_lo + tol, q >= scene.joint_hi - tol
-                dq, info = ctl.step(x_c, f_c, J, self.hand.dof, s.control_dt, searching, lower, upper)
-            else:
-                dq, info = ctl.step(x_c, f_c, J, self.hand.dof, s.control_dt)
-            if s.guarded:
+                dq, info = ctl.step(
+                    x_c, f_c, J, self.hand.dof, s.control_dt, searching, lower, upper, hold=gave_up
+                )
                 tips[(steps - 1) % n_stall] = x_c
                 if steps >= n_stall:
                     for i in self._at_joint_limit(tips, f, dq):
-                        status[i] = "joint limit"
-                failed = any(st in ("finger missed", "joint limit") for st in status)
+                        if not gave_up[i]:
+                            status[i], gave_up[i] = "joint limit", True
+            else:
+                dq, info = ctl.step(x_c, f_c, J, self.hand.dof, s.control_dt)
             if self.trace is not None:
                 self.trace.append((float(scene.data.time), x_c.copy(), f_c.copy(), info))
-            if failed:
-                break
             q_target = self._target(q_target + dq)
             scene.set_ctrl(q_target)
             self._advance("closing")
@@ -596,23 +613,34 @@ class Trial:
             history[(steps - 1) % need] = f
             if steps >= need:
                 touching, stable = self._settled(history)
-                over = touching & stable if s.guarded else ctl.done(touching, stable)
+                over = (touching & stable) | gave_up if s.guarded else ctl.done(touching, stable)
                 if over.all():
                     done = True
                     break
         contact = scene.contact_summary()
         forces = scene.finger_object_forces()
         in_contact = tuple(bool(contact["fingers"][i]) for i in self._finger_idx)
-        failure = next((st for st in status if st in ("finger missed", "joint limit")), None)
-        if failure is None and not done and s.guarded and not (self.f_filt >= s.contact_n).all():
-            failure = "closing timeout"  # a finger still not touching: the robot does not lift
+        failure = None
+        if s.guarded:
+            touching = self.f_filt >= s.contact_n
+            if touching.sum() < s.min_lift_fingers:  # nothing to lift with: the robot does not
+                failure = next((st for st in status if st in ("finger missed", "joint limit")), None)
+                failure = failure or "closing timeout"
+            elif not touching.all():  # the touching fingers lift, with eq. (28)'s share if it has one
+                held = self._forces_of(np.flatnonzero(touching))
+                if held is not None:
+                    f_d = np.zeros(k)
+                    f_d[touching] = held.f_d
+                    ctl.targets = replace(ctl.targets, f_d=f_d)
         final = tuple(
-            st if st in ("finger missed", "joint limit") else ("contact" if c else "no contact")
-            for st, c in zip(status, in_contact, strict=True)
+            st
+            if st in ("finger missed", "joint limit") and f < s.contact_n
+            else ("contact" if c else "no contact")
+            for st, c, f in zip(status, in_contact, self.f_filt, strict=True)
         )
         return _Closing(
             steps=steps,
-            timed_out=not done and not failed,
+            timed_out=not done,
             in_contact=in_contact,
             contact_forces=tuple(float(forces[i]) for i in self._finger_idx),
             sensed_forces=tuple(float(v) for v in scene.touch(self.fingers)),

@@ -9,6 +9,10 @@ degrees, f3 opposite; Allegro: thumb opposite index and middle at +-40 degrees),
 controllers over the worker processes; trials per second (the issue's target: at least 4 per hand
 on 2 cores) and seconds of one trial in one process.
 
+Friction the robot does not know: the same Allegro grasp with the cylinder's true friction swept
+0.3-0.9 while the forces are planned at a fixed mu (the default ``assumed_mu`` 0.5, and the
+planner's 0.8): % stable after lifting per controller.
+
 Tables 6 and 7: for each object (cylinder, spray bottle, jug, and the mustard bottle and bunny
 where ../shared/objects has them), one partial view (the modelling stage's default camera), the
 GPIS, grasps planned with S_thresh 0.03, 0.06 and 0.10 (``--starts`` IPOPT starts each); per
@@ -34,6 +38,7 @@ import numpy as np
 
 from _common import emit, machine, parser, shared_objects
 from gpgrasp.execution import TrialSettings, simulate_grasps
+from gpgrasp.execution.trial import get_scene
 from gpgrasp.experiments.execution_tables import run_tables
 from gpgrasp.hands import Hand
 from gpgrasp.ik import CollisionOptions, ConfigureOptions, ScreenOptions, configure_grasps
@@ -110,6 +115,42 @@ def throughput(hand_name: str, trials: int, workers: int) -> dict:
     }
 
 
+FRICTION_SWEEP = (0.3, 0.5, 0.7, 0.9)
+
+
+def friction_sweep(trials: int, workers: int, assumed_mu=(0.5, None)) -> list[dict]:
+    """The throughput's Allegro cylinder grasp with the object's true friction swept over
+    FRICTION_SWEEP (``TrialSettings.friction``; each trial draws +-20 % about it), the forces
+    planned at a fixed mu (``assumed_mu``: 0.5, the default, and None, the planner's 0.8): % stable
+    after lifting per controller, no disturbances. The robot's mass is the true one (given)."""
+    hand = Hand.load("allegro")
+    angles, z = THROUGHPUT_GRASPS["allegro"]
+    grasp = _cylinder_grasp(angles, z)
+    sd = SignedDistanceGrid.from_mesh(load_object("cylinder").mesh)
+    (r,) = configure_grasps([grasp], hand, signed_distance=sd, table_z_obj=0.0)
+    if r.best is None:
+        return []
+    rows = []
+    for mu in assumed_mu:
+        for friction in FRICTION_SWEEP:
+            base = TrialSettings(disturbance=False, assumed_mu=mu, friction=friction)
+            settings = base.knowing(mass_kg=get_scene("allegro", "cylinder", base).mass_kg)
+            sim = simulate_grasps(
+                "allegro",
+                "cylinder",
+                [(0, grasp, [r.best])],
+                trials=trials,
+                workers=workers,
+                settings=settings,
+            )
+            row = {"assumed_mu": grasp.mu if mu is None else mu, "true_friction": friction}
+            for res in sim.results():
+                row[f"{res['controller']}_%"] = 100.0 * res["successes"] / res["trials"]
+                row[f"{res['controller']}_failures"] = res["failures"]
+            rows.append(row)
+    return rows
+
+
 def _cell(cells, obj, hand, s, ctl):
     return next(
         (
@@ -155,7 +196,7 @@ def main() -> int:
         objects += shared_objects([n for n in args.objects if n in ("mustard", "bunny")])
     t0 = time.perf_counter()
     thr = [throughput(h, max(10, args.trials), args.workers) for h in args.hands]
-    out = {"throughput": thr}
+    out = {"throughput": thr, "friction_sweep": friction_sweep(args.trials, args.workers)}
     t6, t7 = [], []
     provider = configuration_provider()
     if not args.throughput_only:
@@ -215,6 +256,15 @@ def main() -> int:
         return 0
     print(f"execution benchmark ({machine()['cpus']} CPUs, {args.workers} workers)")
     emit("trials per second (symmetric cylinder grasp, both controllers)", list(thr[0]), thr, False)
+    sweep = [{k: v for k, v in r.items() if not k.endswith("failures")} for r in out["friction_sweep"]]
+    if sweep:
+        print()
+        emit(
+            "% stable vs the true friction, forces planned at a fixed mu (Allegro, cylinder)",
+            list(sweep[0]),
+            sweep,
+            False,
+        )
     if not args.throughput_only:
         print(f"\nconfigurations: {provider.label}")
         print(f"{args.trials} trials per grasp and controller, {args.starts} IPOPT starts per S_thresh\n")

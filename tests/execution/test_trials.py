@@ -51,7 +51,10 @@ def test_a_well_placed_symmetric_grasp_lifts_the_cylinder(allegro_grasp):
     # Behaviour over seeds with stated margins, not one trial's exact outcome: which finger ends in
     # contact and which step closing ends on change with a physics engine's minor release.
     grasp, cfg = allegro_grasp
-    rs = [run_trial(_cell(grasp, cfg, seed=s, settings=TrialSettings())) for s in SEEDS]  # with disturbances
+    # with disturbances, the forces planned with the planner's mu (0.8, the cylinder's own): with the
+    # default assumed_mu = 0.5 they are 1.6 x larger and +y fails in 3 of the 5 (measured)
+    at_mu = TrialSettings(assumed_mu=None)
+    rs = [run_trial(_cell(grasp, cfg, seed=s, settings=at_mu)) for s in SEEDS]
     lifted = [r for r in rs if r.success]
     assert len(lifted) >= 4, [r.reason for r in rs]  # at least 4 of 5 lift and hold
     assert all(r.shift_m < 0.02 and r.turn_deg < 15.0 for r in lifted)
@@ -233,8 +236,9 @@ def test_simulate_command_refuses_bad_files(allegro_grasp, tmp_path, capsys):
 def test_a_grasp_whose_cones_cannot_hold_the_weight_runs_and_fails(allegro_grasp):
     grasp, cfg = allegro_grasp
     up = replace(grasp, normals=np.tile([0.0, 0.0, 1.0], (len(grasp.normals), 1)))  # every cone pushes down
+    at_mu = replace(FAST, assumed_mu=None)  # at mu 0.5 the fallback's larger forces hold the cylinder
     for seed in SEEDS[:3]:
-        r = run_trial(_cell(up, cfg, "uncertainty", seed=seed))
+        r = run_trial(_cell(up, cfg, "uncertainty", seed=seed, settings=at_mu))
         assert not r.success and r.reason is not None
         f = r.desired_forces_n
         assert len(set(f)) == 1 and f[0] > 0.3  # the fallback: one friction-alone force for every finger
@@ -243,7 +247,7 @@ def test_a_grasp_whose_cones_cannot_hold_the_weight_runs_and_fails(allegro_grasp
         assert "cannot hold the object's weight" in r.force_fallback
         assert r.to_dict()["force_fallback"] == r.force_fallback
     sim = simulate_grasps(
-        "allegro", "cylinder", [(0, up, [cfg])], controllers=["position"], trials=1, settings=FAST, workers=1
+        "allegro", "cylinder", [(0, up, [cfg])], controllers=["position"], trials=1, settings=at_mu, workers=1
     )
     (row,) = sim.to_dict()["results"]
     assert row["force_fallbacks"] == {r.force_fallback: 1}
@@ -254,3 +258,36 @@ def test_forces_inside_the_cones_are_no_fallback(allegro_grasp):
     r = run_trial(_cell(grasp, cfg, "position", seed=7))
     assert r.force_fallback is None and r.to_dict()["force_fallback"] is None
     assert len(set(r.desired_forces_n)) > 1  # the distribution's, one per contact
+
+
+def test_the_forces_are_planned_with_the_assumed_friction_not_the_true_one(allegro_grasp):
+    grasp, cfg = allegro_grasp
+    planner = run_trial(_cell(grasp, cfg, "position", seed=7, settings=replace(FAST, assumed_mu=None)))
+    low = run_trial(_cell(grasp, cfg, "position", seed=7, settings=replace(FAST, assumed_mu=0.4)))
+    slippery = run_trial(
+        _cell(grasp, cfg, "position", seed=7, settings=replace(FAST, assumed_mu=0.4, friction=0.3))
+    )
+    assert planner.assumed_mu == grasp.mu and low.assumed_mu == 0.4
+    # a lower assumed mu asks for larger normal forces (about 1/mu where the weight is held by friction)
+    assert np.mean(low.desired_forces_n) > 1.3 * np.mean(planner.desired_forces_n)
+    # the true friction moves the physics only: the robot's plan is the same
+    assert slippery.desired_forces_n == low.desired_forces_n
+    assert slippery.perturbation["friction"] != low.perturbation["friction"]
+    assert TrialSettings().assumed_mu == 0.5
+    with pytest.raises(ValueError, match="assumed_mu"):
+        TrialSettings(assumed_mu=0.0)
+    with pytest.raises(ValueError, match="friction"):
+        TrialSettings(friction=-0.1)
+
+
+def test_a_hand_the_table_stops_short_of_its_pose_is_blocked_on_approach(allegro_grasp):
+    grasp, cfg = allegro_grasp
+    ok = run_trial(_cell(grasp, cfg, "position", seed=2))
+    assert ok.approach_error_m < 0.005  # the weld's give: a few tenths of a millimetre to millimetres
+    down = np.array([0.0, 0.0, -0.06])
+    low_cfg = replace(cfg, hand2obj=cfg.hand2obj.copy())
+    low_cfg.hand2obj[:3, 3] += down  # the palm planned 6 cm lower: into the table
+    low = replace(grasp, contacts_m=grasp.contacts_m + down)
+    r = run_trial(_cell(low, low_cfg, "position", seed=2))
+    assert r.approach_error_m > FAST.blocked_m and not r.success
+    assert r.reason in ("hand blocked on approach", "object pushed on approach"), r.reason

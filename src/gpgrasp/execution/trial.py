@@ -50,7 +50,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
@@ -102,7 +102,9 @@ class TrialResult:
     """The outcome of one trial.
 
     ``success`` is the paper's stable grasp after lifting; ``reason`` says why not (None on
-    success): "object pushed on approach", "hand hit the table", "finger missed", "joint limit",
+    success): "object pushed on approach", "hand blocked on approach" (the palm ended more than
+    ``TrialSettings.blocked_m`` from its planned pose, ``approach_error_m``: the object, where the
+    model did not put it, stopped the hand), "hand hit the table", "finger missed", "joint limit",
     "closing timeout", "object dropped", "object slipped". ``disturbance`` maps each direction to pass/fail
     (empty if the test was off); ``disturbance_success`` is True when all six pass.
     ``shift_m`` / ``turn_deg`` are the object's motion relative to the hand from lift-off to the
@@ -114,7 +116,8 @@ class TrialResult:
     (:func:`~gpgrasp.execution.controller.force_distribution`), else why they are the
     friction-only fallback's (one force for every finger). ``assumed_mass_kg`` is the mass the
     desired forces were planned with and ``mass_source`` where it came from ("given", "estimated"
-    from the GP's volume, or the "prior"; :meth:`TrialSettings.robot_mass`). Guarded closing
+    from the GP's volume, or the "prior"; :meth:`TrialSettings.robot_mass`); ``assumed_mu`` the
+    friction coefficient they were planned with (``TrialSettings.assumed_mu``). Guarded closing
     (``TrialSettings.guarded``): ``finger_status`` per contact finger ("contact", "no contact",
     "finger missed", "joint limit"), ``searched_m`` how far each fingertip went past its planned
     contact along its push direction, ``search_limit_m`` how far it was allowed to search;
@@ -144,10 +147,12 @@ class TrialResult:
     force_fallback: str | None = None
     assumed_mass_kg: float | None = None
     mass_source: str | None = None
+    assumed_mu: float | None = None
     lifted: bool = True
     finger_status: tuple = ()
     searched_m: tuple = ()
     search_limit_m: tuple = ()
+    approach_error_m: float = 0.0
     frames: dict | None = field(default=None, repr=False, compare=False)
 
     def to_dict(self) -> dict:
@@ -321,6 +326,7 @@ class Trial:
         self._next_frame = 0.0
         self.push = None  # the planned push directions, once known (rolling contact)
         self.table_force = 0.0
+        self.approach_error_m = 0.0
 
     # -- recording --------------------------------------------------------------------------
     def _capture(self, phase: str) -> None:
@@ -420,6 +426,7 @@ class Trial:
             desired_forces_n=tuple(float(v) for v in self.forces.f_d),
             force_fallback=self.force_fallback,
             assumed_mass_kg=float(self.forces.mass_kg),
+            assumed_mu=float(self.forces.mu),
             mass_source=self.s.robot_mass()[2],
             fingers_in_contact=closing.in_contact,
             closing_seconds=closing.steps * self.s.control_dt,
@@ -428,6 +435,7 @@ class Trial:
             finger_status=closing.finger_status,
             searched_m=closing.searched_m,
             search_limit_m=closing.search_limit_m,
+            approach_error_m=self.approach_error_m,
             wall_seconds=time.perf_counter() - t_wall,
             perturbation=perturbation,
             frames=frames,
@@ -485,28 +493,44 @@ class Trial:
                 self.q_open[cols] = hand.zero_pose[cols]
 
     def _desired_forces(self, centre_m: np.ndarray) -> tuple[ForceDistribution, str | None]:
-        """Eq. (28)'s distribution about the GP's centre with the mass the robot assumes
-        (:meth:`TrialSettings.robot_mass`, never the simulated object's), or the recorded
-        friction-only fallback."""
+        """Eq. (28)'s distribution about the GP's centre with the mass and friction the robot
+        assumes (:meth:`TrialSettings.robot_mass`, ``assumed_mu``; never the simulated object's), or
+        the recorded friction-only fallback."""
         s, grasp = self.s, self.grasp
         mass_kg, mass_rel_sigma, _ = s.robot_mass()
+        mu = grasp.mu if s.assumed_mu is None else s.assumed_mu
+        self._centre_m = centre_m
         try:
-            forces = force_distribution(
-                grasp.contacts_m,
-                grasp.normals,
+            return self._forces_of(np.arange(grasp.k), raise_=True), None
+        except ValueError as exc:  # recorded: the trial says its forces are the fallback's
+            forces = _fallback_forces(len(grasp.contacts_m), mass_kg, mass_rel_sigma, mu, s)
+            return forces, f"friction-only desired forces: {exc}"
+
+    def _forces_of(self, fingers, raise_: bool = False) -> ForceDistribution | None:
+        """Eq. (28)'s distribution on the planned contacts of ``fingers`` (indices) alone, or None
+        (``raise_``: the ValueError) where they cannot hold the assumed weight in their cones."""
+        s, grasp = self.s, self.grasp
+        mass_kg, mass_rel_sigma, _ = s.robot_mass()
+        idx = np.asarray(fingers, dtype=int)
+        if len(idx) < 2 and not raise_:
+            return None
+        try:
+            return force_distribution(
+                grasp.contacts_m[idx],
+                grasp.normals[idx],
                 mass_kg=mass_kg,
-                mu=grasp.mu,
-                com_m=centre_m,
+                mu=grasp.mu if s.assumed_mu is None else s.assumed_mu,
+                com_m=self._centre_m,
                 gravity_dir=self.obj2world_nom[:3, :3].T @ np.array([0.0, 0.0, -1.0]),
                 safety=s.safety,
                 f_min_n=s.f_min_n,
                 mass_rel_sigma=mass_rel_sigma,
                 mu_rel_sigma=s.mu_rel_sigma,
             )
-            return forces, None
-        except ValueError as exc:  # recorded: the trial says its forces are the fallback's
-            forces = _fallback_forces(len(grasp.contacts_m), mass_kg, mass_rel_sigma, grasp.mu, s)
-            return forces, f"friction-only desired forces: {exc}"
+        except ValueError:
+            if raise_:
+                raise
+            return None
 
     def settle(self, perturbation: dict) -> None:
         """The object comes to rest at its perturbed pose; the hand waits at the pre-grasp."""
@@ -529,6 +553,7 @@ class Trial:
             self._advance("approach")
             self._watch_table()
         shift, turn = _relative_motion(obj_start, scene.object_pose(), scene.obj.com_m)
+        self.approach_error_m = float(np.linalg.norm(self._palm_offset()[1]))
         return shift > s.pushed_shift_m or turn > s.pushed_turn_deg
 
     def close(self) -> _Closing:
@@ -547,7 +572,8 @@ class Trial:
         )
         searched = np.zeros(k)
         status = ["closing"] * k
-        done, failed, steps = False, False, 0
+        gave_up = np.zeros(k, dtype=bool)  # guarded: a search that ended or a finger at its limits
+        done, steps = False, 0
         for steps in range(1, round(s.closing_timeout_s / s.control_dt) + 1):
             x_c, J, f_c = self._read()
             f = self._filter(f_c, s.control_dt)
@@ -555,30 +581,31 @@ class Trial:
             if s.guarded:
                 past = past_contact(x_plan, x_c, push)
                 searched = np.maximum(searched, past)
-                searching = (f < s.contact_n) & (past >= -s.controller.reach_tol_m)
+                searching = (f < s.contact_n) & (past >= -s.controller.reach_tol_m) & ~gave_up
                 for i in range(k):
+                    if gave_up[i]:
+                        continue
                     if status[i] == "searching" and f[i] >= s.contact_n:  # the search touched here
                         ctl.retarget(i, x_c[i])
                     if searching[i] and past[i] >= limit_m[i]:
-                        status[i] = "finger missed"
+                        status[i], gave_up[i], searching[i] = "finger missed", True, False
                     else:
                         status[i] = "searching" if searching[i] else "closing"
             if s.guarded:
                 q, tol = scene.joints(), s.joint_limit_tol_rad
                 lower, upper = q <= scene.joint_lo + tol, q >= scene.joint_hi - tol
-                dq, info = ctl.step(x_c, f_c, J, self.hand.dof, s.control_dt, searching, lower, upper)
-            else:
-                dq, info = ctl.step(x_c, f_c, J, self.hand.dof, s.control_dt)
-            if s.guarded:
+                dq, info = ctl.step(
+                    x_c, f_c, J, self.hand.dof, s.control_dt, searching, lower, upper, hold=gave_up
+                )
                 tips[(steps - 1) % n_stall] = x_c
                 if steps >= n_stall:
                     for i in self._at_joint_limit(tips, f, dq):
-                        status[i] = "joint limit"
-                failed = any(st in ("finger missed", "joint limit") for st in status)
+                        if not gave_up[i]:
+                            status[i], gave_up[i] = "joint limit", True
+            else:
+                dq, info = ctl.step(x_c, f_c, J, self.hand.dof, s.control_dt)
             if self.trace is not None:
                 self.trace.append((float(scene.data.time), x_c.copy(), f_c.copy(), info))
-            if failed:
-                break
             q_target = self._target(q_target + dq)
             scene.set_ctrl(q_target)
             self._advance("closing")
@@ -586,23 +613,34 @@ class Trial:
             history[(steps - 1) % need] = f
             if steps >= need:
                 touching, stable = self._settled(history)
-                over = touching & stable if s.guarded else ctl.done(touching, stable)
+                over = (touching & stable) | gave_up if s.guarded else ctl.done(touching, stable)
                 if over.all():
                     done = True
                     break
         contact = scene.contact_summary()
         forces = scene.finger_object_forces()
         in_contact = tuple(bool(contact["fingers"][i]) for i in self._finger_idx)
-        failure = next((st for st in status if st in ("finger missed", "joint limit")), None)
-        if failure is None and not done and s.guarded and not (self.f_filt >= s.contact_n).all():
-            failure = "closing timeout"  # a finger still not touching: the robot does not lift
+        failure = None
+        if s.guarded:
+            touching = self.f_filt >= s.contact_n
+            if touching.sum() < s.min_lift_fingers:  # nothing to lift with: the robot does not
+                failure = next((st for st in status if st in ("finger missed", "joint limit")), None)
+                failure = failure or "closing timeout"
+            elif not touching.all():  # the touching fingers lift, with eq. (28)'s share if it has one
+                held = self._forces_of(np.flatnonzero(touching))
+                if held is not None:
+                    f_d = np.zeros(k)
+                    f_d[touching] = held.f_d
+                    ctl.targets = replace(ctl.targets, f_d=f_d)
         final = tuple(
-            st if st in ("finger missed", "joint limit") else ("contact" if c else "no contact")
-            for st, c in zip(status, in_contact, strict=True)
+            st
+            if st in ("finger missed", "joint limit") and f < s.contact_n
+            else ("contact" if c else "no contact")
+            for st, c, f in zip(status, in_contact, self.f_filt, strict=True)
         )
         return _Closing(
             steps=steps,
-            timed_out=not done and not failed,
+            timed_out=not done,
             in_contact=in_contact,
             contact_forces=tuple(float(forces[i]) for i in self._finger_idx),
             sensed_forces=tuple(float(v) for v in scene.touch(self.fingers)),
@@ -614,6 +652,12 @@ class Trial:
             searched_m=tuple(float(max(v, 0.0)) for v in searched),
             search_limit_m=tuple(float(v) for v in limit_m),
         )
+
+    def _palm_offset(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(R, t)`` taking the planned palm frame into the palm's measured frame (the arm's
+        kinematics): where the palm stopped short of or gave way from its planned pose."""
+        T = np.linalg.inv(self.scene.palm_pose()) @ self.hand2world
+        return T[:3, :3], T[:3, 3]
 
     def _at_joint_limit(self, tips: np.ndarray, f: np.ndarray, dq: np.ndarray) -> list[int]:
         """Fingers not touching whose tip moved less than ``stall_m`` over the window ``tips``
@@ -665,6 +709,8 @@ class Trial:
         """The first cause of a failed trial, in the order the phases could cause it."""
         if pushed:
             return "object pushed on approach"
+        if self.approach_error_m > self.s.blocked_m:
+            return "hand blocked on approach"
         if self.table_force > self.s.table_force_n:
             return "hand hit the table"
         if closing.failure is not None:

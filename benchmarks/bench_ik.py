@@ -163,7 +163,7 @@ def bench_hand(name: str, n_test: int, n_refine: int, n_cobyla: int, seed: int) 
 def planned_grasps(objects, bands, starts: int, seed: int) -> dict:
     """{(object, s_thresh): (gp, grasps)} on partial-view GPs, and the planning seconds."""
     from gpgrasp.objects import load_object
-    from gpgrasp.planning.planner import plan_grasps
+    from gpgrasp.planning.planner import PlannerSettings, plan_grasps
     from gpgrasp.shape.modeling import ViewSpec, model_from_mesh
 
     out = {}
@@ -173,7 +173,7 @@ def planned_grasps(objects, bands, starts: int, seed: int) -> dict:
         ).gp
         for s_thresh in bands:
             t0 = time.perf_counter()
-            plan = plan_grasps(gp, starts=starts, s_thresh=s_thresh, seed=seed, workers=1)
+            plan = plan_grasps(gp, PlannerSettings(starts=starts, s_thresh=s_thresh, seed=seed), workers=1)
             out[(obj, s_thresh)] = (gp, plan.grasps, time.perf_counter() - t0)
     return out
 

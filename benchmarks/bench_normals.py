@@ -33,6 +33,7 @@ from gpgrasp.planning.planner import (
     NORMAL_MARGIN_DEG,
     NORMAL_THRESH_DEG,
     W_MIN,
+    PlannerSettings,
     plan_grasps,
 )
 from gpgrasp.planning.wrenches import form_closure, primitive_wrenches
@@ -61,7 +62,7 @@ def normal_error_deg(grasp, mesh: trimesh.Trimesh) -> float:
 
 
 def run_one(label, mesh, view, gp, seed, starts, planner: dict, setting: str) -> dict:
-    res = plan_grasps(gp, starts=starts, seed=seed, **planner)
+    res = plan_grasps(gp, PlannerSettings(starts=starts, seed=seed, **planner))
     ok = [true_closure(gp, g, mesh) for g in res.grasps]
     err = [normal_error_deg(g, mesh) for g in res.grasps]
     return {

@@ -16,7 +16,7 @@ from scipy.optimize import minimize
 
 from _common import emit, parser, shared_objects
 from gpgrasp.objects import load_object
-from gpgrasp.planning.planner import _StartSolver, initial_contacts, plan_grasps
+from gpgrasp.planning.planner import PlannerSettings, _StartSolver, initial_contacts, plan_grasps
 from gpgrasp.shape.modeling import ViewSpec, model_from_mesh
 
 PAPER = {  # Table 4: grasps of 1000, seconds per trial, Q (cm)
@@ -96,7 +96,10 @@ def main() -> None:
             evaluate=False,
         ).gp
         res = plan_grasps(
-            gp, starts=args.starts, s_thresh=args.s_thresh, seed=args.seed, normal_thresh_deg=None
+            gp,
+            PlannerSettings(
+                starts=args.starts, s_thresh=args.s_thresh, seed=args.seed, normal_thresh_deg=None
+            ),
         )  # the paper's planner (Table 4)
         s = res.summary()
         n_sl = min(args.slsqp_starts, args.starts)

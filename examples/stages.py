@@ -8,14 +8,14 @@ import numpy as np
 from gpgrasp.execution import simulate_grasps
 from gpgrasp.ik import configure_grasps
 from gpgrasp.objects import load_object
-from gpgrasp.planning import plan_grasps
+from gpgrasp.planning import PlannerSettings, plan_grasps
 from gpgrasp.shape.modeling import ViewSpec, model_from_mesh
 
 obj = load_object("cylinder")
 model = model_from_mesh(obj.mesh, ViewSpec(view="partial", azimuth_deg=30), rng=np.random.default_rng(0))
 print("shape:", model.summary())
 
-plan = plan_grasps(model.gp, starts=200, s_thresh=0.03, seed=0)
+plan = plan_grasps(model.gp, PlannerSettings(starts=200, s_thresh=0.03, seed=0))
 print(
     "planning:",
     {k: v for k, v in plan.summary().items() if k in ("starts", "grasps", "seconds_per_trial_median")},

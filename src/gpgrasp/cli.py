@@ -232,25 +232,27 @@ def _add_model(sub) -> None:
 # ----------------------------------------------------------------------------- plan
 def run_planning(gp, args, *, progress: bool):
     """Shared by ``plan``, ``demo`` and ``run``: multi-start planning on a fitted model."""
-    from .planning.planner import plan_grasps
+    from .planning.planner import PlannerSettings, plan_grasps
 
     return plan_grasps(
         gp,
-        starts=args.starts,
-        s_thresh=args.s_thresh,
-        mu=args.mu,
-        contacts=args.contacts,
-        init=args.init,
-        seed=args.seed,
+        PlannerSettings(
+            starts=args.starts,
+            s_thresh=args.s_thresh,
+            mu=args.mu,
+            contacts=args.contacts,
+            init=args.init,
+            seed=args.seed,
+            solver=getattr(args, "solver", "batched"),
+            normal_thresh_deg=getattr(args, "normal_thresh", None),
+            normal_mode=getattr(args, "normal_mode", "filter"),
+            normal_margin_deg=getattr(args, "normal_margin", None),
+            margin_mode=getattr(args, "margin_mode", "constraint"),
+            min_radius_m=None if getattr(args, "min_radius", None) is None else args.min_radius / 1000.0,
+            facing_max_deg=getattr(args, "facing_max", None),
+        ),
         workers=args.workers,
         progress=progress,
-        solver=getattr(args, "solver", "batched"),
-        normal_thresh_deg=getattr(args, "normal_thresh", None),
-        normal_mode=getattr(args, "normal_mode", "filter"),
-        normal_margin_deg=getattr(args, "normal_margin", None),
-        margin_mode=getattr(args, "margin_mode", "constraint"),
-        min_radius_m=None if getattr(args, "min_radius", None) is None else args.min_radius / 1000.0,
-        facing_max_deg=getattr(args, "facing_max", None),
     )
 
 

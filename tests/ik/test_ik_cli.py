@@ -24,14 +24,14 @@ from gpgrasp.ik import (
 def planned(tmp_path_factory):
     """The cylinder seen from one side, its GP model and planned grasps (files and objects)."""
     from gpgrasp.objects import load_object
-    from gpgrasp.planning.planner import plan_grasps
+    from gpgrasp.planning.planner import PlannerSettings, plan_grasps
     from gpgrasp.shape.modeling import ViewSpec, model_from_mesh
 
     folder = tmp_path_factory.mktemp("planned")
     res = model_from_mesh(
         load_object("cylinder").mesh, ViewSpec(view="partial"), rng=np.random.default_rng(0)
     )
-    plan = plan_grasps(res.gp, starts=40, workers=1)
+    plan = plan_grasps(res.gp, PlannerSettings(starts=40), workers=1)
     assert plan.grasps, plan.reason
     res.gp.save(folder / "model.npz")
     save_grasps(folder / "grasps.json", plan)

@@ -11,6 +11,7 @@ from gpgrasp.planning.planner import (
     NORMAL_MARGIN_DEG,
     NORMAL_THRESH_DEG,
     GraspCandidate,
+    PlannerSettings,
     curvature_radius_m,
     facing_deg,
     plan_grasps,
@@ -33,7 +34,9 @@ def cylinder_gp():
 def plan(cylinder_gp):
     """The paper's NLP, without the cap on the normals' uncertainty (tested below)."""
     return plan_grasps(
-        cylinder_gp, starts=24, s_thresh=0.06, seed=3, workers=1, normal_thresh_deg=None, w_min=0.0
+        cylinder_gp,
+        PlannerSettings(starts=24, s_thresh=0.06, seed=3, normal_thresh_deg=None, w_min=0.0),
+        workers=1,
     )
 
 
@@ -64,19 +67,21 @@ def test_cone_coefficients_balance_the_wrenches(cylinder_gp, plan):
 
 
 def test_a_tighter_threshold_never_gives_larger_variances(cylinder_gp, plan):
-    tight = plan_grasps(cylinder_gp, starts=24, s_thresh=0.01, seed=3, workers=1)
+    tight = plan_grasps(cylinder_gp, PlannerSettings(starts=24, s_thresh=0.01, seed=3), workers=1)
     assert tight.grasps
     assert tight.summary()["max_variance"] <= plan.summary()["max_variance"] + 1e-9
     assert tight.summary()["max_variance"] <= 0.01 + KEEP_VIOLATION
 
 
 def test_a_threshold_below_the_smallest_variance_gives_no_grasps_and_a_reason(cylinder_gp):
-    res = plan_grasps(cylinder_gp, starts=10, s_thresh=1e-6, workers=1)
+    res = plan_grasps(cylinder_gp, PlannerSettings(starts=10, s_thresh=1e-6), workers=1)
     assert res.grasps == [] and "smallest surface variance" in res.reason
 
 
 def test_same_seed_same_grasps_and_workers_do_not_matter(cylinder_gp, plan):
-    again = plan_grasps(cylinder_gp, starts=24, s_thresh=0.06, seed=3, workers=1, **PAPER_NLP)
+    again = plan_grasps(
+        cylinder_gp, PlannerSettings(starts=24, s_thresh=0.06, seed=3, **PAPER_NLP), workers=1
+    )
     assert [g.start for g in again.grasps] == [g.start for g in plan.grasps]
     for a, b in zip(again.grasps, plan.grasps, strict=True):
         np.testing.assert_allclose(a.contacts_m, b.contacts_m, atol=1e-9)
@@ -85,7 +90,9 @@ def test_same_seed_same_grasps_and_workers_do_not_matter(cylinder_gp, plan):
     old = planner.PARALLEL_MIN_STARTS
     planner.PARALLEL_MIN_STARTS = 1
     try:
-        par = plan_grasps(cylinder_gp, starts=24, s_thresh=0.06, seed=3, workers=2, **PAPER_NLP)
+        par = plan_grasps(
+            cylinder_gp, PlannerSettings(starts=24, s_thresh=0.06, seed=3, **PAPER_NLP), workers=2
+        )
     finally:
         planner.PARALLEL_MIN_STARTS = old
     assert [g.start for g in par.grasps] == [g.start for g in plan.grasps]
@@ -103,12 +110,12 @@ def test_duplicates_are_removed(cylinder_gp, plan):
 
 
 def test_four_contacts_on_the_cylinder(cylinder_gp):
-    res = plan_grasps(cylinder_gp, starts=8, contacts=4, s_thresh=0.06, workers=1)
+    res = plan_grasps(cylinder_gp, PlannerSettings(starts=8, contacts=4, s_thresh=0.06), workers=1)
     assert res.grasps and res.grasps[0].contacts_m.shape == (4, 3)
 
 
 def test_surface_initialisation(cylinder_gp):
-    res = plan_grasps(cylinder_gp, starts=8, init="surface", s_thresh=0.06, workers=1)
+    res = plan_grasps(cylinder_gp, PlannerSettings(starts=8, init="surface", s_thresh=0.06), workers=1)
     assert res.grasps
 
 
@@ -132,7 +139,7 @@ def test_candidate_json_round_trip(plan):
 )
 def test_bad_parameters(cylinder_gp, kw, match):
     with pytest.raises(ValueError, match=match):
-        plan_grasps(cylinder_gp, **{"starts": 2, "workers": 1, **kw})
+        plan_grasps(cylinder_gp, PlannerSettings(**{"starts": 2, **kw}), workers=1)
 
 
 def test_plan_command(tmp_path, capsys, cylinder_gp):
@@ -200,7 +207,9 @@ def test_plan_command_missing_or_corrupt_model(tmp_path, capsys):
 
 
 def test_ipopt_alone_agrees_with_the_batched_route(cylinder_gp, plan):
-    ref = plan_grasps(cylinder_gp, starts=24, s_thresh=0.06, seed=3, workers=1, solver="ipopt", **PAPER_NLP)
+    ref = plan_grasps(
+        cylinder_gp, PlannerSettings(starts=24, s_thresh=0.06, seed=3, solver="ipopt", **PAPER_NLP), workers=1
+    )
     assert all(r.status.startswith("ipopt") for r in ref.starts)
     assert all(r.status.startswith("batched") for r in plan.starts)
     # both keep (nearly) every start; the solutions may differ (the optimum is not isolated)
@@ -214,7 +223,9 @@ def test_the_normal_cap_keeps_only_trusted_grasps_and_records_their_normals(cyli
     plan_uncapped = plan
     cap = 45.0
     capped = plan_grasps(
-        cylinder_gp, starts=24, s_thresh=0.06, seed=3, workers=1, normal_thresh_deg=cap, normal_margin_deg=0.0
+        cylinder_gp,
+        PlannerSettings(starts=24, s_thresh=0.06, seed=3, normal_thresh_deg=cap, normal_margin_deg=0.0),
+        workers=1,
     )
     by_start = {g.start: g for g in plan_uncapped.grasps}
     assert capped.grasps and len(capped.grasps) < len(plan_uncapped.grasps)
@@ -236,13 +247,15 @@ def test_the_normal_cap_as_a_constraint_holds_in_both_solvers(cylinder_gp):
     for solver in ("batched", "ipopt"):
         res = plan_grasps(
             cylinder_gp,
-            starts=6,
-            s_thresh=0.06,
-            seed=1,
+            PlannerSettings(
+                starts=6,
+                s_thresh=0.06,
+                seed=1,
+                solver=solver,
+                normal_thresh_deg=45.0,
+                normal_mode="constraint",
+            ),
             workers=1,
-            solver=solver,
-            normal_thresh_deg=45.0,
-            normal_mode="constraint",
         )
         assert res.grasps, solver
         for g in res.grasps:
@@ -252,7 +265,7 @@ def test_the_normal_cap_as_a_constraint_holds_in_both_solvers(cylinder_gp):
 @pytest.mark.parametrize("bad", [-5.0, 0.0, float("nan"), 90.0, float("inf")])
 def test_bad_normal_thresh_is_a_value_error_naming_it(cylinder_gp, bad, tmp_path, capsys):
     with pytest.raises(ValueError, match="normal_thresh_deg"):
-        plan_grasps(cylinder_gp, starts=2, normal_thresh_deg=bad)
+        plan_grasps(cylinder_gp, PlannerSettings(starts=2, normal_thresh_deg=bad))
     model = tmp_path / "m.npz"
     cylinder_gp.save(model)
     assert main(["plan", str(model), "--out", str(tmp_path / "g.json"), "--normal-thresh", str(bad)]) != 0
@@ -273,7 +286,9 @@ def _tilted(n: np.ndarray, max_angle: float, rng) -> np.ndarray:
 def test_with_a_margin_every_grasp_survives_normal_error_within_it(cylinder_gp, solver):
     margin = 10.0
     res = plan_grasps(
-        cylinder_gp, starts=12, s_thresh=0.06, seed=3, workers=1, solver=solver, normal_margin_deg=margin
+        cylinder_gp,
+        PlannerSettings(starts=12, s_thresh=0.06, seed=3, solver=solver, normal_margin_deg=margin),
+        workers=1,
     )
     assert res.grasps and res.settings["normal_margin_deg"] == margin
     mu_eff = narrowed_mu(0.8, np.radians(margin), 8)
@@ -288,9 +303,11 @@ def test_with_a_margin_every_grasp_survives_normal_error_within_it(cylinder_gp, 
 
 
 def test_the_margin_as_a_filter_only_removes(cylinder_gp):
-    kw = {"starts": 24, "s_thresh": 0.06, "seed": 3, "workers": 1, "normal_thresh_deg": 45.0}
-    plain = plan_grasps(cylinder_gp, normal_margin_deg=0.0, **kw)
-    filt = plan_grasps(cylinder_gp, normal_margin_deg=1.0, margin_mode="filter", **kw)
+    kw = {"starts": 24, "s_thresh": 0.06, "seed": 3, "normal_thresh_deg": 45.0}
+    plain = plan_grasps(cylinder_gp, PlannerSettings(normal_margin_deg=0.0, **kw), workers=1)
+    filt = plan_grasps(
+        cylinder_gp, PlannerSettings(normal_margin_deg=1.0, margin_mode="filter", **kw), workers=1
+    )
     assert filt.grasps and {g.start for g in filt.grasps} <= {g.start for g in plain.grasps}
     rng = np.random.default_rng(1)
     for g in filt.grasps:  # robust to normal error within the margin, with any tangent basis
@@ -308,7 +325,7 @@ def test_the_default_margin_comes_with_the_cap_and_the_paper_has_none(cylinder_g
     for g in plan.grasps:  # the paper's cones
         np.testing.assert_array_equal(g.mu_eff, 0.8)
         np.testing.assert_array_equal(g.cone_margin, 0.0)
-    res = plan_grasps(cylinder_gp, starts=2, s_thresh=0.06, workers=1)
+    res = plan_grasps(cylinder_gp, PlannerSettings(starts=2, s_thresh=0.06), workers=1)
     assert res.settings["normal_margin_deg"] == NORMAL_MARGIN_DEG
     assert res.settings["normal_thresh_deg"] == NORMAL_THRESH_DEG
 
@@ -327,7 +344,7 @@ def test_records_without_the_margin_fields_still_load(plan):
 @pytest.mark.parametrize("bad", [-1.0, float("nan"), float("inf"), 36.5, 80.0])
 def test_bad_normal_margin_is_a_value_error_naming_it(cylinder_gp, bad, tmp_path, capsys):
     with pytest.raises(ValueError, match="normal_margin_deg"):
-        plan_grasps(cylinder_gp, starts=2, normal_margin_deg=bad)
+        plan_grasps(cylinder_gp, PlannerSettings(starts=2, normal_margin_deg=bad))
     model = tmp_path / "m.npz"
     cylinder_gp.save(model)
     out = tmp_path / "g.json"
@@ -335,7 +352,7 @@ def test_bad_normal_margin_is_a_value_error_naming_it(cylinder_gp, bad, tmp_path
     assert "--normal-margin" in capsys.readouterr().err
     assert not out.exists()
     with pytest.raises(ValueError, match="margin_mode"):
-        plan_grasps(cylinder_gp, starts=2, margin_mode="both")
+        plan_grasps(cylinder_gp, PlannerSettings(starts=2, margin_mode="both"))
 
 
 def test_plan_command_records_the_margin(tmp_path, capsys, cylinder_gp):
@@ -381,7 +398,9 @@ def test_facing_is_the_angle_to_the_nearest_observed_normal(cylinder_gp):
 
 def test_robust_grasps_pass_the_curvature_and_facing_checks(cylinder_gp):
     res = plan_grasps(
-        cylinder_gp, starts=12, s_thresh=0.06, seed=3, workers=1, min_radius_m=0.01, facing_max_deg=60
+        cylinder_gp,
+        PlannerSettings(starts=12, s_thresh=0.06, seed=3, min_radius_m=0.01, facing_max_deg=60),
+        workers=1,
     )
     assert res.grasps
     for g in res.grasps:
@@ -406,7 +425,7 @@ def test_robust_grasps_pass_the_curvature_and_facing_checks(cylinder_gp):
 )
 def test_bad_trust_checks_are_value_errors_naming_them(cylinder_gp, kw, match, tmp_path, capsys):
     with pytest.raises(ValueError, match=match):
-        plan_grasps(cylinder_gp, starts=2, **kw)
+        plan_grasps(cylinder_gp, PlannerSettings(starts=2, **kw))
     model = tmp_path / "m.npz"
     cylinder_gp.save(model)
     out = tmp_path / "g.json"

@@ -94,12 +94,14 @@ def run_tables(
 
 def _band_cells(label, src, obj, gp, s_thresh, hands, configurations, o, settings, workers, progress) -> list:
     """One S_thresh band of one object: plan, then per hand choose, execute and tabulate."""
-    from ..planning.planner import plan_grasps
+    from ..planning.planner import PlannerSettings, plan_grasps
 
     table_z = float(obj.mesh.bounds[0, 2])
     t_plan = time.perf_counter()
     plan = plan_grasps(
-        gp, starts=o.starts, s_thresh=s_thresh, seed=o.seed, workers=workers, normal_thresh_deg=None
+        gp,
+        PlannerSettings(starts=o.starts, s_thresh=s_thresh, seed=o.seed, normal_thresh_deg=None),
+        workers=workers,
     )  # the paper's planner
     plan_s = time.perf_counter() - t_plan
     ranked = sorted(plan.grasps, key=lambda g: -float(np.sum(g.variances)))

@@ -246,7 +246,7 @@ class _Stages:
     def plan(self) -> None:
         from ..formats.grasps import save_grasps
         from ..planning.figure import plot_grasps
-        from ..planning.planner import plan_grasps
+        from ..planning.planner import PlannerSettings, plan_grasps
 
         cfg = self.cfg
         s_thresh = cfg.s_thresh
@@ -260,14 +260,16 @@ class _Stages:
         t0 = time.perf_counter()
         res = plan_grasps(
             self.gp,
-            starts=cfg.starts,
-            s_thresh=s_thresh,
-            mu=cfg.mu,
-            contacts=len(self.hand.contact_fingers),
-            seed=cfg.seed,
+            PlannerSettings(
+                starts=cfg.starts,
+                s_thresh=s_thresh,
+                mu=cfg.mu,
+                contacts=len(self.hand.contact_fingers),
+                seed=cfg.seed,
+                normal_thresh_deg=cfg.normal_thresh_deg,
+            ),
             workers=cfg.workers,
             progress=self.progress,
-            normal_thresh_deg=cfg.normal_thresh_deg,
         )
         res = replace(res, meta={"model": "model.npz"})
         save_grasps(self.dir / "grasps.json", res)

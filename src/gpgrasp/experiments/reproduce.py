@@ -119,18 +119,20 @@ def _object_friction(label: str, grid) -> float | str:
 def plan_cell(cell: dict) -> dict:
     """Plan on a saved model; save the grasps; return Table 4's figures."""
     from ..formats.grasps import save_grasps
-    from ..planning.planner import plan_grasps
+    from ..planning.planner import PlannerSettings, plan_grasps
     from ..shape.gpis import GPIS
 
     gp = GPIS.load(cell["model"])
     res = plan_grasps(
         gp,
-        starts=cell["starts"],
-        s_thresh=cell["s_thresh"],
-        seed=cell["seed"],
-        contacts=cell.get("contacts", 3),
+        PlannerSettings(
+            starts=cell["starts"],
+            s_thresh=cell["s_thresh"],
+            seed=cell["seed"],
+            contacts=cell.get("contacts", 3),
+            normal_thresh_deg=None,
+        ),
         workers=cell.get("workers", 1),
-        normal_thresh_deg=None,  # the paper's planner (Table 4): no cap on the normals' uncertainty
     )
     save_grasps(cell["grasps"], replace(res, meta={"model": cell["model"]}))
     return res.summary()

@@ -52,6 +52,7 @@ __all__ = [
     "W_MIN",
     "GraspCandidate",
     "PlanResult",
+    "PlannerSettings",
     "StartRecord",
     "check_normal_margin_deg",
     "check_normal_thresh_deg",
@@ -523,37 +524,12 @@ def _same_grasp(a: np.ndarray, b: np.ndarray, tol: float) -> bool:
     return False
 
 
-def plan_grasps(
-    gp: GPIS,
-    *,
-    starts: int = 1000,
-    s_thresh: float = 0.03,
-    mu: float = 0.8,
-    contacts: int = 3,
-    cone_edges: int = 8,
-    init: str = "paper",
-    seed: int = 0,
-    d_min_m: float = 0.02,
-    phi_min: float | None = None,
-    dedup_tol_m: float = 1e-3,
-    workers: int | None = None,
-    progress: bool = False,
-    solver: str = "batched",
-    ipopt_options: dict | None = None,
-    normal_thresh_deg: float | None = NORMAL_THRESH_DEG,
-    w_min: float = W_MIN,
-    normal_mode: str = "filter",
-    normal_margin_deg: float | None = None,
-    margin_mode: str = "constraint",
-    min_radius_m: float | None = None,
-    facing_max_deg: float | None = None,
-) -> PlanResult:
-    """Plan grasps on ``gp`` from ``starts`` initial guesses (see the module docstring).
+@dataclass(frozen=True)
+class PlannerSettings:
+    """Everything the contact planner depends on besides the model (see the module docstring).
 
     Parameters
     ----------
-    gp : GPIS
-        The fitted shape model.
     starts : int
         Number of initial guesses (the paper: 1,000).
     s_thresh : float
@@ -572,10 +548,6 @@ def plan_grasps(
         Lower bound of the cone coefficients (default 0.1 / (k m)).
     dedup_tol_m : float
         Two kept grasps whose contacts agree within this (metres), up to order, count once.
-    workers : int, optional
-        Worker processes (default: the machine's cores; 1 solves in this process).
-    progress : bool
-        Show a progress bar over the starts.
     solver : {"batched", "ipopt"}
         The batched interior point finished by IPOPT (default), or IPOPT alone from every start.
     ipopt_options : dict, optional
@@ -610,54 +582,104 @@ def plan_grasps(
         point, degrees, in (0, 180] (180 lifts it). Default: :data:`FACING_MAX_DEG` with the
         normal cap, 180 without.
     """
+
+    starts: int = 1000
+    s_thresh: float = 0.03
+    mu: float = 0.8
+    contacts: int = 3
+    cone_edges: int = 8
+    init: str = "paper"
+    seed: int = 0
+    d_min_m: float = 0.02
+    phi_min: float | None = None
+    dedup_tol_m: float = 1e-3
+    solver: str = "batched"
+    ipopt_options: dict | None = None
+    normal_thresh_deg: float | None = NORMAL_THRESH_DEG
+    w_min: float = W_MIN
+    normal_mode: str = "filter"
+    normal_margin_deg: float | None = None
+    margin_mode: str = "constraint"
+    min_radius_m: float | None = None
+    facing_max_deg: float | None = None
+
+    @classmethod
+    def paper(cls, **changes) -> PlannerSettings:
+        """The paper's planner: no cap on the normals, the paper's cones, no curvature or facing
+        check (``changes`` set other fields)."""
+        return cls(**{"normal_thresh_deg": None, **changes})
+
+    def resolved(self) -> dict:
+        """Every field checked (a ValueError naming it) and the defaults that depend on the cap
+        settled: the settings record the planner runs with and GRASPS.json keeps."""
+        starts = check_int("starts", self.starts, minimum=1)
+        check_positive("s_thresh", self.s_thresh)
+        check_positive("mu", self.mu)
+        contacts = check_int("contacts", self.contacts, minimum=2)
+        cone_edges = check_int("cone_edges", self.cone_edges, minimum=3)
+        check_positive("d_min_m", self.d_min_m)
+        check_positive("dedup_tol_m", self.dedup_tol_m)
+        check_choice("solver", self.solver, ("batched", "ipopt"))
+        cap = self.normal_thresh_deg
+        if cap is not None:
+            check_normal_thresh_deg(cap)
+        check_nonnegative("w_min", self.w_min)
+        check_choice("normal_mode", self.normal_mode, ("filter", "constraint"))
+        margin = self.normal_margin_deg
+        if margin is None:
+            margin = 0.0 if cap is None else NORMAL_MARGIN_DEG
+        margin = check_normal_margin_deg(margin, self.mu, cone_edges)
+        check_choice("margin_mode", self.margin_mode, ("constraint", "filter"))
+        robust = cap is not None  # the defaults of the trusted-normal checks apply
+        min_radius_m = self.min_radius_m
+        if min_radius_m is None:
+            min_radius_m = MIN_RADIUS_M if robust else 0.0
+        check_nonnegative("min_radius_m", min_radius_m)
+        facing = self.facing_max_deg
+        if facing is None:
+            facing = FACING_MAX_DEG if robust else 180.0
+        check_positive("facing_max_deg", facing)
+        if not facing <= 180.0:
+            raise ValueError(f"facing_max_deg must be at most 180 degrees, got {facing!r}")
+        return {
+            "solver": self.solver,
+            "starts": starts,
+            "s_thresh": float(self.s_thresh),
+            "mu": float(self.mu),
+            "contacts": contacts,
+            "cone_edges": cone_edges,
+            "init": self.init,
+            "seed": int(self.seed),
+            "d_min_m": float(self.d_min_m),
+            "phi_min": self.phi_min,
+            "dedup_tol_m": float(self.dedup_tol_m),
+            "ipopt_options": self.ipopt_options or {},
+            "normal_thresh_deg": None if cap is None else float(cap),
+            "w_min": float(self.w_min),
+            "normal_mode": self.normal_mode,
+            "normal_margin_deg": margin,
+            "mu_eff": narrowed_mu(self.mu, math.radians(margin), cone_edges),
+            "margin_mode": self.margin_mode,
+            "min_radius_m": float(min_radius_m),
+            "facing_max_deg": float(facing),
+        }
+
+
+def plan_grasps(
+    gp: GPIS,
+    settings: PlannerSettings | None = None,
+    *,
+    workers: int | None = None,
+    progress: bool = False,
+) -> PlanResult:
+    """Plan grasps on ``gp`` from ``settings.starts`` initial guesses (see the module docstring
+    and :class:`PlannerSettings`) over ``workers`` processes (default: the machine's cores; 1
+    solves in this process), with a progress bar over the starts when ``progress``."""
     gp.check_fitted()
-    starts = check_int("starts", starts, minimum=1)
-    check_positive("s_thresh", s_thresh)
-    check_positive("mu", mu)
-    contacts = check_int("contacts", contacts, minimum=2)
-    cone_edges = check_int("cone_edges", cone_edges, minimum=3)
-    check_positive("d_min_m", d_min_m)
-    check_positive("dedup_tol_m", dedup_tol_m)
-    check_choice("solver", solver, ("batched", "ipopt"))
-    if normal_thresh_deg is not None:
-        check_normal_thresh_deg(normal_thresh_deg)
-    check_nonnegative("w_min", w_min)
-    check_choice("normal_mode", normal_mode, ("filter", "constraint"))
-    if normal_margin_deg is None:
-        normal_margin_deg = 0.0 if normal_thresh_deg is None else NORMAL_MARGIN_DEG
-    normal_margin_deg = check_normal_margin_deg(normal_margin_deg, mu, cone_edges)
-    check_choice("margin_mode", margin_mode, ("constraint", "filter"))
-    robust = normal_thresh_deg is not None  # the defaults of the trusted-normal checks apply
-    if min_radius_m is None:
-        min_radius_m = MIN_RADIUS_M if robust else 0.0
-    check_nonnegative("min_radius_m", min_radius_m)
-    if facing_max_deg is None:
-        facing_max_deg = FACING_MAX_DEG if robust else 180.0
-    check_positive("facing_max_deg", facing_max_deg)
-    if not facing_max_deg <= 180.0:
-        raise ValueError(f"facing_max_deg must be at most 180 degrees, got {facing_max_deg!r}")
-    settings = {
-        "solver": solver,
-        "starts": starts,
-        "s_thresh": float(s_thresh),
-        "mu": float(mu),
-        "contacts": contacts,
-        "cone_edges": cone_edges,
-        "init": init,
-        "seed": int(seed),
-        "d_min_m": float(d_min_m),
-        "phi_min": phi_min,
-        "dedup_tol_m": float(dedup_tol_m),
-        "ipopt_options": ipopt_options or {},
-        "normal_thresh_deg": None if normal_thresh_deg is None else float(normal_thresh_deg),
-        "w_min": float(w_min),
-        "normal_mode": normal_mode,
-        "normal_margin_deg": normal_margin_deg,
-        "mu_eff": narrowed_mu(mu, math.radians(normal_margin_deg), cone_edges),
-        "margin_mode": margin_mode,
-        "min_radius_m": float(min_radius_m),
-        "facing_max_deg": float(facing_max_deg),
-    }
+    settings = (settings or PlannerSettings()).resolved()
+    starts, s_thresh, contacts = settings["starts"], settings["s_thresh"], settings["contacts"]
+    solver, init, seed = settings["solver"], settings["init"], settings["seed"]
+    dedup_tol_m, normal_thresh_deg = settings["dedup_tol_m"], settings["normal_thresh_deg"]
     t0 = time.perf_counter()
     # the best any contact can do: the smallest variance on the surface (at the training points)
     min_var = float(gp.predict(gp.surface_points_m).cov.min())

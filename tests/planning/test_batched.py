@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from gpgrasp.objects import load_object
-from gpgrasp.planning.batched import STATUS, solve_batched
+from gpgrasp.planning.batched import STATUS, BatchOptions, solve_batched
 from gpgrasp.planning.nlp import GraspNLP
 from gpgrasp.planning.problem import IPOPT_DEFAULTS, IpoptSolver
 from gpgrasp.planning.wrenches import form_closure, primitive_wrenches, rotate_min
@@ -116,7 +116,7 @@ def test_an_infeasible_problem_is_reported_not_converged(partial_sphere):
     floor = gp.predict(gp.X_, normalized=True).cov.min()
     P0 = X0[:4, : 3 * nlp.k].reshape(4, nlp.k, 3)
     PAR = nlp.parameters(P0, 0.01 * floor)
-    res = solve_batched(nlp, nlp.initial_x(P0), PAR, max_iter=60)
+    res = solve_batched(nlp, nlp.initial_x(P0), PAR, BatchOptions(max_iter=60))
     assert not res.converged.any()
     assert set(res.status.tolist()) <= {STATUS.index("infeasible"), STATUS.index("max_iter")}
     assert (res.constr_viol > 1e-5).all()
@@ -124,7 +124,7 @@ def test_an_infeasible_problem_is_reported_not_converged(partial_sphere):
 
 def test_exact_hessian_variant_converges(partial_sphere):
     nlp, X0, PAR, _ = partial_sphere
-    res = solve_batched(nlp, X0[:4], PAR[:4], hessian="exact", mu_strategy="monotone")
+    res = solve_batched(nlp, X0[:4], PAR[:4], BatchOptions(hessian="exact", mu_strategy="monotone"))
     assert res.converged.sum() >= 3
     warm = IpoptSolver(nlp, warm=True)
     for i in np.flatnonzero(res.converged):
@@ -158,6 +158,6 @@ def test_input_validation(partial_sphere):
     with pytest.raises(ValueError, match="PAR must be"):
         solve_batched(nlp, X0, PAR[:3])
     with pytest.raises(ValueError, match="hessian"):
-        solve_batched(nlp, X0, PAR, hessian="sr1")
+        solve_batched(nlp, X0, PAR, BatchOptions(hessian="sr1"))
     with pytest.raises(ValueError, match="finite"):
         solve_batched(nlp, np.full_like(X0, np.nan), PAR)

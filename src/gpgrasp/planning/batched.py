@@ -56,7 +56,7 @@ import numpy as np
 from .._validation import check_choice, check_int, check_positive
 from .nlp import GraspNLP
 
-__all__ = ["STATUS", "BatchResult", "solve_batched"]
+__all__ = ["STATUS", "BatchOptions", "BatchResult", "solve_batched"]
 
 #: Codes of :attr:`BatchResult.status`.
 STATUS = ("running", "converged", "infeasible", "max_iter", "failed")
@@ -862,20 +862,39 @@ class _Batch:
         )
 
 
+@dataclass(frozen=True)
+class BatchOptions:
+    """The batched interior point's settings.
+
+    ``tol``, ``constr_tol``, ``dual_tol``, ``compl_tol``: a start has converged when its scaled
+    optimality error (IPOPT's E_0) is below ``tol``, its constraint violation below
+    ``constr_tol`` and its unscaled dual and complementarity errors below the other two: IPOPT's
+    test with the tolerances of :data:`~gpgrasp.planning.problem.IPOPT_DEFAULTS`. ``max_iter``:
+    the iteration limit per start. ``mu_init``: the initial barrier parameter, and the largest the
+    adaptive rule may choose. ``hessian``: ``"lbfgs"`` (limited-memory BFGS) or ``"exact"``
+    (:meth:`GraspNLP.lagrangian_hessian` with inertia correction; on the planning NLP about as many
+    iterations and failures, dearer steps). ``mu_strategy``: IPOPT's ``"adaptive"`` barrier update,
+    or ``"monotone"`` (Fiacco-McCormick throughout). ``fd_step``: the step of the Jacobian
+    differences behind the exact Hessian (normalized units).
+    """
+
+    tol: float = 1e-4
+    constr_tol: float = 1e-5
+    dual_tol: float = 1e-3
+    compl_tol: float = 1e-4
+    max_iter: int = 100
+    mu_init: float = 0.1
+    hessian: str = "lbfgs"
+    mu_strategy: str = "adaptive"
+    fd_step: float = 1e-7
+
+
 def solve_batched(
     nlp: GraspNLP,
     X0: np.ndarray,
     PAR: np.ndarray,
+    options: BatchOptions | None = None,
     *,
-    tol: float = 1e-4,
-    constr_tol: float = 1e-5,
-    dual_tol: float = 1e-3,
-    compl_tol: float = 1e-4,
-    max_iter: int = 100,
-    mu_init: float = 0.1,
-    hessian: str = "lbfgs",
-    mu_strategy: str = "adaptive",
-    fd_step: float = 1e-7,
     callback=None,
 ) -> BatchResult:
     """Solve the NLP from every row of ``X0`` (B, nx) with parameters ``PAR`` (B, npar).
@@ -887,22 +906,8 @@ def solve_batched(
     X0, PAR : arrays
         Starting points and per-start parameters (:meth:`GraspNLP.initial_x`,
         :meth:`GraspNLP.parameters`).
-    tol, constr_tol, dual_tol, compl_tol : float
-        A start has converged when its scaled optimality error (IPOPT's E_0) is below ``tol``,
-        its constraint violation below ``constr_tol`` and its unscaled dual and complementarity
-        errors below the other two: IPOPT's test with the tolerances of
-        :data:`~gpgrasp.planning.problem.IPOPT_DEFAULTS`.
-    max_iter : int
-        Iteration limit per start.
-    mu_init : float
-        Initial barrier parameter, and the largest the adaptive rule may choose.
-    hessian : {"lbfgs", "exact"}
-        Limited-memory BFGS, or :meth:`GraspNLP.lagrangian_hessian` with inertia correction (on
-        the planning NLP: about as many iterations and failures, dearer steps).
-    mu_strategy : {"adaptive", "monotone"}
-        IPOPT's adaptive barrier update, or Fiacco-McCormick throughout.
-    fd_step : float
-        Step of the Jacobian differences behind the exact Hessian (normalized units).
+    options : BatchOptions, optional
+        Tolerances, iteration limit, barrier and Hessian settings.
     callback : callable, optional
         Called after every iteration with a dict of the running starts' indices and figures.
 
@@ -911,6 +916,7 @@ def solve_batched(
     BatchResult
         Per start, the final iterate and multipliers, whether it converged and why it stopped.
     """
+    o = options or BatchOptions()
     if not isinstance(nlp, GraspNLP):
         raise ValueError(f"nlp must be a GraspNLP, got {type(nlp).__name__}")
     X0 = np.asarray(X0, dtype=np.float64)
@@ -925,16 +931,16 @@ def solve_batched(
     if not (np.all(np.isinf(nlp.lbg[iq])) and np.all(nlp.ubg == 0) and np.all(nlp.lbg[nlp.eq] == 0)):
         raise ValueError("solve_batched expects equalities g = 0 and inequalities g <= 0")
     opts = {
-        "tol": check_positive("tol", tol),
-        "constr_tol": check_positive("constr_tol", constr_tol),
-        "dual_tol": check_positive("dual_tol", dual_tol),
-        "compl_tol": check_positive("compl_tol", compl_tol),
-        "fd_step": check_positive("fd_step", fd_step),
-        "hessian": check_choice("hessian", hessian, ("lbfgs", "exact")),
-        "mu_strategy": check_choice("mu_strategy", mu_strategy, ("adaptive", "monotone")),
+        "tol": check_positive("tol", o.tol),
+        "constr_tol": check_positive("constr_tol", o.constr_tol),
+        "dual_tol": check_positive("dual_tol", o.dual_tol),
+        "compl_tol": check_positive("compl_tol", o.compl_tol),
+        "fd_step": check_positive("fd_step", o.fd_step),
+        "hessian": check_choice("hessian", o.hessian, ("lbfgs", "exact")),
+        "mu_strategy": check_choice("mu_strategy", o.mu_strategy, ("adaptive", "monotone")),
     }
-    max_iter = check_int("max_iter", max_iter, minimum=0)
-    mu_init = check_positive("mu_init", mu_init)
+    max_iter = check_int("max_iter", o.max_iter, minimum=0)
+    mu_init = check_positive("mu_init", o.mu_init)
     t0 = time.perf_counter()
     res = _Batch(nlp, PAR, opts).run(X0, max_iter, mu_init, callback)
     return BatchResult(**{**res.__dict__, "seconds": time.perf_counter() - t0})

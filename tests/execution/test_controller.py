@@ -6,6 +6,7 @@ import pytest
 from gpgrasp.execution.controller import (
     GRAVITY_M_S2,
     ControllerParams,
+    ForceMargins,
     PositionController,
     UncertaintyController,
     blend,
@@ -118,7 +119,9 @@ def _ring(angles_deg, z=0.06, r=0.035):
 def test_symmetric_tripod_shares_the_weight_by_friction():
     P, N = _ring([0.0, 120.0, 240.0])
     m, mu, s = 0.3, 0.8, 1.5
-    fd = force_distribution(P, N, mass_kg=m, mu=mu, com_m=[0, 0, 0.06], safety=s, f_min_n=0.0)
+    fd = force_distribution(
+        P, N, mass_kg=m, mu=mu, com_m=[0, 0, 0.06], margins=ForceMargins(safety=s, f_min_n=0.0)
+    )
     # gravity is along every contact's tangent: the friction of the three carries s m g;
     # the linearized cone (8 edges) can carry between mu cos(pi/8) and mu per newton
     lo, hi = s * m * GRAVITY_M_S2 / (3 * mu), s * m * GRAVITY_M_S2 / (3 * mu * np.cos(np.pi / 8))
@@ -126,7 +129,9 @@ def test_symmetric_tripod_shares_the_weight_by_friction():
     np.testing.assert_allclose(fd.f_d, fd.f_d[0], rtol=1e-6)  # the symmetric grasp shares alike
     assert np.all(fd.variance > 0)
     # the forces scale with the mass (f_min 0): twice the mass, twice the forces
-    fd2 = force_distribution(P, N, mass_kg=2 * m, mu=mu, com_m=[0, 0, 0.06], safety=s, f_min_n=0.0)
+    fd2 = force_distribution(
+        P, N, mass_kg=2 * m, mu=mu, com_m=[0, 0, 0.06], margins=ForceMargins(safety=s, f_min_n=0.0)
+    )
     np.testing.assert_allclose(fd2.f_d, 2 * fd.f_d, rtol=1e-6)
     # a stated mass uncertainty alone gives the variance (sigma_m * df/dm)^2
     fd3 = force_distribution(
@@ -135,8 +140,7 @@ def test_symmetric_tripod_shares_the_weight_by_friction():
         mass_kg=m,
         mu=mu,
         com_m=[0, 0, 0.06],
-        safety=s,
-        f_min_n=0.0,
+        margins=ForceMargins(safety=s, f_min_n=0.0),
         mass_rel_sigma=0.1,
         mu_rel_sigma=0.0,
     )
@@ -145,7 +149,9 @@ def test_symmetric_tripod_shares_the_weight_by_friction():
 
 def test_the_least_force_is_kept_and_a_grasp_that_cannot_hold_is_refused():
     P, N = _ring([0.0, 120.0, 240.0])
-    fd = force_distribution(P, N, mass_kg=0.001, mu=0.8, com_m=[0, 0, 0.06], f_min_n=0.3)
+    fd = force_distribution(
+        P, N, mass_kg=0.001, mu=0.8, com_m=[0, 0, 0.06], margins=ForceMargins(f_min_n=0.3)
+    )
     assert np.all(fd.f_d >= 0.3 - 1e-9)
     P2, N2 = _ring([0.0, 10.0, 20.0])  # all on one side: nothing balances the inward pushes
     with pytest.raises(ValueError, match="form closure"):
@@ -164,7 +170,9 @@ def test_damped_pinv_approaches_the_pseudo_inverse():
 def _targets(k=2):
     P = np.array([[0.03, 0.0, 0.06], [-0.03, 0.0, 0.06]])[:k]
     N = np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]])[:k]
-    forces = force_distribution(P, N, mass_kg=0.1, mu=0.8, com_m=[0, 0, 0.06], f_min_n=0.5)
+    forces = force_distribution(
+        P, N, mass_kg=0.1, mu=0.8, com_m=[0, 0, 0.06], margins=ForceMargins(f_min_n=0.5)
+    )
     return finger_targets(P, N, [1e-3, 1e-3][:k], np.eye(4), 0.07, forces, ControllerParams())
 
 

@@ -50,6 +50,7 @@ __all__ = [
     "ControllerParams",
     "FingerTargets",
     "ForceDistribution",
+    "ForceMargins",
     "PositionController",
     "UncertaintyController",
     "blend",
@@ -352,6 +353,18 @@ def _min_max_normal_forces(P, N, com, g_dir, weight_n, mu, m, f_min):
     return a.sum(axis=1)
 
 
+@dataclass(frozen=True)
+class ForceMargins:
+    """How much the desired forces of eq. (28) hold beyond the bare weight: ``safety`` times the
+    weight (1.5: a grasp that just holds the weight drops at the first jolt), at least ``f_min_n``
+    on every contact (0.3 N: keeps each finger pressing, above the touch sensors' noise), with
+    friction cones of ``cone_edges`` edges (8, as the planner's)."""
+
+    safety: float = 1.5
+    f_min_n: float = 0.3
+    cone_edges: int = 8
+
+
 def force_distribution(
     contacts_m,
     normals,
@@ -360,11 +373,9 @@ def force_distribution(
     mu: float,
     com_m,
     gravity_dir=(0.0, 0.0, -1.0),
-    safety: float = 1.5,
-    f_min_n: float = 0.3,
     mass_rel_sigma: float = 0.1,
     mu_rel_sigma: float = 0.2,
-    cone_edges: int = 8,
+    margins: ForceMargins | None = None,
 ) -> ForceDistribution:
     """Desired contact normal forces that hold the object, and their variances.
 
@@ -378,21 +389,19 @@ def force_distribution(
         The centre of mass assumed, object frame.
     gravity_dir : array (3,)
         Direction of gravity in the object frame.
-    safety : float
-        The contacts hold ``safety`` times the weight.
-    f_min_n : float
-        Least normal force of every contact (keeps each finger pressing).
     mass_rel_sigma, mu_rel_sigma : float
         Stated relative standard deviations of mass and friction.
-    cone_edges : int
-        Edges of each linearized friction cone.
+    margins : ForceMargins, optional
+        The safety factor, the least force of every contact and the cones' edges.
     """
     P = as_points("contacts_m", contacts_m)
     N = as_unit_vectors("normals", normals, count=len(P))
     mass_kg = check_positive("mass_kg", mass_kg)
     mu = check_positive("mu", mu)
-    safety = check_positive("safety", safety)
-    f_min_n = check_nonnegative("f_min_n", f_min_n)
+    margins = margins or ForceMargins()
+    safety = check_positive("safety", margins.safety)
+    f_min_n = check_nonnegative("f_min_n", margins.f_min_n)
+    cone_edges = margins.cone_edges
     mass_rel_sigma = check_nonnegative("mass_rel_sigma", mass_rel_sigma)
     mu_rel_sigma = check_nonnegative("mu_rel_sigma", mu_rel_sigma)
     com = np.asarray(com_m, dtype=np.float64).reshape(3)

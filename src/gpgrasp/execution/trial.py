@@ -65,6 +65,7 @@ from .controller import (
     GRAVITY_M_S2,
     FingerTargets,
     ForceDistribution,
+    ForceMargins,
     finger_targets,
     force_distribution,
     past_contact,
@@ -522,10 +523,9 @@ class Trial:
                 mu=grasp.mu if s.assumed_mu is None else s.assumed_mu,
                 com_m=self._centre_m,
                 gravity_dir=self.obj2world_nom[:3, :3].T @ np.array([0.0, 0.0, -1.0]),
-                safety=s.safety,
-                f_min_n=s.f_min_n,
                 mass_rel_sigma=mass_rel_sigma,
                 mu_rel_sigma=s.mu_rel_sigma,
+                margins=ForceMargins(safety=s.safety, f_min_n=s.f_min_n),
             )
         except ValueError:
             if raise_:

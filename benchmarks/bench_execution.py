@@ -76,6 +76,8 @@ def _cylinder_grasp(angles_deg, z_m):
         seconds=0.0,
         status="hand-made",
         violation=0.0,
+        gp_scale_m=0.07,
+        gp_centre_m=np.array([0.0, 0.0, 0.06]),
     )
 
 

@@ -12,8 +12,8 @@ RADIUS_M, HEIGHT_M = 0.035, 0.12  # the built-in cylinder
 def cylinder_grasp(angles_deg, z_m: float = 0.06, variance: float = 1e-4) -> GraspCandidate:
     """Contacts on the built-in cylinder's side at ``angles_deg`` about its axis, height ``z_m``.
 
-    ``contacts_n`` uses a GP-like normalization (centre at mid-height, radius 0.07 m), so that the
-    simulator recovers a plausible scale from the record.
+    ``contacts_n`` uses a GP-like normalization (centre at mid-height, radius 0.07 m), recorded as
+    the grasp's ``gp_scale_m`` and ``gp_centre_m``.
     """
     a = np.radians(np.asarray(angles_deg, dtype=np.float64))
     n = np.stack([np.cos(a), np.sin(a), np.zeros_like(a)], axis=1)
@@ -34,4 +34,6 @@ def cylinder_grasp(angles_deg, z_m: float = 0.06, variance: float = 1e-4) -> Gra
         seconds=0.0,
         status="hand-made",
         violation=0.0,
+        gp_scale_m=scale,
+        gp_centre_m=centre,
     )

@@ -76,6 +76,8 @@ def synthetic_grasp(random_transform):
             seconds=0.1,
             status="synthetic",
             violation=0.0,
+            gp_scale_m=0.1,
+            gp_centre_m=np.zeros(3),
         )
         return g, s.joints[0], T
 

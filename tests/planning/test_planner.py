@@ -443,3 +443,17 @@ def test_the_pipeline_plans_with_the_planners_default_cap():
     from gpgrasp.planning.planner import NORMAL_THRESH_DEG
 
     assert Pipeline().normal_thresh_deg == NORMAL_THRESH_DEG
+
+
+def test_grasps_record_their_gp_normalization_and_old_records_recover_it(cylinder_gp, plan):
+    g = plan.grasps[0]
+    scale, centre = g.normalization()
+    assert scale == cylinder_gp.scale_
+    np.testing.assert_array_equal(centre, cylinder_gp.center_)
+    np.testing.assert_allclose(g.contacts_m, centre + scale * g.contacts_n, atol=1e-12)
+    back = GraspCandidate.from_dict(json.loads(json.dumps(g.to_dict())))
+    assert back.normalization()[0] == scale
+    old = {k: v for k, v in g.to_dict().items() if k not in ("gp_scale_m", "gp_centre_m")}
+    s_old, c_old = GraspCandidate.from_dict(old).normalization()  # a record of an earlier version
+    assert s_old == pytest.approx(scale, rel=1e-9)
+    np.testing.assert_allclose(c_old, centre, atol=1e-9)

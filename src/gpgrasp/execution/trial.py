@@ -234,19 +234,6 @@ def get_scene(hand_key: str, object_key: str, settings: TrialSettings) -> Scene:
     return _SCENES[key]
 
 
-def _gp_scale_and_centre(grasp: GraspCandidate) -> tuple[float, np.ndarray]:
-    """The GP's normalization (metres per unit, centre) recovered from the grasp's two contact sets."""
-    cm, cn = grasp.contacts_m, grasp.contacts_n
-    dm = np.linalg.norm(cm[:, None] - cm[None], axis=2)
-    dn = np.linalg.norm(cn[:, None] - cn[None], axis=2)
-    mask = dn > 1e-9
-    if not mask.any():
-        raise ValueError("grasp has coincident contacts: the GP scale cannot be recovered")
-    scale = float(np.median(dm[mask] / dn[mask]))
-    centre = (cm - scale * cn).mean(axis=0)
-    return scale, centre
-
-
 # ----------------------------------------------------------------------------- one trial
 def run_trial(cell: dict) -> TrialResult:
     """Run one trial from plain data (see :func:`cells_for` for the cell's keys)."""
@@ -475,7 +462,7 @@ class Trial:
         self.pre[:3, 3] += (cfg.approach.distance_m if planned else s.backoff_m) * (
             self.obj2world_nom[:3, :3] @ back
         )
-        scale_m, centre_m = _gp_scale_and_centre(grasp)
+        scale_m, centre_m = grasp.normalization()
         self.forces, self.force_fallback = self._desired_forces(centre_m)
         self.targets: FingerTargets = finger_targets(
             grasp.contacts_m, grasp.normals, grasp.variances, cfg.hand2obj, scale_m, self.forces, s.controller

@@ -101,6 +101,9 @@ class GraspCandidate:
     margin (radians) of each contact's narrowed cone in the closure test and ``mu_eff`` (k,) its
     coefficient (:func:`~gpgrasp.planning.wrenches.narrowed_mu`): the grasp is in closure for
     true normals within ``cone_margin`` of ``normals``; None in older records (margin 0).
+    ``gp_scale_m`` and ``gp_centre_m`` (3,) are the GP's normalization, ``contacts_m = gp_centre_m
+    + gp_scale_m * contacts_n`` (:meth:`normalization`); records written before they existed get
+    them recovered from the two contact sets on reading.
     """
 
     contacts_m: np.ndarray
@@ -121,10 +124,18 @@ class GraspCandidate:
     w_norm: np.ndarray | None = None
     cone_margin: np.ndarray | None = None
     mu_eff: np.ndarray | None = None
+    gp_scale_m: float | None = None
+    gp_centre_m: np.ndarray | None = None
 
     @property
     def k(self) -> int:
         return len(self.contacts_m)
+
+    def normalization(self) -> tuple[float, np.ndarray]:
+        """The GP's normalization of this grasp: metres per normalized unit, and the centre (metres)."""
+        if self.gp_scale_m is None or self.gp_centre_m is None:
+            raise ValueError("the grasp does not record its GP's normalization (gp_scale_m, gp_centre_m)")
+        return float(self.gp_scale_m), np.asarray(self.gp_centre_m, dtype=np.float64)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -157,6 +168,9 @@ class GraspCandidate:
             for key in _OPTIONAL_ARRAYS:
                 if d.get(key) is not None:
                     arrays[key] = np.asarray(d[key], dtype=np.float64)
+            if d.get("gp_scale_m") is not None:
+                rest["gp_scale_m"] = float(d["gp_scale_m"])
+                arrays["gp_centre_m"] = np.asarray(d["gp_centre_m"], dtype=np.float64).reshape(3)
         except KeyError as exc:
             raise ValueError(f"not a grasp record: no {exc}") from None
         except (TypeError, ValueError, OverflowError) as exc:
@@ -181,7 +195,25 @@ class GraspCandidate:
         for name, value in (*arrays.items(), *((n, v) for n, v in rest.items() if n != "status")):
             if not np.isfinite(value).all():
                 raise ValueError(f"grasp record: {name} must be finite, got {np.asarray(value).tolist()}")
+        if "gp_scale_m" not in rest:  # a record from before the normalization was stored
+            rest["gp_scale_m"], arrays["gp_centre_m"] = _recovered_normalization(
+                arrays["contacts_m"], arrays["contacts_n"]
+            )
+        if not rest["gp_scale_m"] > 0:
+            raise ValueError(f"grasp record: gp_scale_m must be > 0, got {rest['gp_scale_m']}")
         return cls(**arrays, **rest)
+
+
+def _recovered_normalization(cm: np.ndarray, cn: np.ndarray) -> tuple[float, np.ndarray]:
+    """The GP's normalization (metres per unit, centre) of a record that does not store it,
+    recovered from its contacts in metres ``cm`` and normalized ``cn``."""
+    dm = np.linalg.norm(cm[:, None] - cm[None], axis=2)
+    dn = np.linalg.norm(cn[:, None] - cn[None], axis=2)
+    mask = dn > 1e-9
+    if not mask.any():
+        raise ValueError("grasp record has coincident contacts and no gp_scale_m: its GP scale is unknown")
+    scale = float(np.median(dm[mask] / dn[mask]))
+    return scale, (cm - scale * cn).mean(axis=0)
 
 
 _OPTIONAL_ARRAYS = ("normal_std", "w_norm", "cone_margin", "mu_eff")  # (k,), absent in older files
@@ -497,6 +529,8 @@ class _StartSolver:
             w_norm=pred.w_norm,
             cone_margin=margin,
             mu_eff=mu_eff,
+            gp_scale_m=float(gp.scale_),
+            gp_centre_m=np.asarray(gp.center_, dtype=np.float64).copy(),
         )
         return rec, cand
 

@@ -288,9 +288,10 @@ def _add_normal_args(p) -> None:
     p.add_argument(
         "--normal-thresh",
         type=_normal_thresh_arg,
-        default=75.0,
-        help="cap on the angular std of each contact's normal, degrees, or 'none': the paper's "
-        "planner, without the margin and the curvature and facing checks (default 75)",
+        default=None,
+        help="cap on the angular std of each contact's normal, degrees (75 recommended: closure "
+        "on the true shape far more often), with the margin and the curvature and facing checks; "
+        "'none' (the default): the paper's planner",
     )
 
 

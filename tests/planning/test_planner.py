@@ -325,9 +325,10 @@ def test_the_default_margin_comes_with_the_cap_and_the_paper_has_none(cylinder_g
     for g in plan.grasps:  # the paper's cones
         np.testing.assert_array_equal(g.mu_eff, 0.8)
         np.testing.assert_array_equal(g.cone_margin, 0.0)
-    res = plan_grasps(cylinder_gp, PlannerSettings(starts=2, s_thresh=0.06), workers=1)
+    res = plan_grasps(cylinder_gp, PlannerSettings.trusted(starts=2, s_thresh=0.06), workers=1)
     assert res.settings["normal_margin_deg"] == NORMAL_MARGIN_DEG
     assert res.settings["normal_thresh_deg"] == NORMAL_THRESH_DEG
+    assert PlannerSettings().resolved() == PlannerSettings.paper().resolved()  # the default
 
 
 def test_records_without_the_margin_fields_still_load(plan):
@@ -440,9 +441,8 @@ def test_bad_trust_checks_are_value_errors_naming_them(cylinder_gp, kw, match, t
 
 def test_the_pipeline_plans_with_the_planners_default_cap():
     from gpgrasp import Pipeline
-    from gpgrasp.planning.planner import NORMAL_THRESH_DEG
 
-    assert Pipeline().normal_thresh_deg == NORMAL_THRESH_DEG
+    assert Pipeline().normal_thresh_deg == PlannerSettings().normal_thresh_deg
 
 
 def test_grasps_record_their_gp_normalization_and_old_records_recover_it(cylinder_gp, plan):

@@ -76,7 +76,7 @@ class Pipeline:
     noise_m: float = 0.0
     s_thresh: float = 0.03
     s_thresh_relative: float | None = None
-    normal_thresh_deg: float | None = 75.0  # = gpgrasp.planning.planner.NORMAL_THRESH_DEG (a test checks)
+    normal_thresh_deg: float | None = None  # the paper's planner, as PlannerSettings (a test checks)
     mu: float = 0.8
     controller: str = "both"
     select: str = "confident"

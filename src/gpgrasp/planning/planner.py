@@ -63,9 +63,12 @@ __all__ = [
 ]
 
 KEEP_VIOLATION = 1e-4  # largest constraint violation (normalized units) of a kept grasp
-#: Default cap on the normal's angular standard deviation at a contact, degrees. 40 deg kept no
-#: grasp on the sphere and 3 on the box (azimuth 30); with the margin and the checks below a loose
-#: cap does the work (``benchmarks/bench_normals.py --choose``).
+#: The trusted-normal planner's cap on the normal's angular standard deviation at a contact,
+#: degrees (:meth:`PlannerSettings.trusted`). 40 deg kept no grasp on the sphere and 3 on the box
+#: (azimuth 30); with the margin and the checks below a loose cap does the work
+#: (``benchmarks/bench_normals.py --choose``). Not the default: its grasps are in closure on the
+#: true meshes far more often, but over six quick runs (cylinder and jug, seeds 0-2) none of their
+#: 54 uncertainty-aware trials lifted the object, against 20 of 54 for the paper's planner.
 NORMAL_THRESH_DEG = 75.0
 #: Default least |f_w| at a contact (normalized frame, where |f_w| is about 1 on the known surface).
 W_MIN = 0.3
@@ -629,7 +632,7 @@ class PlannerSettings:
     dedup_tol_m: float = 1e-3
     solver: str = "batched"
     ipopt_options: dict | None = None
-    normal_thresh_deg: float | None = NORMAL_THRESH_DEG
+    normal_thresh_deg: float | None = None
     w_min: float = W_MIN
     normal_mode: str = "filter"
     normal_margin_deg: float | None = None
@@ -639,9 +642,15 @@ class PlannerSettings:
 
     @classmethod
     def paper(cls, **changes) -> PlannerSettings:
-        """The paper's planner: no cap on the normals, the paper's cones, no curvature or facing
-        check (``changes`` set other fields)."""
+        """The paper's planner (the default): no cap on the normals, the paper's cones, no
+        curvature or facing check (``changes`` set other fields)."""
         return cls(**{"normal_thresh_deg": None, **changes})
+
+    @classmethod
+    def trusted(cls, **changes) -> PlannerSettings:
+        """The trusted-normal planner: the cap :data:`NORMAL_THRESH_DEG` with its margin and its
+        curvature and facing checks (``changes`` set other fields)."""
+        return cls(**{"normal_thresh_deg": NORMAL_THRESH_DEG, **changes})
 
     def resolved(self) -> dict:
         """Every field checked (a ValueError naming it) and the defaults that depend on the cap

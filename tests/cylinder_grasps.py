@@ -37,3 +37,21 @@ def cylinder_grasp(angles_deg, z_m: float = 0.06, variance: float = 1e-4) -> Gra
         gp_scale_m=scale,
         gp_centre_m=centre,
     )
+
+
+def trial_cell(grasp, cfg, controller="uncertainty", seed=1, settings=None, **kw) -> dict:
+    """A trial cell (:func:`gpgrasp.execution.run_trial`'s plain data) of ``grasp`` configured as
+    ``cfg`` on the built-in cylinder with the Allegro hand; ``kw`` adds keys (e.g. ``record``)."""
+    from gpgrasp.execution import TrialSettings
+
+    return {
+        "hand": "allegro",
+        "object": "cylinder",
+        "grasp_index": 0,
+        "grasp": grasp.to_dict(),
+        "configuration": cfg.to_dict(),
+        "controller": controller,
+        "seed": seed,
+        "settings": (settings or TrialSettings()).to_dict(),
+        **kw,
+    }

@@ -4,6 +4,7 @@ push direction (3 sigma of eq. 27's Sigma_cov, at least 1 cm), and reports a mis
 import numpy as np
 import pytest
 
+from cylinder_grasps import trial_cell
 from gpgrasp.execution import TrialSettings, run_trial
 from gpgrasp.execution.controller import guarded_velocity, past_contact, search_distance
 
@@ -12,16 +13,7 @@ SEEDS = (0, 1, 2, 3)
 
 
 def _cell(grasp, cfg, controller, seed, settings=FAST):
-    return {
-        "hand": "allegro",
-        "object": "cylinder",
-        "grasp_index": 0,
-        "grasp": grasp.to_dict(),
-        "configuration": cfg.to_dict(),
-        "controller": controller,
-        "seed": seed,
-        "settings": settings.to_dict(),
-    }
+    return trial_cell(grasp, cfg, controller, seed, settings)
 
 
 def test_search_distance_is_three_sigma_along_the_push_with_a_floor():

@@ -6,6 +6,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from cylinder_grasps import trial_cell
 from gpgrasp._io import write_json
 from gpgrasp.cli import main
 from gpgrasp.execution import (
@@ -31,17 +32,7 @@ def load_configurations(path):
 
 
 def _cell(grasp, cfg, controller="uncertainty", seed=1, settings=FAST, **kw):
-    return {
-        "hand": "allegro",
-        "object": "cylinder",
-        "grasp_index": 0,
-        "grasp": grasp.to_dict(),
-        "configuration": cfg.to_dict(),
-        "controller": controller,
-        "seed": seed,
-        "settings": settings.to_dict(),
-        **kw,
-    }
+    return trial_cell(grasp, cfg, controller, seed, settings, **kw)
 
 
 SEEDS = (0, 1, 2, 3, 4)  # five seeded perturbations (pose, yaw, friction, sensor noise) per claim

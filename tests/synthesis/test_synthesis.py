@@ -12,8 +12,8 @@ from gpgrasp.ik.collision import HandClearance, SignedDistanceGrid
 from gpgrasp.objects import load_object
 from gpgrasp.sensing import sample_surface
 from gpgrasp.shape.gpis import GPIS
-from gpgrasp.synthesis import SynthesisOptions, synthesize_grasps
-from gpgrasp.synthesis.gp_terms import clearance_terms, pad_terms
+from gpgrasp.synthesis import SynthesisOptions, closing_seeds, synthesize_grasps
+from gpgrasp.synthesis.gp_terms import clearance_terms, normal_uncertainty_terms, pad_terms
 from gpgrasp.synthesis.kinematics import HandExpressions, rotation_from_omega
 from gpgrasp.synthesis.problem import HandGraspNLP
 
@@ -67,19 +67,45 @@ def test_gp_terms_match_finite_differences(cylinder_gp):
     assert np.allclose(v[:, 0], pr.d) and np.allclose(v[:, 4], pr.cov) and np.allclose(d, pr.d)
 
 
+def test_normal_variance_is_normal_std_squared_with_its_gradient(cylinder_gp):
+    gp, _ = cylinder_gp
+    X = np.random.default_rng(4).normal(size=(5, 3)) * 0.6
+    nu, g = normal_uncertainty_terms(gp, X)
+    assert np.allclose(nu, gp.predict(X, normalized=True, w_cov=True).normal_std ** 2, rtol=1e-10)
+    h = 1e-6
+    for c in range(3):
+        e = np.zeros(3)
+        e[c] = h
+        fd = (normal_uncertainty_terms(gp, X + e)[0] - normal_uncertainty_terms(gp, X - e)[0]) / (2 * h)
+        assert np.abs(fd - g[:, c]).max() < 1e-5 * max(1.0, np.abs(g).max())
+
+
+def test_closing_seeds_touch_the_surface_and_pass_the_screen(cylinder_gp):
+    gp, table = cylinder_gp
+    hand = Hand.load("barrett")
+    sd = SignedDistanceGrid.from_gp(gp)
+    T, Q, D = closing_seeds(gp, hand, 8, np.random.default_rng(0), sd, table_z_obj=table, screen_depth_m=0.01)
+    assert len(T) >= 2 and (D <= 0.01).all() and np.all(np.diff(D) >= 0)
+    for T0, q0 in zip(T, Q, strict=True):
+        pads = hand.fk(q0, hand.contact_fingers)[0][0] @ T0[:3, :3].T + T0[:3, 3]
+        assert np.abs(sd(pads)).max() < 0.004  # each pad closed to the grid's surface
+
+
 @pytest.mark.parametrize("name", ["barrett", "allegro"])
-def test_nlp_jacobian_matches_finite_differences(cylinder_gp, name):
-    """Pad points, pad normals, link clearance, table, wrench rows: the whole chain."""
+@pytest.mark.parametrize("closure", [True, False])
+def test_nlp_jacobian_matches_finite_differences(cylinder_gp, name, closure):
+    """Pad points, pad normals, link clearance, table, wrench rows, normal cap: the whole chain."""
     gp, table = cylinder_gp
     hand = Hand.load(name)
-    nlp = HandGraspNLP(gp, hand, hand.contact_fingers, SynthesisOptions(), table)
+    opt = SynthesisOptions(max_normal_std_deg=40.0)
+    nlp = HandGraspNLP(gp, hand, hand.contact_fingers, opt, table, closure=closure)
     lo, hi = hand.joint_limits.T
     T = np.eye(4)
     T[:3, :3] = np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0.0]]).T
     T[:3, 3] = gp.center_ + np.array([0.0, -0.12, 0.0])
     x0, par = nlp.seed_vector(T, (lo + hi) / 2)
     x0[3:6] = [0.1, -0.2, 0.05]
-    x0[6 + hand.dof :] = np.random.default_rng(0).random(nlp.k * nlp.m) / (nlp.k * nlp.m)
+    x0[6 + hand.dof :] = np.random.default_rng(0).random(nlp.nphi) / (nlp.k * nlp.m)
     _, J = nlp.evaluate(x0[None], par[None])
     h = 1e-6
     fd = np.empty_like(J[0])
@@ -96,7 +122,7 @@ def test_synthesis_never_returns_a_colliding_configuration(cylinder_gp):
     gp, table = cylinder_gp
     hand = Hand.load("allegro")
     res = synthesize_grasps(gp, hand, table_z_obj=table, options=SynthesisOptions(seeds=3))
-    assert res.started == 3 and len(res.attempts) == 3
+    assert res.started <= 3 and len(res.attempts) == res.started  # sampled seeds are screened first
     assert (res.reason is None) == bool(res.grasps)
     checker = HandClearance(hand, SignedDistanceGrid.from_gp(gp), table)
     for g in res.grasps:

@@ -8,6 +8,7 @@ Pieces: :mod:`~gpgrasp.synthesis.kinematics` (the hand's FK as CasADi expression
 :mod:`~gpgrasp.synthesis.problem` (the NLP), :mod:`~gpgrasp.synthesis.synthesize` (the stage).
 """
 
-from .synthesize import SynthesisOptions, SynthesisResult, sample_seeds, synthesize_grasps
+from .seeds import closing_seeds, stage3_seeds
+from .synthesize import SynthesisOptions, SynthesisResult, synthesize_grasps
 
-__all__ = ["SynthesisOptions", "SynthesisResult", "sample_seeds", "synthesize_grasps"]
+__all__ = ["SynthesisOptions", "SynthesisResult", "closing_seeds", "stage3_seeds", "synthesize_grasps"]

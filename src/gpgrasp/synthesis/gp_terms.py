@@ -9,8 +9,8 @@ on point i alone, so its Jacobian is block diagonal and is returned as blocks ``
 * :func:`clearance_terms`: f_d itself at points of the hand's links and its gradient f_w (the GP
   mean is smooth, C2 with the thin-plate kernel; near the surface f_d is the signed distance in
   normalized units, as the GP is trained on unit normals);
-* :func:`normal_uncertainty_terms`: the hook for the normal's angular uncertainty (branch
-  ``normals``): None, a no-op, until the GPIS provides ``predict_normal_uncertainty``.
+* :func:`normal_uncertainty_terms`: the normal's angular variance (the square of
+  ``GPPrediction.normal_std``) and its gradient, from the posterior covariance of grad f_d.
 
 :class:`~gpgrasp.synthesis.problem.HandGraspNLP` chains these blocks with the CasADi Jacobians of
 the hand's kinematics.
@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["clearance_terms", "has_normal_uncertainty", "normal_uncertainty_terms", "pad_terms"]
+__all__ = ["clearance_terms", "normal_uncertainty_terms", "pad_terms"]
 
 
 def pad_terms(gp, X_n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -37,20 +37,26 @@ def clearance_terms(gp, X_n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return pr.d, pr.w
 
 
-def has_normal_uncertainty(gp) -> bool:
-    """True once the GPIS offers the normal's angular uncertainty (branch ``normals``)."""
-    return callable(getattr(gp, "predict_normal_uncertainty", None))
+def normal_uncertainty_terms(gp, X_n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The normal's angular variance ``nu = tr(P Sigma P) / (2 |w|^2)`` (P,) at ``X_n`` (rad^2,
+    the square of :attr:`GPPrediction.normal_std`) and its gradient (P, 3).
 
-
-def normal_uncertainty_terms(gp, X_n: np.ndarray):
-    """The normal's angular standard deviation (P,) at ``X_n`` and its gradient (P, 3), or None.
-
-    The hook for branch ``normals``: once the GPIS offers ``predict_normal_uncertainty(x,
-    normalized=True, grad=True) -> (values (P,), gradients (P, 3))`` (from the posterior covariance
-    of grad f_d), the synthesis bounds it by ``SynthesisOptions.max_normal_std_deg``; until then
-    this is None and nothing changes.
+    ``Sigma`` is the posterior covariance of grad f_d (``GPIS.predict(..., w_cov=True)``), ``w``
+    its mean, ``P = I - n n^T``: with ``a = tr Sigma``, ``b = w^T Sigma w``, ``c = |w|^2``,
+    ``nu = (a - b / c) / (2 c)``; the derivatives come from ``grad_w_cov`` and ``hess_d``.
     """
-    if not has_normal_uncertainty(gp):
-        return None
-    v, g = gp.predict_normal_uncertainty(X_n, normalized=True, grad=True)
-    return np.asarray(v, dtype=np.float64).reshape(-1), np.asarray(g, dtype=np.float64).reshape(-1, 3)
+    pr = gp.predict(X_n, normalized=True, hess=True, w_cov=True)
+    w, S, dS, H = pr.w, pr.w_cov, pr.grad_w_cov, pr.hess_d  # dS[i, c, b, a] = dS_cb / dx_a
+    a = np.trace(S, axis1=1, axis2=2)
+    Sw = np.einsum("icb,ib->ic", S, w)
+    b = np.einsum("ic,ic->i", w, Sw)
+    c = np.maximum(np.einsum("ic,ic->i", w, w), 1e-300)
+    da = np.einsum("icca->ia", dS)
+    # db/dx_a = w^T dS_a w + 2 (S w)^T dw/dx_a, dw/dx_a = H[:, :, a]
+    db = np.einsum("ic,icba,ib->ia", w, dS, w) + 2.0 * np.einsum("ic,ica->ia", Sw, H)
+    dc = 2.0 * np.einsum("ic,ica->ia", w, H)
+    t = a - b / c
+    dt = da - db / c[:, None] + (b / c**2)[:, None] * dc
+    nu = 0.5 * t / c
+    dnu = 0.5 * (dt / c[:, None] - (t / c**2)[:, None] * dc)
+    return nu, dnu

@@ -37,7 +37,7 @@ import numpy as np
 
 from ..planning.nlp import NORMAL_EPS
 from ..planning.wrenches import reference_frame
-from .gp_terms import clearance_terms, has_normal_uncertainty, normal_uncertainty_terms, pad_terms
+from .gp_terms import clearance_terms, normal_uncertainty_terms, pad_terms
 from .kinematics import HandExpressions, rotation_from_omega, surface_template
 
 __all__ = ["IPOPT_SYNTHESIS", "OMEGA_BOUND", "HandGraspNLP"]
@@ -131,25 +131,34 @@ class HandGraspNLP:
         The table's height in the object frame.
     """
 
-    def __init__(self, gp, hand, fingers, options, table_z_obj=None, reach: bool = False):
-        self.reach = bool(reach)
+    def __init__(
+        self, gp, hand, fingers, options, table_z_obj=None, reach: bool = False, closure: bool = True
+    ):
+        self.reach, self.closure = bool(reach), bool(closure)
         self.gp, self.hand, self.fingers, self.opt = gp, hand, tuple(fingers), options
         self.k = k = len(self.fingers)
         self.m = m = int(options.cone_edges)
-        self.dof = d = hand.dof
-        self.nx = 6 + d + k * m
+        self.dof = hand.dof
+        self.nphi = k * m if self.closure else 0
+        self.nx = 6 + self.dof + self.nphi
         self.npar = 9 + 9 * k
         self.phi_min = 0.1 / (k * m) if options.phi_min is None else float(options.phi_min)
         if self.phi_min * k * m >= 1.0:
             raise ValueError(f"phi_min must be below 1/(k m) = {1 / (k * m):.4g}, got {options.phi_min}")
-        c, s = np.asarray(gp.center_, dtype=np.float64), float(gp.scale_)
-        self.center, self.scale = c, s
+        self.center, self.scale = np.asarray(gp.center_, dtype=np.float64), float(gp.scale_)
         self.table_z_obj = None if table_z_obj is None else float(table_z_obj)
-        self.normal_hook = has_normal_uncertainty(gp) and options.max_normal_std_deg is not None
-
-        # --- stage 1 (SX): the kinematics, palm frame -> normalized object frame
-        hx = HandExpressions(hand)
+        self.normal_hook = options.max_normal_std_deg is not None
         xs = ca.SX.sym("x", self.nx)
+        y1, body_of, pad_body_idx = self._build_kinematics(xs)
+        self._build_constraints(xs, y1, body_of, pad_body_idx)
+        self._set_bounds()
+        self.evaluations = 0
+
+    def _build_kinematics(self, xs):
+        """Stage 1 (SX): pads, pad normals, link points (normalized) and heights (metres) of x."""
+        hand, options, k, d = self.hand, self.opt, self.k, self.dof
+        c, s = self.center, self.scale
+        hx = HandExpressions(hand)
         R0 = ca.SX.sym("R0", 9)
         t_n, om, q = xs[0:3], xs[3:6], xs[6 : 6 + d]
         R = ca.reshape(R0, 3, 3).T @ rotation_from_omega(om)  # R0 row-major
@@ -182,27 +191,25 @@ class HandGraspNLP:
         z_m = c[2] + s * to_n(all_h)[:, 2]
         y1 = ca.vertcat(pads_n, nrm_o, links_n, z_m)
         self._n1 = [3 * k, 3 * k, 3 * self.n_links, int(all_h.shape[0])]
+        self._off = np.cumsum([0, *self._n1])
         self._stage1 = _Buffered(ca.Function("synthesis_fk", [xs, R0], [y1, ca.jacobian(y1, xs)]))
+        pad_body_idx = {i for i, b in enumerate(bodies) if b in pad_bodies}
+        return y1, body_of, pad_body_idx
 
-        # --- stage 2 (SX): objective and constraints from x, the kinematics and the GP's values
-        par = ca.SX.sym("par", self.npar)
-        y = ca.SX.sym("y", int(y1.shape[0]))
-        pv = ca.SX.sym("pv", 5 * k)  # [f_d, f_w, f_cov] per pad
-        sdl = ca.SX.sym("sdl", self.n_links)  # f_d at the link points
-        nu = ca.SX.sym("nu", k)  # the normal's angular uncertainty (the hook)
-        off = np.cumsum([0, *self._n1])
-        P_n = ca.reshape(y[off[0] : off[1]], 3, k).T
-        U = ca.reshape(y[off[1] : off[2]], 3, k).T
-        zs = y[off[3] : off[4]]
-        pvm = ca.reshape(pv, 5, k).T
-        phi = ca.reshape(xs[6 + d :], m, k).T
+    def _contact_terms(self, xs, par, P_n, U, pvm):
+        """The wrench sums of eq. (13) and the pads' alignments ``-u_i . n_i`` (SX)."""
+        k, m, d = self.k, self.m, self.dof
         theta = 2.0 * np.pi * np.arange(m) / m
         cos_t, sin_t = ca.DM(np.cos(theta)), ca.DM(np.sin(theta))
-        mu = float(options.mu)
+        mu = float(self.opt.mu)
+        phi = ca.reshape(xs[6 + d :], m, k).T if self.closure else None
         F_tot, tau_tot, align = ca.SX.zeros(3, 1), ca.SX.zeros(3, 1), []
         for i in range(k):
             wi = pvm[i, 1:4].T
             n = wi / ca.sqrt(ca.dot(wi, wi) + NORMAL_EPS**2)  # eq. (11)
+            align.append(-ca.dot(U[i, :].T, n))
+            if not self.closure:
+                continue
             a = par[9 + 3 * i : 12 + 3 * i]
             e1 = par[9 + 3 * k + 3 * i : 12 + 3 * k + 3 * i]
             e2 = par[9 + 6 * k + 3 * i : 12 + 6 * k + 3 * i]
@@ -211,7 +218,22 @@ class HandGraspNLP:
             Fi = -ca.sum2(ph) * n + mu * (ca.mtimes(ph, cos_t) * t1 + ca.mtimes(ph, sin_t) * t2)
             F_tot += Fi
             tau_tot += ca.cross(P_n[i, :].T, Fi)
-            align.append(-ca.dot(U[i, :].T, n))
+        return ca.vertcat(F_tot, tau_tot), ca.vertcat(*align)
+
+    def _build_constraints(self, xs, y1, body_of, pad_body_idx):
+        """Stage 2 (SX): objective and constraints from x, the kinematics and the GP's values."""
+        options, k, d, s = self.opt, self.k, self.dof, self.scale
+        par = ca.SX.sym("par", self.npar)
+        y = ca.SX.sym("y", int(y1.shape[0]))
+        pv = ca.SX.sym("pv", 5 * k)  # [f_d, f_w, f_cov] per pad
+        sdl = ca.SX.sym("sdl", self.n_links)  # f_d at the link points
+        nu = ca.SX.sym("nu", k)  # the normal's angular variance (the cap)
+        off = self._off
+        P_n = ca.reshape(y[off[0] : off[1]], 3, k).T
+        U = ca.reshape(y[off[1] : off[2]], 3, k).T
+        zs = y[off[3] : off[4]]
+        pvm = ca.reshape(pv, 5, k).T
+        wrench, align = self._contact_terms(xs, par, P_n, U, pvm)
         g, lbg, ubg = [], [], []
 
         def add(expr, lo, hi):
@@ -223,9 +245,10 @@ class HandGraspNLP:
         if not self.reach:
             add(pvm[:, 0], 0.0, 0.0)  # eq. (10) at the pads
             add(pvm[:, 4], -np.inf, float(options.s_thresh))  # eq. (12)
-            add(ca.vertcat(*align), cos_max, np.inf)
-            add(ca.vertcat(F_tot, tau_tot), 0.0, 0.0)  # eq. (13)
-            add(ca.sum1(xs[6 + d :]), 1.0, 1.0)
+            add(align, cos_max, np.inf)
+            if self.closure:
+                add(wrench, 0.0, 0.0)  # eq. (13)
+                add(ca.sum1(xs[6 + d :]), 1.0, 1.0)
         dmin2 = (float(options.d_min_m) / s) ** 2
         for i in range(k):
             for j in range(i + 1, k):
@@ -235,7 +258,6 @@ class HandGraspNLP:
         beta = 1.0 / float(options.softmin_m)
         sdm = s * sdl
         metric0 = len(lbg)
-        pad_body_idx = {i for i, b in enumerate(bodies) if b in pad_bodies}
         for b in self.bodies:
             rows = np.flatnonzero(body_of == b).tolist()
             if int(b) in pad_body_idx:  # a pad's own link: its rim may come as close as the test allows
@@ -246,13 +268,16 @@ class HandGraspNLP:
         if self.table_z_obj is not None:
             add(-ca.logsumexp(-beta * zs) / beta, self.table_z_obj + float(options.table_margin_m), np.inf)
         self._metric_rows = np.arange(metric0, len(lbg))
-        if self.normal_hook:
-            add(nu, -np.inf, float(np.radians(options.max_normal_std_deg)))
+        if self.normal_hook:  # the normal's angular variance (rad^2) under the cap squared
+            add(nu, -np.inf, float(np.radians(options.max_normal_std_deg)) ** 2)
         centre = ca.sum1(P_n).T / k
         f = ca.dot(centre, centre)  # eq. (14), squared
         if self.reach:  # the reaching phase: pads onto the surface, facing it
-            al = ca.vertcat(*align)
-            f = ca.sumsqr(pvm[:, 0]) + REACH_ALIGN_WEIGHT * ca.sumsqr(ca.fmin(al - cos_max, 0.0)) + 1e-3 * f
+            f = (
+                ca.sumsqr(pvm[:, 0])
+                + REACH_ALIGN_WEIGHT * ca.sumsqr(ca.fmin(align - cos_max, 0.0))
+                + 1e-3 * f
+            )
         out = ca.vertcat(f, *g)
         ins = [xs, par, y, pv, sdl, nu]
         self._stage2 = _Buffered(
@@ -261,17 +286,19 @@ class HandGraspNLP:
         self.ng = int(out.shape[0]) - 1
         self.lbg, self.ubg = np.array(lbg), np.array(ubg)
         self.eq = self.lbg == self.ubg
-        lo, hi = hand.joint_limits[:, 0], hand.joint_limits[:, 1]
-        b = float(options.pose_bound_n)
+
+    def _set_bounds(self):
+        """Variable bounds and the residuals' row scale (metric rows into normalized units)."""
+        k, m = self.k, self.m
+        lo, hi = self.hand.joint_limits[:, 0], self.hand.joint_limits[:, 1]
+        b = float(self.opt.pose_bound_n)
         ob = OMEGA_BOUND * np.ones(3)
         phi_lo, phi_hi = (1.0 / (k * m), 1.0 / (k * m)) if self.reach else (self.phi_min, 1.0)
-        self.lbx = np.concatenate([-b * np.ones(3), -ob, lo, phi_lo * np.ones(k * m)])
-        self.ubx = np.concatenate([b * np.ones(3), ob, hi, phi_hi * np.ones(k * m)])
-        # residual scale per row: metric rows (clearance, table) into normalized units
+        self.lbx = np.concatenate([-b * np.ones(3), -ob, lo, phi_lo * np.ones(self.nphi)])
+        self.ubx = np.concatenate([b * np.ones(3), ob, hi, phi_hi * np.ones(self.nphi)])
         scale = np.ones(self.ng)
-        scale[self._metric_rows] = 1.0 / s
+        scale[self._metric_rows] = 1.0 / self.scale
         self._row_scale = scale
-        self.evaluations = 0
 
     # ------------------------------------------------------------------ evaluation
     def evaluate(self, X: np.ndarray, PAR: np.ndarray, jac: bool = True):
@@ -288,7 +315,7 @@ class HandGraspNLP:
         """Pads (k, 3, normalized), pad normals (k, 3, object frame), link points (P, 3,
         normalized) and heights (metres) of all surface points, at ``x``."""
         y = self._stage1(x, par[:9])[0].copy()
-        off = np.cumsum([0, *self._n1])
+        off = self._off
         return (
             y[off[0] : off[1]].reshape(-1, 3),
             y[off[1] : off[2]].reshape(-1, 3),
@@ -300,7 +327,7 @@ class HandGraspNLP:
         self.evaluations += 1
         k = self.k
         y = self._stage1(x, par[:9])[0].copy()
-        off = np.cumsum([0, *self._n1])
+        off = self._off
         pads = y[off[0] : off[1]].reshape(k, 3)
         links = y[off[2] : off[3]].reshape(-1, 3)
         pv, Jpv = pad_terms(self.gp, pads)
@@ -334,7 +361,7 @@ class HandGraspNLP:
         t_n = (T[:3, 3] - self.center) / self.scale
         lo, hi = self.hand.joint_limits[:, 0], self.hand.joint_limits[:, 1]
         q = np.clip(np.asarray(joints, dtype=np.float64).reshape(-1), lo, hi)
-        phi = np.full(self.k * self.m, 1.0 / (self.k * self.m))
+        phi = np.full(self.nphi, 1.0 / (self.k * self.m))
         x0 = np.concatenate([t_n, np.zeros(3), q, phi])
         pads = self.kinematics(x0, np.r_[R0.ravel(), np.zeros(9 * self.k)])[0]
         w = self.gp.predict(pads, normalized=True, cov=False).w
@@ -392,7 +419,7 @@ class HandGraspNLP:
             jac=jac,
             bounds=(self.lbx, self.ubx),
             method="trf",
-            x_scale=1.0,
+            x_scale="jac",
             ftol=1e-10,
             xtol=1e-10,
             gtol=1e-12,

@@ -13,7 +13,8 @@ table, ``Hand.self_collision``), every contact pad lies within ``max_pad_distanc
 surface (first-order distance ``|f_d| / |f_w|``) and the pads' contacts are in frictional form
 closure on the GP's normals (the LP of :func:`~gpgrasp.planning.wrenches.form_closure`). Seeds
 come from stage 3's configurations (``seeds=``, e.g. from :func:`gpgrasp.ik.configure_grasps`)
-and from palm poses sampled around the object's seen side (:func:`sample_seeds`).
+and from palm poses approaching the seen side, fingers closed onto the GP
+(:func:`~gpgrasp.synthesis.seeds.closing_seeds`).
 
 The robot knows only the GP: nothing here reads a true mesh.
 """
@@ -27,7 +28,7 @@ import numpy as np
 
 from .._validation import check_int, check_positive
 
-__all__ = ["SynthesisOptions", "SynthesisResult", "sample_seeds", "synthesize_grasps"]
+__all__ = ["SynthesisOptions", "SynthesisResult", "synthesize_grasps"]
 
 
 @dataclass(frozen=True)
@@ -45,7 +46,11 @@ class SynthesisOptions:
     above the table; ``max_normal_std_deg`` the cap on the normal's angular uncertainty (branch
     ``normals``; used once the GPIS provides it); ``pose_bound_n`` bounds the palm position in
     the GP's normalized frame; ``max_pad_distance_m`` the acceptance test of a pad;
-    ``max_configurations`` the kept configurations.
+    ``max_configurations`` the kept configurations; ``screen_depth_m`` drops a sampled seed whose
+    closed hand still enters the object or the table deeper than this (the coarse screen of
+    :mod:`~gpgrasp.synthesis.seeds`) before it is solved; ``solve_closure`` carries eq. (13)
+    with its cone weights phi into the solve (off: the solve reaches the surface, the cones and
+    the clearances, and the closure LP judges the result; measured better, see the benchmark).
     """
 
     seeds: int = 16
@@ -67,6 +72,8 @@ class SynthesisOptions:
     pose_bound_n: float = 3.0
     max_pad_distance_m: float = 0.002
     max_configurations: int = 3
+    screen_depth_m: float = 0.01
+    solve_closure: bool = False
     ipopt: dict | None = None
 
     def __post_init__(self):
@@ -85,6 +92,7 @@ class SynthesisOptions:
             "pad_softmin_m",
             "pose_bound_n",
             "max_pad_distance_m",
+            "screen_depth_m",
         ):
             check_positive(name, getattr(self, name))
         if self.max_pad_angle_deg >= 90.0:
@@ -128,38 +136,6 @@ def _as_hand(hand):
     return hand if isinstance(hand, Hand) else Hand.load(hand)
 
 
-def sample_seeds(gp, hand, n: int, rng: np.random.Generator, fingers=None, table_z_obj=None):
-    """``n`` palm poses and joints (object frame) around the GP's seen side.
-
-    Each picks a seen surface point (a training point whose normal does not point under the
-    table), approaches it along its inward normal with a random roll about the approach, takes
-    joints in the middle of their ranges (uniform in the central 40 %) and puts the contact pads'
-    centroid at the object centre. Returns ``(hand2obj (n, 4, 4), joints (n, dof))``.
-    """
-    fingers = tuple(fingers or hand.contact_fingers)
-    P, N = gp.surface_points_m, gp.normals_
-    ok = N[:, 2] > -0.3 if table_z_obj is not None else np.ones(len(P), dtype=bool)
-    if n == 0 or not ok.any():
-        return np.zeros((0, 4, 4)), np.zeros((0, hand.dof))
-    idx = np.flatnonzero(ok)[rng.integers(ok.sum(), size=n)]
-    lo, hi = hand.joint_limits[:, 0], hand.joint_limits[:, 1]
-    Q = lo + (hi - lo) * (0.3 + 0.4 * rng.random((n, hand.dof)))
-    centroid = hand.fk(Q, fingers)[0].mean(axis=1)  # (n, 3) palm frame
-    T = np.tile(np.eye(4), (n, 1, 1))
-    for b, i in enumerate(idx):
-        z = -N[i]
-        ref = np.array([0.0, 0.0, 1.0]) if abs(z[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
-        x = np.cross(ref, z)
-        x /= np.linalg.norm(x)
-        y = np.cross(z, x)
-        a = rng.uniform(0.0, 2.0 * np.pi)
-        xr = np.cos(a) * x + np.sin(a) * y
-        R = np.column_stack([xr, np.cross(z, xr), z])
-        T[b, :3, :3] = R
-        T[b, :3, 3] = gp.center_ - R @ centroid[b]
-    return T, Q
-
-
 def synthesize_grasps(
     gp,
     hand,
@@ -191,6 +167,7 @@ def synthesize_grasps(
 
     from ..ik.collision import HandClearance, SignedDistanceGrid
     from .problem import HandGraspNLP
+    from .seeds import closing_seeds
 
     t_all = time.perf_counter()
     gp._check_fitted()
@@ -201,20 +178,31 @@ def synthesize_grasps(
     fingers = tuple(hand.contact_fingers)
     _check_size(gp, hand, fingers)
     starts = [_as_seed(s) for s in (seeds or ())]
+    sd = signed_distance if signed_distance is not None else SignedDistanceGrid.from_gp(gp)
     rng = np.random.default_rng(int(seed))
-    T, Q = sample_seeds(gp, hand, opt.seeds, rng, fingers, table_z_obj)
+    T, Q, _ = closing_seeds(
+        gp,
+        hand,
+        opt.seeds,
+        rng,
+        sd,
+        fingers=fingers,
+        table_z_obj=table_z_obj,
+        screen_depth_m=opt.screen_depth_m,
+    )
+    n_stage3 = len(starts)
     starts += list(zip(T, Q, strict=True))
     if not starts:
         return SynthesisResult(
             (),
             (),
             time.perf_counter() - t_all,
-            "no seed: no seen surface point faces away from the table and no stage-3 seed was given",
+            f"no seed: no stage-3 seed was given and none of {opt.seeds} sampled approaches closed onto "
+            f"the GP surface within {1e3 * opt.screen_depth_m:.0f} mm of clearance",
             opt.to_dict(),
         )
-    sd = signed_distance if signed_distance is not None else SignedDistanceGrid.from_gp(gp)
     checker = HandClearance(hand, sd, table_z_obj)
-    nlp = HandGraspNLP(gp, hand, fingers, opt, table_z_obj)
+    nlp = HandGraspNLP(gp, hand, fingers, opt, table_z_obj, closure=opt.solve_closure)
     attempts, kept = [], []
     with threadpool_limits(1, user_api="blas"):
         for si, (T0, q0) in enumerate(starts):
@@ -223,7 +211,7 @@ def synthesize_grasps(
             rec = _judge(gp, hand, nlp, checker, fingers, x, par, opt)
             rec.update(
                 seed=si,
-                seed_kind="stage3" if si < len(starts) - len(T) else "sampled",
+                seed_kind="stage3" if si < n_stage3 else "sampled",
                 seconds=secs,
                 evaluations=nfev,
                 violation=viol,
@@ -302,7 +290,11 @@ def _judge(gp, hand, nlp, checker, fingers, x, par, opt) -> dict:
         "contacts_m": pads_m,
         "contacts_n": pads_n,
         "normals": normals,
-        "phi": x[6 + hand.dof :].reshape(len(fingers), -1),
+        "phi": (
+            x[6 + hand.dof :].reshape(len(fingers), -1)
+            if nlp.closure
+            else np.full((len(fingers), opt.cone_edges), 1.0 / (len(fingers) * opt.cone_edges))
+        ),
         "fingers": fingers,
         "hand": hand.name,
         "mu": opt.mu,

@@ -1,0 +1,213 @@
+"""Seeds of the synthesis: stage 3's configurations, and sampled palm poses closed onto the GP.
+
+* :func:`stage3_seeds`: the contact planner's grasps (:func:`gpgrasp.planning.plan_grasps`)
+  configured by stage 3 (:func:`gpgrasp.ik.configure_in_groups`), every configuration it kept,
+  the colliding ones too (the synthesis may move them out);
+* :func:`closing_seeds`: a palm approaching a seen surface point along its inward normal, the
+  contact fingers closed from an open preshape until each pad reaches the surface (GraspIt's
+  approach-and-close, on the GP's signed-distance grid), at the palm standoff where the hand
+  ends clearest; seeds whose hand still enters the object or the table deeper than
+  ``screen_depth_m`` (the stage-3 coarse screen, ``SCREEN_SPACING_M`` points) are dropped
+  before any solve.
+
+The robot knows only the GP: both read the GP (and its grid), never a true mesh.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["closing_seeds", "preshape_joints", "stage3_seeds"]
+
+SCREEN_SPACING_M = 0.015  # the stage-3 screen's surface points (gpgrasp.ik.configure)
+CLOSE_STEPS = 24  # steps of the closing path of the flexion joints
+CLOSE_FROM, CLOSE_TO = 0.05, 0.95  # the path, as fractions of the flexion joints' ranges
+STANDOFFS_M = np.linspace(-0.03, 0.12, 16)  # palm moved back along the approach by these
+
+
+def preshape_joints(hand) -> np.ndarray:
+    """Indices of the preshape joints: those shared by several fingers (the Barrett's spread) and
+    the first joint of a finger with three or more (abduction, the thumb's rotation); the others
+    flex the fingers and close them."""
+    count = np.zeros(hand.dof, dtype=int)
+    first = set()
+    for f in hand.fingers:
+        idx = hand.finger_joint_indices(f)
+        count[idx] += 1
+        if len(idx) >= 3:
+            first.add(int(idx[0]))
+    return np.array(sorted(set(np.flatnonzero(count > 1).tolist()) | first), dtype=np.int64)
+
+
+def _approach_frames(gp, n, rng, table_z_obj):
+    """``n`` approach rotations (palm z along a seen point's inward normal, random roll) and the
+    points they approach; points whose normal points under the table are not taken."""
+    P, N = gp.surface_points_m, gp.normals_
+    ok = N[:, 2] > -0.3 if table_z_obj is not None else np.ones(len(P), dtype=bool)
+    if n == 0 or not ok.any():
+        return np.zeros((0, 3, 3)), np.zeros((0, 3))
+    idx = np.flatnonzero(ok)[rng.integers(ok.sum(), size=n)]
+    R = np.empty((n, 3, 3))
+    for b, i in enumerate(idx):
+        z = -N[i]
+        ref = np.array([0.0, 0.0, 1.0]) if abs(z[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+        x = np.cross(ref, z)
+        x /= np.linalg.norm(x)
+        y = np.cross(z, x)
+        a = rng.uniform(0.0, 2.0 * np.pi)
+        xr = np.cos(a) * x + np.sin(a) * y
+        R[b] = np.column_stack([xr, np.cross(z, xr), z])
+    return R, P[idx]
+
+
+def _closing_path(hand, fingers, q_pre):
+    """Joints (S, dof) of the closing path from the preshape ``q_pre`` and, per contact finger,
+    the joints it owns (the flexion ones)."""
+    lo, hi = hand.joint_limits[:, 0], hand.joint_limits[:, 1]
+    pre = set(preshape_joints(hand).tolist())
+    s = np.linspace(CLOSE_FROM, CLOSE_TO, CLOSE_STEPS)
+    J = np.tile(q_pre, (CLOSE_STEPS, 1))
+    own = {}
+    for f in fingers:
+        idx = [int(j) for j in hand.finger_joint_indices(f) if int(j) not in pre]
+        own[f] = idx
+        J[:, idx] = lo[idx] + s[:, None] * (hi[idx] - lo[idx])
+    return J, own
+
+
+def _close_one(hand, fingers, sd, table_z_obj, R, p_surf, q_pre, clearance_m, centre):
+    """The best closed configuration ``(hand2obj, joints, depth)`` of one approach, or None."""
+    J, own = _closing_path(hand, fingers, q_pre)
+    pads, _ = hand.fk(J, fingers)  # (S, k, 3) palm frame
+    mid = pads[CLOSE_STEPS // 2].mean(axis=0)
+    z = R[:, 2]
+    # palm position with the half-closed pads' centroid on the approach line level with the
+    # object's centre, then backed off along the approach
+    t0 = p_surf + max(float((centre - p_surf) @ z), 0.0) * z - R @ mid
+    T = np.tile(np.eye(4), (len(STANDOFFS_M), 1, 1))
+    T[:, :3, :3] = R
+    T[:, :3, 3] = t0[None] - STANDOFFS_M[:, None] * z[None]
+    pads_o = np.einsum("ij,skj->ski", R, pads)[None] + T[:, None, None, :3, 3]  # (D, S, k, 3)
+    d = sd(pads_o.reshape(-1, 3)).reshape(len(T), CLOSE_STEPS, len(fingers))
+    inside = d <= 0.0
+    hit = inside.any(axis=1) & ~inside[:, 0]  # (D, k): the pad reaches the surface while closing
+    good = np.flatnonzero(hit.all(axis=1))
+    if not len(good):
+        return None
+    Q = np.tile(q_pre, (len(good), 1))
+    for r, di in enumerate(good):
+        for i, f in enumerate(fingers):
+            s1 = int(np.argmax(inside[di, :, i]))
+            a, b = d[di, s1 - 1, i], d[di, s1, i]
+            w = a / (a - b) if a > b else 1.0  # linear crossing between the two steps
+            Q[r, own[f]] = (1.0 - w) * J[s1 - 1, own[f]] + w * J[s1, own[f]]
+    depth = _screen_depth(hand, fingers, Q, T[good], sd, table_z_obj, clearance_m)
+    # rank: the screen's depth, the pads' misalignment with the grid's normals (0.05 of 1 - cos
+    # per pad costs as 1 mm) and self-collision (as 10 mm)
+    P, U = hand.fk(Q, fingers)
+    Po = np.einsum("bij,bkj->bki", T[good, :3, :3], P) + T[good, None, :3, 3]
+    Uo = np.einsum("bij,bkj->bki", T[good, :3, :3], U)
+    _, gN = sd(Po.reshape(-1, 3), grad=True)
+    gN = gN.reshape(Po.shape) / np.maximum(
+        np.linalg.norm(gN.reshape(Po.shape), axis=-1, keepdims=True), 1e-12
+    )
+    mis = (1.0 + np.einsum("bki,bki->bk", Uo, gN)).sum(axis=1)
+    score = depth + 0.02 * mis + 1e-2 * hand.self_collision(Q)
+    best = int(np.argmin(score))
+    return T[good[best]], Q[best], float(depth[best])
+
+
+def _screen_depth(hand, fingers, joints, hand2obj, sd, table_z_obj, clearance_m) -> np.ndarray:
+    """(B,) deepest entry of the hand's coarse points (but the contact pads) within ``clearance_m``
+    of the object, or below the table (metres, 0 when clear)."""
+    surf = hand.surface_points(joints, SCREEN_SPACING_M)
+    pts = np.einsum("bij,bpj->bpi", hand2obj[:, :3, :3], surf.points) + hand2obj[:, None, :3, 3]
+    pad_bodies = {hand._kin.finger_body[f] for f in fingers}
+    names = np.asarray(surf.body_names)[surf.body]
+    other = ~np.isin(names, [hand.model.body(b).name for b in pad_bodies])  # the pads' own links: the solve's
+    s = sd(pts[:, other].reshape(-1, 3)).reshape(len(joints), -1)
+    depth = np.maximum(clearance_m - s.min(axis=1), 0.0)
+    if table_z_obj is not None:
+        depth = np.maximum(depth, table_z_obj - pts[..., 2].min(axis=1))
+    return depth
+
+
+def closing_seeds(
+    gp,
+    hand,
+    n: int,
+    rng: np.random.Generator,
+    sd,
+    *,
+    fingers=None,
+    table_z_obj=None,
+    clearance_m: float = 0.0,
+    screen_depth_m: float = 0.01,
+):
+    """Up to ``n`` seeds ``(hand2obj (b, 4, 4), joints (b, dof), depth (b,))`` from ``n``
+    sampled approaches (see the module), the clearest first; ``sd`` the GP's grid.
+
+    Preshape joints are drawn uniform in the central 60 % of their ranges; the flexion joints of
+    the contact fingers close; the other fingers stay at the path's start.
+    """
+    fingers = tuple(fingers or hand.contact_fingers)
+    Rs, ps = _approach_frames(gp, int(n), rng, table_z_obj)
+    lo, hi = hand.joint_limits[:, 0], hand.joint_limits[:, 1]
+    pre = preshape_joints(hand)
+    out = []
+    for R, p in zip(Rs, ps, strict=True):
+        q = lo + CLOSE_FROM * (hi - lo)
+        q[pre] = lo[pre] + (hi[pre] - lo[pre]) * (0.2 + 0.6 * rng.random(len(pre)))
+        r = _close_one(hand, fingers, sd, table_z_obj, R, p, q, clearance_m, np.asarray(gp.center_))
+        if r is not None and r[2] <= screen_depth_m:
+            out.append(r)
+    out.sort(key=lambda r: r[2])
+    if not out:
+        return np.zeros((0, 4, 4)), np.zeros((0, hand.dof)), np.zeros(0)
+    T, Q, D = zip(*out, strict=True)
+    return np.stack(T), np.stack(Q), np.array(D)
+
+
+def stage3_seeds(
+    gp,
+    hand,
+    *,
+    table_z_obj=None,
+    grasps=None,
+    starts: int = 60,
+    wanted: int = 3,
+    signed_distance=None,
+    seed: int = 0,
+):
+    """Stage 3's configurations of the contact planner's grasps, colliding ones included.
+
+    ``grasps`` (GraspCandidates) default to :func:`~gpgrasp.planning.plan_grasps` from ``starts``
+    starts; they are configured the smallest summed variance first (the pipeline's order) by
+    :func:`~gpgrasp.ik.configure_in_groups` until ``wanted`` are realizable. Returns
+    ``(configurations (HandConfiguration list), results (GraspConfigurations list))``.
+    """
+    from ..ik import CollisionOptions, ConfigureOptions, ScreenOptions, configure_in_groups
+    from ..planning.planner import plan_grasps
+
+    if grasps is None:
+        grasps = plan_grasps(
+            gp, starts=int(starts), contacts=len(hand.contact_fingers), seed=seed, workers=1
+        ).grasps
+    grasps = list(grasps)
+    if not grasps:
+        return [], []
+    order = sorted(range(len(grasps)), key=lambda i: (float(grasps[i].variances.sum()), i))
+    options = ConfigureOptions(
+        screen=ScreenOptions(seed=seed, degenerate="skip"), collision=CollisionOptions(keep_colliding=True)
+    )
+    results = configure_in_groups(
+        grasps,
+        hand,
+        gp,
+        order,
+        wanted,
+        signed_distance=signed_distance,
+        table_z_obj=table_z_obj,
+        options=options,
+    )
+    return [c for r in results for c in r.configurations], results

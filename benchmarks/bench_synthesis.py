@@ -10,9 +10,15 @@ poses. Figures per row:
 * ``closure_true``: of those, the fraction in frictional form closure on the TRUE mesh's normals
   at the pads' closest points (mu 0.8, the LP of planning/wrenches.py). Only this judge reads the
   true mesh;
-* ``ms_median``: median milliseconds per synthesis (one seed's solve), BLAS on one thread.
+* ``ms_median`` / ``cpu_ms_median``: median wall / CPU (thread) milliseconds per synthesis (one
+  seed's solve), BLAS on one thread (wall time counts other users of a shared machine);
+* ``paper_tried`` / ``paper_realizable``: the paper's route on the same view and seed: the contact
+  planner's grasps (``--starts``) configured by stage 3 (``configure_in_groups``, until 3 are
+  realizable), how many grasps it tried and how many got a collision-free configuration. Its
+  configurations (colliding ones too) are the synthesis's stage-3 seeds, besides ``--seeds``
+  sampled approaches; ``pass_stage3_seeds`` / ``pass_sampled_seeds`` split the pass rate.
 
-    python benchmarks/bench_synthesis.py --json [--seeds 8] [--objects cylinder jug] [--hands barrett]
+    python benchmarks/bench_synthesis.py --json [--seeds 8] [--starts 60] [--objects jug] [--hands barrett]
 """
 
 from __future__ import annotations
@@ -56,38 +62,71 @@ def true_closure(obj_mesh, gp, contacts_m, mu=0.8, m=8) -> bool:
     return form_closure(primitive_wrenches(gp.to_normalized(contacts_m), normals, mu, m)).closure
 
 
-def run_one(label, source, hand, seeds, seed):
+def run_one(label, source, hand, seeds, seed, starts, stage3=True):
+    from threadpoolctl import threadpool_limits
+
+    from gpgrasp.hands import Hand
+    from gpgrasp.ik.collision import SignedDistanceGrid
     from gpgrasp.objects import load_object
     from gpgrasp.shape.gpis import GPIS
     from gpgrasp.shape.modeling import ViewSpec, model_from_mesh
-    from gpgrasp.synthesis import SynthesisOptions, synthesize_grasps
+    from gpgrasp.synthesis import SynthesisOptions, stage3_seeds, synthesize_grasps
 
     obj = load_object(source)
+    hand = Hand.load(hand)
+    table = float(obj.mesh.bounds[0, 2])
     gp = model_from_mesh(
         obj.mesh, ViewSpec(), points=1000, gp=GPIS(), rng=np.random.default_rng(seed), evaluate=False
     ).gp
+    sd = SignedDistanceGrid.from_gp(gp)
+    cfgs, results, t3 = [], [], 0.0
+    if stage3:  # the paper's route on the same view: planned contacts, then stage 3
+        t0 = time.perf_counter()
+        with threadpool_limits(1, user_api="blas"):
+            cfgs, results = stage3_seeds(
+                gp, hand, table_z_obj=table, starts=starts, signed_distance=sd, seed=seed
+            )
+        t3 = time.perf_counter() - t0
     t0 = time.perf_counter()
-    opts = SynthesisOptions(seeds=seeds, max_configurations=seeds)
-    res = synthesize_grasps(gp, hand, table_z_obj=float(obj.mesh.bounds[0, 2]), options=opts, seed=seed)
+    opts = SynthesisOptions(seeds=seeds, max_configurations=10**6)
+    res = synthesize_grasps(
+        gp, hand, table_z_obj=table, seeds=cfgs, options=opts, signed_distance=sd, seed=seed
+    )
     wall = time.perf_counter() - t0
-    passed = [g for g in res.grasps]
+    passed = list(res.grasps)
     true_ok = [true_closure(obj.mesh, gp, g.grasp.contacts_m) for g in passed]
-    secs = [a["seconds"] for a in res.attempts]
+    at = res.attempts
+    kinds = {k: [a for a in at if a["seed_kind"] == k] for k in ("stage3", "sampled")}
+    realizable = sum(r.best is not None for r in results)
     return {
         "object": label,
-        "hand": hand,
+        "hand": hand.name,
         "started": res.started,
         "passed": len(passed),
         "pass": len(passed) / max(res.started, 1),
+        "pass_stage3_seeds": _frac(kinds["stage3"]),
+        "pass_sampled_seeds": _frac(kinds["sampled"]),
+        "started_sampled": len(kinds["sampled"]),
         "closure_true": (sum(true_ok) / len(true_ok)) if true_ok else None,
-        "ms_median": 1e3 * float(np.median(secs)) if secs else None,
-        "stage_s": round(wall, 2),
+        "ms_median": 1e3 * float(np.median([a["seconds"] for a in at])) if at else None,
+        "cpu_ms_median": 1e3 * float(np.median([a["cpu_seconds"] for a in at])) if at else None,
+        "paper_tried": len(results),
+        "paper_realizable": realizable,
+        "paper_rate": realizable / len(results) if results else None,
+        "stage3_s": round(t3, 2),
+        "synthesis_s": round(wall, 2),
     }
+
+
+def _frac(attempts):
+    return sum(a["passed"] for a in attempts) / len(attempts) if attempts else None
 
 
 def main(argv=None):
     p = parser(__doc__.splitlines()[0])
-    p.add_argument("--seeds", type=int, default=8, help="sampled seeds per object and hand")
+    p.add_argument("--seeds", type=int, default=8, help="sampled approaches per object and hand")
+    p.add_argument("--starts", type=int, default=60, help="contact-planner starts of the paper's route")
+    p.add_argument("--no-stage3", action="store_true", help="only sampled seeds, no paper's route")
     p.add_argument("--objects", nargs="*", default=BUILTIN + list(SHARED))
     p.add_argument("--hands", nargs="*", default=["barrett", "allegro"])
     a = p.parse_args(argv)
@@ -97,20 +136,38 @@ def main(argv=None):
         if source is None:
             continue
         for hand in a.hands:
-            rows.append(run_one(name, source, hand, a.seeds, a.seed))
+            rows.append(run_one(name, source, hand, a.seeds, a.seed, a.starts, not a.no_stage3))
             print(f"{name} {hand}: {rows[-1]}", file=sys.stderr, flush=True)
     started = sum(r["started"] for r in rows)
     passed = sum(r["passed"] for r in rows)
     true_n = sum(r["passed"] * (r["closure_true"] or 0.0) for r in rows)
     ms = [r["ms_median"] for r in rows if r["ms_median"] is not None]
+    cpu = [r["cpu_ms_median"] for r in rows if r["cpu_ms_median"] is not None]
+    tried = sum(r["paper_tried"] for r in rows)
     extra = {
         "machine": machine(),
         "seeds": a.seeds,
+        "starts": a.starts,
         "pass_overall": passed / max(started, 1),
         "closure_true_overall": (true_n / passed) if passed else None,
         "ms_median_of_rows": float(np.median(ms)) if ms else None,
+        "cpu_ms_median_of_rows": float(np.median(cpu)) if cpu else None,
+        "paper_realizable_overall": (sum(r["paper_realizable"] for r in rows) / tried) if tried else None,
+        "rows_with_a_synthesis": sum(r["passed"] > 0 for r in rows),
+        "rows_with_a_paper_grasp": sum(r["paper_realizable"] > 0 for r in rows),
     }
-    cols = ["object", "hand", "started", "passed", "pass", "closure_true", "ms_median", "stage_s"]
+    cols = [
+        "object",
+        "hand",
+        "started",
+        "passed",
+        "pass",
+        "closure_true",
+        "ms_median",
+        "cpu_ms_median",
+        "paper_tried",
+        "paper_realizable",
+    ]
     emit("hand-aware synthesis, partial views", cols, rows, a.json, extra)
 
 

@@ -84,11 +84,17 @@ def test_closing_seeds_touch_the_surface_and_pass_the_screen(cylinder_gp):
     gp, table = cylinder_gp
     hand = Hand.load("barrett")
     sd = SignedDistanceGrid.from_gp(gp)
-    T, Q, D = closing_seeds(gp, hand, 8, np.random.default_rng(0), sd, table_z_obj=table, screen_depth_m=0.01)
-    assert len(T) >= 2 and (D <= 0.01).all() and np.all(np.diff(D) >= 0)
+    T, Q, score = closing_seeds(gp, hand, 8, np.random.default_rng(0), sd, table_z_obj=table)
+    assert len(T) >= 2 and np.all(np.diff(score) >= 0)
+    checker = HandClearance(hand, sd, table)
     for T0, q0 in zip(T, Q, strict=True):
-        pads = hand.fk(q0, hand.contact_fingers)[0][0] @ T0[:3, :3].T + T0[:3, 3]
-        assert np.abs(sd(pads)).max() < 0.004  # each pad closed to the grid's surface
+        P, U = hand.fk(q0, hand.contact_fingers)
+        pads = P[0] @ T0[:3, :3].T + T0[:3, 3]
+        assert np.abs(sd(pads)).max() < 0.004  # each pad closed onto the grid's surface
+        _, g = sd(pads, grad=True)
+        cos = -np.einsum("kc,kc->k", U[0] @ T0[:3, :3].T, g / np.linalg.norm(g, axis=1, keepdims=True))
+        assert cos.min() >= np.cos(np.radians(60.0)) - 1e-9  # the screen's pad angle
+        assert checker.depth(q0, T0, hand.contact_fingers)[2] <= 0.01  # nor under the table
 
 
 @pytest.mark.parametrize("name", ["barrett", "allegro"])

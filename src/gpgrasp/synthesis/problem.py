@@ -12,7 +12,7 @@ pad normal, ``n_i = f_w / |f_w|`` the GP's normal there (eq. 11):
     subject to  f_d(p_i) = 0                                           eq. (10), on the pads
                 f_cov(p_i) <= S_thresh                                 eq. (12)
                 -u_i . n_i >= cos(max_pad_angle)                       pad against the surface
-                sum_ij phi_ij [f_ij; p_i x f_ij] = 0, sum phi = 1,
+                sum_ij phi_ij [f_ij; p_i x f_ij] = 0, sum phi >= 1,
                 phi_ij >= phi_min                                      eq. (13)
                 ||p_i - p_j||^2 >= d_min^2                             distinct contacts
                 softmin_b(sd(x_b)) >= clearance_m   for each link b    the hand outside the object
@@ -59,6 +59,7 @@ IPOPT_SYNTHESIS = {
 }
 
 REACH_ALIGN_WEIGHT = 1.0  # reaching phase: a pad 0.1 of cos beyond the cone costs as f_d of 0.1
+WRENCH_TOL = 1e-2  # eq. (13)'s balance counts as met within this (the closure LP judges the result)
 OMEGA_BOUND = 3.0  # |omega| per axis: rotations up to about 2 atan(1.5 sqrt 3) = 137 deg from R0
 
 
@@ -152,6 +153,11 @@ class HandGraspNLP:
         y1, body_of, pad_body_idx = self._build_kinematics(xs)
         self._build_constraints(xs, y1, body_of, pad_body_idx)
         self._set_bounds()
+        self._self_kin = None
+        if options.self_margin_m is not None:
+            from ..hands.mj_kinematics import HandKinematics
+
+            self._self_kin = HandKinematics(hand, self.fingers, options.link_spacing_m)
         self.evaluations = 0
 
     def _build_kinematics(self, xs):
@@ -247,8 +253,12 @@ class HandGraspNLP:
             add(pvm[:, 4], -np.inf, float(options.s_thresh))  # eq. (12)
             add(align, cos_max, np.inf)
             if self.closure:
+                self._wrench_rows = np.arange(len(lbg), len(lbg) + 6)
                 add(wrench, 0.0, 0.0)  # eq. (13)
-                add(ca.sum1(xs[6 + d :]), 1.0, 1.0)
+                # eq. (13) is homogeneous in phi: sum phi >= 1 (not = 1) keeps the weights away
+                # from 0 without an equality that the bounds' projection keeps breaking
+                self._sum_row = len(lbg)
+                add(ca.sum1(xs[6 + d :]), 1.0, np.inf)
         dmin2 = (float(options.d_min_m) / s) ** 2
         for i in range(k):
             for j in range(i + 1, k):
@@ -384,46 +394,117 @@ class HandGraspNLP:
         is violated (equalities always), 0 elsewhere, metric rows in normalized units."""
         out, J = self.evaluate(x[None], par[None], jac)
         g = out[0, 1:]
-        lo = np.where(self.eq, g - self.lbg, np.minimum(g - self.lbg, 0.0))
-        hi = np.where(self.eq, 0.0, np.maximum(g - self.ubg, 0.0))
+        # inequalities aimed at bounds tightened by their tolerance: a hinge is approached from
+        # outside asymptotically, so the real bound is crossed in a few steps
+        shift = np.where(self.eq, 0.0, self.tolerances() / self._row_scale)
+        lo = np.where(self.eq, g - self.lbg, np.minimum(g - self.lbg - shift, 0.0))
+        hi = np.where(self.eq, 0.0, np.maximum(g - self.ubg + shift, 0.0))
         r = (lo + hi) * self._row_scale
+        rs, Js = self._self_rows(x, jac)
         if not jac:
-            return r, None
+            return np.concatenate([r, rs]), None
         active = (self.eq | (lo != 0.0) | (hi != 0.0)).astype(np.float64)
-        return r, J[0, 1:] * (active * self._row_scale)[:, None]
+        return np.concatenate([r, rs]), np.vstack([J[0, 1:] * (active * self._row_scale)[:, None], Js])
+
+    def _self_rows(self, x, jac):
+        """The hand's own links kept ``self_margin_m`` apart: ``(margin - dist) / scale`` for every
+        pair of links closer than the margin (MuJoCo's contacts, the pairs ``Hand.self_collision``
+        tests; :meth:`HandKinematics.self_contacts`), rows after the ``ng`` constraints."""
+        if self._self_kin is None:
+            return np.zeros(0), np.zeros((0, self.nx))
+        m = float(self.opt.self_margin_m)
+        dist, Jd = self._self_kin.self_contacts(x[6 : 6 + self.dof], m)
+        r = (m - dist) / self.scale
+        J = np.zeros((len(dist), self.nx))
+        if jac and len(dist):
+            J[:, 6 : 6 + self.dof] = -Jd / self.scale
+        return r, J
+
+    def tolerances(self) -> np.ndarray:
+        """Per residual row, the violation that counts as met: a quarter of the acceptance
+        distance on the pads' f_d and on the metric rows (normalized units), :data:`WRENCH_TOL`
+        on eq. (13)'s balance, 1e-3 on the others (cosines, variances, squared spacings)."""
+        tol = np.full(self.ng, 1e-3)
+        metric = 0.25 * float(self.opt.max_pad_distance_m) / self.scale
+        tol[self._metric_rows] = metric
+        if not self.reach:
+            tol[: self.k] = metric
+        if self.closure and not self.reach:
+            tol[self._wrench_rows] = WRENCH_TOL
+        return tol
+
+    def _phi_star(self, W: np.ndarray) -> np.ndarray:
+        """The cone weights that balance the wrenches ``W`` (6, k m) best: ``min |W phi|^2`` with
+        ``phi >= phi_min`` and ``sum phi = 1`` (NNLS on ``phi - phi_min``, the sum as a heavy row)."""
+        from scipy.optimize import nnls
+
+        n = W.shape[1]
+        rho = 10.0 * max(float(np.abs(W).max()), 1e-9)
+        A = np.vstack([W, rho * np.ones((1, n))])
+        b = np.concatenate([-W.sum(axis=1) * self.phi_min, [rho * (1.0 - n * self.phi_min)]])
+        psi, _ = nnls(A, b, maxiter=50 * n)
+        return self.phi_min + psi
+
+    def _projected(self, x, par):
+        """Residuals and Jacobian in the pose and joints alone, the cone weights eliminated
+        (variable projection): phi is the best balance of eq. (13)'s wrenches at ``x`` (linear in
+        phi, so ``W`` is the Jacobian's phi block); the balance rows' Jacobian is taken at the
+        weights the evaluation started from (one step behind, a Gauss-Newton approximation)."""
+        r, J = self.residuals(x, par)
+        if not self.closure:
+            return x, r, J
+        nm, rows = 6 + self.dof, self._wrench_rows
+        W = J[rows, nm:] / self._row_scale[rows][:, None]
+        phi = self._phi_star(W)
+        x = np.concatenate([x[:nm], phi])
+        r = r.copy()
+        r[rows] = (W @ phi) * self._row_scale[rows]
+        r[self._sum_row] = 0.0
+        J = J.copy()
+        J[self._sum_row] = 0.0
+        J[:, nm:] = 0.0
+        return x, r, J
 
     def solve(self, x0: np.ndarray, par: np.ndarray, max_nfev: int = 60):
-        """Drive the violations to zero from ``x0`` within the bounds (trust-region reflective
-        least squares on the exact Jacobian); returns ``(x, seconds, evaluations, max violation)``."""
+        """Drive the violations to zero from ``x0`` within the bounds: projected Levenberg-Marquardt
+        on the exact Jacobian in the pose and joints, Marquardt's scaling (``diag(J^T J)``: metres
+        and radians alike), the cone weights by variable projection (:meth:`_projected`), stopped
+        as soon as every row is within :meth:`tolerances`.
+
+        Returns ``(x, seconds, evaluations, max violation)``.
+        """
         import time
 
-        from scipy.optimize import least_squares
-
         t0 = time.perf_counter()
-        cache = {}
+        tol = np.where(self.eq, 1.0, 2.0) * self.tolerances()  # inequalities: met at the real bound
+        nm = 6 + self.dof
+        x = np.clip(np.asarray(x0, dtype=np.float64), self.lbx, self.ubx)
+        x, r, J = self._projected(x, par)
+        cost, lam, nfev = float(r @ r), 1e-3, 1
+        self_tol = 0.75 * float(self.opt.self_margin_m or 0.0) / self.scale  # dist >= margin / 4
 
-        def fun(x):
-            r, J = self.residuals(x, par)
-            cache["J"], cache["x"] = J, x.copy()
-            return r
+        def met(r):
+            return bool(np.all(np.abs(r[: self.ng]) <= tol) and np.all(r[self.ng :] <= self_tol))
 
-        def jac(x):
-            if "x" not in cache or not np.array_equal(cache["x"], x):
-                fun(x)
-            return cache["J"]
-
-        x0 = np.clip(x0, self.lbx, self.ubx)
-        res = least_squares(
-            fun,
-            x0,
-            jac=jac,
-            bounds=(self.lbx, self.ubx),
-            method="trf",
-            x_scale="jac",
-            ftol=1e-10,
-            xtol=1e-10,
-            gtol=1e-12,
-            max_nfev=int(max_nfev),
-        )
-        r, _ = self.residuals(res.x, par, jac=False)
-        return res.x, time.perf_counter() - t0, int(res.nfev), float(np.abs(r).max())
+        while nfev < int(max_nfev) and not met(r):
+            Jm = J[:, :nm]
+            A, g = Jm.T @ Jm, Jm.T @ r
+            D = np.maximum(np.diag(A), 1e-9 * max(float(np.diag(A).max()), 1e-12))
+            try:
+                dx = np.linalg.solve(A + lam * np.diag(D), -g)
+            except np.linalg.LinAlgError:
+                lam *= 10.0
+                continue
+            xn = x.copy()
+            xn[:nm] = np.clip(x[:nm] + dx, self.lbx[:nm], self.ubx[:nm])
+            xn, rn, Jn = self._projected(xn, par)
+            nfev += 1
+            cn = float(rn @ rn)
+            if cn < cost:
+                x, r, J, cost = xn, rn, Jn, cn
+                lam = max(lam / 3.0, 1e-9)
+            else:
+                lam *= 4.0
+                if lam > 1e8:
+                    break
+        return x, time.perf_counter() - t0, nfev, float(np.abs(r[: self.ng]).max())

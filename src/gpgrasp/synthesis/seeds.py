@@ -39,25 +39,26 @@ def preshape_joints(hand) -> np.ndarray:
     return np.array(sorted(set(np.flatnonzero(count > 1).tolist()) | first), dtype=np.int64)
 
 
-def _approach_frames(gp, n, rng, table_z_obj):
-    """``n`` approach rotations (palm z along a seen point's inward normal, random roll) and the
-    points they approach; points whose normal points under the table are not taken."""
+def _approach_points(gp, n, rng, table_z_obj):
+    """``n`` seen surface points and their outward normals to approach; points whose normal
+    points under the table are not taken."""
     P, N = gp.surface_points_m, gp.normals_
     ok = N[:, 2] > -0.3 if table_z_obj is not None else np.ones(len(P), dtype=bool)
     if n == 0 or not ok.any():
-        return np.zeros((0, 3, 3)), np.zeros((0, 3))
+        return np.zeros((0, 3)), np.zeros((0, 3))
     idx = np.flatnonzero(ok)[rng.integers(ok.sum(), size=n)]
-    R = np.empty((n, 3, 3))
-    for b, i in enumerate(idx):
-        z = -N[i]
-        ref = np.array([0.0, 0.0, 1.0]) if abs(z[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
-        x = np.cross(ref, z)
-        x /= np.linalg.norm(x)
-        y = np.cross(z, x)
-        a = rng.uniform(0.0, 2.0 * np.pi)
-        xr = np.cos(a) * x + np.sin(a) * y
-        R[b] = np.column_stack([xr, np.cross(z, xr), z])
-    return R, P[idx]
+    return P[idx], N[idx]
+
+
+def _approach_rotation(normal, roll):
+    """The palm's rotation approaching along ``-normal`` (its z), rolled by ``roll`` about it."""
+    z = -np.asarray(normal, dtype=np.float64)
+    ref = np.array([0.0, 0.0, 1.0]) if abs(z[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    x = np.cross(ref, z)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    xr = np.cos(roll) * x + np.sin(roll) * y
+    return np.column_stack([xr, np.cross(z, xr), z])
 
 
 def _closing_path(hand, fingers, q_pre):
@@ -76,7 +77,8 @@ def _closing_path(hand, fingers, q_pre):
 
 
 def _close_one(hand, fingers, sd, table_z_obj, R, p_surf, q_pre, clearance_m, centre):
-    """The best closed configuration ``(hand2obj, joints, depth)`` of one approach, or None."""
+    """The closed configurations of one approach at the standoffs where every pad reached the
+    surface: ``(hand2obj, joints, screen depth, pad cosines (b, k), pads (b, k, 3))``, or None."""
     J, own = _closing_path(hand, fingers, q_pre)
     pads, _ = hand.fk(J, fingers)  # (S, k, 3) palm frame
     mid = pads[CLOSE_STEPS // 2].mean(axis=0)
@@ -102,19 +104,14 @@ def _close_one(hand, fingers, sd, table_z_obj, R, p_surf, q_pre, clearance_m, ce
             w = a / (a - b) if a > b else 1.0  # linear crossing between the two steps
             Q[r, own[f]] = (1.0 - w) * J[s1 - 1, own[f]] + w * J[s1, own[f]]
     depth = _screen_depth(hand, fingers, Q, T[good], sd, table_z_obj, clearance_m)
-    # rank: the screen's depth, the pads' misalignment with the grid's normals (0.05 of 1 - cos
-    # per pad costs as 1 mm) and self-collision (as 10 mm)
     P, U = hand.fk(Q, fingers)
     Po = np.einsum("bij,bkj->bki", T[good, :3, :3], P) + T[good, None, :3, 3]
     Uo = np.einsum("bij,bkj->bki", T[good, :3, :3], U)
     _, gN = sd(Po.reshape(-1, 3), grad=True)
-    gN = gN.reshape(Po.shape) / np.maximum(
-        np.linalg.norm(gN.reshape(Po.shape), axis=-1, keepdims=True), 1e-12
-    )
-    mis = (1.0 + np.einsum("bki,bki->bk", Uo, gN)).sum(axis=1)
-    score = depth + 0.02 * mis + 1e-2 * hand.self_collision(Q)
-    best = int(np.argmin(score))
-    return T[good[best]], Q[best], float(depth[best])
+    gN = gN.reshape(Po.shape)
+    gN /= np.maximum(np.linalg.norm(gN, axis=-1, keepdims=True), 1e-12)
+    cos = -np.einsum("bki,bki->bk", Uo, gN)
+    return T[good], Q, depth, cos, Po
 
 
 def _screen_depth(hand, fingers, joints, hand2obj, sd, table_z_obj, clearance_m) -> np.ndarray:
@@ -143,24 +140,51 @@ def closing_seeds(
     table_z_obj=None,
     clearance_m: float = 0.0,
     screen_depth_m: float = 0.01,
+    screen_angle_deg: float = 60.0,
+    s_max: float | None = None,
+    tries: int = 8,
 ):
-    """Up to ``n`` seeds ``(hand2obj (b, 4, 4), joints (b, dof), depth (b,))`` from ``n``
-    sampled approaches (see the module), the clearest first; ``sd`` the GP's grid.
+    """Up to ``n`` seeds ``(hand2obj (b, 4, 4), joints (b, dof), score (b,))`` from ``n``
+    sampled approach points (see the module), the best first; ``sd`` the GP's grid.
 
+    Per point, ``tries`` rolls about the approach and preshapes are closed and the best kept.
     Preshape joints are drawn uniform in the central 60 % of their ranges; the flexion joints of
-    the contact fingers close; the other fingers stay at the path's start.
+    the contact fingers close; the other fingers stay at the path's start. A closed seed is kept
+    when the screen's depth is at most ``screen_depth_m``, every pad within ``screen_angle_deg``
+    of the grid's normal and, with ``s_max``, the GP's variance at every pad at most ``s_max``
+    (eq. 12: a pad on the unseen side cannot end within the cap).
     """
     fingers = tuple(fingers or hand.contact_fingers)
-    Rs, ps = _approach_frames(gp, int(n), rng, table_z_obj)
+    ps, ns = _approach_points(gp, int(n), rng, table_z_obj)
     lo, hi = hand.joint_limits[:, 0], hand.joint_limits[:, 1]
     pre = preshape_joints(hand)
+    cos_min = float(np.cos(np.radians(screen_angle_deg)))
+    centre = np.asarray(gp.center_, dtype=np.float64)
     out = []
-    for R, p in zip(Rs, ps, strict=True):
-        q = lo + CLOSE_FROM * (hi - lo)
-        q[pre] = lo[pre] + (hi[pre] - lo[pre]) * (0.2 + 0.6 * rng.random(len(pre)))
-        r = _close_one(hand, fingers, sd, table_z_obj, R, p, q, clearance_m, np.asarray(gp.center_))
-        if r is not None and r[2] <= screen_depth_m:
-            out.append(r)
+    for p, nrm in zip(ps, ns, strict=True):
+        parts = []
+        for _ in range(int(tries)):
+            R = _approach_rotation(nrm, rng.uniform(0.0, 2.0 * np.pi))
+            q = lo + CLOSE_FROM * (hi - lo)
+            q[pre] = lo[pre] + (hi[pre] - lo[pre]) * (0.2 + 0.6 * rng.random(len(pre)))
+            r = _close_one(hand, fingers, sd, table_z_obj, R, p, q, clearance_m, centre)
+            if r is not None:
+                parts.append(r)
+        if not parts:
+            continue
+        T, Q, depth, cos, pads = (np.concatenate(v) for v in zip(*parts, strict=True))
+        var = gp.predict(pads.reshape(-1, 3)).cov.reshape(len(T), -1).max(axis=1)
+        ok = (depth <= screen_depth_m) & (cos.min(axis=1) >= cos_min)
+        if s_max is not None:
+            ok &= var <= s_max
+        if not ok.any():
+            continue
+        # rank: the screen's depth, the pads' misalignment (0.05 of 1 - cos per pad costs as
+        # 1 mm), the variance (0.01 as 1 mm) and self-collision (as 10 mm)
+        score = depth + 0.02 * (1.0 - cos).sum(axis=1) + 0.1 * var + 1e-2 * hand.self_collision(Q)
+        score[~ok] = np.inf
+        b = int(np.argmin(score))
+        out.append((T[b], Q[b], float(score[b])))
     out.sort(key=lambda r: r[2])
     if not out:
         return np.zeros((0, 4, 4)), np.zeros((0, hand.dof)), np.zeros(0)

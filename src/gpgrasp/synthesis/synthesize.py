@@ -47,14 +47,16 @@ class SynthesisOptions:
     ``normals``; used once the GPIS provides it); ``pose_bound_n`` bounds the palm position in
     the GP's normalized frame; ``max_pad_distance_m`` the acceptance test of a pad;
     ``max_configurations`` the kept configurations; ``screen_depth_m`` drops a sampled seed whose
-    closed hand still enters the object or the table deeper than this (the coarse screen of
-    :mod:`~gpgrasp.synthesis.seeds`) before it is solved; ``solve_closure`` carries eq. (13)
+    closed hand still enters the object or the table deeper than this, a pad is more than
+    ``screen_angle_deg`` off the surface normal or its variance is above ``screen_variance``
+    (the screen of :mod:`~gpgrasp.synthesis.seeds`) before it is solved; ``solve_closure`` carries eq. (13)
     with its cone weights phi into the solve (off: the solve reaches the surface, the cones and
-    the clearances, and the closure LP judges the result; measured better, see the benchmark).
+    the clearances, and the closure LP judges the result); ``self_margin_m`` keeps the hand's own
+    links this far apart in the solve (None: no self-contact rows).
     """
 
     seeds: int = 16
-    max_nfev: int = 60
+    max_nfev: int = 100
     mu: float = 0.8
     cone_edges: int = 8
     phi_min: float | None = None
@@ -73,7 +75,10 @@ class SynthesisOptions:
     max_pad_distance_m: float = 0.002
     max_configurations: int = 3
     screen_depth_m: float = 0.01
-    solve_closure: bool = False
+    screen_angle_deg: float = 60.0
+    screen_variance: float | None = 0.06
+    solve_closure: bool = True
+    self_margin_m: float | None = 0.002
     ipopt: dict | None = None
 
     def __post_init__(self):
@@ -93,6 +98,7 @@ class SynthesisOptions:
             "pose_bound_n",
             "max_pad_distance_m",
             "screen_depth_m",
+            "screen_angle_deg",
         ):
             check_positive(name, getattr(self, name))
         if self.max_pad_angle_deg >= 90.0:
@@ -120,12 +126,14 @@ class SynthesisResult:
 
     def summary(self) -> dict:
         secs = [a["seconds"] for a in self.attempts]
+        cpu = [a["cpu_seconds"] for a in self.attempts]
         return {
             "started": self.started,
             "kept": len(self.grasps),
             "passed": int(sum(a["passed"] for a in self.attempts)),
             "seconds": self.seconds,
             "seconds_per_synthesis_median": float(np.median(secs)) if secs else None,
+            "cpu_seconds_per_synthesis_median": float(np.median(cpu)) if cpu else None,
             "reason": self.reason,
         }
 
@@ -189,6 +197,8 @@ def synthesize_grasps(
         fingers=fingers,
         table_z_obj=table_z_obj,
         screen_depth_m=opt.screen_depth_m,
+        screen_angle_deg=opt.screen_angle_deg,
+        s_max=opt.screen_variance,
     )
     n_stage3 = len(starts)
     starts += list(zip(T, Q, strict=True))
@@ -207,12 +217,15 @@ def synthesize_grasps(
     with threadpool_limits(1, user_api="blas"):
         for si, (T0, q0) in enumerate(starts):
             x0, par = nlp.seed_vector(T0, q0)
+            c0 = time.thread_time()
             x, secs, nfev, viol = nlp.solve(x0, par, opt.max_nfev)
+            cpu = time.thread_time() - c0
             rec = _judge(gp, hand, nlp, checker, fingers, x, par, opt)
             rec.update(
                 seed=si,
                 seed_kind="stage3" if si < n_stage3 else "sampled",
                 seconds=secs,
+                cpu_seconds=cpu,
                 evaluations=nfev,
                 violation=viol,
             )

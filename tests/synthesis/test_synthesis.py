@@ -84,7 +84,9 @@ def test_closing_seeds_touch_the_surface_and_pass_the_screen(cylinder_gp):
     gp, table = cylinder_gp
     hand = Hand.load("barrett")
     sd = SignedDistanceGrid.from_gp(gp)
-    T, Q, score = closing_seeds(gp, hand, 8, np.random.default_rng(0), sd, table_z_obj=table)
+    T, Q, score = closing_seeds(
+        gp, hand, 8, np.random.default_rng(0), sd, table_z_obj=table, options=SynthesisOptions()
+    )
     assert len(T) >= 2 and np.all(np.diff(score) >= 0)
     checker = HandClearance(hand, sd, table)
     for T0, q0 in zip(T, Q, strict=True):

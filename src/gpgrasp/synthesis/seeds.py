@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["closing_seeds", "preshape_joints", "stage3_seeds"]
+__all__ = ["closing_seeds", "planned_placements", "preshape_joints", "screen_seeds", "stage3_seeds"]
 
 SCREEN_SPACING_M = 0.015  # the stage-3 screen's surface points (gpgrasp.ik.configure)
 CLOSE_STEPS = 24  # steps of the closing path of the flexion joints
@@ -76,9 +76,9 @@ def _closing_path(hand, fingers, q_pre):
     return J, own
 
 
-def _close_one(hand, fingers, sd, table_z_obj, R, p_surf, q_pre, clearance_m, centre):
-    """The closed configurations of one approach at the standoffs where every pad reached the
-    surface: ``(hand2obj, joints, screen depth, pad cosines (b, k), pads (b, k, 3))``, or None."""
+def _close_one(hand, fingers, sd, R, p_surf, q_pre, centre):
+    """The closed configurations ``(hand2obj, joints)`` of one approach at the standoffs where
+    every pad reached the surface, or None."""
     J, own = _closing_path(hand, fingers, q_pre)
     pads, _ = hand.fk(J, fingers)  # (S, k, 3) palm frame
     mid = pads[CLOSE_STEPS // 2].mean(axis=0)
@@ -103,15 +103,39 @@ def _close_one(hand, fingers, sd, table_z_obj, R, p_surf, q_pre, clearance_m, ce
             a, b = d[di, s1 - 1, i], d[di, s1, i]
             w = a / (a - b) if a > b else 1.0  # linear crossing between the two steps
             Q[r, own[f]] = (1.0 - w) * J[s1 - 1, own[f]] + w * J[s1, own[f]]
-    depth = _screen_depth(hand, fingers, Q, T[good], sd, table_z_obj, clearance_m)
+    return T[good], Q
+
+
+def screen_seeds(gp, hand, hand2obj, joints, sd, *, fingers=None, table_z_obj=None, options=None):
+    """The screen before a solve, for seeds ``hand2obj`` (B, 4, 4) and ``joints`` (B, dof):
+    ``(ok (B,), score (B,))``.
+
+    ``ok``: the hand's coarse points (but the contact fingers' pad links, the solve's to move)
+    enter the GP's grid or go under the table by at most ``options.screen_depth_m``, every pad is
+    within ``options.screen_angle_deg`` of the grid's normal and the GP's variance at every pad
+    is at most ``options.screen_variance`` (eq. 12: a pad far on the unseen side cannot end
+    within the cap). ``score`` ranks them: the depth, the pads' misalignment (0.05 of 1 - cos per
+    pad costs as 1 mm), the variance (0.01 as 1 mm) and self-collision (as 10 mm).
+    """
+    from .synthesize import SynthesisOptions
+
+    opt = options or SynthesisOptions()
+    fingers = tuple(fingers or hand.contact_fingers)
+    T, Q = np.asarray(hand2obj, dtype=np.float64), np.asarray(joints, dtype=np.float64)
+    depth = _screen_depth(hand, fingers, Q, T, sd, table_z_obj, 0.0)
     P, U = hand.fk(Q, fingers)
-    Po = np.einsum("bij,bkj->bki", T[good, :3, :3], P) + T[good, None, :3, 3]
-    Uo = np.einsum("bij,bkj->bki", T[good, :3, :3], U)
+    Po = np.einsum("bij,bkj->bki", T[:, :3, :3], P) + T[:, None, :3, 3]
+    Uo = np.einsum("bij,bkj->bki", T[:, :3, :3], U)
     _, gN = sd(Po.reshape(-1, 3), grad=True)
     gN = gN.reshape(Po.shape)
     gN /= np.maximum(np.linalg.norm(gN, axis=-1, keepdims=True), 1e-12)
     cos = -np.einsum("bki,bki->bk", Uo, gN)
-    return T[good], Q, depth, cos, Po
+    var = gp.predict(Po.reshape(-1, 3)).cov.reshape(len(T), -1).max(axis=1)
+    ok = (depth <= opt.screen_depth_m) & (cos.min(axis=1) >= np.cos(np.radians(opt.screen_angle_deg)))
+    if opt.screen_variance is not None:
+        ok &= var <= opt.screen_variance
+    score = depth + 0.02 * (1.0 - cos).sum(axis=1) + 0.1 * var + 1e-2 * hand.self_collision(Q)
+    return ok, score
 
 
 def _screen_depth(hand, fingers, joints, hand2obj, sd, table_z_obj, clearance_m) -> np.ndarray:
@@ -130,61 +154,44 @@ def _screen_depth(hand, fingers, joints, hand2obj, sd, table_z_obj, clearance_m)
 
 
 def closing_seeds(
-    gp,
-    hand,
-    n: int,
-    rng: np.random.Generator,
-    sd,
-    *,
-    fingers=None,
-    table_z_obj=None,
-    clearance_m: float = 0.0,
-    screen_depth_m: float = 0.01,
-    screen_angle_deg: float = 60.0,
-    s_max: float | None = None,
-    tries: int = 8,
+    gp, hand, n: int, rng: np.random.Generator, sd, *, fingers=None, table_z_obj=None, options=None
 ):
     """Up to ``n`` seeds ``(hand2obj (b, 4, 4), joints (b, dof), score (b,))`` from ``n``
     sampled approach points (see the module), the best first; ``sd`` the GP's grid.
 
-    Per point, ``tries`` rolls about the approach and preshapes are closed and the best kept.
-    Preshape joints are drawn uniform in the central 60 % of their ranges; the flexion joints of
-    the contact fingers close; the other fingers stay at the path's start. A closed seed is kept
-    when the screen's depth is at most ``screen_depth_m``, every pad within ``screen_angle_deg``
-    of the grid's normal and, with ``s_max``, the GP's variance at every pad at most ``s_max``
-    (eq. 12: a pad on the unseen side cannot end within the cap).
+    Per point, ``options.closing_tries`` rolls about the approach and preshapes are closed and
+    the best kept. Preshape joints are drawn uniform in the central 60 % of their ranges; the
+    flexion joints of the contact fingers close; the other fingers stay at the path's start. A
+    closed seed is kept when the screen's depth is at most ``options.screen_depth_m``, every pad
+    within ``options.screen_angle_deg`` of the grid's normal and the GP's variance at every pad
+    at most ``options.screen_variance`` (eq. 12: a pad far on the unseen side cannot end within
+    the cap). ``options`` is a :class:`~gpgrasp.synthesis.SynthesisOptions` (default its defaults).
     """
+    from .synthesize import SynthesisOptions
+
+    opt = options or SynthesisOptions()
     fingers = tuple(fingers or hand.contact_fingers)
     ps, ns = _approach_points(gp, int(n), rng, table_z_obj)
     lo, hi = hand.joint_limits[:, 0], hand.joint_limits[:, 1]
     pre = preshape_joints(hand)
-    cos_min = float(np.cos(np.radians(screen_angle_deg)))
     centre = np.asarray(gp.center_, dtype=np.float64)
     out = []
     for p, nrm in zip(ps, ns, strict=True):
         parts = []
-        for _ in range(int(tries)):
+        for _ in range(opt.closing_tries):
             R = _approach_rotation(nrm, rng.uniform(0.0, 2.0 * np.pi))
             q = lo + CLOSE_FROM * (hi - lo)
             q[pre] = lo[pre] + (hi[pre] - lo[pre]) * (0.2 + 0.6 * rng.random(len(pre)))
-            r = _close_one(hand, fingers, sd, table_z_obj, R, p, q, clearance_m, centre)
+            r = _close_one(hand, fingers, sd, R, p, q, centre)
             if r is not None:
                 parts.append(r)
         if not parts:
             continue
-        T, Q, depth, cos, pads = (np.concatenate(v) for v in zip(*parts, strict=True))
-        var = gp.predict(pads.reshape(-1, 3)).cov.reshape(len(T), -1).max(axis=1)
-        ok = (depth <= screen_depth_m) & (cos.min(axis=1) >= cos_min)
-        if s_max is not None:
-            ok &= var <= s_max
-        if not ok.any():
-            continue
-        # rank: the screen's depth, the pads' misalignment (0.05 of 1 - cos per pad costs as
-        # 1 mm), the variance (0.01 as 1 mm) and self-collision (as 10 mm)
-        score = depth + 0.02 * (1.0 - cos).sum(axis=1) + 0.1 * var + 1e-2 * hand.self_collision(Q)
-        score[~ok] = np.inf
-        b = int(np.argmin(score))
-        out.append((T[b], Q[b], float(score[b])))
+        T, Q = (np.concatenate(v) for v in zip(*parts, strict=True))
+        ok, score = screen_seeds(gp, hand, T, Q, sd, fingers=fingers, table_z_obj=table_z_obj, options=opt)
+        if ok.any():
+            b = int(np.argmin(np.where(ok, score, np.inf)))
+            out.append((T[b], Q[b], float(score[b])))
     out.sort(key=lambda r: r[2])
     if not out:
         return np.zeros((0, 4, 4)), np.zeros((0, hand.dof)), np.zeros(0)
@@ -202,26 +209,30 @@ def stage3_seeds(
     wanted: int = 3,
     signed_distance=None,
     seed: int = 0,
+    options=None,
 ):
     """Stage 3's configurations of the contact planner's grasps, colliding ones included.
 
     ``grasps`` (GraspCandidates) default to :func:`~gpgrasp.planning.plan_grasps` from ``starts``
     starts; they are configured the smallest summed variance first (the pipeline's order) by
-    :func:`~gpgrasp.ik.configure_in_groups` until ``wanted`` are realizable. Returns
-    ``(configurations (HandConfiguration list), results (GraspConfigurations list))``.
+    :func:`~gpgrasp.ik.configure_in_groups` until ``wanted`` are realizable. A grasp stage 3 kept
+    no configuration for (its refinements self-collided or missed the contacts) gives its query's
+    placements instead (:func:`planned_placements`), screened by :func:`screen_seeds` (with
+    ``options``, a SynthesisOptions) when ``signed_distance`` is given. Returns ``(seeds,
+    results)``: a list of HandConfigurations and ``(hand2obj, joints)`` pairs, and stage 3's
+    GraspConfigurations.
     """
     from ..ik import CollisionOptions, ConfigureOptions, ScreenOptions, configure_in_groups
     from ..planning.planner import plan_grasps
 
     if grasps is None:
-        grasps = plan_grasps(
-            gp, starts=int(starts), contacts=len(hand.contact_fingers), seed=seed, workers=1
-        ).grasps
+        k = len(hand.contact_fingers)
+        grasps = plan_grasps(gp, starts=int(starts), contacts=k, seed=seed, workers=1).grasps
     grasps = list(grasps)
     if not grasps:
         return [], []
     order = sorted(range(len(grasps)), key=lambda i: (float(grasps[i].variances.sum()), i))
-    options = ConfigureOptions(
+    stage3 = ConfigureOptions(
         screen=ScreenOptions(seed=seed, degenerate="skip"), collision=CollisionOptions(keep_colliding=True)
     )
     results = configure_in_groups(
@@ -232,6 +243,44 @@ def stage3_seeds(
         wanted,
         signed_distance=signed_distance,
         table_z_obj=table_z_obj,
-        options=options,
+        options=stage3,
     )
-    return [c for r in results for c in r.configurations], results
+    seeds = []
+    for r in results:
+        if r.configurations:
+            seeds += list(r.configurations)
+        elif r.degenerate is None:
+            seeds += planned_placements(hand, r.grasp)
+    placed = [i for i, c in enumerate(seeds) if isinstance(c, tuple)]
+    if placed and signed_distance is not None:
+        T = np.stack([seeds[i][0] for i in placed])
+        Q = np.stack([seeds[i][1] for i in placed])
+        ok, _ = screen_seeds(gp, hand, T, Q, signed_distance, table_z_obj=table_z_obj, options=options)
+        drop = {i for i, keep in zip(placed, ok, strict=True) if not keep}
+        seeds = [c for i, c in enumerate(seeds) if i not in drop]
+    return seeds, results
+
+
+def planned_placements(hand, grasp, per_grasp: int = 2) -> list:
+    """The ``per_grasp`` best placements of ``hand`` on a planned grasp by the paper's query:
+    every assignment's joints of eq. (23) placed by eq. (24), ranked as stage 3's screen ranks
+    them (the largest fingertip error per 5 mm plus the pads' 1 - cos per 0.3)."""
+    from ..ik import query_hand, resolve_ik_model
+    from ..ik.query import pose_candidates
+
+    model = resolve_ik_model(hand, None, grasp.k)
+    try:
+        results = query_hand(model, hand, grasp.contacts_m, grasp.normals)
+    except ValueError:
+        return []
+    out = []
+    for q in results:
+        perm = np.asarray(q.assignment)
+        T, err, ang = pose_candidates(
+            hand, model.fingers, q.joints[None], grasp.contacts_m[perm], grasp.normals[perm]
+        )
+        if np.isfinite(T).all():
+            score = float(err.max() / 0.005 + (1.0 - np.cos(np.radians(ang))).sum() / 0.3)
+            out.append((score, T[0], np.asarray(q.joints, dtype=np.float64)))
+    out.sort(key=lambda c: c[0])
+    return [(T, q) for _, T, q in out[:per_grasp]]

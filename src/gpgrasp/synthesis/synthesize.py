@@ -49,7 +49,8 @@ class SynthesisOptions:
     ``max_configurations`` the kept configurations; ``screen_depth_m`` drops a sampled seed whose
     closed hand still enters the object or the table deeper than this, a pad is more than
     ``screen_angle_deg`` off the surface normal or its variance is above ``screen_variance``
-    (the screen of :mod:`~gpgrasp.synthesis.seeds`) before it is solved; ``solve_closure`` carries eq. (13)
+    (the screen of :mod:`~gpgrasp.synthesis.seeds`, each approach closed with ``closing_tries``
+    rolls and preshapes) before it is solved; ``solve_closure`` carries eq. (13)
     with its cone weights phi into the solve (off: the solve reaches the surface, the cones and
     the clearances, and the closure LP judges the result); ``self_margin_m`` keeps the hand's own
     links this far apart in the solve (None: no self-contact rows).
@@ -77,6 +78,7 @@ class SynthesisOptions:
     screen_depth_m: float = 0.01
     screen_angle_deg: float = 60.0
     screen_variance: float | None = 0.06
+    closing_tries: int = 8
     solve_closure: bool = True
     self_margin_m: float | None = 0.002
     ipopt: dict | None = None
@@ -86,6 +88,7 @@ class SynthesisOptions:
         check_int("max_nfev", self.max_nfev, minimum=1)
         check_int("cone_edges", self.cone_edges, minimum=3)
         check_int("max_configurations", self.max_configurations, minimum=1)
+        check_int("closing_tries", self.closing_tries, minimum=1)
         for name in (
             "mu",
             "s_thresh",
@@ -189,16 +192,7 @@ def synthesize_grasps(
     sd = signed_distance if signed_distance is not None else SignedDistanceGrid.from_gp(gp)
     rng = np.random.default_rng(int(seed))
     T, Q, _ = closing_seeds(
-        gp,
-        hand,
-        opt.seeds,
-        rng,
-        sd,
-        fingers=fingers,
-        table_z_obj=table_z_obj,
-        screen_depth_m=opt.screen_depth_m,
-        screen_angle_deg=opt.screen_angle_deg,
-        s_max=opt.screen_variance,
+        gp, hand, opt.seeds, rng, sd, fingers=fingers, table_z_obj=table_z_obj, options=opt
     )
     n_stage3 = len(starts)
     starts += list(zip(T, Q, strict=True))

@@ -88,7 +88,7 @@ def run_one(label, source, hand, seeds, seed, starts, stage3=True):
             )
         t3 = time.perf_counter() - t0
     t0 = time.perf_counter()
-    opts = SynthesisOptions(seeds=seeds, max_configurations=10**6)
+    opts = SynthesisOptions(seeds=seeds, max_configurations=10**6, plan_approach=False)
     res = synthesize_grasps(
         gp, hand, table_z_obj=table, seeds=cfgs, options=opts, signed_distance=sd, seed=seed
     )

@@ -295,6 +295,7 @@ def _pipeline_from_args(args):
         normal_thresh_deg=_check_normal_thresh(args.normal_thresh),
         controller=args.controller,
         select=args.select,
+        planner=args.planner,
         seed=args.seed,
         quick=args.quick,
         starts=args.starts,
@@ -363,6 +364,13 @@ def _add_pipeline_args(p: argparse.ArgumentParser, *, quick_default: bool, azimu
         default="confident",
         help="which planned grasps to execute: the smallest summed variance first (default) or, as the "
         "paper's Tables 6 and 7, the largest",
+    )
+    p.add_argument(
+        "--planner",
+        choices=("contact", "hand"),
+        default="contact",
+        help="stage 3: configure the planned contact grasps (the paper's route, default) or synthesize "
+        "hand grasps on the GP seeded by them (gpgrasp.synthesis)",
     )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(

@@ -34,6 +34,10 @@ PROFILES = {
 }
 
 
+PLANNERS = ("contact", "hand")
+SYNTHESIS_SEEDS = 12  # sampled approaches of the hand route, besides stage 3's configurations
+
+
 @dataclass(frozen=True)
 class Pipeline:
     """Settings of a run (see ``gpgrasp run --help``); ``quick`` picks :data:`PROFILES`.
@@ -42,6 +46,12 @@ class Pipeline:
     the smallest summed variance first, the grasps most likely to hold; ``"variance"`` the
     largest first, the paper's choice for Tables 6 and 7 (Sec. 6.5), which stresses the
     controllers with the least certain contacts.
+
+    ``planner`` picks stage 3: ``"contact"`` (the paper's route) configures the planned contact
+    grasps (:func:`~gpgrasp.ik.configure_in_groups`); ``"hand"`` seeds the hand-aware synthesis
+    (:func:`~gpgrasp.synthesis.synthesize_grasps`) with those configurations, colliding ones too,
+    and :data:`SYNTHESIS_SEEDS` sampled approaches, and executes what it synthesizes (stage 3's
+    realizable grasps when it synthesizes none, the reason recorded).
     """
 
     hand: str = "allegro"
@@ -56,6 +66,7 @@ class Pipeline:
     mu: float = 0.8
     controller: str = "both"
     select: str = "confident"
+    planner: str = "contact"
     seed: int = 0
     quick: bool = False
     starts: int | None = None
@@ -67,6 +78,7 @@ class Pipeline:
         check_choice("view", self.view, ("full", "partial"))
         check_choice("controller", self.controller, ("uncertainty", "position", "both"))
         check_choice("select", self.select, ("confident", "variance"))
+        check_choice("planner", self.planner, PLANNERS)
         check_positive("s_thresh", self.s_thresh)
         if self.normal_thresh_deg is not None:
             from ..planning.planner import check_normal_thresh_deg
@@ -254,7 +266,7 @@ class _Stages:
     def configure(self) -> None:
         from ..execution import realizable_grasps
         from ..formats.configurations import save_configurations
-        from ..ik import ConfigureOptions, ScreenOptions, configure_in_groups
+        from ..ik import CollisionOptions, ConfigureOptions, ScreenOptions, configure_in_groups
         from ..ik.figure import plot_configurations
 
         cfg = self.cfg
@@ -266,12 +278,28 @@ class _Stages:
         # groups, stopping once cfg.grasps are realizable (the rest would not be executed).
         sign = -1.0 if cfg.select == "variance" else 1.0
         order = sorted(range(len(grasps)), key=lambda i: (sign * float(grasps[i].variances.sum()), i))
-        options = ConfigureOptions(screen=ScreenOptions(seed=cfg.seed, degenerate="skip"))
+        hand_route = cfg.planner == "hand"
+        options = ConfigureOptions(
+            screen=ScreenOptions(seed=cfg.seed, degenerate="skip"),
+            collision=CollisionOptions(keep_colliding=hand_route),  # the hand route seeds from them too
+        )
         results = configure_in_groups(
             grasps, self.hand, self.gp, order, cfg.grasps, table_z_obj=self._table_z(), options=options
         )
+        figures = {"planner": cfg.planner}
+        grasps_file = "grasps.json"
+        if hand_route:
+            figures["contact_realizable"] = len(realizable_grasps(results))
+            synthesized, figures["synthesis"] = self._synthesize(results)
+            if synthesized:
+                results, grasps_file = synthesized, None  # new grasps, not indices into grasps.json
         save_configurations(
-            self.dir / "configs.json", results, self.hand, model_path="model.npz", grasps_file="grasps.json"
+            self.dir / "configs.json",
+            results,
+            self.hand,
+            model_path="model.npz",
+            grasps_file=grasps_file,
+            extra={"planner": cfg.planner, **({"synthesis": figures["synthesis"]} if hand_route else {})},
         )
         self.configs = results
         realizable = realizable_grasps(results)
@@ -286,6 +314,7 @@ class _Stages:
         self._timed(
             "configure",
             {
+                **figures,
                 "grasps": len(results),
                 "feasible": int(sum(r.feasible for r in results)),
                 "realizable": len(realizable),
@@ -299,6 +328,28 @@ class _Stages:
                 f"({len(results)} grasps tried); try more starts (--starts) or another view"
             )
         self.selected = realizable_grasps(results, cfg.grasps)  # already in the chosen order
+
+    def _synthesize(self, results) -> tuple[list, dict]:
+        """The hand route: synthesis seeded by stage 3's configurations of ``results`` (colliding
+        ones too) and sampled approaches; ``(GraspConfigurations, figures)``, none when nothing
+        passed (then stage 3's realizable grasps are executed, ``figures["fallback"]`` says so)."""
+        from ..synthesis import SynthesisOptions, synthesize_grasps
+
+        cfg = self.cfg
+        seeds = [c for r in results for c in r.configurations]
+        self._say(f"      synthesis from {len(seeds)} stage-3 seeds and {SYNTHESIS_SEEDS} sampled approaches")
+        res = synthesize_grasps(
+            self.gp,
+            self.hand,
+            table_z_obj=self._table_z(),
+            seeds=seeds,
+            options=SynthesisOptions(seeds=SYNTHESIS_SEEDS, max_configurations=cfg.grasps),
+            seed=cfg.seed,
+        )
+        figures = res.summary()
+        if not res.grasps:
+            figures["fallback"] = f"stage 3's realizable grasps are executed: {res.reason}"
+        return list(res.grasps), figures
 
     def _table_z(self) -> float:
         """The table under the object in stage 3: the mesh's lowest point."""

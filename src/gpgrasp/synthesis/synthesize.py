@@ -50,10 +50,12 @@ class SynthesisOptions:
     closed hand still enters the object or the table deeper than this, a pad is more than
     ``screen_angle_deg`` off the surface normal or its variance is above ``screen_variance``
     (the screen of :mod:`~gpgrasp.synthesis.seeds`, each approach closed with ``closing_tries``
-    rolls and preshapes) before it is solved; ``solve_closure`` carries eq. (13)
-    with its cone weights phi into the solve (off: the solve reaches the surface, the cones and
-    the clearances, and the closure LP judges the result); ``self_margin_m`` keeps the hand's own
-    links this far apart in the solve (None: no self-contact rows).
+    rolls and preshapes) before it is solved; ``plan_approach`` plans each kept configuration's
+    pre-grasp on the GP (as stage 3 does; the execution approaches along it); ``solve_closure``
+    carries eq. (13) with its cone weights phi into the solve (off: the solve reaches the
+    surface, the cones and the clearances, and the closure LP judges the result);
+    ``self_margin_m`` keeps the hand's own links this far apart in the solve (None: no
+    self-contact rows).
     """
 
     seeds: int = 16
@@ -79,6 +81,7 @@ class SynthesisOptions:
     screen_angle_deg: float = 60.0
     screen_variance: float | None = 0.06
     closing_tries: int = 8
+    plan_approach: bool = True
     solve_closure: bool = True
     self_margin_m: float | None = 0.002
     ipopt: dict | None = None
@@ -226,8 +229,14 @@ def synthesize_grasps(
             attempts.append({k: v for k, v in rec.items() if k not in ("config", "grasp")})
             if rec["passed"]:
                 kept.append(rec)
-    kept.sort(key=lambda r: (-r["closure_margin"], r["Q_cm"]))
-    grasps = tuple(_record(i, r) for i, r in enumerate(kept[: opt.max_configurations]))
+    # the pads best aligned with the GP's normals first (as stage 3 ranks), then the closure margin
+    kept.sort(
+        key=lambda r: (float(np.sum(1.0 - np.cos(np.radians(r["pad_angle_deg"])))), -r["closure_margin"])
+    )
+    kept = kept[: opt.max_configurations]
+    if opt.plan_approach:
+        kept = _with_approaches(hand, kept, sd, table_z_obj)
+    grasps = tuple(_record(i, r) for i, r in enumerate(kept))
     reason = None if grasps else _reason(attempts)
     return SynthesisResult(grasps, tuple(attempts), time.perf_counter() - t_all, reason, opt.to_dict())
 
@@ -309,6 +318,18 @@ def _judge(gp, hand, nlp, checker, fingers, x, par, opt) -> dict:
     }
 
 
+def _with_approaches(hand, kept, sd, table_z_obj) -> list:
+    """Each kept solve with its pre-grasp planned on the GP's grid (stage 3's
+    :func:`~gpgrasp.ik.approach.plan_approach`); those with a clear approach first."""
+    from ..ik.approach import plan_approach
+
+    for r in kept:
+        r["approach"] = plan_approach(
+            hand, r["joints"], r["hand2obj"], r["fingers"], r["normals"], sd, table_z_obj
+        )
+    return sorted(kept, key=lambda r: not r["approach"].clear)
+
+
 def _record(index: int, r: dict):
     """A GraspConfigurations record (CONFIGS.json) of a kept solve."""
     from ..ik.configuration import HandConfiguration
@@ -360,6 +381,7 @@ def _record(index: int, r: dict):
         pad_angle_deg=np.asarray(r["pad_angle_deg"]),
         depth_m=float(r["depth_m"]),
         synthesis=figures,
+        approach=r.get("approach"),
     )
     return GraspConfigurations(
         index=index,

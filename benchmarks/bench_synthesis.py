@@ -62,7 +62,7 @@ def true_closure(obj_mesh, gp, contacts_m, mu=0.8, m=8) -> bool:
     return form_closure(primitive_wrenches(gp.to_normalized(contacts_m), normals, mu, m)).closure
 
 
-def run_one(label, source, hand, seeds, seed, starts, stage3=True):
+def run_one(label, source, hand, seeds, seed, starts, stage3=True, overrides=None):
     from threadpoolctl import threadpool_limits
 
     from gpgrasp.hands import Hand
@@ -88,7 +88,7 @@ def run_one(label, source, hand, seeds, seed, starts, stage3=True):
             )
         t3 = time.perf_counter() - t0
     t0 = time.perf_counter()
-    opts = SynthesisOptions(seeds=seeds, max_configurations=10**6, plan_approach=False)
+    opts = SynthesisOptions(seeds=seeds, max_configurations=10**6, plan_approach=False, **(overrides or {}))
     res = synthesize_grasps(
         gp, hand, table_z_obj=table, seeds=cfgs, options=opts, signed_distance=sd, seed=seed
     )
@@ -114,8 +114,15 @@ def run_one(label, source, hand, seeds, seed, starts, stage3=True):
         "paper_realizable": realizable,
         "paper_rate": realizable / len(results) if results else None,
         "stage3_s": round(t3, 2),
+        "attempt_seconds": [a["seconds"] for a in at],
+        "attempt_cpu_seconds": [a["cpu_seconds"] for a in at],
         "synthesis_s": round(wall, 2),
     }
+
+
+def _median_ms(rows, key):
+    secs = [t for r in rows for t in r[key]]
+    return 1e3 * float(np.median(secs)) if secs else None
 
 
 def _frac(attempts):
@@ -127,6 +134,13 @@ def main(argv=None):
     p.add_argument("--seeds", type=int, default=8, help="sampled approaches per object and hand")
     p.add_argument("--starts", type=int, default=60, help="contact-planner starts of the paper's route")
     p.add_argument("--no-stage3", action="store_true", help="only sampled seeds, no paper's route")
+    p.add_argument("--max-nfev", type=int, default=None, help="SynthesisOptions.max_nfev (default its own)")
+    p.add_argument(
+        "--max-normal-std-deg",
+        type=float,
+        default=None,
+        help="SynthesisOptions.max_normal_std_deg (default off)",
+    )
     p.add_argument("--objects", nargs="*", default=BUILTIN + list(SHARED))
     p.add_argument("--hands", nargs="*", default=["barrett", "allegro"])
     a = p.parse_args(argv)
@@ -136,8 +150,12 @@ def main(argv=None):
         if source is None:
             continue
         for hand in a.hands:
-            rows.append(run_one(name, source, hand, a.seeds, a.seed, a.starts, not a.no_stage3))
-            print(f"{name} {hand}: {rows[-1]}", file=sys.stderr, flush=True)
+            overrides = {"max_normal_std_deg": a.max_normal_std_deg}
+            if a.max_nfev is not None:
+                overrides["max_nfev"] = a.max_nfev
+            rows.append(run_one(name, source, hand, a.seeds, a.seed, a.starts, not a.no_stage3, overrides))
+            brief = {k: v for k, v in rows[-1].items() if not k.startswith("attempt_")}
+            print(f"{name} {hand}: {brief}", file=sys.stderr, flush=True)
     started = sum(r["started"] for r in rows)
     passed = sum(r["passed"] for r in rows)
     true_n = sum(r["passed"] * (r["closure_true"] or 0.0) for r in rows)
@@ -152,6 +170,9 @@ def main(argv=None):
         "closure_true_overall": (true_n / passed) if passed else None,
         "ms_median_of_rows": float(np.median(ms)) if ms else None,
         "cpu_ms_median_of_rows": float(np.median(cpu)) if cpu else None,
+        "ms_median_of_syntheses": _median_ms(rows, "attempt_seconds"),
+        "cpu_ms_median_of_syntheses": _median_ms(rows, "attempt_cpu_seconds"),
+        "overrides": {"max_nfev": a.max_nfev, "max_normal_std_deg": a.max_normal_std_deg},
         "paper_realizable_overall": (sum(r["paper_realizable"] for r in rows) / tried) if tried else None,
         "rows_with_a_synthesis": sum(r["passed"] > 0 for r in rows),
         "rows_with_a_paper_grasp": sum(r["paper_realizable"] > 0 for r in rows),

@@ -60,6 +60,7 @@ IPOPT_SYNTHESIS = {
 
 REACH_ALIGN_WEIGHT = 1.0  # reaching phase: a pad 0.1 of cos beyond the cone costs as f_d of 0.1
 WRENCH_TOL = 1e-2  # eq. (13)'s balance counts as met within this (the closure LP judges the result)
+QUALITY_WEIGHT = 0.05  # the quality phase: the pads' centroid (normalized) against the violations
 OMEGA_BOUND = 3.0  # |omega| per axis: rotations up to about 2 atan(1.5 sqrt 3) = 137 deg from R0
 
 
@@ -359,6 +360,7 @@ class HandGraspNLP:
         dpv = np.einsum("poc,pcx->pox", Jpv, Jpads).reshape(5 * k, self.nx)
         dsd = np.einsum("pc,pcx->px", gsd, Jlinks)
         J = Jx + Jy @ J1 + Jpv2 @ dpv + Jsd2 @ dsd
+        self._centroid = (pads.mean(axis=0), Jpads.mean(axis=0))  # eq. (14)'s centre, for the quality phase
         if self.normal_hook:
             J += Jnu2 @ np.einsum("pc,pcx->px", Jnu, Jpads)
         return out, J
@@ -507,4 +509,43 @@ class HandGraspNLP:
                 lam *= 4.0
                 if lam > 1e8:
                     break
+        if met(r) and self.opt.quality_nfev > 0:
+            x, r, extra = self._quality(x, r, par, met)
+            nfev += extra
         return x, time.perf_counter() - t0, nfev, float(np.abs(r[: self.ng]).max())
+
+    def _quality(self, x, r, par, met):
+        """Eq. (14) from a feasible ``x``: Levenberg-Marquardt on the violations and
+        ``QUALITY_WEIGHT`` times the pads' centroid (normalized frame, its square is eq. 14's
+        objective), a step kept only when it lowers that sum and every row stays met;
+        ``options.quality_nfev`` evaluations at most. Returns ``(x, r, evaluations)``."""
+        nm, w = 6 + self.dof, QUALITY_WEIGHT
+
+        def aug(x):
+            x, r, J = self._projected(x, par)
+            c, Jc = self._centroid
+            return x, r, np.concatenate([r, w * c]), np.vstack([J, w * Jc])
+
+        x, r, R, J = aug(x)
+        cost, lam, nfev = float(R @ R), 1e-2, 1
+        while nfev < int(self.opt.quality_nfev):
+            Jm = J[:, :nm]
+            A, g = Jm.T @ Jm, Jm.T @ R
+            D = np.maximum(np.diag(A), 1e-9 * max(float(np.diag(A).max()), 1e-12))
+            dx = np.linalg.solve(A + lam * np.diag(D), -g)
+            xn = x.copy()
+            xn[:nm] = np.clip(x[:nm] + dx, self.lbx[:nm], self.ubx[:nm])
+            xn, rn, Rn, Jn = aug(xn)
+            nfev += 1
+            cn = float(Rn @ Rn)
+            if cn < cost and met(rn):
+                rel = (cost - cn) / max(cost, 1e-300)
+                x, r, R, J, cost = xn, rn, Rn, Jn, cn
+                lam = max(lam / 3.0, 1e-9)
+                if rel < 1e-3:
+                    break
+            else:
+                lam *= 4.0
+                if lam > 1e6:
+                    break
+        return x, r, nfev

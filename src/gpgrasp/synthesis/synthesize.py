@@ -55,7 +55,8 @@ class SynthesisOptions:
     carries eq. (13) with its cone weights phi into the solve (off: the solve reaches the
     surface, the cones and the clearances, and the closure LP judges the result);
     ``self_margin_m`` keeps the hand's own links this far apart in the solve (None: no
-    self-contact rows).
+    self-contact rows); ``quality_nfev`` evaluations, once feasible, move the pads' centroid
+    toward the GP's centre (eq. 14) while every constraint stays met (0: feasibility only).
     """
 
     seeds: int = 16
@@ -82,6 +83,7 @@ class SynthesisOptions:
     screen_variance: float | None = 0.06
     closing_tries: int = 8
     plan_approach: bool = True
+    quality_nfev: int = 20
     solve_closure: bool = True
     self_margin_m: float | None = 0.002
     ipopt: dict | None = None
@@ -92,6 +94,7 @@ class SynthesisOptions:
         check_int("cone_edges", self.cone_edges, minimum=3)
         check_int("max_configurations", self.max_configurations, minimum=1)
         check_int("closing_tries", self.closing_tries, minimum=1)
+        check_int("quality_nfev", self.quality_nfev, minimum=0)
         for name in (
             "mu",
             "s_thresh",

@@ -56,11 +56,13 @@ class SynthesisOptions:
     surface, the cones and the clearances, and the closure LP judges the result);
     ``self_margin_m`` keeps the hand's own links this far apart in the solve (None: no
     self-contact rows); ``quality_nfev`` evaluations, once feasible, move the pads' centroid
-    toward the GP's centre (eq. 14) while every constraint stays met (0: feasibility only).
+    toward the GP's centre (eq. 14) while every constraint stays met (0, the default: feasibility
+    only; 20 moved the median Q by under 0.1 mm on the cylinder and cost 56 ms, the constraints
+    being active at the feasible point).
     """
 
     seeds: int = 16
-    max_nfev: int = 100
+    max_nfev: int = 40
     mu: float = 0.8
     cone_edges: int = 8
     phi_min: float | None = None
@@ -83,7 +85,7 @@ class SynthesisOptions:
     screen_variance: float | None = 0.06
     closing_tries: int = 8
     plan_approach: bool = True
-    quality_nfev: int = 20
+    quality_nfev: int = 0
     solve_closure: bool = True
     self_margin_m: float | None = 0.002
     ipopt: dict | None = None

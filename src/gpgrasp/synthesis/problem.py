@@ -1,5 +1,8 @@
 """The hand-aware grasp NLP on the GP: palm pose and joints, the paper's contact constraints on the
-hand's own pads (Sec. 3.2 carried from points to a hand), solved by IPOPT through CasADi.
+hand's own pads (Sec. 3.2 carried from points to a hand), its derivatives exact through CasADi,
+solved by :meth:`HandGraspNLP.solve` (projected Levenberg-Marquardt in the pose and joints, the
+cone weights by variable projection, stopped at feasibility; with the limited-memory Hessian
+IPOPT never converged on it, round 1).
 
 Variables ``x = [t_n (3), omega (3), q (dof), phi (k m)]``: the palm's position in the GP's
 normalized frame, its rotation ``R = R0 R_q(omega)`` about a per-seed reference ``R0``
@@ -18,7 +21,8 @@ pad normal, ``n_i = f_w / |f_w|`` the GP's normal there (eq. 11):
                 softmin_b(sd(x_b)) >= clearance_m   for each link b    the hand outside the object
                 softmin(z(x)) >= table_z + table_margin_m              the hand above the table
                 q_lo <= q <= q_hi                                      joint limits
-                [normal_std(p_i) <= cap                                branch ``normals``' hook]
+                [normal_std(p_i)^2 <= cap^2                            the normal's uncertainty]
+                [dist(links a, b) >= self_margin                       the hand's own links]
 
 ``f_ij = -n_i + mu (cos theta_j t1_i + sin theta_j t2_i)`` with the tangents carried by the
 smallest rotation from a per-seed reference ``a_i`` (as :mod:`gpgrasp.planning.nlp`). The
@@ -42,7 +46,8 @@ from .kinematics import HandExpressions, rotation_from_omega, surface_template
 
 __all__ = ["IPOPT_SYNTHESIS", "OMEGA_BOUND", "HandGraspNLP"]
 
-#: IPOPT options; tolerances in the GP's normalized units (object radius 1).
+#: IPOPT options for the NLP through the planner's driver (not the default solve); tolerances in
+#: the GP's normalized units (object radius 1).
 IPOPT_SYNTHESIS = {
     "hessian_approximation": "limited-memory",
     "tol": 1e-4,

@@ -12,8 +12,9 @@ applies (:class:`~gpgrasp.ik.collision.HandClearance` on the GP's signed-distanc
 table, ``Hand.self_collision``), every contact pad lies within ``max_pad_distance_m`` of the GP
 surface (first-order distance ``|f_d| / |f_w|``) and the pads' contacts are in frictional form
 closure on the GP's normals (the LP of :func:`~gpgrasp.planning.wrenches.form_closure`). Seeds
-come from stage 3's configurations (``seeds=``, e.g. from :func:`gpgrasp.ik.configure_grasps`)
-and from palm poses approaching the seen side, fingers closed onto the GP
+come from stage 3's configurations (``seeds=``, e.g. :func:`~gpgrasp.synthesis.seeds.stage3_seeds`:
+the planned contact grasps configured by :func:`gpgrasp.ik.configure_in_groups`) and from palm
+poses approaching the seen side, fingers closed onto the GP and screened before any solve
 (:func:`~gpgrasp.synthesis.seeds.closing_seeds`).
 
 The robot knows only the GP: nothing here reads a true mesh.

@@ -160,3 +160,27 @@ def test_bad_options_are_value_errors():
         SynthesisOptions(max_pad_angle_deg=95.0)
     with pytest.raises(ValueError):
         SynthesisOptions(seeds=-1)
+
+
+def test_cone_weights_of_the_projection_balance_a_balanced_set(cylinder_gp):
+    """Variable projection's phi: within its bounds, and W phi = 0 where a balancing phi exists."""
+    gp, table = cylinder_gp
+    hand = Hand.load("allegro")
+    nlp = HandGraspNLP(gp, hand, hand.contact_fingers, SynthesisOptions(), table)
+    n = nlp.k * nlp.m
+    rng = np.random.default_rng(5)
+    W = rng.normal(size=(6, n))
+    phi0 = rng.uniform(nlp.phi_min, 2.0 / n, size=n)
+    phi0 /= phi0.sum()
+    W[:, -1] -= W @ phi0 / phi0[-1]  # now W phi0 = 0
+    phi = nlp._phi_star(W)
+    assert phi.min() >= nlp.phi_min - 1e-12 and abs(phi.sum() - 1.0) < 1e-6
+    assert np.linalg.norm(W @ phi) < 1e-6 * np.linalg.norm(W)
+
+
+def test_pipeline_planner_is_checked():
+    from gpgrasp.experiments.pipeline import Pipeline
+
+    assert Pipeline(planner="hand").planner == "hand"
+    with pytest.raises(ValueError, match="planner"):
+        Pipeline(planner="synthesis")

@@ -295,7 +295,7 @@ def _pipeline_from_args(args):
         normal_thresh_deg=_check_normal_thresh(args.normal_thresh),
         controller=args.controller,
         select=args.select,
-        planner=args.planner,
+        **({} if args.planner is None else {"planner": args.planner}),
         seed=args.seed,
         quick=args.quick,
         starts=args.starts,
@@ -368,9 +368,9 @@ def _add_pipeline_args(p: argparse.ArgumentParser, *, quick_default: bool, azimu
     p.add_argument(
         "--planner",
         choices=("contact", "hand"),
-        default="contact",
-        help="stage 3: configure the planned contact grasps (the paper's route, default) or synthesize "
-        "hand grasps on the GP seeded by them (gpgrasp.synthesis)",
+        default=None,
+        help="stage 3: synthesize hand grasps on the GP seeded by the configured contact grasps "
+        "(gpgrasp.synthesis; default hand) or execute those configured contact grasps (the paper's route)",
     )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(

@@ -47,8 +47,10 @@ class Pipeline:
     largest first, the paper's choice for Tables 6 and 7 (Sec. 6.5), which stresses the
     controllers with the least certain contacts.
 
-    ``planner`` picks stage 3: ``"contact"`` (the paper's route) configures the planned contact
-    grasps (:func:`~gpgrasp.ik.configure_in_groups`); ``"hand"`` seeds the hand-aware synthesis
+    ``planner`` picks stage 3: ``"contact"`` (the paper's route, the reproduction's) configures
+    the planned contact grasps (:func:`~gpgrasp.ik.configure_in_groups`); ``"hand"`` (the
+    default: more runs end with a realizable grasp, benchmarks/bench_synthesis.py) seeds the
+    hand-aware synthesis
     (:func:`~gpgrasp.synthesis.synthesize_grasps`) with those configurations, colliding ones too,
     and :data:`SYNTHESIS_SEEDS` sampled approaches, and executes what it synthesizes (stage 3's
     realizable grasps when it synthesizes none, the reason recorded).
@@ -66,7 +68,7 @@ class Pipeline:
     mu: float = 0.8
     controller: str = "both"
     select: str = "confident"
-    planner: str = "contact"
+    planner: str = "hand"
     seed: int = 0
     quick: bool = False
     starts: int | None = None
@@ -260,7 +262,7 @@ class _Stages:
             },
             t0,
         )
-        if not res.grasps:
+        if not res.grasps and self.cfg.planner == "contact":  # the hand route synthesizes from sampled seeds
             raise ValueError(f"planning found no grasp on {self.obj.name}: {res.reason}")
 
     def configure(self) -> None:
@@ -290,7 +292,8 @@ class _Stages:
         grasps_file = "grasps.json"
         if hand_route:
             figures["contact_realizable"] = len(realizable_grasps(results))
-            synthesized, figures["synthesis"] = self._synthesize(results)
+            synthesized, synthesis = self._synthesize(results)
+            figures.update({f"synthesis_{k}": v for k, v in synthesis.items()})
             if synthesized:
                 results, grasps_file = synthesized, None  # new grasps, not indices into grasps.json
         save_configurations(
@@ -299,7 +302,7 @@ class _Stages:
             self.hand,
             model_path="model.npz",
             grasps_file=grasps_file,
-            extra={"planner": cfg.planner, **({"synthesis": figures["synthesis"]} if hand_route else {})},
+            extra={"planner": cfg.planner, **({"synthesis": synthesis} if hand_route else {})},
         )
         self.configs = results
         realizable = realizable_grasps(results)
@@ -346,7 +349,8 @@ class _Stages:
             options=SynthesisOptions(seeds=SYNTHESIS_SEEDS, max_configurations=cfg.grasps),
             seed=cfg.seed,
         )
-        figures = res.summary()
+        figures = {k: v for k, v in res.summary().items() if k != "reason"}
+        figures["reason"] = res.reason
         if not res.grasps:
             figures["fallback"] = f"stage 3's realizable grasps are executed: {res.reason}"
         return list(res.grasps), figures

@@ -136,6 +136,9 @@ def main(argv=None):
     p.add_argument("--no-stage3", action="store_true", help="only sampled seeds, no paper's route")
     p.add_argument("--max-nfev", type=int, default=None, help="SynthesisOptions.max_nfev (default its own)")
     p.add_argument(
+        "--mu", type=float, default=None, help="SynthesisOptions.mu, the solve's friction (judge: 0.8)"
+    )
+    p.add_argument(
         "--max-normal-std-deg",
         type=float,
         default=None,
@@ -153,6 +156,8 @@ def main(argv=None):
             overrides = {"max_normal_std_deg": a.max_normal_std_deg}
             if a.max_nfev is not None:
                 overrides["max_nfev"] = a.max_nfev
+            if a.mu is not None:
+                overrides["mu"] = a.mu
             rows.append(run_one(name, source, hand, a.seeds, a.seed, a.starts, not a.no_stage3, overrides))
             brief = {k: v for k, v in rows[-1].items() if not k.startswith("attempt_")}
             print(f"{name} {hand}: {brief}", file=sys.stderr, flush=True)
@@ -172,7 +177,7 @@ def main(argv=None):
         "cpu_ms_median_of_rows": float(np.median(cpu)) if cpu else None,
         "ms_median_of_syntheses": _median_ms(rows, "attempt_seconds"),
         "cpu_ms_median_of_syntheses": _median_ms(rows, "attempt_cpu_seconds"),
-        "overrides": {"max_nfev": a.max_nfev, "max_normal_std_deg": a.max_normal_std_deg},
+        "overrides": {"max_nfev": a.max_nfev, "max_normal_std_deg": a.max_normal_std_deg, "mu": a.mu},
         "paper_realizable_overall": (sum(r["paper_realizable"] for r in rows) / tried) if tried else None,
         "rows_with_a_synthesis": sum(r["passed"] > 0 for r in rows),
         "rows_with_a_paper_grasp": sum(r["paper_realizable"] > 0 for r in rows),

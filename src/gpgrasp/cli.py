@@ -457,6 +457,7 @@ def _pipeline_from_args(args):
         normal_thresh_deg=_check_normal_thresh(args.normal_thresh),
         controller=args.controller,
         select=args.select,
+        **({} if args.planner is None else {"planner": args.planner}),
         seed=args.seed,
         quick=args.quick,
         starts=args.starts,
@@ -540,6 +541,13 @@ def _add_pipeline_args(p: argparse.ArgumentParser, *, quick_default: bool, azimu
         default="confident",
         help="which planned grasps to execute: the smallest summed variance first (default) or, as the "
         "paper's Tables 6 and 7, the largest",
+    )
+    p.add_argument(
+        "--planner",
+        choices=("contact", "hand"),
+        default=None,
+        help="stage 3: synthesize hand grasps on the GP seeded by the configured contact grasps "
+        "(gpgrasp.synthesis; default hand) or execute those configured contact grasps (the paper's route)",
     )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(

@@ -12,8 +12,8 @@ from gpgrasp.ik.collision import HandClearance, SignedDistanceGrid
 from gpgrasp.objects import load_object
 from gpgrasp.sensing import sample_surface
 from gpgrasp.shape.gpis import GPIS
-from gpgrasp.synthesis import SynthesisOptions, synthesize_grasps
-from gpgrasp.synthesis.gp_terms import clearance_terms, pad_terms
+from gpgrasp.synthesis import SynthesisOptions, closing_seeds, synthesize_grasps
+from gpgrasp.synthesis.gp_terms import clearance_terms, normal_uncertainty_terms, pad_terms
 from gpgrasp.synthesis.kinematics import HandExpressions, rotation_from_omega
 from gpgrasp.synthesis.problem import HandGraspNLP
 
@@ -67,19 +67,53 @@ def test_gp_terms_match_finite_differences(cylinder_gp):
     assert np.allclose(v[:, 0], pr.d) and np.allclose(v[:, 4], pr.cov) and np.allclose(d, pr.d)
 
 
+def test_normal_variance_is_normal_std_squared_with_its_gradient(cylinder_gp):
+    gp, _ = cylinder_gp
+    X = np.random.default_rng(4).normal(size=(5, 3)) * 0.6
+    nu, g = normal_uncertainty_terms(gp, X)
+    assert np.allclose(nu, gp.predict(X, normalized=True, w_cov=True).normal_std ** 2, rtol=1e-10)
+    h = 1e-6
+    for c in range(3):
+        e = np.zeros(3)
+        e[c] = h
+        fd = (normal_uncertainty_terms(gp, X + e)[0] - normal_uncertainty_terms(gp, X - e)[0]) / (2 * h)
+        assert np.abs(fd - g[:, c]).max() < 1e-5 * max(1.0, np.abs(g).max())
+
+
+def test_closing_seeds_touch_the_surface_and_pass_the_screen(cylinder_gp):
+    gp, table = cylinder_gp
+    hand = Hand.load("barrett")
+    sd = SignedDistanceGrid.from_gp(gp)
+    T, Q, score = closing_seeds(
+        gp, hand, 8, np.random.default_rng(0), sd, table_z_obj=table, options=SynthesisOptions()
+    )
+    assert len(T) >= 2 and np.all(np.diff(score) >= 0)
+    checker = HandClearance(hand, sd, table)
+    for T0, q0 in zip(T, Q, strict=True):
+        P, U = hand.fk(q0, hand.contact_fingers)
+        pads = P[0] @ T0[:3, :3].T + T0[:3, 3]
+        assert np.abs(sd(pads)).max() < 0.004  # each pad closed onto the grid's surface
+        _, g = sd(pads, grad=True)
+        cos = -np.einsum("kc,kc->k", U[0] @ T0[:3, :3].T, g / np.linalg.norm(g, axis=1, keepdims=True))
+        assert cos.min() >= np.cos(np.radians(60.0)) - 1e-9  # the screen's pad angle
+        assert checker.depth(q0, T0, hand.contact_fingers)[2] <= 0.01  # nor under the table
+
+
 @pytest.mark.parametrize("name", ["barrett", "allegro"])
-def test_nlp_jacobian_matches_finite_differences(cylinder_gp, name):
-    """Pad points, pad normals, link clearance, table, wrench rows: the whole chain."""
+@pytest.mark.parametrize("closure", [True, False])
+def test_nlp_jacobian_matches_finite_differences(cylinder_gp, name, closure):
+    """Pad points, pad normals, link clearance, table, wrench rows, normal cap: the whole chain."""
     gp, table = cylinder_gp
     hand = Hand.load(name)
-    nlp = HandGraspNLP(gp, hand, hand.contact_fingers, SynthesisOptions(), table)
+    opt = SynthesisOptions(max_normal_std_deg=40.0)
+    nlp = HandGraspNLP(gp, hand, hand.contact_fingers, opt, table, closure=closure)
     lo, hi = hand.joint_limits.T
     T = np.eye(4)
     T[:3, :3] = np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0.0]]).T
     T[:3, 3] = gp.center_ + np.array([0.0, -0.12, 0.0])
     x0, par = nlp.seed_vector(T, (lo + hi) / 2)
     x0[3:6] = [0.1, -0.2, 0.05]
-    x0[6 + hand.dof :] = np.random.default_rng(0).random(nlp.k * nlp.m) / (nlp.k * nlp.m)
+    x0[6 + hand.dof :] = np.random.default_rng(0).random(nlp.nphi) / (nlp.k * nlp.m)
     _, J = nlp.evaluate(x0[None], par[None])
     h = 1e-6
     fd = np.empty_like(J[0])
@@ -96,7 +130,7 @@ def test_synthesis_never_returns_a_colliding_configuration(cylinder_gp):
     gp, table = cylinder_gp
     hand = Hand.load("allegro")
     res = synthesize_grasps(gp, hand, table_z_obj=table, options=SynthesisOptions(seeds=3))
-    assert res.started == 3 and len(res.attempts) == 3
+    assert res.started <= 3 and len(res.attempts) == res.started  # sampled seeds are screened first
     assert (res.reason is None) == bool(res.grasps)
     checker = HandClearance(hand, SignedDistanceGrid.from_gp(gp), table)
     for g in res.grasps:
@@ -126,3 +160,27 @@ def test_bad_options_are_value_errors():
         SynthesisOptions(max_pad_angle_deg=95.0)
     with pytest.raises(ValueError):
         SynthesisOptions(seeds=-1)
+
+
+def test_cone_weights_of_the_projection_balance_a_balanced_set(cylinder_gp):
+    """Variable projection's phi: within its bounds, and W phi = 0 where a balancing phi exists."""
+    gp, table = cylinder_gp
+    hand = Hand.load("allegro")
+    nlp = HandGraspNLP(gp, hand, hand.contact_fingers, SynthesisOptions(), table)
+    n = nlp.k * nlp.m
+    rng = np.random.default_rng(5)
+    W = rng.normal(size=(6, n))
+    phi0 = rng.uniform(nlp.phi_min, 2.0 / n, size=n)
+    phi0 /= phi0.sum()
+    W[:, -1] -= W @ phi0 / phi0[-1]  # now W phi0 = 0
+    phi = nlp._phi_star(W)
+    assert phi.min() >= nlp.phi_min - 1e-12 and abs(phi.sum() - 1.0) < 1e-6
+    assert np.linalg.norm(W @ phi) < 1e-6 * np.linalg.norm(W)
+
+
+def test_pipeline_planner_is_checked():
+    from gpgrasp.experiments.pipeline import Pipeline
+
+    assert Pipeline(planner="hand").planner == "hand"
+    with pytest.raises(ValueError, match="planner"):
+        Pipeline(planner="synthesis")

@@ -1,5 +1,8 @@
 """The hand-aware grasp NLP on the GP: palm pose and joints, the paper's contact constraints on the
-hand's own pads (Sec. 3.2 carried from points to a hand), solved by IPOPT through CasADi.
+hand's own pads (Sec. 3.2 carried from points to a hand), its derivatives exact through CasADi,
+solved by :meth:`HandGraspNLP.solve` (projected Levenberg-Marquardt in the pose and joints, the
+cone weights by variable projection, stopped at feasibility; with the limited-memory Hessian
+IPOPT never converged on it, round 1).
 
 Variables ``x = [t_n (3), omega (3), q (dof), phi (k m)]``: the palm's position in the GP's
 normalized frame, its rotation ``R = R0 R_q(omega)`` about a per-seed reference ``R0``
@@ -12,13 +15,14 @@ pad normal, ``n_i = f_w / |f_w|`` the GP's normal there (eq. 11):
     subject to  f_d(p_i) = 0                                           eq. (10), on the pads
                 f_cov(p_i) <= S_thresh                                 eq. (12)
                 -u_i . n_i >= cos(max_pad_angle)                       pad against the surface
-                sum_ij phi_ij [f_ij; p_i x f_ij] = 0, sum phi = 1,
+                sum_ij phi_ij [f_ij; p_i x f_ij] = 0, sum phi >= 1,
                 phi_ij >= phi_min                                      eq. (13)
                 ||p_i - p_j||^2 >= d_min^2                             distinct contacts
                 softmin_b(sd(x_b)) >= clearance_m   for each link b    the hand outside the object
                 softmin(z(x)) >= table_z + table_margin_m              the hand above the table
                 q_lo <= q <= q_hi                                      joint limits
-                [normal_std(p_i) <= cap                                branch ``normals``' hook]
+                [normal_std(p_i)^2 <= cap^2                            the normal's uncertainty]
+                [dist(links a, b) >= self_margin                       the hand's own links]
 
 ``f_ij = -n_i + mu (cos theta_j t1_i + sin theta_j t2_i)`` with the tangents carried by the
 smallest rotation from a per-seed reference ``a_i`` (as :mod:`gpgrasp.planning.nlp`). The
@@ -37,12 +41,13 @@ import numpy as np
 
 from ..planning.nlp import NORMAL_EPS
 from ..planning.wrenches import reference_frame
-from .gp_terms import clearance_terms, has_normal_uncertainty, normal_uncertainty_terms, pad_terms
+from .gp_terms import clearance_terms, normal_uncertainty_terms, pad_terms
 from .kinematics import HandExpressions, rotation_from_omega, surface_template
 
 __all__ = ["IPOPT_SYNTHESIS", "OMEGA_BOUND", "HandGraspNLP"]
 
-#: IPOPT options; tolerances in the GP's normalized units (object radius 1).
+#: IPOPT options for the NLP through the planner's driver (not the default solve); tolerances in
+#: the GP's normalized units (object radius 1).
 IPOPT_SYNTHESIS = {
     "hessian_approximation": "limited-memory",
     "tol": 1e-4,
@@ -59,6 +64,8 @@ IPOPT_SYNTHESIS = {
 }
 
 REACH_ALIGN_WEIGHT = 1.0  # reaching phase: a pad 0.1 of cos beyond the cone costs as f_d of 0.1
+WRENCH_TOL = 1e-2  # eq. (13)'s balance counts as met within this (the closure LP judges the result)
+QUALITY_WEIGHT = 0.05  # the quality phase: the pads' centroid (normalized) against the violations
 OMEGA_BOUND = 3.0  # |omega| per axis: rotations up to about 2 atan(1.5 sqrt 3) = 137 deg from R0
 
 
@@ -131,25 +138,39 @@ class HandGraspNLP:
         The table's height in the object frame.
     """
 
-    def __init__(self, gp, hand, fingers, options, table_z_obj=None, reach: bool = False):
-        self.reach = bool(reach)
+    def __init__(
+        self, gp, hand, fingers, options, table_z_obj=None, reach: bool = False, closure: bool = True
+    ):
+        self.reach, self.closure = bool(reach), bool(closure)
         self.gp, self.hand, self.fingers, self.opt = gp, hand, tuple(fingers), options
         self.k = k = len(self.fingers)
         self.m = m = int(options.cone_edges)
-        self.dof = d = hand.dof
-        self.nx = 6 + d + k * m
+        self.dof = hand.dof
+        self.nphi = k * m if self.closure else 0
+        self.nx = 6 + self.dof + self.nphi
         self.npar = 9 + 9 * k
         self.phi_min = 0.1 / (k * m) if options.phi_min is None else float(options.phi_min)
         if self.phi_min * k * m >= 1.0:
             raise ValueError(f"phi_min must be below 1/(k m) = {1 / (k * m):.4g}, got {options.phi_min}")
-        c, s = np.asarray(gp.center_, dtype=np.float64), float(gp.scale_)
-        self.center, self.scale = c, s
+        self.center, self.scale = np.asarray(gp.center_, dtype=np.float64), float(gp.scale_)
         self.table_z_obj = None if table_z_obj is None else float(table_z_obj)
-        self.normal_hook = has_normal_uncertainty(gp) and options.max_normal_std_deg is not None
-
-        # --- stage 1 (SX): the kinematics, palm frame -> normalized object frame
-        hx = HandExpressions(hand)
+        self.normal_hook = options.max_normal_std_deg is not None
         xs = ca.SX.sym("x", self.nx)
+        y1, body_of, pad_body_idx = self._build_kinematics(xs)
+        self._build_constraints(xs, y1, body_of, pad_body_idx)
+        self._set_bounds()
+        self._self_kin = None
+        if options.self_margin_m is not None:
+            from ..hands.mj_kinematics import HandKinematics
+
+            self._self_kin = HandKinematics(hand, self.fingers, options.link_spacing_m)
+        self.evaluations = 0
+
+    def _build_kinematics(self, xs):
+        """Stage 1 (SX): pads, pad normals, link points (normalized) and heights (metres) of x."""
+        hand, options, k, d = self.hand, self.opt, self.k, self.dof
+        c, s = self.center, self.scale
+        hx = HandExpressions(hand)
         R0 = ca.SX.sym("R0", 9)
         t_n, om, q = xs[0:3], xs[3:6], xs[6 : 6 + d]
         R = ca.reshape(R0, 3, 3).T @ rotation_from_omega(om)  # R0 row-major
@@ -182,27 +203,25 @@ class HandGraspNLP:
         z_m = c[2] + s * to_n(all_h)[:, 2]
         y1 = ca.vertcat(pads_n, nrm_o, links_n, z_m)
         self._n1 = [3 * k, 3 * k, 3 * self.n_links, int(all_h.shape[0])]
+        self._off = np.cumsum([0, *self._n1])
         self._stage1 = _Buffered(ca.Function("synthesis_fk", [xs, R0], [y1, ca.jacobian(y1, xs)]))
+        pad_body_idx = {i for i, b in enumerate(bodies) if b in pad_bodies}
+        return y1, body_of, pad_body_idx
 
-        # --- stage 2 (SX): objective and constraints from x, the kinematics and the GP's values
-        par = ca.SX.sym("par", self.npar)
-        y = ca.SX.sym("y", int(y1.shape[0]))
-        pv = ca.SX.sym("pv", 5 * k)  # [f_d, f_w, f_cov] per pad
-        sdl = ca.SX.sym("sdl", self.n_links)  # f_d at the link points
-        nu = ca.SX.sym("nu", k)  # the normal's angular uncertainty (the hook)
-        off = np.cumsum([0, *self._n1])
-        P_n = ca.reshape(y[off[0] : off[1]], 3, k).T
-        U = ca.reshape(y[off[1] : off[2]], 3, k).T
-        zs = y[off[3] : off[4]]
-        pvm = ca.reshape(pv, 5, k).T
-        phi = ca.reshape(xs[6 + d :], m, k).T
+    def _contact_terms(self, xs, par, P_n, U, pvm):
+        """The wrench sums of eq. (13) and the pads' alignments ``-u_i . n_i`` (SX)."""
+        k, m, d = self.k, self.m, self.dof
         theta = 2.0 * np.pi * np.arange(m) / m
         cos_t, sin_t = ca.DM(np.cos(theta)), ca.DM(np.sin(theta))
-        mu = float(options.mu)
+        mu = float(self.opt.mu)
+        phi = ca.reshape(xs[6 + d :], m, k).T if self.closure else None
         F_tot, tau_tot, align = ca.SX.zeros(3, 1), ca.SX.zeros(3, 1), []
         for i in range(k):
             wi = pvm[i, 1:4].T
             n = wi / ca.sqrt(ca.dot(wi, wi) + NORMAL_EPS**2)  # eq. (11)
+            align.append(-ca.dot(U[i, :].T, n))
+            if not self.closure:
+                continue
             a = par[9 + 3 * i : 12 + 3 * i]
             e1 = par[9 + 3 * k + 3 * i : 12 + 3 * k + 3 * i]
             e2 = par[9 + 6 * k + 3 * i : 12 + 6 * k + 3 * i]
@@ -211,7 +230,22 @@ class HandGraspNLP:
             Fi = -ca.sum2(ph) * n + mu * (ca.mtimes(ph, cos_t) * t1 + ca.mtimes(ph, sin_t) * t2)
             F_tot += Fi
             tau_tot += ca.cross(P_n[i, :].T, Fi)
-            align.append(-ca.dot(U[i, :].T, n))
+        return ca.vertcat(F_tot, tau_tot), ca.vertcat(*align)
+
+    def _build_constraints(self, xs, y1, body_of, pad_body_idx):
+        """Stage 2 (SX): objective and constraints from x, the kinematics and the GP's values."""
+        options, k, d, s = self.opt, self.k, self.dof, self.scale
+        par = ca.SX.sym("par", self.npar)
+        y = ca.SX.sym("y", int(y1.shape[0]))
+        pv = ca.SX.sym("pv", 5 * k)  # [f_d, f_w, f_cov] per pad
+        sdl = ca.SX.sym("sdl", self.n_links)  # f_d at the link points
+        nu = ca.SX.sym("nu", k)  # the normal's angular variance (the cap)
+        off = self._off
+        P_n = ca.reshape(y[off[0] : off[1]], 3, k).T
+        U = ca.reshape(y[off[1] : off[2]], 3, k).T
+        zs = y[off[3] : off[4]]
+        pvm = ca.reshape(pv, 5, k).T
+        wrench, align = self._contact_terms(xs, par, P_n, U, pvm)
         g, lbg, ubg = [], [], []
 
         def add(expr, lo, hi):
@@ -223,9 +257,14 @@ class HandGraspNLP:
         if not self.reach:
             add(pvm[:, 0], 0.0, 0.0)  # eq. (10) at the pads
             add(pvm[:, 4], -np.inf, float(options.s_thresh))  # eq. (12)
-            add(ca.vertcat(*align), cos_max, np.inf)
-            add(ca.vertcat(F_tot, tau_tot), 0.0, 0.0)  # eq. (13)
-            add(ca.sum1(xs[6 + d :]), 1.0, 1.0)
+            add(align, cos_max, np.inf)
+            if self.closure:
+                self._wrench_rows = np.arange(len(lbg), len(lbg) + 6)
+                add(wrench, 0.0, 0.0)  # eq. (13)
+                # eq. (13) is homogeneous in phi: sum phi >= 1 (not = 1) keeps the weights away
+                # from 0 without an equality that the bounds' projection keeps breaking
+                self._sum_row = len(lbg)
+                add(ca.sum1(xs[6 + d :]), 1.0, np.inf)
         dmin2 = (float(options.d_min_m) / s) ** 2
         for i in range(k):
             for j in range(i + 1, k):
@@ -235,7 +274,6 @@ class HandGraspNLP:
         beta = 1.0 / float(options.softmin_m)
         sdm = s * sdl
         metric0 = len(lbg)
-        pad_body_idx = {i for i, b in enumerate(bodies) if b in pad_bodies}
         for b in self.bodies:
             rows = np.flatnonzero(body_of == b).tolist()
             if int(b) in pad_body_idx:  # a pad's own link: its rim may come as close as the test allows
@@ -246,13 +284,16 @@ class HandGraspNLP:
         if self.table_z_obj is not None:
             add(-ca.logsumexp(-beta * zs) / beta, self.table_z_obj + float(options.table_margin_m), np.inf)
         self._metric_rows = np.arange(metric0, len(lbg))
-        if self.normal_hook:
-            add(nu, -np.inf, float(np.radians(options.max_normal_std_deg)))
+        if self.normal_hook:  # the normal's angular variance (rad^2) under the cap squared
+            add(nu, -np.inf, float(np.radians(options.max_normal_std_deg)) ** 2)
         centre = ca.sum1(P_n).T / k
         f = ca.dot(centre, centre)  # eq. (14), squared
         if self.reach:  # the reaching phase: pads onto the surface, facing it
-            al = ca.vertcat(*align)
-            f = ca.sumsqr(pvm[:, 0]) + REACH_ALIGN_WEIGHT * ca.sumsqr(ca.fmin(al - cos_max, 0.0)) + 1e-3 * f
+            f = (
+                ca.sumsqr(pvm[:, 0])
+                + REACH_ALIGN_WEIGHT * ca.sumsqr(ca.fmin(align - cos_max, 0.0))
+                + 1e-3 * f
+            )
         out = ca.vertcat(f, *g)
         ins = [xs, par, y, pv, sdl, nu]
         self._stage2 = _Buffered(
@@ -261,17 +302,19 @@ class HandGraspNLP:
         self.ng = int(out.shape[0]) - 1
         self.lbg, self.ubg = np.array(lbg), np.array(ubg)
         self.eq = self.lbg == self.ubg
-        lo, hi = hand.joint_limits[:, 0], hand.joint_limits[:, 1]
-        b = float(options.pose_bound_n)
+
+    def _set_bounds(self):
+        """Variable bounds and the residuals' row scale (metric rows into normalized units)."""
+        k, m = self.k, self.m
+        lo, hi = self.hand.joint_limits[:, 0], self.hand.joint_limits[:, 1]
+        b = float(self.opt.pose_bound_n)
         ob = OMEGA_BOUND * np.ones(3)
         phi_lo, phi_hi = (1.0 / (k * m), 1.0 / (k * m)) if self.reach else (self.phi_min, 1.0)
-        self.lbx = np.concatenate([-b * np.ones(3), -ob, lo, phi_lo * np.ones(k * m)])
-        self.ubx = np.concatenate([b * np.ones(3), ob, hi, phi_hi * np.ones(k * m)])
-        # residual scale per row: metric rows (clearance, table) into normalized units
+        self.lbx = np.concatenate([-b * np.ones(3), -ob, lo, phi_lo * np.ones(self.nphi)])
+        self.ubx = np.concatenate([b * np.ones(3), ob, hi, phi_hi * np.ones(self.nphi)])
         scale = np.ones(self.ng)
-        scale[self._metric_rows] = 1.0 / s
+        scale[self._metric_rows] = 1.0 / self.scale
         self._row_scale = scale
-        self.evaluations = 0
 
     # ------------------------------------------------------------------ evaluation
     def evaluate(self, X: np.ndarray, PAR: np.ndarray, jac: bool = True):
@@ -288,7 +331,7 @@ class HandGraspNLP:
         """Pads (k, 3, normalized), pad normals (k, 3, object frame), link points (P, 3,
         normalized) and heights (metres) of all surface points, at ``x``."""
         y = self._stage1(x, par[:9])[0].copy()
-        off = np.cumsum([0, *self._n1])
+        off = self._off
         return (
             y[off[0] : off[1]].reshape(-1, 3),
             y[off[1] : off[2]].reshape(-1, 3),
@@ -300,7 +343,7 @@ class HandGraspNLP:
         self.evaluations += 1
         k = self.k
         y = self._stage1(x, par[:9])[0].copy()
-        off = np.cumsum([0, *self._n1])
+        off = self._off
         pads = y[off[0] : off[1]].reshape(k, 3)
         links = y[off[2] : off[3]].reshape(-1, 3)
         pv, Jpv = pad_terms(self.gp, pads)
@@ -322,6 +365,7 @@ class HandGraspNLP:
         dpv = np.einsum("poc,pcx->pox", Jpv, Jpads).reshape(5 * k, self.nx)
         dsd = np.einsum("pc,pcx->px", gsd, Jlinks)
         J = Jx + Jy @ J1 + Jpv2 @ dpv + Jsd2 @ dsd
+        self._centroid = (pads.mean(axis=0), Jpads.mean(axis=0))  # eq. (14)'s centre, for the quality phase
         if self.normal_hook:
             J += Jnu2 @ np.einsum("pc,pcx->px", Jnu, Jpads)
         return out, J
@@ -334,7 +378,7 @@ class HandGraspNLP:
         t_n = (T[:3, 3] - self.center) / self.scale
         lo, hi = self.hand.joint_limits[:, 0], self.hand.joint_limits[:, 1]
         q = np.clip(np.asarray(joints, dtype=np.float64).reshape(-1), lo, hi)
-        phi = np.full(self.k * self.m, 1.0 / (self.k * self.m))
+        phi = np.full(self.nphi, 1.0 / (self.k * self.m))
         x0 = np.concatenate([t_n, np.zeros(3), q, phi])
         pads = self.kinematics(x0, np.r_[R0.ravel(), np.zeros(9 * self.k)])[0]
         w = self.gp.predict(pads, normalized=True, cov=False).w
@@ -357,46 +401,156 @@ class HandGraspNLP:
         is violated (equalities always), 0 elsewhere, metric rows in normalized units."""
         out, J = self.evaluate(x[None], par[None], jac)
         g = out[0, 1:]
-        lo = np.where(self.eq, g - self.lbg, np.minimum(g - self.lbg, 0.0))
-        hi = np.where(self.eq, 0.0, np.maximum(g - self.ubg, 0.0))
+        # inequalities aimed at bounds tightened by their tolerance: a hinge is approached from
+        # outside asymptotically, so the real bound is crossed in a few steps
+        shift = np.where(self.eq, 0.0, self.tolerances() / self._row_scale)
+        lo = np.where(self.eq, g - self.lbg, np.minimum(g - self.lbg - shift, 0.0))
+        hi = np.where(self.eq, 0.0, np.maximum(g - self.ubg + shift, 0.0))
         r = (lo + hi) * self._row_scale
+        rs, Js = self._self_rows(x, jac)
         if not jac:
-            return r, None
+            return np.concatenate([r, rs]), None
         active = (self.eq | (lo != 0.0) | (hi != 0.0)).astype(np.float64)
-        return r, J[0, 1:] * (active * self._row_scale)[:, None]
+        return np.concatenate([r, rs]), np.vstack([J[0, 1:] * (active * self._row_scale)[:, None], Js])
+
+    def _self_rows(self, x, jac):
+        """The hand's own links kept ``self_margin_m`` apart: ``(margin - dist) / scale`` for every
+        pair of links closer than the margin (MuJoCo's contacts, the pairs ``Hand.self_collision``
+        tests; :meth:`HandKinematics.self_contacts`), rows after the ``ng`` constraints."""
+        if self._self_kin is None:
+            return np.zeros(0), np.zeros((0, self.nx))
+        m = float(self.opt.self_margin_m)
+        dist, Jd = self._self_kin.self_contacts(x[6 : 6 + self.dof], m)
+        r = (m - dist) / self.scale
+        J = np.zeros((len(dist), self.nx))
+        if jac and len(dist):
+            J[:, 6 : 6 + self.dof] = -Jd / self.scale
+        return r, J
+
+    def tolerances(self) -> np.ndarray:
+        """Per residual row, the violation that counts as met: a quarter of the acceptance
+        distance on the pads' f_d and on the metric rows (normalized units), :data:`WRENCH_TOL`
+        on eq. (13)'s balance, 1e-3 on the others (cosines, variances, squared spacings)."""
+        tol = np.full(self.ng, 1e-3)
+        metric = 0.25 * float(self.opt.max_pad_distance_m) / self.scale
+        tol[self._metric_rows] = metric
+        if not self.reach:
+            tol[: self.k] = metric
+        if self.closure and not self.reach:
+            tol[self._wrench_rows] = WRENCH_TOL
+        return tol
+
+    def _phi_star(self, W: np.ndarray) -> np.ndarray:
+        """The cone weights that balance the wrenches ``W`` (6, k m) best: ``min |W phi|^2`` with
+        ``phi >= phi_min`` and ``sum phi = 1`` (NNLS on ``phi - phi_min``, the sum as a heavy row)."""
+        from scipy.optimize import nnls
+
+        n = W.shape[1]
+        rho = 10.0 * max(float(np.abs(W).max()), 1e-9)
+        A = np.vstack([W, rho * np.ones((1, n))])
+        b = np.concatenate([-W.sum(axis=1) * self.phi_min, [rho * (1.0 - n * self.phi_min)]])
+        psi, _ = nnls(A, b, maxiter=50 * n)
+        return self.phi_min + psi
+
+    def _projected(self, x, par):
+        """Residuals and Jacobian in the pose and joints alone, the cone weights eliminated
+        (variable projection): phi is the best balance of eq. (13)'s wrenches at ``x`` (linear in
+        phi, so ``W`` is the Jacobian's phi block); the balance rows' Jacobian is taken at the
+        weights the evaluation started from (one step behind, a Gauss-Newton approximation)."""
+        r, J = self.residuals(x, par)
+        if not self.closure:
+            return x, r, J
+        nm, rows = 6 + self.dof, self._wrench_rows
+        W = J[rows, nm:] / self._row_scale[rows][:, None]
+        phi = self._phi_star(W)
+        x = np.concatenate([x[:nm], phi])
+        r = r.copy()
+        r[rows] = (W @ phi) * self._row_scale[rows]
+        r[self._sum_row] = 0.0
+        J = J.copy()
+        J[self._sum_row] = 0.0
+        J[:, nm:] = 0.0
+        return x, r, J
 
     def solve(self, x0: np.ndarray, par: np.ndarray, max_nfev: int = 60):
-        """Drive the violations to zero from ``x0`` within the bounds (trust-region reflective
-        least squares on the exact Jacobian); returns ``(x, seconds, evaluations, max violation)``."""
+        """Drive the violations to zero from ``x0`` within the bounds: projected Levenberg-Marquardt
+        on the exact Jacobian in the pose and joints, Marquardt's scaling (``diag(J^T J)``: metres
+        and radians alike), the cone weights by variable projection (:meth:`_projected`), stopped
+        as soon as every row is within :meth:`tolerances`.
+
+        Returns ``(x, seconds, evaluations, max violation)``.
+        """
         import time
 
-        from scipy.optimize import least_squares
-
         t0 = time.perf_counter()
-        cache = {}
+        tol = np.where(self.eq, 1.0, 2.0) * self.tolerances()  # inequalities: met at the real bound
+        nm = 6 + self.dof
+        x = np.clip(np.asarray(x0, dtype=np.float64), self.lbx, self.ubx)
+        x, r, J = self._projected(x, par)
+        cost, lam, nfev = float(r @ r), 1e-3, 1
+        self_tol = 0.75 * float(self.opt.self_margin_m or 0.0) / self.scale  # dist >= margin / 4
 
-        def fun(x):
-            r, J = self.residuals(x, par)
-            cache["J"], cache["x"] = J, x.copy()
-            return r
+        def met(r):
+            return bool(np.all(np.abs(r[: self.ng]) <= tol) and np.all(r[self.ng :] <= self_tol))
 
-        def jac(x):
-            if "x" not in cache or not np.array_equal(cache["x"], x):
-                fun(x)
-            return cache["J"]
+        while nfev < int(max_nfev) and not met(r):
+            Jm = J[:, :nm]
+            A, g = Jm.T @ Jm, Jm.T @ r
+            D = np.maximum(np.diag(A), 1e-9 * max(float(np.diag(A).max()), 1e-12))
+            try:
+                dx = np.linalg.solve(A + lam * np.diag(D), -g)
+            except np.linalg.LinAlgError:
+                lam *= 10.0
+                continue
+            xn = x.copy()
+            xn[:nm] = np.clip(x[:nm] + dx, self.lbx[:nm], self.ubx[:nm])
+            xn, rn, Jn = self._projected(xn, par)
+            nfev += 1
+            cn = float(rn @ rn)
+            if cn < cost:
+                x, r, J, cost = xn, rn, Jn, cn
+                lam = max(lam / 3.0, 1e-9)
+            else:
+                lam *= 4.0
+                if lam > 1e8:
+                    break
+        if met(r) and self.opt.quality_nfev > 0:
+            x, r, extra = self._quality(x, r, par, met)
+            nfev += extra
+        return x, time.perf_counter() - t0, nfev, float(np.abs(r[: self.ng]).max())
 
-        x0 = np.clip(x0, self.lbx, self.ubx)
-        res = least_squares(
-            fun,
-            x0,
-            jac=jac,
-            bounds=(self.lbx, self.ubx),
-            method="trf",
-            x_scale=1.0,
-            ftol=1e-10,
-            xtol=1e-10,
-            gtol=1e-12,
-            max_nfev=int(max_nfev),
-        )
-        r, _ = self.residuals(res.x, par, jac=False)
-        return res.x, time.perf_counter() - t0, int(res.nfev), float(np.abs(r).max())
+    def _quality(self, x, r, par, met):
+        """Eq. (14) from a feasible ``x``: Levenberg-Marquardt on the violations and
+        ``QUALITY_WEIGHT`` times the pads' centroid (normalized frame, its square is eq. 14's
+        objective), a step kept only when it lowers that sum and every row stays met;
+        ``options.quality_nfev`` evaluations at most. Returns ``(x, r, evaluations)``."""
+        nm, w = 6 + self.dof, QUALITY_WEIGHT
+
+        def aug(x):
+            x, r, J = self._projected(x, par)
+            c, Jc = self._centroid
+            return x, r, np.concatenate([r, w * c]), np.vstack([J, w * Jc])
+
+        x, r, R, J = aug(x)
+        cost, lam, nfev = float(R @ R), 1e-2, 1
+        while nfev < int(self.opt.quality_nfev):
+            Jm = J[:, :nm]
+            A, g = Jm.T @ Jm, Jm.T @ R
+            D = np.maximum(np.diag(A), 1e-9 * max(float(np.diag(A).max()), 1e-12))
+            dx = np.linalg.solve(A + lam * np.diag(D), -g)
+            xn = x.copy()
+            xn[:nm] = np.clip(x[:nm] + dx, self.lbx[:nm], self.ubx[:nm])
+            xn, rn, Rn, Jn = aug(xn)
+            nfev += 1
+            cn = float(Rn @ Rn)
+            if cn < cost and met(rn):
+                rel = (cost - cn) / max(cost, 1e-300)
+                x, r, R, J, cost = xn, rn, Rn, Jn, cn
+                lam = max(lam / 3.0, 1e-9)
+                if rel < 1e-3:
+                    break
+            else:
+                lam *= 4.0
+                if lam > 1e6:
+                    break
+        return x, r, nfev

@@ -12,8 +12,10 @@ applies (:class:`~gpgrasp.ik.collision.HandClearance` on the GP's signed-distanc
 table, ``Hand.self_collision``), every contact pad lies within ``max_pad_distance_m`` of the GP
 surface (first-order distance ``|f_d| / |f_w|``) and the pads' contacts are in frictional form
 closure on the GP's normals (the LP of :func:`~gpgrasp.planning.wrenches.form_closure`). Seeds
-come from stage 3's configurations (``seeds=``, e.g. from :func:`gpgrasp.ik.configure_grasps`)
-and from palm poses sampled around the object's seen side (:func:`sample_seeds`).
+come from stage 3's configurations (``seeds=``, e.g. :func:`~gpgrasp.synthesis.seeds.stage3_seeds`:
+the planned contact grasps configured by :func:`gpgrasp.ik.configure_in_groups`) and from palm
+poses approaching the seen side, fingers closed onto the GP and screened before any solve
+(:func:`~gpgrasp.synthesis.seeds.closing_seeds`).
 
 The robot knows only the GP: nothing here reads a true mesh.
 """
@@ -27,7 +29,7 @@ import numpy as np
 
 from .._validation import check_int, check_positive
 
-__all__ = ["SynthesisOptions", "SynthesisResult", "sample_seeds", "synthesize_grasps"]
+__all__ = ["SynthesisOptions", "SynthesisResult", "synthesize_grasps"]
 
 
 @dataclass(frozen=True)
@@ -45,11 +47,23 @@ class SynthesisOptions:
     above the table; ``max_normal_std_deg`` the cap on the normal's angular uncertainty (branch
     ``normals``; used once the GPIS provides it); ``pose_bound_n`` bounds the palm position in
     the GP's normalized frame; ``max_pad_distance_m`` the acceptance test of a pad;
-    ``max_configurations`` the kept configurations.
+    ``max_configurations`` the kept configurations; ``screen_depth_m`` drops a sampled seed whose
+    closed hand still enters the object or the table deeper than this, a pad is more than
+    ``screen_angle_deg`` off the surface normal or its variance is above ``screen_variance``
+    (the screen of :mod:`~gpgrasp.synthesis.seeds`, each approach closed with ``closing_tries``
+    rolls and preshapes) before it is solved; ``plan_approach`` plans each kept configuration's
+    pre-grasp on the GP (as stage 3 does; the execution approaches along it); ``solve_closure``
+    carries eq. (13) with its cone weights phi into the solve (off: the solve reaches the
+    surface, the cones and the clearances, and the closure LP judges the result);
+    ``self_margin_m`` keeps the hand's own links this far apart in the solve (None: no
+    self-contact rows); ``quality_nfev`` evaluations, once feasible, move the pads' centroid
+    toward the GP's centre (eq. 14) while every constraint stays met (0, the default: feasibility
+    only; 20 moved the median Q by under 0.1 mm on the cylinder and cost 56 ms, the constraints
+    being active at the feasible point).
     """
 
     seeds: int = 16
-    max_nfev: int = 60
+    max_nfev: int = 40
     mu: float = 0.8
     cone_edges: int = 8
     phi_min: float | None = None
@@ -67,6 +81,14 @@ class SynthesisOptions:
     pose_bound_n: float = 3.0
     max_pad_distance_m: float = 0.002
     max_configurations: int = 3
+    screen_depth_m: float = 0.01
+    screen_angle_deg: float = 60.0
+    screen_variance: float | None = 0.06
+    closing_tries: int = 8
+    plan_approach: bool = True
+    quality_nfev: int = 0
+    solve_closure: bool = True
+    self_margin_m: float | None = 0.002
     ipopt: dict | None = None
 
     def __post_init__(self):
@@ -74,6 +96,8 @@ class SynthesisOptions:
         check_int("max_nfev", self.max_nfev, minimum=1)
         check_int("cone_edges", self.cone_edges, minimum=3)
         check_int("max_configurations", self.max_configurations, minimum=1)
+        check_int("closing_tries", self.closing_tries, minimum=1)
+        check_int("quality_nfev", self.quality_nfev, minimum=0)
         for name in (
             "mu",
             "s_thresh",
@@ -85,6 +109,8 @@ class SynthesisOptions:
             "pad_softmin_m",
             "pose_bound_n",
             "max_pad_distance_m",
+            "screen_depth_m",
+            "screen_angle_deg",
         ):
             check_positive(name, getattr(self, name))
         if self.max_pad_angle_deg >= 90.0:
@@ -112,12 +138,14 @@ class SynthesisResult:
 
     def summary(self) -> dict:
         secs = [a["seconds"] for a in self.attempts]
+        cpu = [a["cpu_seconds"] for a in self.attempts]
         return {
             "started": self.started,
             "kept": len(self.grasps),
             "passed": int(sum(a["passed"] for a in self.attempts)),
             "seconds": self.seconds,
             "seconds_per_synthesis_median": float(np.median(secs)) if secs else None,
+            "cpu_seconds_per_synthesis_median": float(np.median(cpu)) if cpu else None,
             "reason": self.reason,
         }
 
@@ -126,38 +154,6 @@ def _as_hand(hand):
     from ..hands import Hand
 
     return hand if isinstance(hand, Hand) else Hand.load(hand)
-
-
-def sample_seeds(gp, hand, n: int, rng: np.random.Generator, fingers=None, table_z_obj=None):
-    """``n`` palm poses and joints (object frame) around the GP's seen side.
-
-    Each picks a seen surface point (a training point whose normal does not point under the
-    table), approaches it along its inward normal with a random roll about the approach, takes
-    joints in the middle of their ranges (uniform in the central 40 %) and puts the contact pads'
-    centroid at the object centre. Returns ``(hand2obj (n, 4, 4), joints (n, dof))``.
-    """
-    fingers = tuple(fingers or hand.contact_fingers)
-    P, N = gp.surface_points_m, gp.normals_
-    ok = N[:, 2] > -0.3 if table_z_obj is not None else np.ones(len(P), dtype=bool)
-    if n == 0 or not ok.any():
-        return np.zeros((0, 4, 4)), np.zeros((0, hand.dof))
-    idx = np.flatnonzero(ok)[rng.integers(ok.sum(), size=n)]
-    lo, hi = hand.joint_limits[:, 0], hand.joint_limits[:, 1]
-    Q = lo + (hi - lo) * (0.3 + 0.4 * rng.random((n, hand.dof)))
-    centroid = hand.fk(Q, fingers)[0].mean(axis=1)  # (n, 3) palm frame
-    T = np.tile(np.eye(4), (n, 1, 1))
-    for b, i in enumerate(idx):
-        z = -N[i]
-        ref = np.array([0.0, 0.0, 1.0]) if abs(z[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
-        x = np.cross(ref, z)
-        x /= np.linalg.norm(x)
-        y = np.cross(z, x)
-        a = rng.uniform(0.0, 2.0 * np.pi)
-        xr = np.cos(a) * x + np.sin(a) * y
-        R = np.column_stack([xr, np.cross(z, xr), z])
-        T[b, :3, :3] = R
-        T[b, :3, 3] = gp.center_ - R @ centroid[b]
-    return T, Q
 
 
 def synthesize_grasps(
@@ -191,6 +187,7 @@ def synthesize_grasps(
 
     from ..ik.collision import HandClearance, SignedDistanceGrid
     from .problem import HandGraspNLP
+    from .seeds import closing_seeds
 
     t_all = time.perf_counter()
     gp.check_fitted()
@@ -201,38 +198,51 @@ def synthesize_grasps(
     fingers = tuple(hand.contact_fingers)
     _check_size(gp, hand, fingers)
     starts = [_as_seed(s) for s in (seeds or ())]
+    sd = signed_distance if signed_distance is not None else SignedDistanceGrid.from_gp(gp)
     rng = np.random.default_rng(int(seed))
-    T, Q = sample_seeds(gp, hand, opt.seeds, rng, fingers, table_z_obj)
+    T, Q, _ = closing_seeds(
+        gp, hand, opt.seeds, rng, sd, fingers=fingers, table_z_obj=table_z_obj, options=opt
+    )
+    n_stage3 = len(starts)
     starts += list(zip(T, Q, strict=True))
     if not starts:
         return SynthesisResult(
             (),
             (),
             time.perf_counter() - t_all,
-            "no seed: no seen surface point faces away from the table and no stage-3 seed was given",
+            f"no seed: no stage-3 seed was given and none of {opt.seeds} sampled approaches closed onto "
+            f"the GP surface within {1e3 * opt.screen_depth_m:.0f} mm of clearance",
             opt.to_dict(),
         )
-    sd = signed_distance if signed_distance is not None else SignedDistanceGrid.from_gp(gp)
     checker = HandClearance(hand, sd, table_z_obj)
-    nlp = HandGraspNLP(gp, hand, fingers, opt, table_z_obj)
+    nlp = HandGraspNLP(gp, hand, fingers, opt, table_z_obj, closure=opt.solve_closure)
     attempts, kept = [], []
     with threadpool_limits(1, user_api="blas"):
         for si, (T0, q0) in enumerate(starts):
             x0, par = nlp.seed_vector(T0, q0)
+            c0 = time.thread_time()
             x, secs, nfev, viol = nlp.solve(x0, par, opt.max_nfev)
+            cpu = time.thread_time() - c0
             rec = _judge(gp, hand, nlp, checker, fingers, x, par, opt)
             rec.update(
                 seed=si,
-                seed_kind="stage3" if si < len(starts) - len(T) else "sampled",
+                seed_kind="stage3" if si < n_stage3 else "sampled",
                 seconds=secs,
+                cpu_seconds=cpu,
                 evaluations=nfev,
                 violation=viol,
             )
             attempts.append({k: v for k, v in rec.items() if k not in ("config", "grasp")})
             if rec["passed"]:
                 kept.append(rec)
-    kept.sort(key=lambda r: (-r["closure_margin"], r["Q_cm"]))
-    grasps = tuple(_record(i, r) for i, r in enumerate(kept[: opt.max_configurations]))
+    # the pads best aligned with the GP's normals first (as stage 3 ranks), then the closure margin
+    kept.sort(
+        key=lambda r: (float(np.sum(1.0 - np.cos(np.radians(r["pad_angle_deg"])))), -r["closure_margin"])
+    )
+    kept = kept[: opt.max_configurations]
+    if opt.plan_approach:
+        kept = _with_approaches(hand, kept, sd, table_z_obj)
+    grasps = tuple(_record(i, r, gp) for i, r in enumerate(kept))
     reason = None if grasps else _reason(attempts)
     return SynthesisResult(grasps, tuple(attempts), time.perf_counter() - t_all, reason, opt.to_dict())
 
@@ -302,7 +312,11 @@ def _judge(gp, hand, nlp, checker, fingers, x, par, opt) -> dict:
         "contacts_m": pads_m,
         "contacts_n": pads_n,
         "normals": normals,
-        "phi": x[6 + hand.dof :].reshape(len(fingers), -1),
+        "phi": (
+            x[6 + hand.dof :].reshape(len(fingers), -1)
+            if nlp.closure
+            else np.full((len(fingers), opt.cone_edges), 1.0 / (len(fingers) * opt.cone_edges))
+        ),
         "fingers": fingers,
         "hand": hand.name,
         "mu": opt.mu,
@@ -310,8 +324,20 @@ def _judge(gp, hand, nlp, checker, fingers, x, par, opt) -> dict:
     }
 
 
-def _record(index: int, r: dict):
-    """A GraspConfigurations record (CONFIGS.json) of a kept solve."""
+def _with_approaches(hand, kept, sd, table_z_obj) -> list:
+    """Each kept solve with its pre-grasp planned on the GP's grid (stage 3's
+    :func:`~gpgrasp.ik.approach.plan_approach`); those with a clear approach first."""
+    from ..ik.approach import plan_approach
+
+    for r in kept:
+        r["approach"] = plan_approach(
+            hand, r["joints"], r["hand2obj"], r["fingers"], r["normals"], sd, table_z_obj
+        )
+    return sorted(kept, key=lambda r: not r["approach"].clear)
+
+
+def _record(index: int, r: dict, gp):
+    """A GraspConfigurations record (CONFIGS.json) of a kept solve on ``gp``."""
     from ..ik.configuration import HandConfiguration
     from ..ik.configure import GraspConfigurations
     from ..planning.planner import GraspCandidate
@@ -333,6 +359,8 @@ def _record(index: int, r: dict):
         seconds=float(r["seconds"]),
         status="synthesized",
         violation=float(r["violation"]),
+        gp_scale_m=float(gp.scale_),
+        gp_centre_m=np.asarray(gp.center_, dtype=np.float64).copy(),
     )
     figures = {
         k: r[k]
@@ -361,6 +389,7 @@ def _record(index: int, r: dict):
         pad_angle_deg=np.asarray(r["pad_angle_deg"]),
         depth_m=float(r["depth_m"]),
         synthesis=figures,
+        approach=r.get("approach"),
     )
     return GraspConfigurations(
         index=index,

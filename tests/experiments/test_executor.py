@@ -35,6 +35,7 @@ def test_results_are_written_one_cell_at_a_time_and_rerun_skips_them(tmp_path):
         run_cells(slow_square, _cells(2) + _cells(1), tmp_path / "dup.jsonl")
 
 
+@pytest.mark.slow
 def test_a_killed_run_rerun_completes_with_no_duplicate_and_no_missing_cell(tmp_path):
     path = tmp_path / "results.jsonl"
     script = (

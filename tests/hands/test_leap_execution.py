@@ -55,6 +55,7 @@ def test_scene_builds_with_the_leap_hand(leap):
     assert scene.model.nu == leap.dof
 
 
+@pytest.mark.slow
 def test_a_short_trial_runs(leap_grasp):
     grasp, cfg = leap_grasp
     assert cfg.error_after_m.max() < 0.005

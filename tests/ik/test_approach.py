@@ -113,6 +113,7 @@ def test_bad_input_is_refused(setup):
         plan_approach(hand, cfg.joints, np.eye(3), cfg.fingers, g.normals, sd)
 
 
+@pytest.mark.slow
 def test_degenerate_planned_grasps_are_skipped_with_the_reason_when_asked(setup):
     hand, sd, g, _cfg = setup
     from dataclasses import replace as dc_replace

@@ -120,6 +120,7 @@ def test_colliding_configurations_are_dropped_or_kept_flagged(allegro, planned):
     assert all(c.depth_m is None for r in unchecked for c in r.configurations)
 
 
+@pytest.mark.slow
 def test_table_plane_rejects_configurations_below_it(allegro, synthetic_grasp):
     """Exactly reachable grasps: found with the table below them, none with it above the contacts."""
     grasps = _far_grasps(allegro, allegro.contact_fingers, synthetic_grasp, n=4)

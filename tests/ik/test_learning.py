@@ -67,6 +67,7 @@ def test_shipped_models_load_with_their_provenance(hand_ik):
     assert recipe["grasp_like"]["max_pad_angle_deg"] == args.pad_angle
 
 
+@pytest.mark.slow
 def test_recorded_errors_hold_on_fresh_data(hand_ik, fresh):
     hand, model = hand_ik
     mae, _ = joint_mae(model, fresh[hand.name])

@@ -206,6 +206,7 @@ def test_plan_command_missing_or_corrupt_model(tmp_path, capsys):
         GPIS.load(bad)
 
 
+@pytest.mark.slow
 def test_ipopt_alone_agrees_with_the_batched_route(cylinder_gp, plan):
     ref = plan_grasps(
         cylinder_gp, PlannerSettings(starts=24, s_thresh=0.06, seed=3, solver="ipopt", **PAPER_NLP), workers=1
@@ -243,6 +244,7 @@ def test_the_normal_cap_keeps_only_trusted_grasps_and_records_their_normals(cyli
     np.testing.assert_array_equal(back.normal_std, capped.grasps[0].normal_std)
 
 
+@pytest.mark.slow
 def test_the_normal_cap_as_a_constraint_holds_in_both_solvers(cylinder_gp):
     for solver in ("batched", "ipopt"):
         res = plan_grasps(

@@ -175,6 +175,7 @@ def test_a_wider_cone_than_narrowed_mu_leaves_some_true_cone():
         assert _inside_pyramid(f[None], n, t1, t2, mu, m, tol=1e-9)[0] == inside, mu_eff
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
 def test_closure_with_narrowed_cones_survives_any_normal_error_within_the_margin(seed):
     rng = np.random.default_rng(seed)

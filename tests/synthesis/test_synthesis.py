@@ -126,6 +126,7 @@ def test_nlp_jacobian_matches_finite_differences(cylinder_gp, name, closure):
     assert np.abs(fd - J[0]).max() < 1e-5 * max(1.0, np.abs(J).max())
 
 
+@pytest.mark.slow
 def test_synthesis_never_returns_a_colliding_configuration(cylinder_gp):
     gp, table = cylinder_gp
     hand = Hand.load("allegro")

@@ -1341,6 +1341,99 @@ def _check_numeric_flags(args: argparse.Namespace) -> None:
             check(flag, value)
 
 
+# ----------------------------------------------------------------------------- export
+@command("export")
+def _add_export(sub) -> None:
+    p = sub.add_parser(
+        "export",
+        help="write hand configurations in another tool's format (DexGraspBench)",
+        description=(
+            "Write the best collision-free configuration of every grasp of CONFIGS.json (Allegro) as "
+            "DexGraspBench grasp files, OUT/grasps/grasp_<i>.npy, beside the object folder they name, "
+            "OUT/object (info/simplified.json and urdf/meshes/*.obj, the convex pieces of OBJECT). "
+            "The pre-grasp is the grasp pose with the contact fingers opened 1 cm, the squeeze the "
+            "grasp pose pressed 1 cm further (gpgrasp.formats.dexgraspbench)."
+        ),
+    )
+    p.add_argument("configs", metavar="CONFIGS.json", help="hand configurations written by the IK stage")
+    p.add_argument("--format", required=True, choices=("dexgraspbench",), help="the format to write")
+    p.add_argument("--object", required=True, metavar="OBJECT_OR_MESH", help="built-in object or mesh file")
+    p.add_argument("--out", required=True, metavar="DIR", help="folder to create or fill")
+    p.add_argument(
+        "--mass-kg", type=float, default=0.1, help="the object's mass in the benchmark (default 0.1)"
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_cmd_export)
+
+
+def _cmd_export(args) -> int:
+    import os
+    import shutil
+    import tempfile
+
+    from .execution.scene import prepare_object
+    from .formats import dexgraspbench as dgb
+    from .formats.configurations import load_configurations
+    from .hands import Hand
+    from .objects import load_object
+
+    out = _check_out(args.out, what="export folder", folder=True, parents=True)
+    mass_kg = _check_mass(args.mass_kg)
+    clash = [out / n for n in ("object", "grasps") if (out / n).exists()]
+    if clash:
+        raise ValueError(f"cannot write export folder {out}: {clash[0]} exists (choose an empty --out)")
+    header, results = load_configurations(args.configs)
+    if header.get("hand") != "allegro":
+        raise ValueError(
+            f"{args.configs}: DexGraspBench export supports the Allegro hand only, got {header.get('hand')!r}"
+        )
+    hand = Hand.load("allegro")
+    chosen = []
+    for r in results:
+        cfg = next((c for c in r.configurations if not c.collision), None)
+        if cfg is not None:
+            chosen.append((r.index, cfg))
+    if not chosen:
+        raise ValueError(f"{args.configs} holds no collision-free configuration: nothing to export")
+    obj_dir = (out / "object").absolute()
+    records = []
+    for index, cfg in chosen:
+        try:
+            records.append(dgb.grasp_record(hand, cfg, obj_dir))
+        except ValueError as exc:
+            raise ValueError(f"{args.configs}: grasp {index}: {exc}") from None
+    sim = prepare_object(load_object(args.object), mass_kg=mass_kg)
+    out.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(prefix=".export.", dir=out))
+    try:  # everything into a staging folder, then renamed into place
+        dgb.save_object(stage / "object", sim.pieces, float(sim.mesh.volume), mass_kg=mass_kg)
+        (stage / "grasps").mkdir()
+        paths = dgb.save_grasps(stage / "grasps", records)
+        os.replace(stage / "object", out / "object")
+        os.replace(stage / "grasps", out / "grasps")
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+    summary = {
+        "format": args.format,
+        "configs": str(args.configs),
+        "object": str(obj_dir),
+        "pieces": len(sim.pieces),
+        "mass_kg": mass_kg,
+        "grasps": [str(out / "grasps" / p.name) for p in paths],
+        "grasp_indices": [i for i, _ in chosen],
+        "skipped": len(results) - len(chosen),
+    }
+    if args.json:
+        _print_json(summary)
+        return 0
+    print(
+        f"wrote {len(paths)} DexGraspBench grasps to {out / 'grasps'} (object: {obj_dir}, "
+        f"{len(sim.pieces)} convex pieces, {mass_kg:g} kg); {summary['skipped']} grasps without a "
+        "collision-free configuration skipped"
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 

@@ -1,0 +1,102 @@
+"""``gpgrasp export --format dexgraspbench``: the files it writes, and refusals that write nothing."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import trimesh
+from test_dexgraspbench import _config
+
+from cylinder_grasps import cylinder_grasp
+from gpgrasp._io import write_json
+from gpgrasp.cli import main
+from gpgrasp.formats.dexgraspbench import load_grasp
+from gpgrasp.hands import Hand
+
+
+@pytest.fixture(scope="module")
+def allegro():
+    return Hand.load("allegro")
+
+
+def _configs(path, allegro, hand="allegro"):
+    g = cylinder_grasp([180.0, 40.0, -40.0]).to_dict()
+    rng = np.random.default_rng(0)
+    cfg = replace(_config(allegro, rng), hand=hand)
+    entries = [
+        {"index": 0, "grasp": g, "feasible": True, "seconds": 0.1, "configurations": [cfg.to_dict()]},
+        {
+            "index": 1,
+            "grasp": g,
+            "feasible": True,
+            "seconds": 0.1,
+            "configurations": [replace(cfg, collision=True).to_dict()],
+        },
+        {"index": 2, "grasp": g, "feasible": False, "seconds": 0.1, "configurations": []},
+    ]
+    write_json(path, {"schema": 1, "kind": "gpgrasp-configurations", "hand": hand, "grasps": entries})
+    return cfg
+
+
+def test_export_writes_grasps_and_object(allegro, tmp_path, capsys):
+    configs = tmp_path / "configs.json"
+    _configs(configs, allegro)
+    box = tmp_path / "box.stl"
+    trimesh.creation.box(extents=(0.05, 0.05, 0.1)).export(box)
+    out = tmp_path / "dgb"
+    argv = [
+        "export",
+        str(configs),
+        "--format",
+        "dexgraspbench",
+        "--object",
+        str(box),
+        "--out",
+        str(out),
+        "--json",
+    ]
+    assert main(argv) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["grasp_indices"] == [0] and summary["skipped"] == 2
+    (npy,) = sorted((out / "grasps").glob("*.npy"))
+    rec = load_grasp(npy)
+    assert rec["obj_path"] == str((out / "object").absolute())
+    info = json.loads((out / "object" / "info" / "simplified.json").read_text())
+    assert info["mass"] == pytest.approx(0.1)
+    assert info["mass"] / (info["density"] * info["scale"] ** 3) == pytest.approx(0.05 * 0.05 * 0.1)
+    assert len(list((out / "object" / "urdf" / "meshes").glob("*.obj"))) == summary["pieces"] >= 1
+    assert sorted(p.name for p in out.iterdir()) == ["grasps", "object"]  # no staging left
+    # a second export into the same folder is refused, the first left as it was
+    assert main(argv) == 2
+    assert "exists" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("case", ["barrett", "no-free", "missing"])
+def test_export_refusals_write_nothing(allegro, tmp_path, capsys, case):
+    configs = tmp_path / "configs.json"
+    if case == "barrett":
+        barrett = Hand.load("barrett")
+        g = cylinder_grasp([180.0, 40.0, -40.0]).to_dict()
+        cfg = _config(barrett, np.random.default_rng(0), ("f1", "f2", "f3"))
+        entries = [
+            {"index": 0, "grasp": g, "feasible": True, "seconds": 0.1, "configurations": [cfg.to_dict()]}
+        ]
+        write_json(
+            configs, {"schema": 1, "kind": "gpgrasp-configurations", "hand": "barrett", "grasps": entries}
+        )
+    elif case == "no-free":
+        cfg = _configs(configs, allegro)
+        doc = json.loads(configs.read_text())
+        doc["grasps"] = doc["grasps"][1:]
+        configs.write_text(json.dumps(doc))
+    out = tmp_path / "dgb"
+    argv = ["export", str(configs), "--format", "dexgraspbench", "--object", "cylinder", "--out", str(out)]
+    before = sorted(tmp_path.rglob("*"))
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("gpgrasp: error:")
+    assert {"barrett": "Allegro", "no-free": "collision-free", "missing": "configs.json"}[case] in err
+    assert sorted(tmp_path.rglob("*")) == before

@@ -18,7 +18,7 @@ from gpgrasp.formats.dexgraspbench import (
     save_object,
 )
 from gpgrasp.hands import Hand
-from gpgrasp.ik.configuration import HandConfiguration
+from random_configs import random_configuration, random_rotation
 
 _HERE = Path(__file__).resolve()
 REFERENCE_HANDS = Path(
@@ -42,35 +42,9 @@ def allegro():
     return Hand.load("allegro")
 
 
-def _rot(rng):
-    q = rng.normal(size=4)
-    q /= np.linalg.norm(q)
-    R = np.empty(9)
-    mujoco.mju_quat2Mat(R, q)
-    return R.reshape(3, 3)
-
-
-def _config(hand, rng, fingers=("thumb", "index", "middle")):
-    lo, hi = hand.joint_limits.T
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = _rot(rng), rng.uniform(-0.1, 0.1, 3)
-    k = len(fingers)
-    return HandConfiguration(
-        hand=hand.name,
-        joints=lo + (hi - lo) * rng.uniform(0.1, 0.9, hand.dof),
-        hand2obj=T,
-        fingers=tuple(fingers),
-        likelihood=1.0,
-        min_mahalanobis=0.5,
-        error_before_m=np.zeros(k),
-        error_after_m=np.zeros(k),
-        collision=False,
-    )
-
-
 def test_round_trip(allegro, tmp_path):
     rng = np.random.default_rng(0)
-    recs = [grasp_record(allegro, _config(allegro, rng), tmp_path / "obj") for _ in range(3)]
+    recs = [grasp_record(allegro, random_configuration(allegro, rng), tmp_path / "obj") for _ in range(3)]
     paths = save_grasps(tmp_path, recs)
     assert len(paths) == 3
     for p, r in zip(paths, recs, strict=True):
@@ -88,7 +62,7 @@ def test_round_trip(allegro, tmp_path):
 
 def test_pregrasp_opens_and_squeeze_presses(allegro, tmp_path):
     rng = np.random.default_rng(1)
-    cfg = _config(allegro, rng)
+    cfg = random_configuration(allegro, rng)
     rec = grasp_record(allegro, cfg, tmp_path)
     np.testing.assert_array_equal(rec["pregrasp_qpos"][:7], rec["grasp_qpos"][:7])
     perm = [
@@ -134,9 +108,9 @@ def test_fk_matches_reference_in_dexgraspbench_frame(allegro, tmp_path):
     rng = np.random.default_rng(2)
     worst = 0.0
     for _ in range(20):
-        cfg = _config(allegro, rng)
+        cfg = random_configuration(allegro, rng)
         obj2world = np.eye(4)
-        obj2world[:3, :3], obj2world[:3, 3] = _rot(rng), rng.uniform(-0.5, 0.5, 3)
+        obj2world[:3, :3], obj2world[:3, 3] = random_rotation(rng), rng.uniform(-0.5, 0.5, 3)
         rec = grasp_record(allegro, cfg, tmp_path, obj2world=obj2world)
         qpos = rec["grasp_qpos"]
         # the root pose, as a free joint would set it: the palm body sits at root @ q_palm
@@ -166,11 +140,11 @@ def test_not_allegro(tmp_path):
     barrett = Hand.load("barrett")
     rng = np.random.default_rng(3)
     with pytest.raises(ValueError, match="Allegro"):
-        grasp_record(barrett, _config(barrett, rng, ("f1", "f2", "f3")), tmp_path)
+        grasp_record(barrett, random_configuration(barrett, rng, ("f1", "f2", "f3")), tmp_path)
 
 
 def test_missing_keys_name_the_file(allegro, tmp_path):
-    rec = grasp_record(allegro, _config(allegro, np.random.default_rng(4)), tmp_path)
+    rec = grasp_record(allegro, random_configuration(allegro, np.random.default_rng(4)), tmp_path)
     del rec["squeeze_qpos"]
     bad = tmp_path / "bad.npy"
     np.save(bad, rec, allow_pickle=True)

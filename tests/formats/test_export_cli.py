@@ -8,13 +8,13 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import trimesh
-from test_dexgraspbench import _config
 
 from cylinder_grasps import cylinder_grasp
 from gpgrasp._io import write_json
 from gpgrasp.cli import main
 from gpgrasp.formats.dexgraspbench import load_grasp
 from gpgrasp.hands import Hand
+from random_configs import random_configuration
 
 
 @pytest.fixture(scope="module")
@@ -25,7 +25,7 @@ def allegro():
 def _configs(path, allegro, hand="allegro"):
     g = cylinder_grasp([180.0, 40.0, -40.0]).to_dict()
     rng = np.random.default_rng(0)
-    cfg = replace(_config(allegro, rng), hand=hand)
+    cfg = replace(random_configuration(allegro, rng), hand=hand)
     entries = [
         {"index": 0, "grasp": g, "feasible": True, "seconds": 0.1, "configurations": [cfg.to_dict()]},
         {
@@ -80,7 +80,7 @@ def test_export_refusals_write_nothing(allegro, tmp_path, capsys, case):
     if case == "barrett":
         barrett = Hand.load("barrett")
         g = cylinder_grasp([180.0, 40.0, -40.0]).to_dict()
-        cfg = _config(barrett, np.random.default_rng(0), ("f1", "f2", "f3"))
+        cfg = random_configuration(barrett, np.random.default_rng(0), ("f1", "f2", "f3"))
         entries = [
             {"index": 0, "grasp": g, "feasible": True, "seconds": 0.1, "configurations": [cfg.to_dict()]}
         ]

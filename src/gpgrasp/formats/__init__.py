@@ -2,7 +2,8 @@
 the schema and name the file in every error.
 
 ``grasps`` is the planner's GRASPS.json (``gpgrasp plan``), ``configurations`` the hand stage's
-CONFIGS.json (``gpgrasp ik``, the pipeline's ``configs.json``). The GP model (``.npz``) is saved and
+CONFIGS.json (``gpgrasp ik``, the pipeline's ``configs.json``), ``dexgraspbench`` the export to
+DexGraspBench's grasp files (``gpgrasp export``). The GP model (``.npz``) is saved and
 loaded by :class:`~gpgrasp.shape.gpis.GPIS` itself through the versioned archive of
 :mod:`gpgrasp._io`, the IK model likewise by :class:`~gpgrasp.ik.learning.IKModel`. The stages
 never import this package; the commands, the pipeline and the experiments do.

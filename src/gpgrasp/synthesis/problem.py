@@ -40,6 +40,7 @@ import casadi as ca
 import numpy as np
 
 from ..planning.nlp import NORMAL_EPS
+from ..planning.problem import IPOPT_DEFAULTS
 from ..planning.wrenches import reference_frame
 from .gp_terms import clearance_terms, normal_uncertainty_terms, pad_terms
 from .kinematics import HandExpressions, rotation_from_omega, surface_template
@@ -48,20 +49,7 @@ __all__ = ["IPOPT_SYNTHESIS", "OMEGA_BOUND", "HandGraspNLP"]
 
 #: IPOPT options for the NLP through the planner's driver (not the default solve); tolerances in
 #: the GP's normalized units (object radius 1).
-IPOPT_SYNTHESIS = {
-    "hessian_approximation": "limited-memory",
-    "tol": 1e-4,
-    "constr_viol_tol": 1e-5,
-    "dual_inf_tol": 1e-3,
-    "compl_inf_tol": 1e-4,
-    "acceptable_tol": 1e-3,
-    "acceptable_constr_viol_tol": 1e-4,
-    "acceptable_iter": 5,
-    "max_iter": 150,
-    "mu_strategy": "adaptive",
-    "print_level": 0,
-    "sb": "yes",
-}
+IPOPT_SYNTHESIS = {**IPOPT_DEFAULTS, "max_iter": 150}
 
 REACH_ALIGN_WEIGHT = 1.0  # reaching phase: a pad 0.1 of cos beyond the cone costs as f_d of 0.1
 WRENCH_TOL = 1e-2  # eq. (13)'s balance counts as met within this (the closure LP judges the result)

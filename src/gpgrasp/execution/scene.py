@@ -626,6 +626,18 @@ class Scene:
             "object_table": obj_table,
         }
 
+    def hand_object_penetration_m(self) -> float:
+        """The deepest penetration (m, >= 0) of any hand link into the object, from MuJoCo's
+        contacts at the current state (their ``dist`` < 0), 0 without any."""
+        m, d = self.model, self.data
+        deepest = 0.0
+        for c in range(d.ncon):
+            con = d.contact[c]
+            b1, b2 = m.geom_bodyid[con.geom1], m.geom_bodyid[con.geom2]
+            if self.object_body in (b1, b2) and (self._hand_body_set[b1] or self._hand_body_set[b2]):
+                deepest = max(deepest, -float(con.dist))
+        return deepest
+
     # -- what a trial changes ---------------------------------------------------------------
     def set_gravity(self, on: bool) -> None:
         self.model.opt.gravity[:] = self._gravity if on else 0.0

@@ -10,7 +10,9 @@ from .controller import ControllerParams
 from .knowledge import ESTIMATED_MASS_REL_SIGMA, PRIOR_MASS_KG
 from .scene import SceneOptions
 
-__all__ = ["TrialSettings"]
+__all__ = ["PROTOCOLS", "TrialSettings"]
+
+PROTOCOLS = ("gpgrasp", "dexgraspbench")
 
 
 @dataclass(frozen=True)
@@ -71,6 +73,15 @@ class TrialSettings:
     "joint limit", else "closing timeout"). With ``guarded=False`` the closing of the earlier
     releases: the controller's own end (:meth:`UncertaintyController.done`,
     :meth:`PositionController.done`), and the lift after the timeout whatever the fingers found.
+
+    ``protocol="dexgraspbench"`` (:meth:`dexgraspbench`, :meth:`~gpgrasp.execution.trial.Trial.run_dexgraspbench`)
+    runs DexGraspBench's judge on the grasp instead of the phases above, with its numbers (the
+    ``dgb_*`` fields): no table, gravity off; the pre-grasp (each contact finger ``dgb_open_m``
+    open) fails where the hand penetrates the object more than ``dgb_max_penetration_m``; the
+    fingers move linearly to the grasp and on to the squeeze (``dgb_squeeze_m`` pressed),
+    ``dgb_move_s`` each; then from the squeezed state ``dgb_force_n`` along each of +-x, +-y, +-z
+    for ``dgb_push_s``, a direction passing when the object moved under ``dgb_max_shift_m`` and
+    turned under ``dgb_max_turn_deg``.
     """
 
     control_dt: float = 0.01
@@ -121,6 +132,15 @@ class TrialSettings:
     stall_s: float = 0.3
     stall_m: float = 0.001
     joint_limit_tol_rad: float = 0.01
+    protocol: str = "gpgrasp"
+    dgb_open_m: float = 0.01  # DexGraspBench's judge (our export's pre-grasp): fingers 1 cm open
+    dgb_squeeze_m: float = 0.01  # DexGraspBench's judge (our export's squeeze): 1 cm pressed
+    dgb_move_s: float = 0.4  # DexGraspBench's judge: pre-grasp -> grasp, grasp -> squeeze, each
+    dgb_force_n: float = 1.0  # DexGraspBench's judge: the constant external force
+    dgb_push_s: float = 2.0  # DexGraspBench's judge: per direction
+    dgb_max_shift_m: float = 0.05  # DexGraspBench's judge: success under 5 cm
+    dgb_max_turn_deg: float = 15.0  # DexGraspBench's judge: success under 15 degrees
+    dgb_max_penetration_m: float = 0.01  # DexGraspBench's judge: pre-grasp penetrating over 1 cm fails
     controller: ControllerParams = field(default_factory=ControllerParams)
     scene: SceneOptions = field(default_factory=SceneOptions)
 
@@ -140,6 +160,10 @@ class TrialSettings:
             "stall_s",
             "stall_m",
             "blocked_m",
+            "dgb_move_s",
+            "dgb_push_s",
+            "dgb_max_shift_m",
+            "dgb_max_turn_deg",
         ):
             check_positive(name, getattr(self, name))
         if not isinstance(self.min_lift_fingers, int) or self.min_lift_fingers < 1:
@@ -166,6 +190,10 @@ class TrialSettings:
             "stable_rel",
             "stable_abs_n",
             "joint_limit_tol_rad",
+            "dgb_open_m",
+            "dgb_squeeze_m",
+            "dgb_force_n",
+            "dgb_max_penetration_m",
         ):
             check_nonnegative(name, getattr(self, name))
         check_positive("safety", self.safety)
@@ -178,6 +206,7 @@ class TrialSettings:
         if self.nominal_mass_kg is not None:
             check_positive("nominal_mass_kg", self.nominal_mass_kg)
         check_choice("pregrasp", self.pregrasp, ("planned", "normals", "open"))
+        check_choice("protocol", self.protocol, PROTOCOLS)
         if self.friction_rel >= 1:
             raise ValueError(f"friction_rel must be < 1, got {self.friction_rel}")
         if self.mass_kg is not None and not (isinstance(self.mass_kg, int | float) and self.mass_kg > 0):
@@ -189,6 +218,22 @@ class TrialSettings:
                     f"{name} {getattr(self, name)} must be a whole number of time steps "
                     f"of {self.scene.timestep}"
                 )
+
+    @classmethod
+    def dexgraspbench(cls, **overrides) -> TrialSettings:
+        """The ``"dexgraspbench"`` protocol with DexGraspBench's judge's object: 0.1 kg, friction
+        0.6, placed exactly (no pose or friction perturbation; the judge has none). Their condim-4
+        torsional friction 0.02 is not set: the scene's object keeps its torsional 0.005."""
+        d = {
+            "protocol": "dexgraspbench",
+            "mass_kg": 0.1,
+            "friction": 0.6,
+            "pose_noise_m": 0.0,
+            "yaw_noise_deg": 0.0,
+            "friction_rel": 0.0,
+        }
+        d.update(overrides)
+        return cls(**d)
 
     def robot_mass(self) -> tuple[float, float, str]:
         """``(mass_kg, relative sigma, source)`` the robot plans its forces with (eq. 28)."""

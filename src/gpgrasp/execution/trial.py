@@ -375,6 +375,8 @@ class Trial:
 
     # -- the phases ---------------------------------------------------------------------------
     def run(self, t_wall: float) -> TrialResult:
+        if self.s.protocol == "dexgraspbench":
+            return self.run_dexgraspbench(t_wall)
         perturbation = self.perturb()
         self.plan()
         self.settle(perturbation)
@@ -729,6 +731,100 @@ class Trial:
             scene.push_object(np.zeros(3))
         scene.set_gravity(True)
         scene.set_table_contacts(True)
+        return out
+
+    # -- DexGraspBench's judge (protocol="dexgraspbench") -------------------------------------
+    def run_dexgraspbench(self, t_wall: float) -> TrialResult:
+        """DexGraspBench's judge on this grasp (see :class:`TrialSettings`): pre-grasp, linear
+        moves to the grasp and the squeeze, six pushes; success where the pre-grasp does not
+        penetrate and all six directions pass."""
+        perturbation = self.perturb()
+        self.plan()
+        penetration = self.dgb_pregrasp(perturbation)
+        if penetration > self.s.dgb_max_penetration_m:
+            reason = "pre-grasp penetrates the object"
+            disturbance = dict.fromkeys(DISTURBANCE_DIRECTIONS, False)
+            squeezed = self.scene.get_state()
+        else:
+            squeezed = self.dgb_approach()
+            disturbance = self.dgb_push(squeezed)
+            reason = None if all(disturbance.values()) else "object moved under push"
+        self.scene.set_state(squeezed)
+        forces = self.scene.finger_object_forces()
+        contact = self.scene.contact_summary()
+        self.scene.set_gravity(True)
+        self.scene.set_table_contacts(True)
+        n_move = 2 * max(1, round(self.s.dgb_move_s / self.s.control_dt))
+        return TrialResult(
+            grasp=self.grasp_index,
+            controller=self.controller_name,
+            seed=self.seed,
+            success=reason is None,
+            reason=reason,
+            disturbance=disturbance,
+            disturbance_success=all(disturbance.values()),
+            shift_m=0.0,
+            turn_deg=0.0,
+            contact_forces_n=tuple(float(forces[i]) for i in self._finger_idx),
+            sensed_forces_n=tuple(float(v) for v in self.scene.touch(self.fingers)),
+            hold_forces_n=(0.0,) * len(self.fingers),
+            desired_forces_n=tuple(float(v) for v in self.forces.f_d),
+            force_fallback=self.force_fallback,
+            assumed_mass_kg=float(self.forces.mass_kg),
+            assumed_mu=float(self.forces.mu),
+            mass_source=self.s.robot_mass()[2],
+            fingers_in_contact=tuple(bool(contact["fingers"][i]) for i in self._finger_idx),
+            closing_seconds=n_move * self.s.control_dt,
+            closing_timed_out=False,
+            lifted=False,
+            wall_seconds=time.perf_counter() - t_wall,
+            perturbation={**perturbation, "pregrasp_penetration_m": penetration},
+            frames=None,
+        )
+
+    def dgb_pregrasp(self, perturbation: dict) -> float:
+        """The hand at the grasp pose with each contact finger ``dgb_open_m`` open (the export's
+        pre-grasp), gravity and table off; the hand's deepest penetration into the object (m)."""
+        from ..formats.dexgraspbench import open_and_squeezed
+
+        s = self.s
+        self.dgb_q = (self.cfg.joints.copy(),) + open_and_squeezed(
+            self.hand, self.cfg.joints, self.fingers, s.dgb_open_m, s.dgb_squeeze_m
+        )  # (grasp, pre-grasp, squeeze)
+        self.scene.reset(self.obj2world, self.hand2world, self.dgb_q[1], perturbation["friction"])
+        self.scene.set_gravity(False)
+        self.scene.set_table_contacts(False)
+        self.f_filt = np.zeros(len(self.fingers))
+        return self.scene.hand_object_penetration_m()
+
+    def dgb_approach(self) -> np.ndarray:
+        """Joints linearly from the pre-grasp to the grasp, then to the squeeze (``dgb_move_s``
+        each; the hand's pose is the same in all three); the squeezed state."""
+        q_grasp, q_pre, q_squeeze = self.dgb_q
+        n = max(1, round(self.s.dgb_move_s / self.s.control_dt))
+        for q0, q1 in ((q_pre, q_grasp), (q_grasp, q_squeeze)):
+            for i in range(n):
+                self.scene.set_ctrl(q0 + (i + 1) / n * (q1 - q0))
+                self._advance("dgb approach")
+        return self.scene.get_state()
+
+    def dgb_push(self, squeezed: np.ndarray) -> dict:
+        """From the squeezed state, ``dgb_force_n`` along each world axis for ``dgb_push_s``, the
+        fingers held at the squeeze; per direction, whether the object moved under
+        ``dgb_max_shift_m`` and turned under ``dgb_max_turn_deg`` (in the world)."""
+        s, scene = self.s, self.scene
+        out = {}
+        n = max(1, round(s.dgb_push_s / s.control_dt))
+        for name in DISTURBANCE_DIRECTIONS:
+            scene.set_state(squeezed)
+            scene.set_ctrl(self.dgb_q[2])
+            p0 = scene.object_pose()
+            scene.push_object(s.dgb_force_n * np.asarray(_DIR_VEC[name], dtype=np.float64))
+            for _ in range(n):
+                self._advance("dgb push " + name)
+            sh, tu = _relative_motion(p0, scene.object_pose(), scene.obj.com_m)
+            out[name] = bool(sh < s.dgb_max_shift_m and tu < s.dgb_max_turn_deg)
+            scene.push_object(np.zeros(3))
         return out
 
     def _watch_table(self) -> None:

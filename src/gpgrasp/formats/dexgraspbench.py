@@ -40,6 +40,7 @@ __all__ = [
     "PALM2ROOT",
     "grasp_record",
     "load_grasp",
+    "open_and_squeezed",
     "root_pose",
     "save_grasp",
     "save_grasps",
@@ -101,6 +102,17 @@ def dgb_joints(hand, q) -> np.ndarray:
     return q[idx]
 
 
+def open_and_squeezed(
+    hand, q, fingers, open_m: float = OPEN_M, squeeze_m: float = SQUEEZE_M
+) -> tuple[np.ndarray, np.ndarray]:
+    """The pre-grasp and squeeze joints (gpgrasp's order) of the grasp joints ``q``: each of
+    ``fingers`` opened ``open_m`` back against its pad normal, and pressed ``squeeze_m`` further
+    along it (any hand; the export's and ``simulate --protocol dexgraspbench``'s definition)."""
+    q = np.asarray(q, dtype=np.float64).reshape(-1)
+    fingers = tuple(fingers)
+    return _moved(hand, q, fingers, -open_m), _moved(hand, q, fingers, squeeze_m)
+
+
 def _moved(hand, q: np.ndarray, fingers, dist_m: float) -> np.ndarray:
     """``q`` with each of ``fingers`` moved so its tip goes ``dist_m`` along its pad normal."""
     out = q.copy()
@@ -135,12 +147,8 @@ def grasp_record(
     q = hand.check_joints(cfg.joints, "joints")[0]
     obj2world = np.eye(4) if obj2world is None else np.asarray(obj2world, dtype=np.float64)
     root = root_pose(obj2world @ cfg.hand2obj)
-    fingers = tuple(cfg.fingers)
-    poses = {
-        "pregrasp_qpos": _moved(hand, q, fingers, -open_m),
-        "grasp_qpos": q,
-        "squeeze_qpos": _moved(hand, q, fingers, squeeze_m),
-    }
+    q_open, q_squeeze = open_and_squeezed(hand, q, cfg.fingers, open_m, squeeze_m)
+    poses = {"pregrasp_qpos": q_open, "grasp_qpos": q, "squeeze_qpos": q_squeeze}
     rec = {
         "obj_path": str(Path(obj_path).absolute()),
         "obj_scale": float(obj_scale),

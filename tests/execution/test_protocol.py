@@ -1,0 +1,62 @@
+"""``protocol="dexgraspbench"``: DexGraspBench's judge on our trial (no table, gravity off, 0.1 kg,
+friction 0.6, linear pre-grasp -> grasp -> squeeze, six 1 N pushes)."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from cylinder_grasps import trial_cell
+from gpgrasp.execution import TrialSettings, run_trial
+from gpgrasp.execution.trial import DISTURBANCE_DIRECTIONS
+
+SEEDS = (0, 1, 2)
+
+
+def _settings() -> TrialSettings:
+    return TrialSettings.dexgraspbench()
+
+
+def test_preset_and_bad_protocol():
+    s = _settings()
+    assert (s.protocol, s.mass_kg, s.friction, s.dgb_force_n, s.dgb_push_s) == (
+        "dexgraspbench",
+        0.1,
+        0.6,
+        1.0,
+        2.0,
+    )
+    assert TrialSettings.from_dict(s.to_dict()) == s
+    assert TrialSettings().protocol == "gpgrasp"
+    with pytest.raises(ValueError, match="protocol"):
+        TrialSettings(protocol="dgb")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", SEEDS)
+def test_well_placed_grasp_passes(allegro_grasp, seed):
+    g, cfg = allegro_grasp
+    r = run_trial(trial_cell(g, cfg, controller="position", seed=seed, settings=_settings()))
+    assert set(r.disturbance) == set(DISTURBANCE_DIRECTIONS)
+    assert r.perturbation["pregrasp_penetration_m"] <= 0.01
+    assert r.success and r.disturbance_success, r.to_dict()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", SEEDS)
+def test_hand_aside_fails(allegro_grasp, seed):
+    g, cfg = allegro_grasp
+    T = cfg.hand2obj.copy()
+    T[1, 3] += 0.20
+    r = run_trial(
+        trial_cell(g, replace(cfg, hand2obj=T), controller="position", seed=seed, settings=_settings())
+    )
+    assert set(r.disturbance) == set(DISTURBANCE_DIRECTIONS)
+    assert not r.success and not any(r.disturbance.values())
+    assert r.reason == "object moved under push"
+    assert not any(r.fingers_in_contact)
+    assert np.isfinite(r.wall_seconds)
+    json.dumps(r.to_dict())

@@ -629,6 +629,13 @@ def _add_simulate(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the trial seeds (default 0)")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
     p.add_argument("--no-disturbance", action="store_true", help="skip the six-direction disturbance test")
+    p.add_argument(
+        "--protocol",
+        choices=("gpgrasp", "dexgraspbench"),
+        default="gpgrasp",
+        help="gpgrasp: our trial (default); dexgraspbench: DexGraspBench's judge's settings (no table, "
+        "gravity off, 0.1 kg, friction 0.6, pre-grasp -> grasp -> squeeze, six 1 N pushes of 2 s)",
+    )
     _add_mass_arg(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--animation", metavar="OUT.html", help="also write a plotly replay of one trial")
@@ -648,7 +655,12 @@ def _cmd_simulate(args) -> int:
     data = grasps_to_execute(*load_configurations(args.configs), source=str(args.configs))
     hand = resolve_hand(data["hand"], data.get("model"))
     controllers = ("uncertainty", "position") if args.controller == "both" else (args.controller,)
-    settings = TrialSettings(disturbance=not args.no_disturbance)
+    if args.protocol == "dexgraspbench":
+        if args.animation:
+            raise ValueError("--animation is not available with --protocol dexgraspbench")
+        settings = TrialSettings.dexgraspbench()
+    else:
+        settings = TrialSettings(disturbance=not args.no_disturbance)
     if mass_kg is not None:
         settings, mass_note = settings.knowing(mass_kg=mass_kg), "given (--mass-kg)"
     else:  # the robot's mass from the shape model the configurations were planned on

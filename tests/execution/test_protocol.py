@@ -60,3 +60,22 @@ def test_hand_aside_fails(allegro_grasp, seed):
     assert not any(r.fingers_in_contact)
     assert np.isfinite(r.wall_seconds)
     json.dumps(r.to_dict())
+
+
+def test_simulate_protocol_flag(allegro_grasp, tmp_path, capsys):
+    from gpgrasp.cli import main
+    from test_trials import _configs_file
+
+    grasp, cfg = allegro_grasp
+    path = tmp_path / "configs.json"
+    _configs_file(path, grasp, cfg)
+    argv = [
+        "simulate", str(path), "--object", "cylinder", "--controller", "position", "--trials", "2",
+        "--workers", "1", "--json", "--protocol", "dexgraspbench",
+    ]  # fmt: skip
+    assert main(argv) == 0
+    (row,) = json.loads(capsys.readouterr().out)["results"]
+    assert row["trials"] == 2 and row["successes"] == 2 and row["disturbance_successes"] == 2
+    with pytest.raises(SystemExit) as exc:
+        main([*argv[:-1], "dgb"])
+    assert exc.value.code == 2

@@ -74,8 +74,8 @@ class TrialSettings:
     releases: the controller's own end (:meth:`UncertaintyController.done`,
     :meth:`PositionController.done`), and the lift after the timeout whatever the fingers found.
 
-    ``protocol="dexgraspbench"`` (:meth:`dexgraspbench`, :meth:`~gpgrasp.execution.trial.Trial.run_dexgraspbench`)
-    runs DexGraspBench's judge on the grasp instead of the phases above, with its numbers (the
+    ``protocol="dexgraspbench"`` (:meth:`dexgraspbench`,
+    :meth:`~gpgrasp.execution.trial.Trial.run_dexgraspbench`) runs DexGraspBench's judge on the grasp instead of the phases above, with its numbers (the
     ``dgb_*`` fields): no table, gravity off; the pre-grasp (each contact finger ``dgb_open_m``
     open) fails where the hand penetrates the object more than ``dgb_max_penetration_m``; the
     fingers move linearly to the grasp and on to the squeeze (``dgb_squeeze_m`` pressed),

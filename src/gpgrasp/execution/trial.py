@@ -788,9 +788,10 @@ class Trial:
         from ..formats.dexgraspbench import open_and_squeezed
 
         s = self.s
-        self.dgb_q = (self.cfg.joints.copy(),) + open_and_squeezed(
+        q_pre, q_squeeze = open_and_squeezed(
             self.hand, self.cfg.joints, self.fingers, s.dgb_open_m, s.dgb_squeeze_m
-        )  # (grasp, pre-grasp, squeeze)
+        )
+        self.dgb_q = (self.cfg.joints.copy(), q_pre, q_squeeze)  # grasp, pre-grasp, squeeze
         self.scene.reset(self.obj2world, self.hand2world, self.dgb_q[1], perturbation["friction"])
         self.scene.set_gravity(False)
         self.scene.set_table_contacts(False)

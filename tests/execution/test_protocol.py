@@ -63,8 +63,9 @@ def test_hand_aside_fails(allegro_grasp, seed):
 
 
 def test_simulate_protocol_flag(allegro_grasp, tmp_path, capsys):
-    from gpgrasp.cli import main
     from test_trials import _configs_file
+
+    from gpgrasp.cli import main
 
     grasp, cfg = allegro_grasp
     path = tmp_path / "configs.json"

@@ -76,7 +76,8 @@ class TrialSettings:
 
     ``protocol="dexgraspbench"`` (:meth:`dexgraspbench`,
     :meth:`~gpgrasp.execution.trial.Trial.run_dexgraspbench`) runs DexGraspBench's judge on the
-    grasp instead of the phases above, with its numbers (the ``dgb_*`` fields): no table, gravity off; the pre-grasp (each contact finger ``dgb_open_m``
+    grasp instead of the phases above, with its numbers (the ``dgb_*`` fields):
+    no table, gravity off; the pre-grasp (each contact finger ``dgb_open_m``
     open) fails where the hand penetrates the object more than ``dgb_max_penetration_m``; the
     fingers move linearly to the grasp and on to the squeeze (``dgb_squeeze_m`` pressed),
     ``dgb_move_s`` each; then from the squeezed state ``dgb_force_n`` along each of +-x, +-y, +-z

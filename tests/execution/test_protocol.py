@@ -35,7 +35,6 @@ def test_preset_and_bad_protocol():
         TrialSettings(protocol="dgb")
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("seed", SEEDS)
 def test_well_placed_grasp_passes(allegro_grasp, seed):
     g, cfg = allegro_grasp
@@ -45,7 +44,6 @@ def test_well_placed_grasp_passes(allegro_grasp, seed):
     assert r.success and r.disturbance_success, r.to_dict()
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("seed", SEEDS)
 def test_hand_aside_fails(allegro_grasp, seed):
     g, cfg = allegro_grasp

@@ -104,6 +104,17 @@ def _no_output(out: Path | None) -> None:
     assert not left, f"temporary files left beside {out}: {left}"
 
 
+def _model_command_result(argv, path: Path, out: Path) -> None:
+    """``gpgrasp model`` on an input that may be valid: a model with training points, or one line
+    naming ``path``, exit 2 and nothing written."""
+    rc, _, err = cli(argv)
+    if rc == 0:
+        assert GPIS.load(out).n_train >= 3
+    else:
+        assert rc == 2 and str(path) in err and len(err.strip().splitlines()) == 1, err
+        _no_output(out)
+
+
 def assert_rejected(argv, names, out: Path | None = None) -> str:
     """``gpgrasp argv`` exits 2 with one error line naming one of ``names``; nothing at ``out``."""
     rc, _, err = cli(argv)
@@ -301,12 +312,7 @@ def test_bad_meshes(workdir, case):
             load_object(path)
         except ValueError as exc:
             assert str(path) in str(exc)
-        rc, _, err = cli(argv)
-        if rc == 0:
-            assert GPIS.load(out).n_train >= 3
-        else:
-            assert rc == 2 and str(path) in err and len(err.strip().splitlines()) == 1, err
-            _no_output(out)
+        _model_command_result(argv, path, out)
     count("meshes")
 
 
@@ -395,12 +401,7 @@ def test_bad_point_clouds(workdir, case, suffix):
         assert_rejected(argv, [path], out)
     else:
         assert len(load_cloud(path)) == len(A)
-        rc, _, err = cli(argv)
-        if rc == 0:
-            assert GPIS.load(out).n_train >= 3
-        else:
-            assert rc == 2 and str(path) in err and len(err.strip().splitlines()) == 1, err
-            _no_output(out)
+        _model_command_result(argv, path, out)
     count("clouds")
 
 

@@ -241,7 +241,7 @@ class HandGraspNLP:
             lbg.extend([lo] * int(expr.numel()))
             ubg.extend([hi] * int(expr.numel()))
 
-        cos_max = float(np.cos(np.radians(options.max_pad_angle_deg)))
+        cos_max = float(np.cos(np.radians(options.pad_angle_deg)))
         if not self.reach:
             add(pvm[:, 0], 0.0, 0.0)  # eq. (10) at the pads
             add(pvm[:, 4], -np.inf, float(options.s_thresh))  # eq. (12)

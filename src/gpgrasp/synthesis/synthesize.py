@@ -22,6 +22,7 @@ The robot knows only the GP: nothing here reads a true mesh.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import asdict, dataclass, field
 
@@ -68,7 +69,7 @@ class SynthesisOptions:
     cone_edges: int = 8
     phi_min: float | None = None
     s_thresh: float = 0.03
-    max_pad_angle_deg: float = 38.66
+    max_pad_angle_deg: float | None = None
     d_min_m: float = 0.02
     link_spacing_m: float = 0.015
     pad_link_spacing_m: float = 0.004
@@ -101,7 +102,6 @@ class SynthesisOptions:
         for name in (
             "mu",
             "s_thresh",
-            "max_pad_angle_deg",
             "d_min_m",
             "link_spacing_m",
             "pad_link_spacing_m",
@@ -113,8 +113,16 @@ class SynthesisOptions:
             "screen_angle_deg",
         ):
             check_positive(name, getattr(self, name))
-        if self.max_pad_angle_deg >= 90.0:
-            raise ValueError(f"max_pad_angle_deg must be below 90, got {self.max_pad_angle_deg}")
+        if self.max_pad_angle_deg is not None and not 0.0 < self.max_pad_angle_deg < 90.0:
+            raise ValueError(f"max_pad_angle_deg must be in (0, 90), got {self.max_pad_angle_deg}")
+
+    @property
+    def pad_angle_deg(self) -> float:
+        """The largest pad-normal angle to the GP normal: ``max_pad_angle_deg``, else the friction
+        cone's half-angle atan(mu)."""
+        if self.max_pad_angle_deg is not None:
+            return float(self.max_pad_angle_deg)
+        return math.degrees(math.atan(self.mu))
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -19,6 +19,7 @@ poses. Figures per row:
   sampled approaches; ``pass_stage3_seeds`` / ``pass_sampled_seeds`` split the pass rate.
 
     python benchmarks/bench_synthesis.py --json [--seeds 8] [--starts 60] [--objects jug] [--hands barrett]
+                                         [--execute 10 [--grasps 3] [--workers 2]]
 """
 
 from __future__ import annotations
@@ -62,7 +63,32 @@ def true_closure(obj_mesh, gp, contacts_m, mu=0.8, m=8) -> bool:
     return form_closure(primitive_wrenches(gp.to_normalized(contacts_m), normals, mu, m)).closure
 
 
-def run_one(label, source, hand, seeds, seed, starts, stage3=True, overrides=None):
+def execute(hand, source, gp, grasps, trials, seed, workers):
+    """``trials`` trials of each of ``grasps`` (GraspConfigurations) with the uncertainty-aware
+    controller, the robot knowing the GP's mass estimate: ``(successes, trials, failure causes)``."""
+    from gpgrasp.execution import TrialSettings, simulate_grasps
+
+    if not grasps or trials <= 0:
+        return 0, 0, {}
+    sim = simulate_grasps(
+        hand,
+        source,
+        [(i, g.grasp, list(g.configurations)) for i, g in enumerate(grasps)],
+        controllers=("uncertainty",),
+        trials=trials,
+        seed=seed,
+        settings=TrialSettings().knowing(gp=gp),
+        workers=workers,
+    )
+    rows = sim.results()
+    causes: dict = {}
+    for r in rows:
+        for k, v in r["failures"].items():
+            causes[k] = causes.get(k, 0) + v
+    return sum(r["successes"] for r in rows), sum(r["trials"] for r in rows), causes
+
+
+def run_one(label, source, hand, seeds, seed, starts, stage3=True, overrides=None, run=None):
     from threadpoolctl import threadpool_limits
 
     from gpgrasp.hands import Hand
@@ -88,7 +114,11 @@ def run_one(label, source, hand, seeds, seed, starts, stage3=True, overrides=Non
             )
         t3 = time.perf_counter() - t0
     t0 = time.perf_counter()
-    opts = SynthesisOptions(seeds=seeds, max_configurations=10**6, plan_approach=False, **(overrides or {}))
+    run = run or {}
+    n_exec = int(run.get("trials", 0))
+    opts = SynthesisOptions(
+        seeds=seeds, max_configurations=10**6, plan_approach=n_exec > 0, **(overrides or {})
+    )
     res = synthesize_grasps(
         gp, hand, table_z_obj=table, seeds=cfgs, options=opts, signed_distance=sd, seed=seed
     )
@@ -98,6 +128,14 @@ def run_one(label, source, hand, seeds, seed, starts, stage3=True, overrides=Non
     at = res.attempts
     kinds = {k: [a for a in at if a["seed_kind"] == k] for k in ("stage3", "sampled")}
     realizable = sum(r.best is not None for r in results)
+    lifted = {}
+    if n_exec:
+        from gpgrasp.execution.runner import realizable_grasps
+
+        k, w = int(run.get("grasps", 3)), run.get("workers")
+        for route, chosen in (("hand", passed[:k]), ("paper", realizable_grasps(results, k))):
+            ok, n, causes = execute(hand.name, source, gp, chosen, n_exec, seed, w)
+            lifted[route] = {"grasps": len(chosen), "successes": ok, "trials": n, "failures": causes}
     return {
         "object": label,
         "hand": hand.name,
@@ -117,7 +155,25 @@ def run_one(label, source, hand, seeds, seed, starts, stage3=True, overrides=Non
         "attempt_seconds": [a["seconds"] for a in at],
         "attempt_cpu_seconds": [a["cpu_seconds"] for a in at],
         "synthesis_s": round(wall, 2),
+        **{
+            f"lift_{route}": (v["successes"] / v["trials"] if v["trials"] else None)
+            for route, v in lifted.items()
+        },
+        "execution": lifted,
     }
+
+
+def _settings(pairs) -> dict:
+    """``FIELD=VALUE`` pairs as SynthesisOptions overrides (values as Python literals)."""
+    import ast
+
+    out = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep:
+            raise SystemExit(f"--set takes FIELD=VALUE, got {pair!r}")
+        out[key] = ast.literal_eval(value)
+    return out
 
 
 def _median_ms(rows, key):
@@ -144,6 +200,22 @@ def main(argv=None):
         default=None,
         help="SynthesisOptions.max_normal_std_deg (default off)",
     )
+    p.add_argument(
+        "--execute",
+        type=int,
+        default=0,
+        metavar="TRIALS",
+        help="also execute each route's first --grasps grasps TRIALS times (uncertainty-aware controller)",
+    )
+    p.add_argument("--grasps", type=int, default=3, help="grasps executed per route (with --execute)")
+    p.add_argument("--workers", type=int, default=None, help="trial worker processes (default all cores)")
+    p.add_argument(
+        "--set",
+        nargs="*",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="other SynthesisOptions fields, e.g. clearance_m=0.008 (values read as Python literals)",
+    )
     p.add_argument("--objects", nargs="*", default=BUILTIN + list(SHARED))
     p.add_argument("--hands", nargs="*", default=["barrett", "allegro"])
     a = p.parse_args(argv)
@@ -158,8 +230,12 @@ def main(argv=None):
                 overrides["max_nfev"] = a.max_nfev
             if a.mu is not None:
                 overrides["mu"] = a.mu
-            rows.append(run_one(name, source, hand, a.seeds, a.seed, a.starts, not a.no_stage3, overrides))
-            brief = {k: v for k, v in rows[-1].items() if not k.startswith("attempt_")}
+            overrides.update(_settings(a.set))
+            run = {"trials": a.execute, "grasps": a.grasps, "workers": a.workers}
+            rows.append(
+                run_one(name, source, hand, a.seeds, a.seed, a.starts, not a.no_stage3, overrides, run)
+            )
+            brief = {k: v for k, v in rows[-1].items() if not k.startswith("attempt_") and k != "execution"}
             print(f"{name} {hand}: {brief}", file=sys.stderr, flush=True)
     started = sum(r["started"] for r in rows)
     passed = sum(r["passed"] for r in rows)
@@ -177,11 +253,31 @@ def main(argv=None):
         "cpu_ms_median_of_rows": float(np.median(cpu)) if cpu else None,
         "ms_median_of_syntheses": _median_ms(rows, "attempt_seconds"),
         "cpu_ms_median_of_syntheses": _median_ms(rows, "attempt_cpu_seconds"),
-        "overrides": {"max_nfev": a.max_nfev, "max_normal_std_deg": a.max_normal_std_deg, "mu": a.mu},
+        "overrides": {
+            "max_nfev": a.max_nfev,
+            "max_normal_std_deg": a.max_normal_std_deg,
+            "mu": a.mu,
+            **_settings(a.set),
+        },
         "paper_realizable_overall": (sum(r["paper_realizable"] for r in rows) / tried) if tried else None,
         "rows_with_a_synthesis": sum(r["passed"] > 0 for r in rows),
         "rows_with_a_paper_grasp": sum(r["paper_realizable"] > 0 for r in rows),
     }
+    if a.execute:
+        for route in ("hand", "paper"):
+            ok = sum(r["execution"][route]["successes"] for r in rows)
+            n = sum(r["execution"][route]["trials"] for r in rows)
+            causes: dict = {}
+            for r in rows:
+                for k, v in r["execution"][route]["failures"].items():
+                    causes[k] = causes.get(k, 0) + v
+            extra[f"lift_{route}_overall"] = ok / n if n else None
+            extra[f"lift_{route}_trials"] = n
+            # rows with no grasp to execute count as 0 % (nothing lifted)
+            extra[f"lift_{route}_min_of_rows"] = (
+                min((r[f"lift_{route}"] or 0.0) for r in rows) if rows else None
+            )
+            extra[f"failures_{route}"] = causes
     cols = [
         "object",
         "hand",
@@ -194,6 +290,8 @@ def main(argv=None):
         "paper_tried",
         "paper_realizable",
     ]
+    if a.execute:
+        cols += ["lift_hand", "lift_paper"]
     emit("hand-aware synthesis, partial views", cols, rows, a.json, extra)
 
 

@@ -326,21 +326,36 @@ class _Stages:
         sign = -1.0 if cfg.select == "variance" else 1.0
         order = sorted(range(len(grasps)), key=lambda i: (sign * float(grasps[i].variances.sum()), i))
         hand_route = cfg.planner == "hand"
-        options = ConfigureOptions(
-            screen=ScreenOptions(seed=cfg.seed, degenerate="skip"),
-            collision=CollisionOptions(keep_colliding=hand_route),  # the hand route seeds from them too
-        )
-        results = configure_in_groups(
-            grasps, self.hand, self.gp, order, cfg.grasps, table_z_obj=self._table_z(), options=options
-        )
         figures = {"planner": cfg.planner}
         grasps_file = "grasps.json"
-        if hand_route:
+        if hand_route:  # stage 3 seeds the synthesis (colliding configurations and placements too)
+            from ..ik.collision import SignedDistanceGrid
+            from ..synthesis.seeds import stage3_seeds
+
+            sd = SignedDistanceGrid.from_gp(self.gp)
+            seeds, results = stage3_seeds(
+                self.gp,
+                self.hand,
+                table_z_obj=self._table_z(),
+                grasps=grasps,
+                wanted=cfg.grasps,
+                signed_distance=sd,
+                seed=cfg.seed,
+                options=self._synthesis_options(),
+                order=order,
+            )
             figures["contact_realizable"] = len(realizable_grasps(results))
-            synthesized, synthesis = self._synthesize(results)
+            synthesized, synthesis = self._synthesize(seeds, sd)
             figures.update({f"synthesis_{k}": v for k, v in synthesis.items()})
             if synthesized:
                 results, grasps_file = synthesized, None  # new grasps, not indices into grasps.json
+        else:
+            options = ConfigureOptions(
+                screen=ScreenOptions(seed=cfg.seed, degenerate="skip"), collision=CollisionOptions()
+            )
+            results = configure_in_groups(
+                grasps, self.hand, self.gp, order, cfg.grasps, table_z_obj=self._table_z(), options=options
+            )
         save_configurations(
             self.dir / "configs.json",
             results,
@@ -377,21 +392,26 @@ class _Stages:
             )
         self.selected = realizable_grasps(results, cfg.grasps)  # already in the chosen order
 
-    def _synthesize(self, results) -> tuple[list, dict]:
-        """The hand route: synthesis seeded by stage 3's configurations of ``results`` (colliding
-        ones too) and sampled approaches; ``(GraspConfigurations, figures)``, none when nothing
-        passed (then stage 3's realizable grasps are executed, ``figures["fallback"]`` says so)."""
-        from ..synthesis import SynthesisOptions, synthesize_grasps
+    def _synthesis_options(self):
+        from ..synthesis import SynthesisOptions
+
+        return SynthesisOptions(seeds=SYNTHESIS_SEEDS, max_configurations=self.cfg.grasps)
+
+    def _synthesize(self, seeds, signed_distance) -> tuple[list, dict]:
+        """The hand route: synthesis from stage 3's ``seeds`` and sampled approaches;
+        ``(GraspConfigurations, figures)``, none when nothing passed (then stage 3's realizable
+        grasps are executed, ``figures["fallback"]`` says so)."""
+        from ..synthesis import synthesize_grasps
 
         cfg = self.cfg
-        seeds = [c for r in results for c in r.configurations]
         self._say(f"      synthesis from {len(seeds)} stage-3 seeds and {SYNTHESIS_SEEDS} sampled approaches")
         res = synthesize_grasps(
             self.gp,
             self.hand,
             table_z_obj=self._table_z(),
             seeds=seeds,
-            options=SynthesisOptions(seeds=SYNTHESIS_SEEDS, max_configurations=cfg.grasps),
+            options=self._synthesis_options(),
+            signed_distance=signed_distance,
             seed=cfg.seed,
         )
         figures = {k: v for k, v in res.summary().items() if k != "reason"}

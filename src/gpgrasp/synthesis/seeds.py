@@ -17,11 +17,18 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._validation import check_int
+
 __all__ = ["closing_seeds", "planned_placements", "preshape_joints", "screen_seeds", "stage3_seeds"]
 
 SCREEN_SPACING_M = 0.015  # the stage-3 screen's surface points (gpgrasp.ik.configure)
 CLOSE_STEPS = 24  # steps of the closing path of the flexion joints
 CLOSE_FROM, CLOSE_TO = 0.05, 0.95  # the path, as fractions of the flexion joints' ranges
+#: Planned grasps stage 3 configures at most for the synthesis's seeds (:func:`stage3_seeds`):
+#: two of its groups. On the built-in objects' partial views the seeds from further grasps added
+#: no synthesis that passed, and stage 3 spent about 1 s on each grasp it could not realize (51 s
+#: of the spray bottle's run).
+STAGE3_MAX_TRIED = 16
 STANDOFFS_M = np.linspace(-0.03, 0.12, 16)  # palm moved back along the approach by these
 
 
@@ -210,12 +217,17 @@ def stage3_seeds(
     signed_distance=None,
     seed: int = 0,
     options=None,
+    order=None,
+    max_tried: int | None = STAGE3_MAX_TRIED,
 ):
     """Stage 3's configurations of the contact planner's grasps, colliding ones included.
 
     ``grasps`` (GraspCandidates) default to :func:`~gpgrasp.planning.plan_grasps` from ``starts``
     starts; they are configured the smallest summed variance first (the pipeline's order) by
-    :func:`~gpgrasp.ik.configure_in_groups` until ``wanted`` are realizable. A grasp stage 3 kept
+    :func:`~gpgrasp.ik.configure_in_groups` until ``wanted`` are realizable (``order``, indices
+    into ``grasps``, to configure them in another order), at most ``max_tried`` of them (None:
+    all; a seed needs no realizable configuration, and stage 3 costs about 1 s a grasp where
+    none is). A grasp stage 3 kept
     no configuration for (its refinements self-collided or missed the contacts) gives its query's
     placements instead (:func:`planned_placements`), screened by :func:`screen_seeds` (with
     ``options``, a SynthesisOptions) when ``signed_distance`` is given. Returns ``(seeds,
@@ -231,7 +243,9 @@ def stage3_seeds(
     grasps = list(grasps)
     if not grasps:
         return [], []
-    order = sorted(range(len(grasps)), key=lambda i: (float(grasps[i].variances.sum()), i))
+    if order is None:
+        order = sorted(range(len(grasps)), key=lambda i: (float(grasps[i].variances.sum()), i))
+    order = list(order)[: None if max_tried is None else check_int("max_tried", max_tried, minimum=1)]
     stage3 = ConfigureOptions(
         screen=ScreenOptions(seed=seed, degenerate="skip"), collision=CollisionOptions(keep_colliding=True)
     )

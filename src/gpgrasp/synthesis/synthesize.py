@@ -30,7 +30,14 @@ import numpy as np
 
 from .._validation import check_int, check_positive
 
-__all__ = ["SynthesisOptions", "SynthesisResult", "synthesize_grasps"]
+__all__ = ["RANKINGS", "SynthesisOptions", "SynthesisResult", "synthesize_grasps"]
+
+#: How the kept configurations are ordered (:attr:`SynthesisOptions.rank`): ``"hold"`` by the
+#: largest normal force eq. (28) asks of a pad to hold the object's weight as the robot knows it
+#: (the GP's volume times the density prior, ``hold_mu``, the GP's centre; grasps that cannot hold
+#: it inside their cones last), then by pad alignment; ``"alignment"`` by pad alignment (as stage 3
+#: ranks), then by the closure margin.
+RANKINGS = ("hold", "alignment")
 
 
 @dataclass(frozen=True)
@@ -90,6 +97,8 @@ class SynthesisOptions:
     quality_nfev: int = 0
     solve_closure: bool = True
     self_margin_m: float | None = 0.002
+    rank: str = "alignment"
+    hold_mu: float = 0.5
     ipopt: dict | None = None
 
     def __post_init__(self):
@@ -113,6 +122,9 @@ class SynthesisOptions:
             "screen_angle_deg",
         ):
             check_positive(name, getattr(self, name))
+        check_positive("hold_mu", self.hold_mu)
+        if self.rank not in RANKINGS:
+            raise ValueError(f"rank must be one of {', '.join(RANKINGS)}, got {self.rank!r}")
         if self.max_pad_angle_deg is not None and not 0.0 < self.max_pad_angle_deg < 90.0:
             raise ValueError(f"max_pad_angle_deg must be in (0, 90), got {self.max_pad_angle_deg}")
 
@@ -243,11 +255,7 @@ def synthesize_grasps(
             attempts.append({k: v for k, v in rec.items() if k not in ("config", "grasp")})
             if rec["passed"]:
                 kept.append(rec)
-    # the pads best aligned with the GP's normals first (as stage 3 ranks), then the closure margin
-    kept.sort(
-        key=lambda r: (float(np.sum(1.0 - np.cos(np.radians(r["pad_angle_deg"])))), -r["closure_margin"])
-    )
-    kept = kept[: opt.max_configurations]
+    kept = _ranked(gp, kept, opt)[: opt.max_configurations]
     if opt.plan_approach:
         kept = _with_approaches(hand, kept, sd, table_z_obj)
     grasps = tuple(_record(i, r, gp) for i, r in enumerate(kept))
@@ -332,6 +340,34 @@ def _judge(gp, hand, nlp, checker, fingers, x, par, opt) -> dict:
     }
 
 
+def _ranked(gp, kept: list, opt: SynthesisOptions) -> list:
+    """``kept`` in the order of :data:`RANKINGS` ``opt.rank``; each record gains ``hold_force_n``
+    (inf where eq. 28 has no distribution inside the cones of ``opt.hold_mu``)."""
+    from ..execution.controller import force_distribution
+    from ..execution.knowledge import PRIOR_MASS_KG, estimate_mass_kg
+
+    if kept:
+        try:
+            mass_kg = estimate_mass_kg(gp)
+        except ValueError:  # a GP surface that encloses nothing: the trials' own prior
+            mass_kg = PRIOR_MASS_KG
+        for r in kept:
+            try:
+                f = force_distribution(
+                    r["contacts_m"], r["normals"], mass_kg=mass_kg, mu=opt.hold_mu, com_m=gp.center_
+                ).f_d
+                r["hold_force_n"] = float(np.max(f))
+            except ValueError:
+                r["hold_force_n"] = math.inf
+
+    def alignment(r):
+        return float(np.sum(1.0 - np.cos(np.radians(r["pad_angle_deg"]))))
+
+    if opt.rank == "hold":
+        return sorted(kept, key=lambda r: (r["hold_force_n"], alignment(r)))
+    return sorted(kept, key=lambda r: (alignment(r), -r["closure_margin"]))
+
+
 def _with_approaches(hand, kept, sd, table_z_obj) -> list:
     """Each kept solve with its pre-grasp planned on the GP's grid (stage 3's
     :func:`~gpgrasp.ik.approach.plan_approach`); those with a clear approach first."""
@@ -382,6 +418,8 @@ def _record(index: int, r: dict, gp):
             "seed_kind",
         )
     }
+    hold = r.get("hold_force_n")
+    figures["hold_force_n"] = None if hold is None or not math.isfinite(hold) else hold
     figures["status"] = "passed"
     cfg = HandConfiguration(
         hand=r["hand"],

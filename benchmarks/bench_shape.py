@@ -4,9 +4,14 @@
     python benchmarks/bench_shape.py --noise-sweep [--json] [--seed S]
 
 For each object: 1,000 raw points from the view, the informative-point filter, the GPIS fit, the
-query rate of f_d + f_w + f_cov (points/s, batched; beside it the same queries with scipy's
-unblocked ``solve_triangular`` in place of the blocked solve, and the ratio), the rate with the
-normal's covariance too (``w_cov=True``) and the surface error on 2,000 fresh true surface points.
+query rate of f_d + f_w + f_cov (200,000 points in the cube [-1, 1]^3 of the normalized frame, one
+``predict`` call: points per wall second, ``query_pts_per_s``, and per CPU second of this process,
+``query_cpu_pts_per_s``, the best of 3), the same for the implementation before the
+inverse-factor path (``benchmarks/_gpis_before.py``: blocked triangular solves, query-major
+arrays), timed alternately in the same run, and their ratios; the rate with the normal's
+covariance too (``w_cov=True``) and the surface error on 2,000 fresh true surface points. The
+threads of the prediction (``GPGRASP_THREADS``) and of BLAS are printed with the table. Issue 12's
+target: 200,000 points/s with about 70 training points on 2 cores.
 The paper's Table 3 (full laser-scanned clouds): 59-71 points kept, 16-25 s of filtering and
 0.3-0.5 s of modelling on a 2.4 GHz machine.
 
@@ -21,14 +26,15 @@ whole true surface (2,000 fresh points). Run it with ``OMP_NUM_THREADS=1`` on a 
 
 from __future__ import annotations
 
+import copy
 import time
 
 import numpy as np
-from scipy.linalg import solve_triangular
 
 from _common import emit, parser, shared_objects
+from _gpis_before import use_before
 from gpgrasp.objects import load_object
-from gpgrasp.shape.gpis import GPIS
+from gpgrasp.shape.gpis import GPIS, _threads
 from gpgrasp.shape.modeling import ViewSpec, evaluate_model, fit_cloud, model_from_mesh, view_cloud
 
 PAPER = {
@@ -39,43 +45,49 @@ PAPER = {
 }
 
 
-class _UnblockedFactor:
-    """The solve before the blocked one: scipy's ``solve_triangular`` (LAPACK dtrtrs) on all rows."""
-
-    def __init__(self, L):
-        self.L = L
-
-    def forward(self, V):
-        V[:] = solve_triangular(self.L, V.T, lower=True, check_finite=False).T
-        return V
+def query_times(gp, q, **kw) -> tuple[float, float]:
+    """Wall and CPU seconds (this process, every thread) of one ``predict`` of the points ``q``."""
+    w, c = time.perf_counter(), time.process_time()
+    gp.predict(q, **kw)
+    return time.perf_counter() - w, time.process_time() - c
 
 
-def query_rate(gp, rng, n=200_000, repeats=3, **kw) -> float:
+def query_rates(gp, rng, n=200_000, repeats=3) -> dict:
+    """Rates of the library's prediction and of the one before it, alternated so that both see the
+    same machine load; the best of ``repeats`` each, wall and CPU."""
     q = gp.to_metric(rng.uniform(-1.0, 1.0, size=(n, 3)))
-    best = np.inf
+    before = use_before(copy.copy(gp))
+    now, old = [], []
     for _ in range(repeats):
-        t = time.perf_counter()
-        gp.predict(q, **kw)
-        best = min(best, time.perf_counter() - t)
-    return n / best
-
-
-def query_rates(gp, rng) -> dict:
-    """Blocked and unblocked rates, interleaved so that both see the same machine load."""
-    blocked, unblocked = [], []
-    for _ in range(2):
-        blocked.append(query_rate(gp, rng))
-        gp._factor()
-        saved, gp._blocked = gp._blocked, _UnblockedFactor(gp.L_)
-        try:
-            unblocked.append(query_rate(gp, rng))
-        finally:
-            gp._blocked = saved
+        now.append(query_times(gp, q))
+        old.append(query_times(before, q))
+    wall, cpu = min(t[0] for t in now), min(t[1] for t in now)
+    wall_b, cpu_b = min(t[0] for t in old), min(t[1] for t in old)
+    w_wall, _ = query_times(gp, q[:50_000], w_cov=True)
     return {
-        "query_pts_per_s": round(max(blocked)),
-        "unblocked_pts_per_s": round(max(unblocked)),
-        "speedup": round(max(blocked) / max(unblocked), 2),
-        "w_cov_pts_per_s": round(query_rate(gp, rng, n=50_000, w_cov=True)),
+        "query_pts_per_s": round(n / wall),
+        "query_cpu_pts_per_s": round(n / cpu),
+        "before_pts_per_s": round(n / wall_b),
+        "before_cpu_pts_per_s": round(n / cpu_b),
+        "speedup_wall": round(wall_b / wall, 2),
+        "speedup_cpu": round(cpu_b / cpu, 2),
+        "w_cov_pts_per_s": round(50_000 / w_wall),
+    }
+
+
+def threads_used() -> dict:
+    """The prediction's threads and BLAS's (library, threads, kernel) as this run had them."""
+    from threadpoolctl import threadpool_info
+
+    blas = [
+        f"{i['internal_api']} {i.get('version')} {i.get('architecture')}, {i['num_threads']} threads"
+        for i in threadpool_info()
+        if i["user_api"] == "blas"
+    ]
+    return {
+        "predict_threads": _threads(),
+        "blas": blas,
+        "note": "with >= 2 chunks per predict thread each chunk runs with 1 BLAS thread",
     }
 
 
@@ -146,7 +158,7 @@ def main() -> None:
                 "paper_fit_s": paper[2],
             }
         )
-    emit(f"Table 3 ({args.view} view, 1,000 raw points)", list(rows[0]), rows, args.json)
+    emit(f"Table 3 ({args.view} view, 1,000 raw points)", list(rows[0]), rows, args.json, threads_used())
 
 
 if __name__ == "__main__":

@@ -401,3 +401,66 @@ def test_grad_w_cov_matches_finite_differences(cylinder_gp, rng):
             - gp.predict(q - e, normalized=True, w_cov=True).w_cov
         ) / (2 * h)
         np.testing.assert_allclose(p.grad_w_cov[..., a], fd, atol=1e-5 * max(1.0, np.abs(fd).max()))
+
+
+def _textbook(gp, q):
+    """eqs. (7)-(8) from K of the layout (``train_covariance`` plus each row's noise and the jitter,
+    Cholesky solves; no factor of the model's, so no row order): d, w, cov, grad_cov, w_cov."""
+    from scipy.linalg import cho_factor
+
+    from gpgrasp.shape.kernels import train_covariance
+
+    K = train_covariance(gp.X_, gp.n_surface_, gp.psi_)
+    K[np.diag_indices_from(K)] += gp._noise_var() + gp.jitter_
+    fac = cho_factor(K, lower=True)
+    Ks = cross_covariance(q, gp.X_, gp.n_surface_, gp.psi_)  # (m, 4, N): rows 1-3 are d row 0 / dx
+    mean = Ks @ cho_solve(fac, gp.y_)
+    beta = cho_solve(fac, Ks.reshape(-1, K.shape[0]).T).T.reshape(Ks.shape)  # K^-1 cov(y, y*)
+    return {
+        "d": mean[:, 0],
+        "w": mean[:, 1:],
+        "cov": gp.psi_**3 - np.einsum("mn,mn->m", Ks[:, 0], beta[:, 0]),
+        "grad_cov": -2.0 * np.einsum("mcn,mn->mc", Ks[:, 1:], beta[:, 0]),
+        "w_cov": 6.0 * gp.psi_ * np.eye(3) - np.einsum("mcn,mbn->mcb", Ks[:, 1:], beta[:, 1:]),
+    }
+
+
+@pytest.fixture(scope="module")
+def seventy_gp():
+    """About 70 surface points (N = 4 ns + 21 ~ 300), as a filtered view gives: a fitted model and
+    a copy updated by touch (its factor in another row order, its inverse to be formed anew)."""
+    cloud = sample_surface(load_object("jug").mesh, 80, np.random.default_rng(5))
+    fitted = GPIS().fit(cloud.points[:66], cloud.normals[:66])
+    updated = GPIS().fit(cloud.points[:66], cloud.normals[:66])
+    updated.predict(cloud.points[:3], grad=True)  # the factor's inverse formed before the update
+    updated.update(cloud.points[66:72], cloud.normals[66:72]).update(cloud.points[72:])
+    return {"fitted": fitted, "updated": updated}
+
+
+@pytest.mark.parametrize("which", ["fitted", "updated"])
+def test_batched_prediction_with_every_option_equals_the_textbook_formulas(seventy_gp, rng, which):
+    """The inverse-factor path against Cholesky solves of K, over several threaded chunks. The
+    (co)variances agree to 1e-12 of their prior scale (psi^3 for f_cov, 6 psi for w_cov; measured
+    about 3e-14); f_d and f_w to 1e-10 (the updated model's alpha_, from its appended factor, differs
+    from a refit's by about 1e-11, as before the inverse-factor path)."""
+    gp = seventy_gp[which]
+    q = rng.uniform(-1.0, 1.0, size=(5000, 3))  # 5 chunks: the threaded path
+    sub = np.arange(0, len(q), 23)
+    ref = _textbook(gp, q[sub])
+    tol = {"d": 1e-10, "w": 1e-10, "cov": 1e-12 * gp.psi_**3, "grad_cov": 1e-12 * gp.psi_**3}
+    tol["w_cov"] = 1e-12 * 6.0 * gp.psi_
+    runs = [
+        ({"cov": False}, ("d", "w")),
+        ({}, ("d", "w", "cov")),
+        ({"grad": True}, ("d", "w", "cov", "grad_cov")),
+        ({"w_cov": True}, ("d", "w", "cov", "w_cov")),
+        ({"grad": True, "w_cov": True}, ("d", "w", "cov", "grad_cov", "w_cov")),
+    ]
+    for kw, fields in runs:
+        p = gp.predict(q, normalized=True, **kw)
+        for f in fields:
+            got = getattr(p, f)[sub]
+            np.testing.assert_allclose(got, ref[f], rtol=0, atol=tol[f], err_msg=f"{kw} {f}")
+        absent = {"cov", "grad_cov", "w_cov"} - set(fields)
+        assert all(getattr(p, f) is None for f in absent), kw
+    assert gp.predict(q[sub], normalized=True).cov.min() > 0.0  # inside the valid radius

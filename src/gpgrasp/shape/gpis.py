@@ -36,8 +36,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.linalg import cho_solve, cholesky, solve_triangular
-from scipy.linalg.blas import dgemm as _dgemm
-from scipy.linalg.blas import dtrsm as _dtrsm
+from scipy.linalg.blas import dtrmm as _dtrmm
+from scipy.linalg.lapack import dtrtri as _dtrtri
 from scipy.linalg.lapack import dtrtrs as _dtrtrs
 
 from .._io import load_versioned_npz, save_versioned_npz
@@ -66,8 +66,7 @@ SCHEMA_UPDATED = 2  # a model changed by GPIS.update: its factor's row order and
 _UNIT_TOL = 1e-6  # how far from length 1 a measured normal given to GPIS.update may be
 PSI_FACTOR_DEFAULT = 1.5
 _CHUNK = 512
-_COV_CHUNK = 1024  # points per chunk when f_cov is wanted (the blocked solve gains from long panels)
-_BLOCK = 48  # columns of L per block of the blocked triangular solve (best of 16..128 on N ~ 300)
+_COV_CHUNK = 1024  # points per chunk of a batched prediction (best of 256..4096 with f_cov, N ~ 300)
 _POOL: dict = {}
 
 
@@ -192,40 +191,32 @@ class TouchNoise:
         return {k: float(getattr(self, k)) for k in ("surface", "normal", "outside", "outside_value")}
 
 
-class _BlockedFactor:
-    """Triangular solves with the lower Cholesky factor ``L`` (N, N) against many right-hand sides
-    at once, as a blocked right-side dtrsm: a dgemm per panel and a small dtrsm per diagonal block
-    of :data:`_BLOCK` columns. OpenBLAS's own dtrsm runs at about a third of its dgemm speed at
-    N ~ 300; this moves most of the work into dgemm (about twice the rate, measured in
-    ``benchmarks/bench_shape.py``). No inverse of ``L`` or ``K`` is formed.
+class _InverseFactor:
+    """Products with ``L^-1``, the inverse of the lower Cholesky factor ``L`` (N, N), against many
+    right-hand sides at once: a triangular matrix product (dtrmm) instead of a triangular solve.
 
-    Right-hand sides are the rows of a Fortran-ordered ``V`` (r, N), solved in place.
+    ``L^-1`` is formed once per factor (LAPACK dtrtri, ``N^3 / 3`` flops: about a millisecond at
+    N ~ 300). OpenBLAS's dtrmm runs at its dgemm rate, about 1.6 times the blocked dtrsm (dgemm
+    panels with small dtrsm diagonal blocks) this replaced and 2.5 times scipy's unblocked
+    ``solve_triangular``, measured in ``benchmarks/bench_shape.py``. The variances it gives differ
+    from the solves' by about ``1e-14 psi^3`` (``tests/shape/test_gpis.py``).
+
+    Right-hand sides are the rows of a Fortran-ordered ``V`` (r, N), overwritten.
     """
 
-    def __init__(self, L: np.ndarray, block: int = _BLOCK):
-        N = len(L)
-        self.cuts = [(j0, min(j0 + block, N)) for j0 in range(0, N, block)]
-        self.diag = [np.asfortranarray(L[j0:j1, j0:j1]) for j0, j1 in self.cuts]
-        self.left = [np.asfortranarray(L[j0:j1, :j0]) for j0, j1 in self.cuts]  # L[J, :J]
-        self.below = [np.asfortranarray(L[j1:, j0:j1]) for j0, j1 in self.cuts]  # L[J+, J]
+    def __init__(self, L: np.ndarray):
+        Linv, info = _dtrtri(L, lower=1)
+        if info != 0:
+            raise ValueError(f"the GPIS factor L_ is singular (dtrtri info {info}): not a valid model")
+        self.Linv = np.asfortranarray(np.tril(Linv))
 
     def forward(self, V: np.ndarray) -> np.ndarray:
-        """``V <- V L^-T`` (each row v of V becomes ``L^-1 v``)."""
-        for (j0, j1), Ljj, Lj in zip(self.cuts, self.diag, self.left, strict=True):
-            Vj = V[:, j0:j1]
-            if j0:
-                _dgemm(-1.0, V[:, :j0], Lj, 1.0, Vj, trans_b=1, overwrite_c=1)
-            _dtrsm(1.0, Ljj, Vj, side=1, lower=1, trans_a=1, overwrite_b=1)
-        return V
+        """``V L^-T`` (each row v of V becomes ``L^-1 v``)."""
+        return _dtrmm(1.0, self.Linv, V, side=1, lower=1, trans_a=1, overwrite_b=1)
 
     def backward(self, V: np.ndarray) -> np.ndarray:
-        """``V <- V L^-1`` (each row v of V becomes ``L^-T v``)."""
-        for (j0, j1), Ljj, Lb in reversed(list(zip(self.cuts, self.diag, self.below, strict=True))):
-            Vj = V[:, j0:j1]
-            if j1 < V.shape[1]:
-                _dgemm(-1.0, V[:, j1:], Lb, 1.0, Vj, overwrite_c=1)
-            _dtrsm(1.0, Ljj, Vj, side=1, lower=1, overwrite_b=1)
-        return V
+        """``V L^-1`` (each row v of V becomes ``L^-T v``)."""
+        return _dtrmm(1.0, self.Linv, V, side=1, lower=1, overwrite_b=1)
 
 
 class GPIS:
@@ -695,110 +686,137 @@ class GPIS:
                 run(sl)
         return GPPrediction(**out)
 
-    def _factor(self) -> _BlockedFactor:
-        """The blocked solver of ``L_``, built once per factor."""
+    def _factor(self) -> _InverseFactor:
+        """``L_^-1`` for the batched predictions, formed once per factor (after a fit, a load or an
+        :meth:`update`, each of which gives a new ``L_``), never saved."""
         key = id(self.L_)
         if getattr(self, "_factor_key", None) != key:
-            self._blocked = _BlockedFactor(self.L_)
+            self._inverse = _InverseFactor(self.L_)
             self._factor_key = key
-        return self._blocked
+        return self._inverse
 
     def _predict_chunk(self, x, want_cov, want_grad, want_wcov=False) -> dict:
         """Predictions for one chunk, without forming the (m, 4, N) cross covariance.
 
-        The right-hand sides of the solve are built in place in one buffer ``buf`` (N, r m),
-        C-ordered, whose transpose (r m, N) is the Fortran-ordered matrix that
-        :class:`_BlockedFactor` solves; group 0 holds cov(d*, y), groups 1-3 (with ``want_wcov``)
-        cov(w*_c, y).
+        Every per-pair array is training-major, ``(n, m)``, so that the right-hand sides of the
+        solve are written contiguously, in place, into one C-ordered buffer ``buf`` (N, r, m)
+        whose reshaped transpose (r m, N) is the Fortran-ordered matrix :class:`_InverseFactor`
+        multiplies; group 0 holds cov(d*, y), groups 1-3 (with ``want_wcov``) cov(w*_c, y).
         """
         X, ns, psi = self.X_, self.n_surface_, self.psi_
         n = len(X)
         N = n + 3 * ns
-        Xs = X[:ns]
-        a_d = self.alpha_[:n]
-        A = self.alpha_[n:].reshape(ns, 3)
         m = len(x)
         groups = 4 if want_wcov else 1
         buf = np.empty((N, groups, m)) if want_cov else None
-        # squared distances by the product trick, clipped at 0 against round-off
-        sq = x @ X.T
-        sq *= -2.0
-        sq += (x * x).sum(1)[:, None]
-        sq += (X * X).sum(1)[None, :]
-        np.maximum(sq, 0.0, out=sq)
-        rho = np.sqrt(sq)
-        c6 = rho - psi
-        c6 *= 6.0  # (m, n): g(r) = c6 r
-        # value observations: sum_j k(r_j) a_dj (eq. 3) and its gradient sum_j c6_j r_j a_dj
-        kv = buf[:n, 0, :].T if want_cov else np.empty((m, n))  # cov(d*, d_j), written in place
-        np.multiply(rho, 2.0, out=kv)
-        kv -= 3.0 * psi
-        kv *= sq
-        kv += psi**3
-        d = kv @ a_d
-        Cd = c6 * a_d
-        w = x * Cd.sum(1)[:, None] - Cd @ X
-        # gradient observations (eq. 4): cov(d*, w_j) = -g(r_j)
-        c6s, rhos = c6[:, :ns], rho[:, :ns]
-        ra = x @ A.T
-        ra -= (Xs * A).sum(1)[None, :]  # r_j . a_j, (m, ns)
-        d -= np.einsum("ij,ij->i", c6s, ra)
-        inv_rho = np.divide(6.0, rhos, out=np.zeros_like(rhos), where=rhos > 1e-12)
-        e = ra * inv_rho  # -H(r_j) a_j = -(c6_j a_j + e_j r_j)
-        w -= c6s @ A + x * e.sum(1)[:, None] - e @ Xs
-        out = {"d": d, "w": w}
+        xT = np.ascontiguousarray(x.T)  # (3, m)
+        kv = buf[:n, 0, :] if want_cov else np.empty((n, m))  # cov(d*, d_j) (eq. 3), written in place
+        c6, q, d, w = self._mean_chunk(xT, kv)
+        out = {"d": d, "w": w.T}
         if not want_cov:
             return out
-        G = buf[n:, 0, :].reshape(ns, 3, m)  # cov(d*, w_jc) = -g_c(r_j) = c6_j (X_jc - x_c)
-        np.subtract(Xs[:, :, None], x.T[None, :, :], out=G)
-        G *= c6s.T[:, None, :]
+        c6s = c6[:ns]
+        D = X[:ns, :, None] - xT[None, :, :]  # -r_j = X_j - x, (ns, 3, m)
+        # cov(d*, w_jc) = -g_c(r_j) = c6_j (X_jc - x_c) (eq. 4)
+        np.multiply(D, c6s[:, None, :], out=buf[n:, 0, :].reshape(ns, 3, m))
         if want_wcov:
-            R = x.T[None, :, :] - X[:, :, None]  # r_jc as (n, 3, m)
             # cov(w*_c, d_j) = g_c(r_j) (eq. 4); cov(w*_c, w_jb) = -H_cb(r_j) (eq. 5)
-            np.multiply(R, c6.T[:, None, :], out=buf[:n, 1:, :])
+            np.multiply(xT[None, :, :] - X[:, :, None], c6[:, None, :], out=buf[:n, 1:, :])
             Gw = buf[n:, 1:, :].reshape(ns, 3, 3, m)  # [j, b, c, i]
-            Rs = R[:ns]
-            np.multiply(Rs[:, :, None, :], Rs[:, None, :, :], out=Gw)
-            Gw *= -inv_rho.T[:, None, None, :]
-            Gw[:, [0, 1, 2], [0, 1, 2], :] -= c6s.T[:, None, :]
+            np.multiply(D[:, :, None, :], D[:, None, :, :], out=Gw)
+            Gw *= -q[:, None, None, :]
+            Gw[:, [0, 1, 2], [0, 1, 2], :] -= c6s[:, None, :]
         perm, inv = self._order()
         if perm is not None:  # into the factor's row order (update); the norms below do not see it
             buf = buf[perm]
-        V = buf.reshape(N, groups * m).T  # (r m, N), Fortran-ordered: one right-hand side a row
-        self._factor().forward(V)  # rows become L^-1 k*
-        v0 = buf[:, 0, :]
+        V = self._factor().forward(buf.reshape(N, groups * m).T)  # rows become L^-1 k*
+        Vt = V.T.reshape(N, groups, m)
+        v0 = Vt[:, 0, :]
         out["cov"] = psi**3 - np.einsum("ji,ji->i", v0, v0)  # eq. (8)
         if want_wcov:
-            vw = buf[:, 1:, :]
-            out["w_cov"] = 6.0 * psi * np.eye(3) - np.einsum("jci,jbi->icb", vw, vw)  # eqs. (5), (8)
+            out["w_cov"] = 6.0 * psi * np.eye(3) - _column_grams(Vt[:, 1:, :])  # eqs. (5), (8)
         if want_grad:
-            Y = self._factor().backward(np.asfortranarray(V[:m]))  # rows K^-1 k*
+            Y = self._factor().backward(np.asfortranarray(V[:m])).T  # (N, m): columns K^-1 k*
             if inv is not None:
-                Y = Y[:, inv]  # back into the layout
-            r_s = x[:, None, :] - Xs[None, :, :]
-            bd = Y[:, :n]  # (m, n)
-            B = Y[:, n:].reshape(m, ns, 3)
-            Cb = c6 * bd
-            gw = x * Cb.sum(1)[:, None] - Cb @ X  # sum_j g(r_j) beta_dj
-            rb = np.einsum("mjc,mjc->mj", r_s, B)
-            gw -= np.einsum("mj,mjc->mc", c6s, B) + np.einsum("mj,mjc->mc", rb * inv_rho, r_s)
-            out["grad_cov"] = -2.0 * gw
+                Y = Y[inv]  # back into the layout
+            out["grad_cov"] = -2.0 * self._grad_quad(xT, D, c6, q, Y).T
         return out
 
+    def _mean_chunk(self, xT, kv):
+        """f_d and f_w (eq. 7 with eqs. 3-4) at the columns of ``xT`` (3, m), writing cov(d*, d_j)
+        into ``kv`` (n, m). Returns ``c6 = 6 (rho_j - psi)`` (n, m), ``q = 6 / rho_j`` (ns, m),
+        f_d (m,) and f_w as (3, m).
+
+        The sums over training points are products with constant matrices (``r_j = x - X_j``
+        expanded): ``sum_j a_dj g(r_j) - sum_j H(r_j) a_j`` (``H = c6 I + q r r^T``) becomes
+        ``x (a_d . c6 - sum_j e_j) - (X^T diag(a_d) + [A^T, 0]) c6 + X_s^T e``, ``e_j = q_j r_j . a_j``.
+        """
+        X, ns, psi = self.X_, self.n_surface_, self.psi_
+        c = self._small_cache()
+        # squared distances by the product trick, clipped at 0 against round-off
+        sq = X @ xT
+        sq *= -2.0
+        sq += c["X2"][:, None]
+        sq += (xT * xT).sum(0)[None, :]
+        np.maximum(sq, 0.0, out=sq)
+        rho = np.sqrt(sq)
+        np.multiply(rho, 2.0, out=kv)  # k(r_j) = (2 rho - 3 psi) rho^2 + psi^3 (eq. 6)
+        kv -= 3.0 * psi
+        kv *= sq
+        kv += psi**3
+        # q = 6 / rho; below 1e-12 its products (q r r^T, q r . a) are below 6e-12 |a|, as with q = 0
+        q = np.maximum(rho[:ns], 1e-12, out=sq[:ns])
+        np.divide(6.0, q, out=q)
+        c6 = rho
+        c6 -= psi
+        c6 *= 6.0  # g(r) = c6 r
+        s = c["A"] @ xT
+        s -= c["XA"][:, None]  # r_j . a_j, (ns, m)
+        d = self.alpha_[: len(X)] @ kv - np.einsum("jm,jm->m", c6[:ns], s)
+        s *= q  # e_j
+        t = c["M4"] @ c6  # (4, m): a_d . c6, then (X^T diag(a_d) + [A^T, 0]) c6
+        w = xT * (t[0] - s.sum(0))[None, :]
+        w -= t[1:]
+        w += X[:ns].T @ s
+        return c6, q, d, w
+
+    def _grad_quad(self, xT, D, c6, q, Y):
+        """``sum_j dk*_j/dx beta_j`` (3, m) for ``beta = K^-1 k*`` (the columns of ``Y``, (N, m) in
+        the layout): half the gradient of ``k*^T K^-1 k*``, so grad f_cov is ``-2`` times it."""
+        X, ns = self.X_, self.n_surface_
+        n, m = len(X), xT.shape[1]
+        Cb = c6 * Y[:n]
+        gw = xT * Cb.sum(0)[None, :]
+        gw -= X.T @ Cb  # sum_j g(r_j) beta_dj
+        B = Y[n:].reshape(ns, 3, m)
+        # sum_j dcov(d*, w_j)/dx . B_j = -sum_j H(r_j) B_j = -(c6_j B_j + q_j (r_j . B_j) r_j)
+        DB = np.einsum("jcm,jcm->jm", D, B)
+        DB *= q
+        gw -= np.einsum("jm,jcm->cm", c6[:ns], B)
+        gw -= np.einsum("jm,jcm->cm", DB, D)
+        return gw
+
     def _small_cache(self):
-        """Constant products of the training data used by :meth:`_predict_derivatives`."""
+        """Constant products of the training data used by :meth:`_predict_derivatives` and
+        :meth:`_mean_chunk`."""
         key = id(self.alpha_)
         if getattr(self, "_small_key", None) != key:
             X, ns = self.X_, self.n_surface_
             n = len(X)
+            a_d = self.alpha_[:n]
             A = self.alpha_[n:].reshape(ns, 3)
             Xs = X[:ns]
+            M4 = np.zeros((4, n))  # [a_d; X^T diag(a_d) + [A^T, 0]]
+            M4[0] = a_d
+            M4[1:] = (X * a_d[:, None]).T
+            M4[1:, :ns] += A.T
             self._small = {
                 "X2": (X * X).sum(1),
                 "XX": np.einsum("ja,jb->jab", X, X).reshape(n, 9),
                 "AX": np.einsum("ja,jb->jab", A, Xs).reshape(ns, 9),
                 "XA": (Xs * A).sum(1),
                 "A": A,
+                "M4": M4,
             }
             self._small_key = key
         return self._small
@@ -1066,6 +1084,17 @@ class GPIS:
         except ValueError as exc:
             raise ValueError(f"{path}: {exc}: not a valid GPIS model") from None
         return gp
+
+
+def _column_grams(V: np.ndarray) -> np.ndarray:
+    """``S[i] = V[:, :, i]^T V[:, :, i]`` (m, 3, 3) for ``V`` (N, 3, m): the six distinct entries
+    as column dot products (half the time of the one ``einsum`` that forms all nine)."""
+    S = np.empty((V.shape[2], 3, 3))
+    for c in range(3):
+        for b in range(c, 3):
+            S[:, c, b] = np.einsum("ji,ji->i", V[:, c], V[:, b])
+            S[:, b, c] = S[:, c, b]
+    return S
 
 
 def _count_value_only(updates) -> int | None:

@@ -464,3 +464,18 @@ def test_batched_prediction_with_every_option_equals_the_textbook_formulas(seven
         absent = {"cov", "grad_cov", "w_cov"} - set(fields)
         assert all(getattr(p, f) is None for f in absent), kw
     assert gp.predict(q[sub], normalized=True).cov.min() > 0.0  # inside the valid radius
+
+
+def test_batched_prediction_does_not_depend_on_the_blas_threads(seventy_gp, rng):
+    """predict runs BLAS on one thread (its own threads give the parallelism), so a process's BLAS
+    threads change no bit: the planner's results must not depend on its workers."""
+    from threadpoolctl import threadpool_limits
+
+    gp = seventy_gp["updated"]
+    q = rng.uniform(-1.0, 1.0, size=(300, 3))  # one chunk, where BLAS would thread
+    with threadpool_limits(1, user_api="blas"):
+        a = gp.predict(q, normalized=True, grad=True, w_cov=True)
+    with threadpool_limits(2, user_api="blas"):
+        b = gp.predict(q, normalized=True, grad=True, w_cov=True)
+    for f in ("d", "w", "cov", "grad_cov", "w_cov"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)

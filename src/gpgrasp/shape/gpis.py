@@ -87,6 +87,20 @@ def _pool(n: int):
     return _POOL["pool"]
 
 
+def _one_blas_thread():
+    """A context in which BLAS runs one thread. The batched predictions run in it, so that their
+    results do not depend on the BLAS threads of the process (a product with ``L^-1`` differs by
+    about 1e-13 between one and two OpenBLAS threads at 300 rows, enough to move an IPOPT solution
+    by 1e-8: the planner's results would depend on its workers). One controller, made on first
+    use (a fresh ``threadpool_limits`` scans the loaded libraries, ~0.4 ms; this costs ~10 us)."""
+    ctl = _POOL.get("blas")
+    if ctl is None:
+        from threadpoolctl import ThreadpoolController
+
+        ctl = _POOL["blas"] = ThreadpoolController()
+    return ctl.limit(limits=1, user_api="blas")
+
+
 def fibonacci_sphere(n: int, radius: float = 1.0) -> np.ndarray:
     """``n`` evenly spread points on a sphere (a Fibonacci lattice), deterministic."""
     i = np.arange(n, dtype=np.float64) + 0.5
@@ -196,10 +210,11 @@ class _InverseFactor:
     right-hand sides at once: a triangular matrix product (dtrmm) instead of a triangular solve.
 
     ``L^-1`` is formed once per factor (LAPACK dtrtri, ``N^3 / 3`` flops: about a millisecond at
-    N ~ 300). OpenBLAS's dtrmm runs at its dgemm rate, about 1.6 times the blocked dtrsm (dgemm
-    panels with small dtrsm diagonal blocks) this replaced and 2.5 times scipy's unblocked
-    ``solve_triangular``, measured in ``benchmarks/bench_shape.py``. The variances it gives differ
-    from the solves' by about ``1e-14 psi^3`` (``tests/shape/test_gpis.py``).
+    N ~ 300). OpenBLAS's dtrmm runs at about its dgemm rate: 600,000 right-hand sides per second
+    on one core at N = 305, against 375,000 for the blocked dtrsm (dgemm panels, small dtrsm
+    diagonal blocks) it replaced, measured on 1,024-row panels (the chunks of :meth:`GPIS.predict`;
+    the whole prediction before and after: ``benchmarks/bench_shape.py``). The variances it gives
+    differ from Cholesky solves' by about ``1e-14 psi^3`` (``tests/shape/test_gpis.py``).
 
     Right-hand sides are the rows of a Fortran-ordered ``V`` (r, N), overwritten.
     """
@@ -675,15 +690,12 @@ class GPIS:
                 out[key][sl] = val
 
         threads = _threads()
-        if threads > 1 and len(slices) >= 2 * threads:
-            # large batches: chunks in parallel threads, each with a single-threaded BLAS
-            from threadpoolctl import threadpool_limits
-
-            with threadpool_limits(1, user_api="blas"):
+        with _one_blas_thread():  # parallel over chunks in predict's own threads, if any
+            if threads > 1 and len(slices) >= 2:
                 list(_pool(threads).map(run, slices))
-        else:
-            for sl in slices:
-                run(sl)
+            else:
+                for sl in slices:
+                    run(sl)
         return GPPrediction(**out)
 
     def _factor(self) -> _InverseFactor:
@@ -712,7 +724,7 @@ class GPIS:
         xT = np.ascontiguousarray(x.T)  # (3, m)
         kv = buf[:n, 0, :] if want_cov else np.empty((n, m))  # cov(d*, d_j) (eq. 3), written in place
         c6, q, d, w = self._mean_chunk(xT, kv)
-        out = {"d": d, "w": w.T}
+        out = {"d": d, "w": w}
         if not want_cov:
             return out
         c6s = c6[:ns]
@@ -745,7 +757,7 @@ class GPIS:
     def _mean_chunk(self, xT, kv):
         """f_d and f_w (eq. 7 with eqs. 3-4) at the columns of ``xT`` (3, m), writing cov(d*, d_j)
         into ``kv`` (n, m). Returns ``c6 = 6 (rho_j - psi)`` (n, m), ``q = 6 / rho_j`` (ns, m),
-        f_d (m,) and f_w as (3, m).
+        f_d (m,) and f_w (m, 3).
 
         The sums over training points are products with constant matrices (``r_j = x - X_j``
         expanded): ``sum_j a_dj g(r_j) - sum_j H(r_j) a_j`` (``H = c6 I + q r r^T``) becomes
@@ -764,7 +776,8 @@ class GPIS:
         kv -= 3.0 * psi
         kv *= sq
         kv += psi**3
-        # q = 6 / rho; below 1e-12 its products (q r r^T, q r . a) are below 6e-12 |a|, as with q = 0
+        # q = 6 / rho, rho clamped at 1e-12: the terms q enters, q r r^T and q (r . a) r, are then
+        # below 6e-12 (|a|) where rho < 1e-12, as with q = 0 there (their limit at r = 0)
         q = np.maximum(rho[:ns], 1e-12, out=sq[:ns])
         np.divide(6.0, q, out=q)
         c6 = rho
@@ -772,12 +785,15 @@ class GPIS:
         c6 *= 6.0  # g(r) = c6 r
         s = c["A"] @ xT
         s -= c["XA"][:, None]  # r_j . a_j, (ns, m)
-        d = self.alpha_[: len(X)] @ kv - np.einsum("jm,jm->m", c6[:ns], s)
+        # the products below have the query points as their rows, as (m, n) @ (n, k): OpenBLAS then
+        # gives each point the same bits in a batch of 3 or more points whatever its size (not so
+        # with (k, n) @ (n, m)); the planner relies on it (its batches' sizes follow its workers)
+        d = kv.T @ self.alpha_[: len(X)] - np.einsum("jm,jm->m", c6[:ns], s)
         s *= q  # e_j
-        t = c["M4"] @ c6  # (4, m): a_d . c6, then (X^T diag(a_d) + [A^T, 0]) c6
-        w = xT * (t[0] - s.sum(0))[None, :]
-        w -= t[1:]
-        w += X[:ns].T @ s
+        t = c6.T @ c["M4"]  # (m, 4): a_d . c6, then c6^T (diag(a_d) X + [A; 0])
+        w = xT.T * (t[:, 0] - s.sum(0))[:, None]
+        w -= t[:, 1:]
+        w += s.T @ X[:ns]
         return c6, q, d, w
 
     def _grad_quad(self, xT, D, c6, q, Y):
@@ -806,10 +822,10 @@ class GPIS:
             a_d = self.alpha_[:n]
             A = self.alpha_[n:].reshape(ns, 3)
             Xs = X[:ns]
-            M4 = np.zeros((4, n))  # [a_d; X^T diag(a_d) + [A^T, 0]]
-            M4[0] = a_d
-            M4[1:] = (X * a_d[:, None]).T
-            M4[1:, :ns] += A.T
+            M4 = np.zeros((n, 4))  # [a_d, diag(a_d) X + [A; 0]]
+            M4[:, 0] = a_d
+            M4[:, 1:] = X * a_d[:, None]
+            M4[:ns, 1:] += A
             self._small = {
                 "X2": (X * X).sum(1),
                 "XX": np.einsum("ja,jb->jab", X, X).reshape(n, 9),

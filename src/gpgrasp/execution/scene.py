@@ -593,6 +593,34 @@ class Scene:
             out[fi] += f6[0]
         return out
 
+    def pad_contact(self, finger: str) -> tuple[np.ndarray, np.ndarray, float] | None:
+        """Where ``finger``'s distal link touches the object, as its tactile pad senses it: the
+        force-weighted mean of MuJoCo's contact points (world frame, metres), the mean outward
+        normal of the object there (unit, world frame) and the summed normal force (N); None
+        without a contact."""
+        m, d = self.model, self.data
+        body = self.finger_body[finger]
+        f6 = np.zeros(6)
+        points, normals, forces = [], [], []
+        for c in range(d.ncon):
+            con = d.contact[c]
+            b1, b2 = m.geom_bodyid[con.geom1], m.geom_bodyid[con.geom2]
+            if {b1, b2} != {self.object_body, body}:
+                continue
+            mujoco.mj_contactForce(m, d, c, f6)
+            n = np.asarray(con.frame[:3], dtype=np.float64)  # from geom 1 towards geom 2
+            normals.append(n if b1 == self.object_body else -n)
+            points.append(np.asarray(con.pos, dtype=np.float64))
+            forces.append(max(float(f6[0]), 0.0))
+        if not points:
+            return None
+        w = np.asarray(forces)
+        w = w / w.sum() if w.sum() > 0 else np.full(len(w), 1.0 / len(w))
+        normal = w @ np.asarray(normals)
+        length = np.linalg.norm(normal)
+        normal = normal / length if length > 0 else np.asarray(normals[0])
+        return w @ np.asarray(points), normal, float(np.sum(forces))
+
     def contact_summary(self) -> dict:
         """Which bodies touch: hand-object (per finger and any link), hand-table, object-table."""
         m, d = self.model, self.data

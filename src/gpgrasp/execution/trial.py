@@ -73,6 +73,7 @@ from .controller import (
 )
 from .scene import Scene, prepare_object
 from .settings import TrialSettings
+from .touch import TOUCH_STREAM, TouchRecorder, TouchSensing
 
 __all__ = [
     "CONTROLLER_NAMES",
@@ -125,6 +126,9 @@ class TrialResult:
     ``lifted`` is False where the closing failed (the reason says why: "finger missed", "joint
     limit", "closing timeout") and the hand did not lift (``shift_m``, ``turn_deg`` and
     ``hold_forces_n`` are then 0, every disturbance direction fails).
+    ``touches``: with touch sensing on (the cell's ``"touch"``, :mod:`gpgrasp.execution.touch`),
+    each contact finger's first touch and the free-space path of each finger that touched nothing,
+    in the robot's object frame (the nominal pose); empty otherwise.
     """
 
     grasp: int
@@ -154,10 +158,13 @@ class TrialResult:
     searched_m: tuple = ()
     search_limit_m: tuple = ()
     approach_error_m: float = 0.0
+    touches: tuple = ()
     frames: dict | None = field(default=None, repr=False, compare=False)
 
     def to_dict(self) -> dict:
-        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "frames"}
+        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("frames", "touches")}
+        if self.touches:  # only trials run with touch sensing have them (the record is otherwise as before)
+            d["touches"] = [t.to_dict() for t in self.touches]
         d["disturbance"] = dict(self.disturbance)
         d["perturbation"] = dict(self.perturbation)
         for key in (
@@ -249,12 +256,12 @@ def run_trial(cell: dict) -> TrialResult:
     except KeyError as exc:
         raise ValueError(f"trial cell lacks {exc}") from None
     settings = TrialSettings.from_dict(cell.get("settings"))
+    touch = None if cell.get("touch") is None else TouchSensing.from_dict(cell["touch"])
     hand = get_hand(hand_key)
     check_configuration(hand, cfg, grasp)
     scene = get_scene(hand_key, object_key, settings)
-    return Trial(scene, grasp, cfg, controller, seed, grasp_index, settings, bool(cell.get("record"))).run(
-        t_wall
-    )
+    trial = Trial(scene, grasp, cfg, controller, seed, grasp_index, settings, bool(cell.get("record")), touch)
+    return trial.run(t_wall)
 
 
 def check_configuration(hand: Hand, cfg: HandConfiguration, grasp: GraspCandidate) -> None:
@@ -290,6 +297,7 @@ class _Closing:
     finger_status: tuple = ()
     searched_m: tuple = ()
     search_limit_m: tuple = ()
+    touches: tuple = ()
 
 
 class Trial:
@@ -297,10 +305,12 @@ class Trial:
 
     State shared by the phases: the scene, the robot's plan (``targets``, the controller ``ctl``,
     the nominal and pre-grasp hand poses) and ``table_force`` (the largest hand-table force seen
-    while approaching and closing).
+    while approaching and closing). With ``touch`` (a :class:`~gpgrasp.execution.touch.TouchSensing`)
+    the closing records the fingers' touches (its noise drawn from a stream of its own, so the
+    trial is otherwise the same as without).
     """
 
-    def __init__(self, scene, grasp, cfg, controller, seed, grasp_index, settings, record):
+    def __init__(self, scene, grasp, cfg, controller, seed, grasp_index, settings, record, touch=None):
         self.scene, self.grasp, self.cfg = scene, grasp, cfg
         self.controller_name, self.seed, self.grasp_index = controller, seed, grasp_index
         self.s, self.record = settings, record
@@ -315,6 +325,8 @@ class Trial:
         self.push = None  # the planned push directions, once known (rolling contact)
         self.table_force = 0.0
         self.approach_error_m = 0.0
+        self.touch = touch
+        self.touch_rec: TouchRecorder | None = None
 
     # -- recording --------------------------------------------------------------------------
     def _capture(self, phase: str) -> None:
@@ -426,6 +438,7 @@ class Trial:
             searched_m=closing.searched_m,
             search_limit_m=closing.search_limit_m,
             approach_error_m=self.approach_error_m,
+            touches=closing.touches,
             wall_seconds=time.perf_counter() - t_wall,
             perturbation=perturbation,
             frames=frames,
@@ -445,6 +458,9 @@ class Trial:
         self.obj2world = self.obj2world_nom.copy()
         self.obj2world[:3, :3] = _rot_z(yaw)
         self.obj2world[:2, 3] += dxy
+        if self.touch is not None:
+            stream = np.random.default_rng([self.seed, TOUCH_STREAM])
+            self.touch_rec = TouchRecorder(self.fingers, self.touch, self.obj2world_nom, stream)
         return {"dx_m": float(dxy[0]), "dy_m": float(dxy[1]), "yaw_deg": math.degrees(yaw), "friction": fric}
 
     def plan(self) -> None:
@@ -567,20 +583,12 @@ class Trial:
             x_c, J, f_c = self._read()
             f = self._filter(f_c, s.control_dt)
             searching = None
+            if self.touch_rec is not None:
+                self.touch_rec.observe(scene, x_c, f, s.contact_n)
             if s.guarded:
                 past = past_contact(x_plan, x_c, push)
                 searched = np.maximum(searched, past)
-                searching = (f < s.contact_n) & (past >= -s.controller.reach_tol_m) & ~gave_up
-                for i in range(k):
-                    if gave_up[i]:
-                        continue
-                    if status[i] == "searching" and f[i] >= s.contact_n:  # the search touched here
-                        ctl.retarget(i, x_c[i])
-                    if searching[i] and past[i] >= limit_m[i]:
-                        status[i], gave_up[i], searching[i] = "finger missed", True, False
-                    else:
-                        status[i] = "searching" if searching[i] else "closing"
-            if s.guarded:
+                searching = self._guard(x_c, f, past, limit_m, status, gave_up)
                 q, tol = scene.joints(), s.joint_limit_tol_rad
                 lower, upper = q <= scene.joint_lo + tol, q >= scene.joint_hi - tol
                 dq, info = ctl.step(
@@ -640,7 +648,25 @@ class Trial:
             finger_status=final,
             searched_m=tuple(float(max(v, 0.0)) for v in searched),
             search_limit_m=tuple(float(v) for v in limit_m),
+            touches=() if self.touch_rec is None else self.touch_rec.observations(final),
         )
+
+    def _guard(self, x_c, f, past, limit_m, status: list, gave_up: np.ndarray) -> np.ndarray:
+        """One step of the guarded closing's bookkeeping (``status`` and ``gave_up`` updated in
+        place): which fingers search, a search that touched retargeted there, a search past its
+        limit a miss."""
+        s = self.s
+        searching = (f < s.contact_n) & (past >= -s.controller.reach_tol_m) & ~gave_up
+        for i in range(len(f)):
+            if gave_up[i]:
+                continue
+            if status[i] == "searching" and f[i] >= s.contact_n:  # the search touched here
+                self.ctl.retarget(i, x_c[i])
+            if searching[i] and past[i] >= limit_m[i]:
+                status[i], gave_up[i], searching[i] = "finger missed", True, False
+            else:
+                status[i] = "searching" if searching[i] else "closing"
+        return searching
 
     def _palm_offset(self) -> tuple[np.ndarray, np.ndarray]:
         """``(R, t)`` taking the planned palm frame into the palm's measured frame (the arm's

@@ -1031,6 +1031,8 @@ def flag_cases(v: dict, out: str):
             (base, "--grasps", _ints_below(1)),
             (base, "--trials", _ints_below(1)),
             (base, "--workers", _ints_below(1)),
+            (base, "--touch", _ints_below(0)),
+            (base, "--explore", _ints_below(0)),
         ]
     cases += [
         (plan, "--starts", _ints_below(1)),

@@ -465,6 +465,8 @@ def _pipeline_from_args(args):
         trials=args.trials,
         workers=args.workers,
         mass_kg=_check_mass(args.mass_kg),
+        touch=args.touch,
+        explore=args.explore,
     )
 
 
@@ -563,6 +565,22 @@ def _add_pipeline_args(p: argparse.ArgumentParser, *, quick_default: bool, azimu
     )
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
     _add_mass_arg(p)
+    p.add_argument(
+        "--touch",
+        type=int,
+        default=0,
+        metavar="N",
+        help="re-grasp rounds after a failed or weak closing: the touches update the GP, the grasp is "
+        "planned again and executed (default 0: the paper's single shot)",
+    )
+    p.add_argument(
+        "--explore",
+        type=int,
+        default=0,
+        metavar="K",
+        help="exploratory single-finger touches before the first grasp, at the planned contacts of "
+        "highest variance (default 0)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON summary")
 
 
@@ -1334,6 +1352,8 @@ _NUMERIC_FLAGS: dict = {
     "hold_fraction": ("--hold-fraction", _in_range(0.0, 1.0)),
     "table_z": ("--table-z", _finite),
     "candidates": ("--candidates", _at_least(1)),
+    "touch": ("--touch", _at_least(0)),
+    "explore": ("--explore", _at_least(0)),
 }
 # the same name means another thing (or another lower bound) in some commands
 _NUMERIC_FLAGS_BY_COMMAND: dict = {

@@ -621,6 +621,29 @@ class Scene:
         normal = normal / length if length > 0 else np.asarray(normals[0])
         return w @ np.asarray(points), normal, float(np.sum(forces))
 
+    def ray_to_object(self, start_w, direction_w, length_m: float):
+        """The first point of the object's collision geoms on the segment from ``start_w`` along
+        the unit ``direction_w`` (world frame) within ``length_m``: ``(point, outward normal)``,
+        or None where the segment meets none of them (other geoms are ignored)."""
+        m, d = self.model, self.data
+        best, best_normal = None, None
+        start = np.asarray(start_w, dtype=np.float64)
+        u = np.asarray(direction_w, dtype=np.float64)
+        normal = np.zeros(3)
+        for g in self.object_geoms:
+            if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
+                dist = mujoco.mj_rayMesh(m, d, int(g), start, u, normal)
+            else:
+                dist = mujoco.mju_rayGeom(
+                    d.geom_xpos[g], d.geom_xmat[g], m.geom_size[g], start, u, int(m.geom_type[g]), normal
+                )
+            if 0 <= dist <= length_m and (best is None or dist < best):
+                best, best_normal = float(dist), normal.copy()
+        if best is None:
+            return None
+        n = best_normal / np.linalg.norm(best_normal)
+        return start + best * u, n
+
     def contact_summary(self) -> dict:
         """Which bodies touch: hand-object (per finger and any link), hand-table, object-table."""
         m, d = self.model, self.data

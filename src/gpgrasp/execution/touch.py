@@ -11,7 +11,10 @@ keeps, per contact finger,
   pad's noise (:class:`TouchSensing`), the time and the force reading;
 * for a finger that never touched (a guarded "finger missed", or unguarded "no contact"), its
   *free-space* path: the pad's touching point at every control step, all of it outside the object
-  (the pad touched nothing), ``free_points`` of them evenly spaced along the path.
+  (the pad touched nothing), ``free_points`` of them evenly spaced along the path's last
+  ``free_span_m`` (where the finger reached and searched past its planned contact: the part of
+  the path that tells the model something; the way there from the pre-grasp lies outside the
+  model as well).
 
 Frames. A pad's reading is in the world through the arm's and hand's kinematics (what a robot
 measures); the robot maps it into the object frame with the object's *nominal* pose, the one it
@@ -25,7 +28,7 @@ as surface points with normals, free-space points as value observations f_d > 0.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -51,26 +54,25 @@ class TouchSensing:
     localization at a few-millimetre taxel pitch, and the fingertip's calibration against the
     hand's kinematics); ``normal_noise_deg``: standard deviation of the normal's tilt, 5 degrees
     (a normal from a pad's pressure distribution is coarser than its centre); ``free_points``:
-    free-space points kept along the path of a finger that touched nothing (5: a path of a few
-    centimetres at about the GP's training-point spacing). The force readings keep the trial's own
-    noise (``TrialSettings.sensor_noise_n``).
+    free-space points kept along the last ``free_span_m`` (3 cm: the guarded search's 3 sigma,
+    at least 1 cm, and a little of the way to the planned contact) of the path of a finger that
+    touched nothing (5: about the GP's training-point spacing over 3 cm). The force readings keep
+    the trial's own noise (``TrialSettings.sensor_noise_n``).
     """
 
     noise_m: float = 0.001
     normal_noise_deg: float = 5.0
     free_points: int = 5
+    free_span_m: float = 0.03
 
     def __post_init__(self):
         check_nonnegative("TouchSensing.noise_m", self.noise_m)
         check_nonnegative("TouchSensing.normal_noise_deg", self.normal_noise_deg)
         check_int("TouchSensing.free_points", self.free_points, minimum=1)
+        check_nonnegative("TouchSensing.free_span_m", self.free_span_m)
 
     def to_dict(self) -> dict:
-        return {
-            "noise_m": self.noise_m,
-            "normal_noise_deg": self.normal_noise_deg,
-            "free_points": self.free_points,
-        }
+        return asdict(self)
 
     @classmethod
     def from_dict(cls, d: dict | None) -> TouchSensing:
@@ -136,14 +138,14 @@ def noisy_touch(point, normal, rng: np.random.Generator, sensing: TouchSensing):
     return p, tilt / np.linalg.norm(tilt)
 
 
-def _even_along(path: np.ndarray, count: int) -> np.ndarray:
-    """``count`` points of the polyline ``path`` (m, 3), evenly spaced by arc length, ends kept."""
-    if len(path) <= count:
-        return path.copy()
+def _even_along(path: np.ndarray, count: int, span_m: float) -> np.ndarray:
+    """``count`` points of the polyline ``path`` (m, 3) evenly spaced by arc length over its last
+    ``span_m`` (the whole path where it is shorter), its end kept; one point for a still path."""
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
-    if s[-1] <= 0:
-        return path[:1].copy()
-    return np.stack([np.interp(np.linspace(0.0, s[-1], count), s, path[:, j]) for j in range(3)], axis=1)
+    if s[-1] <= 1e-6:
+        return path[-1:].copy()
+    at = np.linspace(max(0.0, s[-1] - span_m), s[-1], count)
+    return np.stack([np.interp(at, s, path[:, j]) for j in range(3)], axis=1)
 
 
 class TouchRecorder:
@@ -190,7 +192,7 @@ class TouchRecorder:
         for f, st in zip(self.fingers, final_status, strict=True):
             if st == "contact" or f in self.touched or not self.paths[f]:
                 continue
-            pts = _even_along(np.asarray(self.paths[f]), self.sensing.free_points)
+            pts = _even_along(np.asarray(self.paths[f]), self.sensing.free_points, self.sensing.free_span_m)
             out.append(
                 TouchObservation(
                     finger=f,

@@ -73,7 +73,14 @@ from .controller import (
 )
 from .scene import Scene, prepare_object
 from .settings import TrialSettings
-from .touch import TOUCH_STREAM, TouchRecorder, TouchSensing
+from .touch import (
+    TOUCH_STREAM,
+    TouchObservation,
+    TouchRecorder,
+    TouchSensing,
+    noisy_touch,
+    to_object_frame,
+)
 
 __all__ = [
     "CONTROLLER_NAMES",
@@ -83,6 +90,7 @@ __all__ = [
     "check_configuration",
     "get_hand",
     "get_scene",
+    "probe_touches",
     "run_trial",
     "trial_seed",
 ]
@@ -243,8 +251,30 @@ def get_scene(hand_key: str, object_key: str, settings: TrialSettings) -> Scene:
 
 # ----------------------------------------------------------------------------- one trial
 def run_trial(cell: dict) -> TrialResult:
-    """Run one trial from plain data (see :func:`cells_for` for the cell's keys)."""
+    """Run one trial from plain data (see :func:`cells_for` for the cell's keys; ``"touch"``, a
+    :class:`~gpgrasp.execution.touch.TouchSensing` dict, records the touches)."""
     t_wall = time.perf_counter()
+    return _trial_of(cell).run(t_wall)
+
+
+def probe_touches(cell: dict, points_m, normals, reach_m: tuple = (0.03, 0.03)) -> tuple:
+    """Exploratory single-finger touches before the grasp of ``cell`` (issue 14), in its world
+    (the cell's seed: the perturbed pose, settled, the hand away).
+
+    For each point and outward unit normal (k, 3) of the object as the robot knows it (its object
+    frame), a fingertip moves along the normal from ``reach_m[0]`` outside the point to
+    ``reach_m[1]`` inside it (the nominal pose maps the line into the world). The first surface of
+    the true object on that line is a touch (the pads' noise, :class:`TouchSensing` of the cell's
+    ``"touch"``, in the nominal frame); a line that meets nothing gives free-space points. The
+    fingertip is a point (no pad radius) and moves kinematically: the object is not pushed.
+    """
+    trial = _trial_of({**cell, "touch": cell.get("touch") or {}})
+    trial.perturb()
+    return trial.probe(points_m, normals, reach_m)
+
+
+def _trial_of(cell: dict) -> Trial:
+    """The :class:`Trial` of a cell, every part checked."""
     try:
         hand_key = str(cell["hand"])
         object_key = str(cell["object"])
@@ -260,8 +290,7 @@ def run_trial(cell: dict) -> TrialResult:
     hand = get_hand(hand_key)
     check_configuration(hand, cfg, grasp)
     scene = get_scene(hand_key, object_key, settings)
-    trial = Trial(scene, grasp, cfg, controller, seed, grasp_index, settings, bool(cell.get("record")), touch)
-    return trial.run(t_wall)
+    return Trial(scene, grasp, cfg, controller, seed, grasp_index, settings, bool(cell.get("record")), touch)
 
 
 def check_configuration(hand: Hand, cfg: HandConfiguration, grasp: GraspCandidate) -> None:
@@ -853,6 +882,36 @@ class Trial:
             out[name] = bool(sh < s.dgb_max_shift_m and tu < s.dgb_max_turn_deg)
             scene.push_object(np.zeros(3))
         return out
+
+    def probe(self, points_m, normals, reach_m: tuple) -> tuple:
+        """:func:`probe_touches` after :meth:`perturb`: the object settles with the hand 1 m
+        above it, then each line is cast against the object's collision geoms."""
+        s, scene = self.s, self.scene
+        P = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
+        Nrm = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
+        away = np.eye(4)
+        away[2, 3] = 1.0
+        scene.reset(self.obj2world, away, self.hand.zero_pose, self.scene.obj.friction)
+        for _ in range(round(s.settle_s / s.control_dt)):
+            scene.step(self.nsub)
+        R, t = self.obj2world_nom[:3, :3], self.obj2world_nom[:3, 3]
+        out = []
+        for i, (p, n) in enumerate(zip(P, Nrm, strict=True)):
+            start = R @ (p + reach_m[0] * n) + t
+            u = -(R @ n)
+            hit = scene.ray_to_object(start, u, reach_m[0] + reach_m[1])
+            name = f"probe {i}"
+            if hit is None:
+                line = start + np.linspace(0.0, reach_m[0] + reach_m[1], self.touch.free_points)[:, None] * u
+                out.append(
+                    TouchObservation(name, "free", to_object_frame(line, self.obj2world_nom), None, 0.0, 0.0)
+                )
+                continue
+            q, m = noisy_touch(hit[0], hit[1], self.touch_rec.rng, self.touch)
+            pm = to_object_frame(q, self.obj2world_nom)
+            nm = to_object_frame(m, self.obj2world_nom, directions=True)
+            out.append(TouchObservation(name, "contact", pm, nm, 0.0, 0.0))
+        return tuple(out)
 
     def _watch_table(self) -> None:
         self.table_force = max(self.table_force, self.scene.contact_summary()["hand_table_force_n"])

@@ -23,7 +23,14 @@ import numpy as np
 from .._io import check_writable, write_json
 from .._validation import check_choice, check_int, check_nonnegative, check_positive
 
-__all__ = ["PROFILES", "Pipeline", "PipelineResult", "s_thresh_absolute", "s_thresh_relative"]
+__all__ = [
+    "PROFILES",
+    "Pipeline",
+    "PipelineResult",
+    "s_thresh_absolute",
+    "s_thresh_relative",
+    "synthesize_from",
+]
 
 
 def s_thresh_absolute(gp, relative: float) -> float:
@@ -59,6 +66,30 @@ PLANNERS = ("contact", "hand")
 SYNTHESIS_SEEDS = 12  # sampled approaches of the hand route, besides stage 3's configurations
 
 
+def synthesize_from(
+    gp, hand, table_z_obj: float, seeds, *, sampled: int = SYNTHESIS_SEEDS, keep: int = 3, seed: int = 0
+) -> tuple[list, dict]:
+    """Stage 3's hand route (and the re-grasp's re-plan, :mod:`gpgrasp.experiments.regrasp`): the
+    hand-aware synthesis on ``gp`` seeded by ``seeds`` (configurations, colliding ones too; tried
+    first) and ``sampled`` sampled approaches, keeping ``keep``; ``(GraspConfigurations, figures)``,
+    none when nothing passed (``figures["fallback"]`` then says what the caller does instead)."""
+    from ..synthesis import SynthesisOptions, synthesize_grasps
+
+    res = synthesize_grasps(
+        gp,
+        hand,
+        table_z_obj=table_z_obj,
+        seeds=seeds,
+        options=SynthesisOptions(seeds=sampled, max_configurations=keep),
+        seed=seed,
+    )
+    figures = {k: v for k, v in res.summary().items() if k != "reason"}
+    figures["reason"] = res.reason
+    if not res.grasps:
+        figures["fallback"] = f"stage 3's realizable grasps are executed: {res.reason}"
+    return list(res.grasps), figures
+
+
 @dataclass(frozen=True)
 class Pipeline:
     """Settings of a run (see ``gpgrasp run --help``); ``quick`` picks :data:`PROFILES`.
@@ -77,6 +108,12 @@ class Pipeline:
     (:func:`~gpgrasp.synthesis.synthesize_grasps`) with those configurations, colliding ones too,
     and :data:`SYNTHESIS_SEEDS` sampled approaches, and executes what it synthesizes (stage 3's
     realizable grasps when it synthesizes none, the reason recorded).
+
+    ``touch`` (re-grasp rounds) and ``explore`` (exploratory touches before the first grasp), both
+    0 by default (the run is then exactly the paper's): each executed grasp's trials are run again
+    as touch-learn-re-grasp chains (:func:`~gpgrasp.experiments.regrasp.regrasp`, guarded closing,
+    the same trial seeds), recorded in ``trials.json`` under ``"touch"`` and drawn in the report;
+    the trials above them are those of the run without touch.
     """
 
     hand: str = "allegro"
@@ -100,6 +137,8 @@ class Pipeline:
     trials: int | None = None
     workers: int | None = None
     mass_kg: float | None = None
+    touch: int = 0
+    explore: int = 0
 
     def __post_init__(self):
         check_choice("view", self.view, ("full", "partial"))
@@ -122,6 +161,8 @@ class Pipeline:
             if not np.isfinite(getattr(self, name)):
                 raise ValueError(f"{name} must be finite, got {getattr(self, name)}")
         check_int("points", self.points, minimum=3)
+        check_int("touch", self.touch, minimum=0)
+        check_int("explore", self.explore, minimum=0)
         prof = PROFILES["quick" if self.quick else "full"]
         for name in ("starts", "grasps", "trials"):
             if getattr(self, name) is None:
@@ -193,6 +234,7 @@ def run_pipeline(cfg: Pipeline, obj_source, out, *, progress: bool = False) -> P
         stages.plan()
         stages.configure()
         stages.execute()
+        stages.touch()
         stages.report()
         result = PipelineResult(
             out=out,
@@ -381,24 +423,10 @@ class _Stages:
         """The hand route: synthesis seeded by stage 3's configurations of ``results`` (colliding
         ones too) and sampled approaches; ``(GraspConfigurations, figures)``, none when nothing
         passed (then stage 3's realizable grasps are executed, ``figures["fallback"]`` says so)."""
-        from ..synthesis import SynthesisOptions, synthesize_grasps
-
         cfg = self.cfg
         seeds = [c for r in results for c in r.configurations]
         self._say(f"      synthesis from {len(seeds)} stage-3 seeds and {SYNTHESIS_SEEDS} sampled approaches")
-        res = synthesize_grasps(
-            self.gp,
-            self.hand,
-            table_z_obj=self._table_z(),
-            seeds=seeds,
-            options=SynthesisOptions(seeds=SYNTHESIS_SEEDS, max_configurations=cfg.grasps),
-            seed=cfg.seed,
-        )
-        figures = {k: v for k, v in res.summary().items() if k != "reason"}
-        figures["reason"] = res.reason
-        if not res.grasps:
-            figures["fallback"] = f"stage 3's realizable grasps are executed: {res.reason}"
-        return list(res.grasps), figures
+        return synthesize_from(self.gp, self.hand, self._table_z(), seeds, keep=cfg.grasps, seed=cfg.seed)
 
     def _table_z(self) -> float:
         """The table under the object in stage 3: the mesh's lowest point."""
@@ -431,7 +459,8 @@ class _Stages:
         )
         recorded = sim.recorded
         sim = replace(sim, meta={**sim.meta, "configs": "configs.json"}, recorded=None)
-        write_json(self.dir / "trials.json", sim.to_dict())
+        self.trials_doc = sim.to_dict()
+        write_json(self.dir / "trials.json", self.trials_doc)
         if recorded is not None:
             write_animation(
                 recorded,
@@ -472,6 +501,87 @@ class _Stages:
             t0,
         )
 
+    def touch(self) -> None:
+        """With ``touch`` or ``explore``: every executed trial again as a touch-learn-re-grasp
+        chain (in this process, one after another), added to trials.json under "touch"."""
+        from ..execution import TrialSettings, trial_seed
+        from .regrasp import RegraspOptions, regrasp, summarize
+
+        cfg = self.cfg
+        self.touch_records = []
+        if not (cfg.touch or cfg.explore):
+            return
+        settings = TrialSettings().knowing(mass_kg=cfg.mass_kg, gp=self.gp)
+        options = RegraspOptions(rounds=cfg.touch, explore=cfg.explore)
+        self._say(
+            f"      touch: up to {cfg.touch} re-grasp(s), {cfg.explore} exploratory touch(es) per trial"
+        )
+        t0 = time.perf_counter()
+        for r in self.selected:
+            for controller in cfg.controllers:
+                for t in range(cfg.trials):
+                    self.touch_records.append(
+                        regrasp(
+                            self.gp,
+                            cfg.hand,
+                            self._object_source(),
+                            (r.index, r.grasp, r.best),
+                            controller=controller,
+                            seed=trial_seed(cfg.seed, r.index, t),
+                            settings=settings,
+                            options=options,
+                            table_z_obj=self._table_z(),
+                        )
+                    )
+        summary = summarize(self.touch_records)
+        self._timed("touch", summary, t0)
+        chains = [rec.to_dict() for rec in self.touch_records]
+        self.trials_doc["touch"] = {"options": options.to_dict(), "summary": summary, "chains": chains}
+        write_json(self.dir / "trials.json", self.trials_doc)
+
+    def _touch_report(self) -> tuple[list, list]:
+        """The report's touch part: the touched points and free-space points of the first chain
+        that re-grasped (else explored), the GP surface after its touches coloured by variance
+        (switched on in the legend), and a table row per chain with the mean variance at its final
+        contacts before any touch and after the last update."""
+        from ..shape.meshing import surface_mesh
+        from .report import points_trace, surface_trace, table_html
+
+        records = getattr(self, "touch_records", [])
+        if not records:
+            return [], []
+        rows = [
+            {
+                "grasp": rec.grasp,
+                "controller": rec.controller,
+                "seed": rec.seed,
+                "explored": rec.explored,
+                "re-grasps": len(rec.rounds) - 1,
+                "single shot": rec.single_shot,
+                "success": rec.success,
+                "why re-grasped": "; ".join(r["regrasp_reason"] for r in rec.rounds if r["regrasp_reason"]),
+                "final f_cov before": float(np.mean(rec.rounds[-1]["variance_final_prior"])),
+                "final f_cov after": float(np.mean(rec.rounds[-1]["variance_final_after"])),
+            }
+            for rec in records
+        ]
+        shown = next((r for r in records if len(r.rounds) > 1 or r.explored), None)
+        traces = []
+        if shown is not None:
+            touches = [t for r in shown.rounds[:-1] for t in r["touches"]]
+            touches += (shown.exploration or {}).get("touches", [])
+            for kind, color, label in (
+                ("contact", "orange", "touched points"),
+                ("free", "cyan", "free space"),
+            ):
+                pts = [p for t in touches if t["kind"] == kind for p in t["points_m"]]
+                if pts:
+                    traces.append(points_trace(np.asarray(pts), f"{label} (seed {shown.seed})", color, 5.0))
+            after = surface_trace(surface_mesh(shown.gp, resolution=40), name="GP surface after the touches")
+            after.visible, after.showlegend, after.showscale = "legendonly", True, False
+            traces.append(after)
+        return traces, [("Touch and re-grasp", table_html(rows))]
+
     def _object_source(self) -> str:
         return self.obj.name if self.obj.source == "builtin" else self.obj.source
 
@@ -501,6 +611,8 @@ class _Stages:
         ]
         if (std_trace := normal_std_trace(self.surface)) is not None:
             traces.insert(1, std_trace)
+        touch_traces, touch_sections = self._touch_report()
+        traces += touch_traces
         for name, mesh, _ in hand_link_meshes(self.hand, conf.joints, conf.hand2obj):
             traces.append(mesh_trace(mesh, name, color="steelblue", opacity=0.6))
         fig = scene_figure(
@@ -537,6 +649,7 @@ class _Stages:
                     [{k: v for k, v in r.items() if not isinstance(v, (dict, list))} for r in self.sim_rows]
                 ),
             ),
+            *touch_sections,
         ]
         images = {
             "shape model (Fig. 4)": self.dir / "shape.png",

@@ -1,0 +1,332 @@
+"""Touch, learn, re-grasp (issue 14): the fingers' touches update the GP and the grasp is planned again.
+
+:func:`regrasp` runs one trial's chain of attempts on the same world (the trial's seed: the same
+perturbed object pose and friction in every round):
+
+0. optionally, ``explore`` exploratory single-finger touches before the first grasp
+   (:func:`~gpgrasp.execution.trial.probe_touches`) at the planned contacts of highest
+   variance, the GP updated with them and the grasp re-planned;
+1. the grasp executed with touch sensing on (:mod:`gpgrasp.execution.touch`);
+2. the robot judges its own attempt from what it senses (:func:`regrasp_reason`): the closing
+   failed (it did not lift), a contact finger touched nothing (a miss), a touch lay more than
+   ``far_m`` from its planned contact (the model was wrong there), or after the lift fewer than
+   ``TrialSettings.min_lift_fingers`` pads still press on the object (a slip on lift). None of
+   these: the attempt is final (whatever the judge then says);
+3. otherwise it opens the hand, adds the touches to its GP (:meth:`GPIS.update`, a block Cholesky
+   update), re-plans warm-started from the last configuration (the pipeline's hand-aware
+   synthesis, :func:`~gpgrasp.experiments.pipeline.synthesize_from`, seeded by it, with
+   ``sampled`` sampled approaches beside it; the synthesis plans the configuration and its
+   approach: stage 3 in one), and executes again; at most ``rounds`` times. The last round is
+   lifted and judged whatever the robot sensed.
+
+What the robot uses is its GP, the nominal pose and its touches, in its object frame; the world
+is reset to the trial's start between rounds (the object back where it stood: a simplification,
+a real failed attempt can move it). Every number of a round is recorded (:class:`RegraspRecord`):
+its touches, the variance at the planned contacts before and after the update, the outcome, and
+the seconds of the update, the re-plan and its configuration.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from .._validation import check_int, check_positive
+
+__all__ = ["RegraspOptions", "RegraspRecord", "check_rounds", "regrasp", "regrasp_reason", "summarize"]
+
+
+@dataclass(frozen=True)
+class RegraspOptions:
+    """Settings of :func:`regrasp` (metres).
+
+    ``rounds``: re-grasps after the first attempt (0: the first attempt only, today's trial).
+    ``explore``: exploratory touches before the first grasp (0: none). ``far_m``: a touch farther
+    than this from its planned contact makes the robot re-grasp: 1.5 cm, set before any run, above
+    the pose the robot does not know (+-5 mm in x and y, +-5 degrees of yaw: up to about 1 cm at a
+    contact 5 cm from the axis) so that only a shape error beyond the pose's triggers it.
+    ``sampled``: sampled approaches the re-plan tries beside the warm start (4: about 0.1 s
+    each, keeping a round under 1 s). ``probe_reach_m``: an exploratory touch starts this far
+    outside its point and ends this far inside (3 cm each way: three times the largest pose
+    error). ``sensing``: the touch sensors' noise; ``noise``: the GP update's noise
+    (:class:`~gpgrasp.shape.gpis.TouchNoise`, its defaults). ``guarded``: every attempt closes
+    guarded (``TrialSettings.guarded``, the default here though not of a plain trial): a finger
+    that reaches its planned contact searches on past it, so that a miss is known as one and its
+    free-space path reaches inside the model where the surface is not.
+    """
+
+    rounds: int = 2
+    explore: int = 0
+    far_m: float = 0.015
+    sampled: int = 4
+    probe_reach_m: float = 0.03
+    guarded: bool = True
+    sensing: dict = field(default_factory=dict)
+    noise: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        check_int("rounds", self.rounds, minimum=0)
+        check_int("explore", self.explore, minimum=0)
+        check_positive("far_m", self.far_m)
+        check_int("sampled", self.sampled, minimum=0)
+        check_positive("probe_reach_m", self.probe_reach_m)
+        from ..execution.touch import TouchSensing
+        from ..shape.gpis import TouchNoise
+
+        TouchSensing.from_dict(self.sensing)
+        TouchNoise(**self.noise)
+
+    def to_dict(self) -> dict:
+        return {
+            "rounds": self.rounds,
+            "explore": self.explore,
+            "far_m": self.far_m,
+            "sampled": self.sampled,
+            "probe_reach_m": self.probe_reach_m,
+            "guarded": self.guarded,
+            "sensing": dict(self.sensing),
+            "noise": dict(self.noise),
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class RegraspRecord:
+    """One trial's chain: ``rounds`` (one dict per executed attempt, see :func:`regrasp`),
+    ``single_shot`` (the first attempt's judged success, before any touch), ``success`` (the
+    final attempt's), ``explored`` (exploratory touches spent), ``gp`` (the GP after every
+    update; not serialized)."""
+
+    grasp: int
+    controller: str
+    seed: int
+    single_shot: bool | None
+    success: bool
+    rounds: tuple
+    explored: int = 0
+    exploration: dict | None = None
+    gp: object = field(default=None, repr=False)
+
+    @property
+    def touches_spent(self) -> int:
+        return self.explored + sum(len(r["touches"]) for r in self.rounds[:-1])
+
+    def to_dict(self) -> dict:
+        return {
+            "grasp": self.grasp,
+            "controller": self.controller,
+            "seed": self.seed,
+            "single_shot": self.single_shot,
+            "success": self.success,
+            "regrasps": len(self.rounds) - 1,
+            "explored": self.explored,
+            "exploration": self.exploration,
+            "rounds": list(self.rounds),
+        }
+
+
+def regrasp_reason(result, grasp, fingers, settings, far_m: float) -> str | None:
+    """Why the robot re-grasps after the attempt ``result`` (a TrialResult with touches) of
+    ``grasp`` (its planned contacts, the robot's object frame) with ``fingers`` (the
+    configuration's, in the contacts' order), from what it senses; None: it keeps the grasp.
+    In order: the closing failed, a miss, a touch far from its plan, a slip on lift."""
+    if not result.lifted:
+        return f"closing failed: {result.reason}"
+    missed = [t.finger for t in result.touches if t.kind == "free"]
+    if missed:
+        return f"finger missed: {', '.join(missed)}"
+    for t in result.touches:
+        off = float(np.linalg.norm(t.points_m[0] - grasp.contacts_m[list(fingers).index(t.finger)]))
+        if off > far_m:
+            return f"touch {1e3 * off:.0f} mm from the planned contact ({t.finger})"
+    held = sum(f >= settings.contact_n for f in result.hold_forces_n)
+    if held < settings.min_lift_fingers:
+        return f"slip on lift: {held} pad(s) pressing after the hold"
+    return None
+
+
+def _variance(gp, points_m) -> list:
+    return [float(v) for v in gp.predict(np.asarray(points_m).reshape(-1, 3)).cov]
+
+
+def _update(gp, touches, noise) -> dict:
+    """Add ``touches`` to ``gp`` in place; what went in."""
+    from ..execution.touch import update_inputs
+    from ..shape.gpis import TouchNoise
+
+    inp = update_inputs(touches, gp)
+    P, N, Po = inp["points"], inp["normals"], inp["outside"]
+    if len(P) + len(Po) == 0:
+        return {"surface": 0, "outside": 0, "dropped": inp["dropped"], "error": "no touch to add"}
+    try:
+        gp.update(P if len(P) else None, N if len(P) else None, outside=Po if len(Po) else None,
+                  noise=TouchNoise(**noise))  # fmt: skip
+    except ValueError as exc:  # e.g. the new points span more than psi: recorded, the model kept
+        return {"surface": 0, "outside": 0, "dropped": inp["dropped"], "error": str(exc)}
+    return {"surface": len(P), "outside": len(Po), "dropped": inp["dropped"], "error": None}
+
+
+def _replan(gp, hand, table_z_obj, last_cfg, options: RegraspOptions, seed: int):
+    """The re-plan warm-started from ``last_cfg``: ``(grasp, configuration)`` or None."""
+    from .pipeline import synthesize_from
+
+    found, _ = synthesize_from(gp, hand, table_z_obj, [last_cfg], sampled=options.sampled, keep=1, seed=seed)
+    best = next((r for r in found if r.best is not None), None)
+    return None if best is None else (best.grasp, best.best)
+
+
+def _cell(hand_key, obj, start, controller, seed, settings, options) -> dict:
+    index, grasp, cfg = start
+    return {
+        "hand": hand_key,
+        "object": obj,
+        "grasp_index": int(index),
+        "grasp": grasp.to_dict(),
+        "configuration": cfg.to_dict(),
+        "controller": controller,
+        "seed": int(seed),
+        "settings": settings.to_dict(),
+        "touch": dict(options.sensing),
+    }
+
+
+def _explore(gp, hand, table_z_obj, cell, start, options, seed) -> tuple:
+    """Exploratory touches at the ``options.explore`` planned contacts of highest variance, the
+    GP updated and the grasp re-planned; ``(start, record)``."""
+    from ..execution.trial import probe_touches
+
+    index, grasp, cfg = start
+    order = np.argsort(-np.asarray(_variance(gp, grasp.contacts_m)))[: options.explore]
+    reach = (options.probe_reach_m, options.probe_reach_m)
+    touches = probe_touches(cell, grasp.contacts_m[order], grasp.normals[order], reach)
+    before = _variance(gp, grasp.contacts_m)
+    t0 = time.perf_counter()
+    added = _update(gp, touches, options.noise)
+    new = _replan(gp, hand, table_z_obj, cfg, options, seed) if added["error"] is None else None
+    record = {
+        "touches": [t.to_dict() for t in touches],
+        "update": added,
+        "variance_before": before,
+        "variance_after": _variance(gp, grasp.contacts_m),
+        "replanned": new is not None,
+        "seconds": time.perf_counter() - t0,
+    }
+    return (start if new is None else (index, new[0], new[1])), record
+
+
+def regrasp(gp, hand, obj, start, *, controller, seed, settings=None, options=None, table_z_obj=0.0):
+    """One trial's touch-learn-re-grasp chain (see the module).
+
+    Parameters
+    ----------
+    gp : GPIS
+        The robot's model (copied: the caller's is not changed).
+    hand : str
+        The hand's built-in name or spec path (what the trial cells carry).
+    obj : str
+        The object's built-in name or mesh path (the physics' true shape).
+    start : (index, GraspCandidate, HandConfiguration)
+        The first grasp and its configuration.
+    controller, seed : str, int
+        The closing controller and the trial's seed (its world, the same every round).
+    settings : TrialSettings, optional
+    options : RegraspOptions, optional
+    table_z_obj : float
+        The table's height in the object frame, as the re-plan's synthesis takes it.
+    """
+    from ..execution import TrialSettings, run_trial
+    from ..execution.trial import get_hand
+
+    options = options or RegraspOptions()
+    settings = settings or TrialSettings()
+    if options.guarded:
+        settings = replace(settings, guarded=True)
+    hand_key, hand = str(hand), get_hand(str(hand))
+    gp = copy.deepcopy(gp)
+    gp0 = copy.deepcopy(gp)
+    exploration = None
+    if options.explore:
+        cell = _cell(hand_key, obj, start, controller, seed, settings, options)
+        start, exploration = _explore(gp, hand, table_z_obj, cell, start, options, seed)
+    rounds, single = [], None
+    for r in range(options.rounds + 1):
+        index, grasp, cfg = start
+        res = run_trial(_cell(hand_key, obj, start, controller, seed, settings, options))
+        if r == 0:
+            single = bool(res.success)
+        why = regrasp_reason(res, grasp, cfg.fingers, settings, options.far_m)
+        rec = {
+            "round": r,
+            "grasp": int(index),
+            "contacts_m": np.asarray(grasp.contacts_m).tolist(),
+            "success": bool(res.success),
+            "reason": res.reason,
+            "regrasp_reason": why,
+            "touches": [t.to_dict() for t in res.touches],
+            "variance_prior": _variance(gp0, grasp.contacts_m),
+            "variance_before": _variance(gp, grasp.contacts_m),
+            "simulated_seconds": _simulated_seconds(res, settings),
+            "trial_wall_seconds": float(res.wall_seconds),
+        }
+        rounds.append(rec)
+        if why is None or r == options.rounds:
+            break
+        t0 = time.perf_counter()
+        rec["update"] = _update(gp, res.touches, options.noise)
+        rec["update_seconds"] = time.perf_counter() - t0
+        rec["variance_after"] = _variance(gp, grasp.contacts_m)
+        new = _replan(gp, hand, table_z_obj, cfg, options, seed + r + 1)
+        rec["round_seconds"] = time.perf_counter() - t0
+        if new is None:
+            rec["stopped"] = "the re-plan found no configuration on the updated GP"
+            break
+        start = (index, new[0], new[1])
+    final = rounds[-1]
+    final["variance_final_prior"] = final["variance_prior"]
+    final["variance_final_after"] = _variance(gp, final["contacts_m"])
+    return RegraspRecord(
+        grasp=int(rounds[0]["grasp"]),
+        controller=controller,
+        seed=int(seed),
+        single_shot=None if options.explore else single,
+        success=bool(final["success"]),
+        rounds=tuple(rounds),
+        explored=0 if exploration is None else len(exploration["touches"]),
+        exploration=exploration,
+        gp=gp,
+    )
+
+
+def _simulated_seconds(res, settings) -> float:
+    """The attempt's simulated time: settle, approach, closing, and the lift and hold if lifted."""
+    t = settings.settle_s + settings.approach_s + res.closing_seconds
+    return float(t + (settings.lift_s + settings.hold_s if res.lifted else 0.0))
+
+
+def summarize(records) -> dict:
+    """Counts over chains: single-shot and final successes, re-grasps, touches, variances, seconds."""
+    records = list(records)
+    rounds = [r for rec in records for r in rec.rounds if "round_seconds" in r]
+    v0 = [np.mean(rec.rounds[-1]["variance_final_prior"]) for rec in records]
+    v1 = [np.mean(rec.rounds[-1]["variance_final_after"]) for rec in records]
+    touched = [
+        (a, b) for rec, a, b in zip(records, v0, v1, strict=True) if len(rec.rounds) > 1 or rec.explored
+    ]
+    return {
+        "chains": len(records),
+        "single_shot_successes": int(sum(bool(r.single_shot) for r in records)),
+        "successes": int(sum(r.success for r in records)),
+        "regrasped": int(sum(len(r.rounds) > 1 for r in records)),
+        "rounds": int(sum(len(r.rounds) - 1 for r in records)),
+        "touches_spent": int(sum(r.touches_spent for r in records)),
+        "final_variance_ratio": float(np.mean([b / a for a, b in touched])) if touched else None,
+        "round_seconds_median": float(np.median([r["round_seconds"] for r in rounds])) if rounds else None,
+        "simulated_seconds": float(sum(r["simulated_seconds"] for rec in records for r in rec.rounds)),
+    }
+
+
+def check_rounds(touch, explore=0) -> tuple[int, int]:
+    """``(touch, explore)`` checked: whole numbers >= 0 (a ValueError names the bad one)."""
+    return check_int("touch", touch, minimum=0), check_int("explore", explore, minimum=0)

@@ -169,12 +169,20 @@ def _update(gp, touches, noise) -> dict:
 
 
 def _replan(gp, hand, table_z_obj, last_cfg, options: RegraspOptions, seed: int):
-    """The re-plan warm-started from ``last_cfg``: ``(grasp, configuration)`` or None."""
+    """The re-plan warm-started from ``last_cfg``: ``(grasp, configuration, kind)`` or None. The
+    warm start alone is solved first (the grasp nearest the last one, moved onto the updated
+    surface); where it does not pass, the synthesis from it and ``options.sampled`` sampled
+    approaches, the best kept."""
     from .pipeline import synthesize_from
 
-    found, _ = synthesize_from(gp, hand, table_z_obj, [last_cfg], sampled=options.sampled, keep=1, seed=seed)
-    best = next((r for r in found if r.best is not None), None)
-    return None if best is None else (best.grasp, best.best)
+    for sampled, kind in ((0, "warm start"), (options.sampled, "warm start and sampled approaches")):
+        found, _ = synthesize_from(gp, hand, table_z_obj, [last_cfg], sampled=sampled, keep=1, seed=seed)
+        best = next((r for r in found if r.best is not None), None)
+        if best is not None:
+            return best.grasp, best.best, kind
+        if not options.sampled:
+            break
+    return None
 
 
 def _cell(hand_key, obj, start, controller, seed, settings, options) -> dict:
@@ -210,7 +218,7 @@ def _explore(gp, hand, table_z_obj, cell, start, options, seed) -> tuple:
         "update": added,
         "variance_before": before,
         "variance_after": _variance(gp, grasp.contacts_m),
-        "replanned": new is not None,
+        "replanned": None if new is None else new[2],
         "seconds": time.perf_counter() - t0,
     }
     return (start if new is None else (index, new[0], new[1])), record
@@ -279,6 +287,7 @@ def regrasp(gp, hand, obj, start, *, controller, seed, settings=None, options=No
         rec["variance_after"] = _variance(gp, grasp.contacts_m)
         new = _replan(gp, hand, table_z_obj, cfg, options, seed + r + 1)
         rec["round_seconds"] = time.perf_counter() - t0
+        rec["replanned_from"] = None if new is None else new[2]
         if new is None:
             rec["stopped"] = "the re-plan found no configuration on the updated GP"
             break

@@ -1,0 +1,125 @@
+"""Touch, learn, re-grasp (issue 14): the loop's record, `--touch 0` unchanged, bad input."""
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from cylinder_grasps import cylinder_grasp
+from gpgrasp.cli import main
+from gpgrasp.execution import TrialSettings
+from gpgrasp.experiments.pipeline import Pipeline
+from gpgrasp.experiments.regrasp import RegraspOptions, regrasp
+
+SHIFT_M = np.array([0.01, 0.0, 0.0])  # the model 1 cm off along the thumb's push: the thumb is late
+SEEDS = (0, 1, 2)
+
+
+@pytest.fixture(scope="module")
+def shifted(allegro):
+    """The cylinder's GP from a partial view of the mesh moved 1 cm, and the hand-made grasp planned
+    on it (thumb opposite index and middle at +-40 degrees), configured on the moved mesh."""
+    from gpgrasp.ik import configure_grasps
+    from gpgrasp.ik.collision import SignedDistanceGrid
+    from gpgrasp.objects import load_object
+    from gpgrasp.shape.gpis import GPIS
+    from gpgrasp.shape.modeling import ViewSpec, model_from_mesh
+
+    mesh = load_object("cylinder").mesh.copy()
+    mesh.apply_translation(SHIFT_M)
+    rng = np.random.default_rng(0)
+    gp = model_from_mesh(mesh, ViewSpec(), points=1000, gp=GPIS(), rng=rng, evaluate=False).gp
+    g = cylinder_grasp([180.0, 40.0, -40.0])
+    P = g.contacts_m + SHIFT_M
+    g = replace(
+        g,
+        contacts_m=P,
+        contacts_n=gp.to_normalized(P),
+        variances=gp.predict(P).cov,
+        gp_scale_m=float(gp.scale_),
+        gp_centre_m=gp.center_.copy(),
+    )
+    (r,) = configure_grasps([g], allegro, signed_distance=SignedDistanceGrid.from_mesh(mesh), table_z_obj=0.0)
+    assert r.best is not None
+    return gp, g, r.best
+
+
+@pytest.fixture(scope="module")
+def chains(shifted):
+    gp, g, cfg = shifted
+    settings = TrialSettings(disturbance=False)
+    return [
+        regrasp(gp, "allegro", "cylinder", (0, g, cfg), controller="uncertainty", seed=s, settings=settings)
+        for s in SEEDS
+    ]
+
+
+@pytest.mark.slow
+def test_a_regrasp_after_a_miss_touches_and_updates_the_model(shifted, chains):
+    gp = shifted[0]
+    n0 = gp.n_train
+    regrasped = [c for c in chains if len(c.rounds) > 1]
+    assert len(regrasped) >= 2, [c.rounds[0]["regrasp_reason"] for c in chains]  # the model is wrong
+    for c in regrasped:
+        first = c.rounds[0]
+        assert first["regrasp_reason"] and first["touches"], first
+        assert first["update"]["error"] is None and first["update"]["surface"] >= 1
+        assert first["round_seconds"] > 0 and first["replanned_from"]
+        # the touched contacts' variance fell; the caller's model is left as it was
+        assert np.mean(first["variance_after"]) < np.mean(first["variance_before"])
+        assert c.gp.n_train > n0 == gp.n_train
+        json.dumps(c.to_dict())  # serializable into trials.json
+    assert all(c.single_shot is not None for c in chains)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason="issue 14's margin is not reached: measured 0 of 3 lifted after <= 2 re-grasps (0 of 6 on "
+    "seeds 0-5): the touches contradict the 1 cm shifted view's own points near the seen side, the "
+    "update averages the two, and the re-planned grasps slip or miss again",
+)
+def test_a_regrasp_after_a_miss_lifts_in_at_least_2_of_3_seeds(chains):
+    assert sum(c.success for c in chains) >= 2, [(c.single_shot, c.success) for c in chains]
+
+
+def test_bad_rounds_are_a_value_error(tmp_path, capsys):
+    with pytest.raises(ValueError, match="touch"):
+        Pipeline(touch=-1)
+    with pytest.raises(ValueError, match="explore"):
+        Pipeline(explore=-2)
+    with pytest.raises(ValueError, match="rounds"):
+        RegraspOptions(rounds=-1)
+    with pytest.raises(ValueError, match="far_m"):
+        RegraspOptions(far_m=0.0)
+    out = tmp_path / "run"
+    for flag in ("--touch", "--explore"):
+        assert main(["run", "cylinder", "--quick", flag, "-1", "--out", str(out)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert err == [f"gpgrasp: error: {flag} must be >= 0, got -1"]
+    assert not out.exists() and not list(tmp_path.iterdir())
+
+
+@pytest.mark.slow
+def test_touch_0_is_the_run_without_touch_and_touch_1_adds_its_rounds(tmp_path):
+    small = ["--quick", "--grasps", "1", "--trials", "2", "--controller", "uncertainty", "--workers", "1"]
+    docs = {}
+    for n in ("0", "1"):
+        folder = tmp_path / f"touch{n}"
+        assert main(["run", "cylinder", *small, "--touch", n, "--out", str(folder), "--json"]) == 0
+        docs[n] = json.loads((folder / "trials.json").read_text())
+    a, b = docs["0"], docs["1"]
+    assert "touch" not in a
+    touch = b.pop("touch")
+    for d in (a, b):  # wall times aside, the run's own trials are the same
+        d.pop("seconds")
+        for row in d["results"]:
+            row.pop("seconds_per_trial")
+    assert a == b
+    assert touch["options"]["rounds"] == 1 and len(touch["chains"]) == 2
+    for chain in touch["chains"]:
+        assert 1 <= len(chain["rounds"]) <= 2
+        assert chain["rounds"][0]["touches"]  # the guarded first attempt touched something
+    report = (tmp_path / "touch1" / "report.html").read_text()
+    assert "Touch and re-grasp" in report

@@ -1,0 +1,173 @@
+"""Touch, learn, re-grasp (issue 14): single-shot success against success after re-grasps with the
+touches, and exploratory touches before the first grasp, on partial views.
+
+Per object (the built-in ones, and the shared meshes where present) and hand: the pipeline's
+model, plan and configure stages (``gpgrasp run``'s, partial view, ``--s-thresh``, ``--starts``),
+then for each of its first ``--grasps`` executed grasps ``--trials`` seeded trials (the run's trial
+seeds), each as a chain of :func:`gpgrasp.experiments.regrasp.regrasp` (guarded closing):
+
+* ``single`` / ``after``: the first attempt's success and the final one's after at most
+  ``--rounds`` re-grasps, on the same grasps and seeds, each with its Wilson 95 % interval;
+* ``explore``: the success of a chain that spends ``--explore`` exploratory touches before its
+  first grasp and then executes once (``explore_gain_per_touch``: its gain over single shot per
+  touch spent; ``regrasp_gain_per_touch`` the re-grasp chains' gain per touch they spent);
+* ``var_ratio``: the mean over touched chains of the variance at the final contacts after the
+  updates over before any touch (target <= 0.5);
+* ``round_s``: the median seconds of a round (GP update + re-plan + its configuration; target
+  under 1 s on 2 cores), ``sim_s`` the simulated seconds of all attempts (exploratory probes
+  counted at ``PROBE_S`` each), ``wall_s`` the wall time of the row.
+
+    python benchmarks/bench_touch.py --json [--objects cylinder,jug] [--hands allegro] [--trials 10]
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import emit, parser
+
+BUILTIN = ["cylinder", "jug", "spray_bottle", "sphere", "box"]
+PROBE_S = 1.0  # a single-finger touch: 3 cm in and out at the guarded search's 2-3 cm/s, about 1 s
+
+
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float | None, float | None]:
+    """The Wilson score interval of k successes in n trials."""
+    if n == 0:
+        return None, None
+    p = k / n
+    d = 1 + z * z / n
+    c = (p + z * z / (2 * n)) / d
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
+    return round(c - h, 3), round(c + h, 3)
+
+
+def _stages(source: str, hand: str, args):
+    """The pipeline's model, plan and configure stages (files in a throwaway folder)."""
+    from gpgrasp.experiments.pipeline import Pipeline, _Stages
+    from gpgrasp.hands import Hand
+    from gpgrasp.objects import load_object
+
+    cfg = Pipeline(hand=hand, s_thresh=args.s_thresh, starts=args.starts, grasps=args.grasps, seed=args.seed)
+    with tempfile.TemporaryDirectory() as tmp:
+        st = _Stages(cfg, load_object(source), Hand.load(hand), Path(tmp), False)
+        st.model()
+        st.plan()
+        st.configure()
+    return st
+
+
+def run_row(label: str, source: str, hand: str, args) -> dict:
+    from gpgrasp.execution import TrialSettings, trial_seed
+    from gpgrasp.experiments.regrasp import RegraspOptions, regrasp, summarize
+
+    t0 = time.perf_counter()
+    try:
+        st = _stages(source, hand, args)
+    except ValueError as exc:
+        return {"object": label, "hand": hand, "note": str(exc)[:80], "wall_s": time.perf_counter() - t0}
+    settings = TrialSettings(disturbance=False).knowing(gp=st.gp)
+    obj = st._object_source()
+    chains, explored = [], []
+    for r in st.selected:
+        for t in range(args.trials):
+            common = {
+                "controller": args.controller,
+                "seed": trial_seed(args.seed, r.index, t),
+                "settings": settings,
+                "table_z_obj": st._table_z(),
+            }
+            start = (r.index, r.grasp, r.best)
+            chains.append(
+                regrasp(st.gp, hand, obj, start, options=RegraspOptions(rounds=args.rounds), **common)
+            )
+            if args.explore:
+                opts = RegraspOptions(rounds=0, explore=args.explore)
+                explored.append(regrasp(st.gp, hand, obj, start, options=opts, **common))
+    s = summarize(chains)
+    n = s["chains"]
+    single, after = s["single_shot_successes"], s["successes"]
+    ex = sum(c.success for c in explored)
+    spent = sum(c.touches_spent for c in chains)
+    ex_spent = sum(c.explored for c in explored)
+    sim = s["simulated_seconds"] + sum(
+        r["simulated_seconds"] for c in explored for r in c.rounds
+    ) + PROBE_S * ex_spent  # fmt: skip
+    return {
+        "object": label,
+        "hand": hand,
+        "trials": n,
+        "single": single,
+        "single_ci": wilson(single, n),
+        "after": after,
+        "after_ci": wilson(after, n),
+        "gain_pts": round(100.0 * (after - single) / n, 1) if n else None,
+        "regrasped": s["regrasped"],
+        "touches": spent,
+        "regrasp_gain_per_touch": round((after - single) / spent, 4) if spent else None,
+        "explore": ex if explored else None,
+        "explore_ci": wilson(ex, len(explored)) if explored else None,
+        "explore_gain_per_touch": round((ex - single) / ex_spent, 4) if ex_spent else None,
+        "var_ratio": None if s["final_variance_ratio"] is None else round(s["final_variance_ratio"], 3),
+        "round_s": None if s["round_seconds_median"] is None else round(s["round_seconds_median"], 3),
+        "sim_s": round(sim, 1),
+        "wall_s": round(time.perf_counter() - t0, 1),
+        "reasons": sorted(
+            {r["regrasp_reason"].split(":")[0] for c in chains for r in c.rounds if r["regrasp_reason"]}
+        ),
+    }
+
+
+def main() -> None:
+    p = parser(__doc__.splitlines()[0])
+    p.add_argument("--objects", default=",".join(BUILTIN) + ",shared", help="comma list; 'shared' adds them")
+    p.add_argument("--hands", default="allegro,barrett")
+    p.add_argument("--trials", type=int, default=10, help="seeded trials per grasp")
+    p.add_argument("--grasps", type=int, default=1, help="executed grasps per object and hand")
+    p.add_argument("--rounds", type=int, default=2, help="re-grasp rounds at most")
+    p.add_argument("--explore", type=int, default=2, help="exploratory touches (0: not measured)")
+    p.add_argument("--s-thresh", type=float, default=0.10)
+    p.add_argument("--starts", type=int, default=60)
+    p.add_argument("--controller", default="uncertainty", choices=("uncertainty", "position"))
+    args = p.parse_args()
+    from bench_synthesis import SHARED, _shared
+
+    sources = []
+    for name in args.objects.split(","):
+        if name == "shared":
+            sources += [(n, path) for n in SHARED if (path := _shared(n))]
+        elif name in SHARED:
+            if path := _shared(name):
+                sources.append((name, path))
+        else:
+            sources.append((name, name))
+    t0 = time.perf_counter()
+    rows = [run_row(label, src, hand, args) for label, src in sources for hand in args.hands.split(",")]
+    n = sum(r.get("trials", 0) for r in rows)
+    single = sum(r.get("single", 0) for r in rows)
+    after = sum(r.get("after", 0) for r in rows)
+    ratios = [r["var_ratio"] for r in rows if r.get("var_ratio") is not None]
+    rounds = [r["round_s"] for r in rows if r.get("round_s") is not None]
+    extra = {
+        "command": " ".join(sys.argv),
+        "total_trials": n,
+        "single_shot": f"{single}/{n}",
+        "after_regrasps": f"{after}/{n}",
+        "gain_points": round(100.0 * (after - single) / n, 1) if n else None,
+        "target_gain_points": 25,
+        "var_ratio_mean_of_rows": round(sum(ratios) / len(ratios), 3) if ratios else None,
+        "round_s_median_of_rows": sorted(rounds)[len(rounds) // 2] if rounds else None,
+        "wall_s": round(time.perf_counter() - t0, 1),
+    }
+    columns = ["object", "hand", "trials", "single", "single_ci", "after", "after_ci", "gain_pts",
+               "regrasped", "touches", "explore", "explore_ci", "explore_gain_per_touch", "var_ratio",
+               "round_s", "sim_s", "wall_s", "reasons"]  # fmt: skip
+    emit("bench_touch", columns, rows, args.json, extra)
+
+
+if __name__ == "__main__":
+    main()

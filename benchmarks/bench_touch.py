@@ -43,7 +43,7 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float | None, float | None]
     d = 1 + z * z / n
     c = (p + z * z / (2 * n)) / d
     h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return round(c - h, 3), round(c + h, 3)
+    return round(max(0.0, c - h), 3), round(min(1.0, c + h), 3)
 
 
 def _stages(source: str, hand: str, args):
@@ -120,6 +120,11 @@ def run_row(label: str, source: str, hand: str, args) -> dict:
             {r["regrasp_reason"].split(":")[0] for c in chains for r in c.rounds if r["regrasp_reason"]}
         ),
     }
+
+
+def _kind(reason: str) -> str:
+    """A re-grasp reason without its numbers and fingers."""
+    return "touch far from plan" if reason.startswith("touch ") else reason.split(":")[0]
 
 
 def main() -> None:

@@ -117,7 +117,7 @@ def run_row(label: str, source: str, hand: str, args) -> dict:
         "sim_s": round(sim, 1),
         "wall_s": round(time.perf_counter() - t0, 1),
         "reasons": sorted(
-            {r["regrasp_reason"].split(":")[0] for c in chains for r in c.rounds if r["regrasp_reason"]}
+            {_kind(r["regrasp_reason"]) for c in chains for r in c.rounds if r["regrasp_reason"]}
         ),
     }
 

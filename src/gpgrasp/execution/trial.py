@@ -73,6 +73,14 @@ from .controller import (
 )
 from .scene import Scene, prepare_object
 from .settings import TrialSettings
+from .touch import (
+    TOUCH_STREAM,
+    TouchObservation,
+    TouchRecorder,
+    TouchSensing,
+    noisy_touch,
+    to_object_frame,
+)
 
 __all__ = [
     "CONTROLLER_NAMES",
@@ -82,6 +90,7 @@ __all__ = [
     "check_configuration",
     "get_hand",
     "get_scene",
+    "probe_touches",
     "run_trial",
     "trial_seed",
 ]
@@ -125,6 +134,9 @@ class TrialResult:
     ``lifted`` is False where the closing failed (the reason says why: "finger missed", "joint
     limit", "closing timeout") and the hand did not lift (``shift_m``, ``turn_deg`` and
     ``hold_forces_n`` are then 0, every disturbance direction fails).
+    ``touches``: with touch sensing on (the cell's ``"touch"``, :mod:`gpgrasp.execution.touch`),
+    each contact finger's first touch and the free-space path of each finger that touched nothing,
+    in the robot's object frame (the nominal pose); empty otherwise.
     """
 
     grasp: int
@@ -154,10 +166,13 @@ class TrialResult:
     searched_m: tuple = ()
     search_limit_m: tuple = ()
     approach_error_m: float = 0.0
+    touches: tuple = ()
     frames: dict | None = field(default=None, repr=False, compare=False)
 
     def to_dict(self) -> dict:
-        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "frames"}
+        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("frames", "touches")}
+        if self.touches:  # only trials run with touch sensing have them (the record is otherwise as before)
+            d["touches"] = [t.to_dict() for t in self.touches]
         d["disturbance"] = dict(self.disturbance)
         d["perturbation"] = dict(self.perturbation)
         for key in (
@@ -236,8 +251,30 @@ def get_scene(hand_key: str, object_key: str, settings: TrialSettings) -> Scene:
 
 # ----------------------------------------------------------------------------- one trial
 def run_trial(cell: dict) -> TrialResult:
-    """Run one trial from plain data (see :func:`cells_for` for the cell's keys)."""
+    """Run one trial from plain data (see :func:`cells_for` for the cell's keys; ``"touch"``, a
+    :class:`~gpgrasp.execution.touch.TouchSensing` dict, records the touches)."""
     t_wall = time.perf_counter()
+    return _trial_of(cell).run(t_wall)
+
+
+def probe_touches(cell: dict, points_m, normals, reach_m: tuple = (0.03, 0.03)) -> tuple:
+    """Exploratory single-finger touches before the grasp of ``cell`` (issue 14), in its world
+    (the cell's seed: the perturbed pose, settled, the hand away).
+
+    For each point and outward unit normal (k, 3) of the object as the robot knows it (its object
+    frame), a fingertip moves along the normal from ``reach_m[0]`` outside the point to
+    ``reach_m[1]`` inside it (the nominal pose maps the line into the world). The first surface of
+    the true object on that line is a touch (the pads' noise, :class:`TouchSensing` of the cell's
+    ``"touch"``, in the nominal frame); a line that meets nothing gives free-space points. The
+    fingertip is a point (no pad radius) and moves kinematically: the object is not pushed.
+    """
+    trial = _trial_of({**cell, "touch": cell.get("touch") or {}})
+    trial.perturb()
+    return trial.probe(points_m, normals, reach_m)
+
+
+def _trial_of(cell: dict) -> Trial:
+    """The :class:`Trial` of a cell, every part checked."""
     try:
         hand_key = str(cell["hand"])
         object_key = str(cell["object"])
@@ -249,12 +286,11 @@ def run_trial(cell: dict) -> TrialResult:
     except KeyError as exc:
         raise ValueError(f"trial cell lacks {exc}") from None
     settings = TrialSettings.from_dict(cell.get("settings"))
+    touch = None if cell.get("touch") is None else TouchSensing.from_dict(cell["touch"])
     hand = get_hand(hand_key)
     check_configuration(hand, cfg, grasp)
     scene = get_scene(hand_key, object_key, settings)
-    return Trial(scene, grasp, cfg, controller, seed, grasp_index, settings, bool(cell.get("record"))).run(
-        t_wall
-    )
+    return Trial(scene, grasp, cfg, controller, seed, grasp_index, settings, bool(cell.get("record")), touch)
 
 
 def check_configuration(hand: Hand, cfg: HandConfiguration, grasp: GraspCandidate) -> None:
@@ -290,6 +326,7 @@ class _Closing:
     finger_status: tuple = ()
     searched_m: tuple = ()
     search_limit_m: tuple = ()
+    touches: tuple = ()
 
 
 class Trial:
@@ -297,10 +334,12 @@ class Trial:
 
     State shared by the phases: the scene, the robot's plan (``targets``, the controller ``ctl``,
     the nominal and pre-grasp hand poses) and ``table_force`` (the largest hand-table force seen
-    while approaching and closing).
+    while approaching and closing). With ``touch`` (a :class:`~gpgrasp.execution.touch.TouchSensing`)
+    the closing records the fingers' touches (its noise drawn from a stream of its own, so the
+    trial is otherwise the same as without).
     """
 
-    def __init__(self, scene, grasp, cfg, controller, seed, grasp_index, settings, record):
+    def __init__(self, scene, grasp, cfg, controller, seed, grasp_index, settings, record, touch=None):
         self.scene, self.grasp, self.cfg = scene, grasp, cfg
         self.controller_name, self.seed, self.grasp_index = controller, seed, grasp_index
         self.s, self.record = settings, record
@@ -315,6 +354,8 @@ class Trial:
         self.push = None  # the planned push directions, once known (rolling contact)
         self.table_force = 0.0
         self.approach_error_m = 0.0
+        self.touch = touch
+        self.touch_rec: TouchRecorder | None = None
 
     # -- recording --------------------------------------------------------------------------
     def _capture(self, phase: str) -> None:
@@ -426,6 +467,7 @@ class Trial:
             searched_m=closing.searched_m,
             search_limit_m=closing.search_limit_m,
             approach_error_m=self.approach_error_m,
+            touches=closing.touches,
             wall_seconds=time.perf_counter() - t_wall,
             perturbation=perturbation,
             frames=frames,
@@ -445,6 +487,9 @@ class Trial:
         self.obj2world = self.obj2world_nom.copy()
         self.obj2world[:3, :3] = _rot_z(yaw)
         self.obj2world[:2, 3] += dxy
+        if self.touch is not None:
+            stream = np.random.default_rng([self.seed, TOUCH_STREAM])
+            self.touch_rec = TouchRecorder(self.fingers, self.touch, self.obj2world_nom, stream)
         return {"dx_m": float(dxy[0]), "dy_m": float(dxy[1]), "yaw_deg": math.degrees(yaw), "friction": fric}
 
     def plan(self) -> None:
@@ -567,20 +612,12 @@ class Trial:
             x_c, J, f_c = self._read()
             f = self._filter(f_c, s.control_dt)
             searching = None
+            if self.touch_rec is not None:
+                self.touch_rec.observe(scene, x_c, f, s.contact_n)
             if s.guarded:
                 past = past_contact(x_plan, x_c, push)
                 searched = np.maximum(searched, past)
-                searching = (f < s.contact_n) & (past >= -s.controller.reach_tol_m) & ~gave_up
-                for i in range(k):
-                    if gave_up[i]:
-                        continue
-                    if status[i] == "searching" and f[i] >= s.contact_n:  # the search touched here
-                        ctl.retarget(i, x_c[i])
-                    if searching[i] and past[i] >= limit_m[i]:
-                        status[i], gave_up[i], searching[i] = "finger missed", True, False
-                    else:
-                        status[i] = "searching" if searching[i] else "closing"
-            if s.guarded:
+                searching = self._guard(x_c, f, past, limit_m, status, gave_up)
                 q, tol = scene.joints(), s.joint_limit_tol_rad
                 lower, upper = q <= scene.joint_lo + tol, q >= scene.joint_hi - tol
                 dq, info = ctl.step(
@@ -640,7 +677,25 @@ class Trial:
             finger_status=final,
             searched_m=tuple(float(max(v, 0.0)) for v in searched),
             search_limit_m=tuple(float(v) for v in limit_m),
+            touches=() if self.touch_rec is None else self.touch_rec.observations(final),
         )
+
+    def _guard(self, x_c, f, past, limit_m, status: list, gave_up: np.ndarray) -> np.ndarray:
+        """One step of the guarded closing's bookkeeping (``status`` and ``gave_up`` updated in
+        place): which fingers search, a search that touched retargeted there, a search past its
+        limit a miss."""
+        s = self.s
+        searching = (f < s.contact_n) & (past >= -s.controller.reach_tol_m) & ~gave_up
+        for i in range(len(f)):
+            if gave_up[i]:
+                continue
+            if status[i] == "searching" and f[i] >= s.contact_n:  # the search touched here
+                self.ctl.retarget(i, x_c[i])
+            if searching[i] and past[i] >= limit_m[i]:
+                status[i], gave_up[i], searching[i] = "finger missed", True, False
+            else:
+                status[i] = "searching" if searching[i] else "closing"
+        return searching
 
     def _palm_offset(self) -> tuple[np.ndarray, np.ndarray]:
         """``(R, t)`` taking the planned palm frame into the palm's measured frame (the arm's
@@ -827,6 +882,36 @@ class Trial:
             out[name] = bool(sh < s.dgb_max_shift_m and tu < s.dgb_max_turn_deg)
             scene.push_object(np.zeros(3))
         return out
+
+    def probe(self, points_m, normals, reach_m: tuple) -> tuple:
+        """:func:`probe_touches` after :meth:`perturb`: the object settles with the hand 1 m
+        above it, then each line is cast against the object's collision geoms."""
+        s, scene = self.s, self.scene
+        P = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
+        Nrm = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
+        away = np.eye(4)
+        away[2, 3] = 1.0
+        scene.reset(self.obj2world, away, self.hand.zero_pose, self.scene.obj.friction)
+        for _ in range(round(s.settle_s / s.control_dt)):
+            scene.step(self.nsub)
+        R, t = self.obj2world_nom[:3, :3], self.obj2world_nom[:3, 3]
+        out = []
+        for i, (p, n) in enumerate(zip(P, Nrm, strict=True)):
+            start = R @ (p + reach_m[0] * n) + t
+            u = -(R @ n)
+            hit = scene.ray_to_object(start, u, reach_m[0] + reach_m[1])
+            name = f"probe {i}"
+            if hit is None:
+                line = start + np.linspace(0.0, reach_m[0] + reach_m[1], self.touch.free_points)[:, None] * u
+                out.append(
+                    TouchObservation(name, "free", to_object_frame(line, self.obj2world_nom), None, 0.0, 0.0)
+                )
+                continue
+            q, m = noisy_touch(hit[0], hit[1], self.touch_rec.rng, self.touch)
+            pm = to_object_frame(q, self.obj2world_nom)
+            nm = to_object_frame(m, self.obj2world_nom, directions=True)
+            out.append(TouchObservation(name, "contact", pm, nm, 0.0, 0.0))
+        return tuple(out)
 
     def _watch_table(self) -> None:
         self.table_force = max(self.table_force, self.scene.contact_summary()["hand_table_force_n"])

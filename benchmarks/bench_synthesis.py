@@ -16,7 +16,15 @@ poses. Figures per row:
   planner's grasps (``--starts``) configured by stage 3 (``configure_in_groups``, until 3 are
   realizable), how many grasps it tried and how many got a collision-free configuration. Its
   configurations (colliding ones too) are the synthesis's stage-3 seeds, besides ``--seeds``
-  sampled approaches; ``pass_stage3_seeds`` / ``pass_sampled_seeds`` split the pass rate.
+  sampled approaches; ``pass_stage3_seeds`` / ``pass_sampled_seeds`` split the pass rate. The
+  synthesis is seeded, as the pipeline's hand route, by the first ``STAGE3_MAX_TRIED`` grasps
+  stage 3 tried;
+* ``lift_hand`` / ``lift_paper`` (with ``--execute TRIALS``): each route's first ``--grasps``
+  grasps (the synthesis's ranking; stage 3's realizable ones in the pipeline's order), each
+  executed TRIALS times with the uncertainty-aware controller, the robot knowing the GP's mass
+  estimate: the fraction of trials that lift and hold (the paper's stable grasp). A row with no
+  grasp to execute counts as 0 % in ``lift_*_min_of_rows``; ``failures_*`` count the causes.
+  ``--set FIELD=VALUE`` overrides any SynthesisOptions field (e.g. ``clearance_m=0.008``).
 
     python benchmarks/bench_synthesis.py --json [--seeds 8] [--starts 60] [--objects jug] [--hands barrett]
                                          [--execute 10 [--grasps 3] [--workers 2]]
@@ -97,6 +105,7 @@ def run_one(label, source, hand, seeds, seed, starts, stage3=True, overrides=Non
     from gpgrasp.shape.gpis import GPIS
     from gpgrasp.shape.modeling import ViewSpec, model_from_mesh
     from gpgrasp.synthesis import SynthesisOptions, stage3_seeds, synthesize_grasps
+    from gpgrasp.synthesis.seeds import STAGE3_MAX_TRIED, seeds_from_stage3
 
     obj = load_object(source)
     hand = Hand.load(hand)
@@ -105,20 +114,22 @@ def run_one(label, source, hand, seeds, seed, starts, stage3=True, overrides=Non
         obj.mesh, ViewSpec(), points=1000, gp=GPIS(), rng=np.random.default_rng(seed), evaluate=False
     ).gp
     sd = SignedDistanceGrid.from_gp(gp)
-    cfgs, results, t3 = [], [], 0.0
-    if stage3:  # the paper's route on the same view: planned contacts, then stage 3
-        t0 = time.perf_counter()
-        with threadpool_limits(1, user_api="blas"):
-            cfgs, results = stage3_seeds(
-                gp, hand, table_z_obj=table, starts=starts, signed_distance=sd, seed=seed
-            )
-        t3 = time.perf_counter() - t0
-    t0 = time.perf_counter()
     run = run or {}
     n_exec = int(run.get("trials", 0))
     opts = SynthesisOptions(
         seeds=seeds, max_configurations=10**6, plan_approach=n_exec > 0, **(overrides or {})
     )
+    cfgs, results, t3 = [], [], 0.0
+    if stage3:  # the paper's route on the same view: planned contacts, then stage 3
+        t0 = time.perf_counter()
+        with threadpool_limits(1, user_api="blas"):  # the paper's route tries until 3 are realizable
+            _, results = stage3_seeds(
+                gp, hand, table_z_obj=table, starts=starts, signed_distance=sd, seed=seed, max_tried=None
+            )
+        # the hand route's seeds: those of the first STAGE3_MAX_TRIED grasps, as the pipeline's
+        cfgs = seeds_from_stage3(gp, hand, results[:STAGE3_MAX_TRIED], sd, table_z_obj=table, options=opts)
+        t3 = time.perf_counter() - t0
+    t0 = time.perf_counter()
     res = synthesize_grasps(
         gp, hand, table_z_obj=table, seeds=cfgs, options=opts, signed_distance=sd, seed=seed
     )

@@ -259,6 +259,15 @@ def stage3_seeds(
         table_z_obj=table_z_obj,
         options=stage3,
     )
+    seeds = seeds_from_stage3(gp, hand, results, signed_distance, table_z_obj=table_z_obj, options=options)
+    return seeds, results
+
+
+def seeds_from_stage3(gp, hand, results, signed_distance=None, *, table_z_obj=None, options=None) -> list:
+    """The synthesis's seeds from stage 3's ``results`` (GraspConfigurations): every
+    configuration (colliding ones too), and for a grasp stage 3 kept none for, its query's
+    placements (:func:`planned_placements`) screened by :func:`screen_seeds` where
+    ``signed_distance`` is given (:func:`stage3_seeds`)."""
     seeds = []
     for r in results:
         if r.configurations:
@@ -272,7 +281,7 @@ def stage3_seeds(
         ok, _ = screen_seeds(gp, hand, T, Q, signed_distance, table_z_obj=table_z_obj, options=options)
         drop = {i for i, keep in zip(placed, ok, strict=True) if not keep}
         seeds = [c for i, c in enumerate(seeds) if i not in drop]
-    return seeds, results
+    return seeds
 
 
 def planned_placements(hand, grasp, per_grasp: int = 2) -> list:

@@ -96,6 +96,41 @@ def execute(hand, source, gp, grasps, trials, seed, workers):
     return sum(r["successes"] for r in rows), sum(r["trials"] for r in rows), causes
 
 
+def paper_route(gp, hand, table, starts, sd, seed, opts):
+    """The hand route's seeds as the pipeline's (:func:`~gpgrasp.synthesis.stage3_seeds`: the
+    first ``STAGE3_MAX_TRIED`` grasps configured, placements of the rest), and the paper's route:
+    stage 3 on the planned grasps, the smallest summed variance first, until 3 are realizable
+    (the first ``STAGE3_MAX_TRIED`` results are the same grasps, configured once)."""
+    from gpgrasp.ik import CollisionOptions, ConfigureOptions, ScreenOptions, configure_in_groups
+    from gpgrasp.planning.planner import PlannerSettings, plan_grasps
+    from gpgrasp.synthesis import stage3_seeds
+    from gpgrasp.synthesis.seeds import STAGE3_MAX_TRIED
+
+    settings = PlannerSettings(starts=int(starts), contacts=len(hand.contact_fingers), seed=seed)
+    grasps = list(plan_grasps(gp, settings, workers=1).grasps)
+    order = sorted(range(len(grasps)), key=lambda i: (float(grasps[i].variances.sum()), i))
+    cfgs, results = stage3_seeds(
+        gp, hand, table_z_obj=table, grasps=grasps, signed_distance=sd, seed=seed, options=opts, order=order
+    )
+    missing = 3 - sum(r.best is not None for r in results)
+    if missing > 0 and len(order) > STAGE3_MAX_TRIED:
+        stage3 = ConfigureOptions(
+            screen=ScreenOptions(seed=seed, degenerate="skip"),
+            collision=CollisionOptions(keep_colliding=True),
+        )
+        results += configure_in_groups(
+            grasps,
+            hand,
+            gp,
+            order[STAGE3_MAX_TRIED:],
+            missing,
+            signed_distance=sd,
+            table_z_obj=table,
+            options=stage3,
+        )
+    return cfgs, results
+
+
 def run_one(label, source, hand, seeds, seed, starts, stage3=True, overrides=None, run=None):
     from threadpoolctl import threadpool_limits
 
@@ -104,8 +139,7 @@ def run_one(label, source, hand, seeds, seed, starts, stage3=True, overrides=Non
     from gpgrasp.objects import load_object
     from gpgrasp.shape.gpis import GPIS
     from gpgrasp.shape.modeling import ViewSpec, model_from_mesh
-    from gpgrasp.synthesis import SynthesisOptions, stage3_seeds, synthesize_grasps
-    from gpgrasp.synthesis.seeds import STAGE3_MAX_TRIED, seeds_from_stage3
+    from gpgrasp.synthesis import SynthesisOptions, synthesize_grasps
 
     obj = load_object(source)
     hand = Hand.load(hand)
@@ -122,12 +156,8 @@ def run_one(label, source, hand, seeds, seed, starts, stage3=True, overrides=Non
     cfgs, results, t3 = [], [], 0.0
     if stage3:  # the paper's route on the same view: planned contacts, then stage 3
         t0 = time.perf_counter()
-        with threadpool_limits(1, user_api="blas"):  # the paper's route tries until 3 are realizable
-            _, results = stage3_seeds(
-                gp, hand, table_z_obj=table, starts=starts, signed_distance=sd, seed=seed, max_tried=None
-            )
-        # the hand route's seeds: those of the first STAGE3_MAX_TRIED grasps, as the pipeline's
-        cfgs = seeds_from_stage3(gp, hand, results[:STAGE3_MAX_TRIED], sd, table_z_obj=table, options=opts)
+        with threadpool_limits(1, user_api="blas"):
+            cfgs, results = paper_route(gp, hand, table, starts, sd, seed, opts)
         t3 = time.perf_counter() - t0
     t0 = time.perf_counter()
     res = synthesize_grasps(

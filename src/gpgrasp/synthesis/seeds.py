@@ -25,9 +25,10 @@ SCREEN_SPACING_M = 0.015  # the stage-3 screen's surface points (gpgrasp.ik.conf
 CLOSE_STEPS = 24  # steps of the closing path of the flexion joints
 CLOSE_FROM, CLOSE_TO = 0.05, 0.95  # the path, as fractions of the flexion joints' ranges
 #: Planned grasps stage 3 configures at most for the synthesis's seeds (:func:`stage3_seeds`):
-#: two of its groups. On the built-in objects' partial views the seeds from further grasps added
-#: no synthesis that passed, and stage 3 spent about 1 s on each grasp it could not realize (51 s
-#: of the spray bottle's run).
+#: two of its groups; the grasps after them give their query's placements only. Stage 3 spends
+#: about 0.6 s on a grasp it cannot realize (the spray bottle's 52 grasps took 32 s, a bottle's
+#: 497 in a default run 290 s). What it costs: on the jug's partial view (seed 0) the 6 colliding
+#: stage-3 configurations of grasps 17-50, 2 of which synthesized a passing grasp.
 STAGE3_MAX_TRIED = 16
 STANDOFFS_M = np.linspace(-0.03, 0.12, 16)  # palm moved back along the approach by these
 
@@ -227,7 +228,8 @@ def stage3_seeds(
     :func:`~gpgrasp.ik.configure_in_groups` until ``wanted`` are realizable (``order``, indices
     into ``grasps``, to configure them in another order), at most ``max_tried`` of them (None:
     all; a seed needs no realizable configuration, and stage 3 costs about 1 s a grasp where
-    none is). A grasp stage 3 kept
+    none is); while fewer than ``wanted`` are realizable, the grasps beyond ``max_tried`` give
+    their query's placements (eqs. 23-24, no refinement), screened. A grasp stage 3 kept
     no configuration for (its refinements self-collided or missed the contacts) gives its query's
     placements instead (:func:`planned_placements`), screened by :func:`screen_seeds` (with
     ``options``, a SynthesisOptions) when ``signed_distance`` is given. Returns ``(seeds,
@@ -245,7 +247,9 @@ def stage3_seeds(
         return [], []
     if order is None:
         order = sorted(range(len(grasps)), key=lambda i: (float(grasps[i].variances.sum()), i))
-    order = list(order)[: None if max_tried is None else check_int("max_tried", max_tried, minimum=1)]
+    order = list(order)
+    n_tried = len(order) if max_tried is None else check_int("max_tried", max_tried, minimum=1)
+    order, rest = order[:n_tried], order[n_tried:]
     stage3 = ConfigureOptions(
         screen=ScreenOptions(seed=seed, degenerate="skip"), collision=CollisionOptions(keep_colliding=True)
     )
@@ -260,7 +264,22 @@ def stage3_seeds(
         options=stage3,
     )
     seeds = seeds_from_stage3(gp, hand, results, signed_distance, table_z_obj=table_z_obj, options=options)
+    if rest and sum(r.best is not None for r in results) < wanted:
+        seeds += _screened_placements(
+            gp, hand, [grasps[i] for i in rest], signed_distance, table_z_obj, options
+        )
     return seeds, results
+
+
+def _screened_placements(gp, hand, grasps, signed_distance, table_z_obj, options) -> list:
+    """The query's placements (:func:`planned_placements`) of ``grasps`` stage 3 did not try,
+    screened as the others (:func:`screen_seeds`)."""
+    placed = [c for g in grasps for c in planned_placements(hand, g)]
+    if not placed or signed_distance is None:
+        return placed
+    T, Q = np.stack([c[0] for c in placed]), np.stack([c[1] for c in placed])
+    ok, _ = screen_seeds(gp, hand, T, Q, signed_distance, table_z_obj=table_z_obj, options=options)
+    return [c for c, keep in zip(placed, ok, strict=True) if keep]
 
 
 def seeds_from_stage3(gp, hand, results, signed_distance=None, *, table_z_obj=None, options=None) -> list:

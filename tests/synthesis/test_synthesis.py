@@ -161,6 +161,32 @@ def test_bad_options_are_value_errors():
         SynthesisOptions(max_pad_angle_deg=95.0)
     with pytest.raises(ValueError):
         SynthesisOptions(seeds=-1)
+    with pytest.raises(ValueError, match="rank"):
+        SynthesisOptions(rank="best")
+    with pytest.raises(ValueError, match="normal_margin_sigmas"):
+        SynthesisOptions(normal_margin_sigmas=-1.0)
+    with pytest.raises(ValueError, match="hold_mu"):
+        SynthesisOptions(hold_mu=0.0)
+
+
+@pytest.mark.slow
+def test_narrowed_cones_and_the_hold_ranking(cylinder_gp):
+    """Cones narrowed by the normals' uncertainty keep a subset of the passing solves (the same
+    solves, a stricter test); the hold ranking orders the kept ones by eq. (28)'s largest force."""
+    gp, table = cylinder_gp
+    base = dict(seeds=3, max_configurations=10, plan_approach=False)
+    plain = synthesize_grasps(gp, "allegro", table_z_obj=table, options=SynthesisOptions(**base))
+    robust = synthesize_grasps(
+        gp, "allegro", table_z_obj=table, options=SynthesisOptions(normal_margin_sigmas=3.0, **base)
+    )
+    assert plain.started > 0 and any(a["passed"] for a in plain.attempts)
+    assert [a["closure"] for a in plain.attempts] == [a["closure"] for a in robust.attempts]
+    assert all(a["passed"] <= b["passed"] for a, b in zip(robust.attempts, plain.attempts, strict=True))
+    assert all(len(a["normal_std_deg"]) == 3 for a in robust.attempts)
+    held = synthesize_grasps(gp, "allegro", table_z_obj=table, options=SynthesisOptions(rank="hold", **base))
+    forces = [g.configurations[0].synthesis["hold_force_n"] for g in held.grasps]
+    finite = [f for f in forces if f is not None]
+    assert finite == sorted(finite) and forces[: len(finite)] == finite  # those that cannot hold last
 
 
 def test_cone_weights_of_the_projection_balance_a_balanced_set(cylinder_gp):

@@ -99,6 +99,7 @@ class SynthesisOptions:
     self_margin_m: float | None = 0.002
     rank: str = "alignment"
     hold_mu: float = 0.5
+    normal_margin_sigmas: float = 0.0
     ipopt: dict | None = None
 
     def __post_init__(self):
@@ -123,6 +124,8 @@ class SynthesisOptions:
         ):
             check_positive(name, getattr(self, name))
         check_positive("hold_mu", self.hold_mu)
+        if not (math.isfinite(self.normal_margin_sigmas) and self.normal_margin_sigmas >= 0.0):
+            raise ValueError(f"normal_margin_sigmas must be >= 0, got {self.normal_margin_sigmas}")
         if self.rank not in RANKINGS:
             raise ValueError(f"rank must be one of {', '.join(RANKINGS)}, got {self.rank!r}")
         if self.max_pad_angle_deg is not None and not 0.0 < self.max_pad_angle_deg < 90.0:
@@ -288,20 +291,33 @@ def _check_size(gp, hand, fingers) -> None:
 
 def _judge(gp, hand, nlp, checker, fingers, x, par, opt) -> dict:
     """The stage-3 tests and the synthesis figures of one solve."""
-    from ..planning.wrenches import contact_centre_distance, form_closure, primitive_wrenches
+    from ..planning.wrenches import (
+        contact_centre_distance,
+        form_closure,
+        max_margin,
+        narrowed_mu,
+        primitive_wrenches,
+    )
 
     lo, hi = hand.joint_limits[:, 0], hand.joint_limits[:, 1]
     joints = np.clip(x[6 : 6 + hand.dof], lo, hi)
     hand2obj = nlp.pose(x, par)
     pads_n = nlp.kinematics(x, par)[0]
     pads_m = gp.to_metric(pads_n)
-    pr = gp.predict(pads_m)
+    pr = gp.predict(pads_m, w_cov=True)
     dist = np.abs(pr.d) / np.maximum(np.linalg.norm(pr.w, axis=1), 1e-12) * gp.scale_
     normals = pr.w / np.maximum(np.linalg.norm(pr.w, axis=1, keepdims=True), 1e-12)
     other, pad, table = checker.depth(joints, hand2obj, fingers)
     collides = bool(other > checker.tolerance_m or pad > checker.pad_depth_m or table > checker.tolerance_m)
     selfc = bool(hand.self_collision(joints)[0])
     ct = form_closure(primitive_wrenches(pads_n, normals, opt.mu, opt.cone_edges))
+    robust = ct.closure
+    if ct.closure and opt.normal_margin_sigmas > 0:  # cones narrowed by the normals' uncertainty
+        margin = np.minimum(
+            opt.normal_margin_sigmas * pr.normal_std, 0.95 * max_margin(opt.mu, opt.cone_edges)
+        )
+        mu_eff = narrowed_mu(opt.mu, margin, opt.cone_edges)
+        robust = form_closure(primitive_wrenches(pads_n, normals, mu_eff, opt.cone_edges)).closure
     _, U = hand.fk(joints, fingers)
     cos = -np.einsum("ij,kj,ki->k", hand2obj[:3, :3], U[0], normals)
     ang = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
@@ -310,6 +326,7 @@ def _judge(gp, hand, nlp, checker, fingers, x, par, opt) -> dict:
         and not selfc
         and dist.max() <= opt.max_pad_distance_m
         and ct.closure
+        and robust
         and pr.cov.max() <= opt.s_thresh * 1.05
     )
     return {
@@ -321,6 +338,8 @@ def _judge(gp, hand, nlp, checker, fingers, x, par, opt) -> dict:
         "pad_angle_deg": ang.tolist(),
         "variances": pr.cov.tolist(),
         "closure": bool(ct.closure),
+        "robust_closure": bool(robust),
+        "normal_std_deg": np.degrees(pr.normal_std).tolist(),
         "closure_margin": float(ct.margin),
         "Q_cm": 100.0 * contact_centre_distance(pads_n) * gp.scale_,
         "joints": joints,
@@ -458,8 +477,9 @@ def _reason(attempts) -> str:
     far = sum(max(a["pad_distance_m"]) > 0.002 for a in attempts)
     col = sum(a["collision"] for a in attempts)
     selfc = sum(a["self_collision"] for a in attempts)
-    open_ = sum(not a["closure"] for a in attempts)
+    open_ = sum(not (a["closure"] and a.get("robust_closure", True)) for a in attempts)
     return (
         f"none of {n} syntheses passed: {far} left a pad off the GP surface, {col} collided with "
-        f"the GP shape or the table, {selfc} self-collided, {open_} were not in form closure"
+        f"the GP shape or the table, {selfc} self-collided, {open_} were not in form closure "
+        "(with cones narrowed by the normals' uncertainty where asked)"
     )

@@ -67,7 +67,14 @@ class SynthesisOptions:
     self-contact rows); ``quality_nfev`` evaluations, once feasible, move the pads' centroid
     toward the GP's centre (eq. 14) while every constraint stays met (0, the default: feasibility
     only; 20 moved the median Q by under 0.1 mm on the cylinder and cost 56 ms, the constraints
-    being active at the feasible point).
+    being active at the feasible point). ``rank`` orders the kept configurations (see
+    :data:`RANKINGS`; ``hold_mu`` the friction of the ``"hold"`` ranking). ``closure_mu`` (None:
+    ``mu``) asks a passing solve to be in closure at that friction too, e.g. the 0.5 the trials
+    assume (``TrialSettings.assumed_mu``); ``normal_margin_sigmas`` asks it to be in closure with
+    each pad's cone narrowed by that many standard deviations of its GP normal
+    (:func:`~gpgrasp.planning.wrenches.narrowed_mu`; 0, the default: the GP's normals trusted. The
+    GP's normal std at the pads is 40-50 degrees on the cylinder's partial view, and even 0.25
+    sigma left 5 of 10 built-in views, seeds 0 and 1, without a passing synthesis).
     """
 
     seeds: int = 16
@@ -100,6 +107,7 @@ class SynthesisOptions:
     rank: str = "alignment"
     hold_mu: float = 0.5
     normal_margin_sigmas: float = 0.0
+    closure_mu: float | None = None
     ipopt: dict | None = None
 
     def __post_init__(self):
@@ -124,6 +132,8 @@ class SynthesisOptions:
         ):
             check_positive(name, getattr(self, name))
         check_positive("hold_mu", self.hold_mu)
+        if self.closure_mu is not None:
+            check_positive("closure_mu", self.closure_mu)
         if not (math.isfinite(self.normal_margin_sigmas) and self.normal_margin_sigmas >= 0.0):
             raise ValueError(f"normal_margin_sigmas must be >= 0, got {self.normal_margin_sigmas}")
         if self.rank not in RANKINGS:
@@ -312,7 +322,9 @@ def _judge(gp, hand, nlp, checker, fingers, x, par, opt) -> dict:
     selfc = bool(hand.self_collision(joints)[0])
     ct = form_closure(primitive_wrenches(pads_n, normals, opt.mu, opt.cone_edges))
     robust = ct.closure
-    if ct.closure and opt.normal_margin_sigmas > 0:  # cones narrowed by the normals' uncertainty
+    if ct.closure and opt.closure_mu is not None:  # in closure at the friction the robot assumes too
+        robust = form_closure(primitive_wrenches(pads_n, normals, opt.closure_mu, opt.cone_edges)).closure
+    if robust and opt.normal_margin_sigmas > 0:  # cones narrowed by the normals' uncertainty
         margin = np.minimum(
             opt.normal_margin_sigmas * pr.normal_std, 0.95 * max_margin(opt.mu, opt.cone_edges)
         )

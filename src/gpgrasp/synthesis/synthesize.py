@@ -74,7 +74,7 @@ class SynthesisOptions:
     each pad's cone narrowed by that many standard deviations of its GP normal
     (:func:`~gpgrasp.planning.wrenches.narrowed_mu`; 0, the default: the GP's normals trusted. The
     GP's normal std at the pads is 40-50 degrees on the cylinder's partial view, and even 0.25
-    sigma left 5 of 10 built-in views, seeds 0 and 1, without a passing synthesis).
+    sigma left 6 of 10 built-in views, seeds 0 and 1, without a passing synthesis).
     """
 
     seeds: int = 16

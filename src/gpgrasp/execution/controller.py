@@ -29,8 +29,11 @@ Readings of the paper made here (each is a parameter in :class:`ControllerParams
   push direction ``u = -R n`` (into the object), ``f_d - f_c = (|f_d| - f_touch) u``.
 
 The position baseline (Sec. 6.5) drives every fingertip to ``x_d`` with one isotropic gain and
-stops a finger for good once its contact force reaches ``stop_force_n`` or it is within
-``reach_tol_m`` of ``x_d``. The grip regulator that holds the object while it is lifted and
+stops a finger for good once its contact force reaches ``stop_force_n`` (0.5 N in the paper) or it
+is within ``reach_tol_m`` of ``x_d``. The paper's baseline is a PI controller, hand-tuned
+(footnote 8): :func:`pi_velocity` adds ``k_i`` times the integral of the position error
+(:func:`integrate_error`, clamped against wind-up) to the P term; ``k_i = 0`` (the default) is the
+P controller of earlier releases. The grip regulator that holds the object while it is lifted and
 shaken (shared by both controllers, standing in for the object-level impedance controller of the
 paper's [6]) is the force term alone, squeezing only: ``grip_gain max(f_d - f_c, 0)`` along the
 push direction for fingers in contact.
@@ -61,7 +64,9 @@ __all__ = [
     "force_gain",
     "grip_velocity",
     "guarded_velocity",
+    "integrate_error",
     "past_contact",
+    "pi_velocity",
     "position_covariance",
     "position_gain",
     "search_distance",
@@ -88,10 +93,18 @@ class ControllerParams:
     44 % at 3e-2 and at 0.1. ``position_sigma_m`` and ``force_sigma_n``
     are the floors described in the module docstring; ``force_sigma_n`` is also the standard
     deviation of the simulated sensor noise (the paper's BioTac calibration: about 0.1 N normal).
-    ``k_iso`` (1/s) is the position baseline's isotropic gain; by default the gain the
-    uncertainty-aware controller uses on an axis with no shape uncertainty,
-    ``alpha_p / position_sigma_m^2``. ``stop_force_n`` and ``reach_tol_m`` stop the baseline's
-    fingers (Sec. 6.5: 0.5 N). ``max_tip_speed`` (m/s) caps every commanded fingertip velocity,
+    ``k_iso`` (1/s) is the position baseline's isotropic (proportional) gain; by default the gain
+    the uncertainty-aware controller uses on an axis with no shape uncertainty,
+    ``alpha_p / position_sigma_m^2``. ``k_i`` (1/s^2) is its integral gain (footnote 8: the
+    paper's baseline is PI). With the P term alone a fingertip driven at ``v = k_iso e`` closes
+    the gap exponentially but falls behind wherever the servo lags or joint friction holds it;
+    the integral adds ``k_i`` times the accumulated error, so a lag that persists is made up.
+    On a fingertip that follows its command, ``e'' + k_iso e' + k_i e = 0``: ``k_i = k_iso^2 / 4``
+    (9 /s^2 at 6 /s) is critically damped, larger values overshoot (for a finger meeting a
+    surface: press on past it until the stop force). The default 0 keeps the P baseline of
+    earlier releases and their results; ``gpgrasp tune-controllers`` tunes it with the other
+    gains. ``stop_force_n`` and ``reach_tol_m`` stop the baseline's fingers (Sec. 6.5: 0.5 N).
+    ``max_tip_speed`` (m/s) caps every commanded fingertip velocity,
     ``max_joint_speed`` (rad/s) every joint's; ``damping`` (m) is the damped pseudo-inverse's.
     ``grip_gain`` (m/(N s)) is the grip regulator's (lift, hold, disturbances), one scalar: a
     grip must reach its f_d within a fraction of a second whatever the force's variance, which
@@ -114,6 +127,7 @@ class ControllerParams:
     position_sigma_m: float = 0.005
     force_sigma_n: float = 0.1
     k_iso: float | None = None
+    k_i: float = 0.0
     stop_force_n: float = 0.5
     reach_tol_m: float = 0.002
     max_tip_speed: float = 0.1
@@ -138,6 +152,7 @@ class ControllerParams:
         for name in ("max_tip_speed", "max_joint_speed", "damping"):
             check_positive(name, getattr(self, name))
         check_nonnegative("force_sigma_n", self.force_sigma_n)
+        check_nonnegative("k_i", self.k_i)
         check_nonnegative("search_sigmas", self.search_sigmas)
         check_nonnegative("search_floor_m", self.search_floor_m)
         if self.k_iso is not None:
@@ -277,6 +292,32 @@ def guarded_velocity(v, push_dirs, searching, speed: float) -> np.ndarray:
     along = np.sum(v * u, axis=1, keepdims=True)
     boosted = v + np.maximum(speed - along, 0.0) * u
     return np.where(np.asarray(searching, dtype=bool)[:, None], boosted, v)
+
+
+def pi_velocity(e, integral, k_p: float, k_i: float) -> np.ndarray:
+    """The PI baseline's fingertip velocities (k, 3) m/s (Sec. 6.5, footnote 8):
+    ``k_p e + k_i integral``, with ``e = x_d - x_c`` (k, 3) metres, ``integral`` its time integral
+    (k, 3) m s, ``k_p`` (1/s) and ``k_i`` (1/s^2) isotropic."""
+    check_nonnegative("k_p", k_p)
+    check_nonnegative("k_i", k_i)
+    return k_p * np.asarray(e, dtype=np.float64) + k_i * np.asarray(integral, dtype=np.float64)
+
+
+def integrate_error(integral, e, dt: float, k_i: float, v_max: float, active) -> np.ndarray:
+    """The integral of the position error advanced one control period (k, 3) m s.
+
+    The fingers ``active`` (k,) bool add ``e dt``, the others keep theirs; each finger's integral
+    is then clamped to norm ``v_max / k_i`` (anti-wind-up: the integral term alone never asks for
+    more than ``v_max``, the tip-speed cap, which no command exceeds anyway). With ``k_i = 0`` the
+    integral is not needed and stays zero.
+    """
+    integral = np.asarray(integral, dtype=np.float64)
+    if k_i <= 0:
+        return np.zeros_like(integral)
+    check_positive("dt", dt)
+    act = np.asarray(active, dtype=bool)[:, None]
+    out = integral + np.where(act, np.asarray(e, dtype=np.float64) * dt, 0.0)
+    return _clip_norm(out, check_positive("v_max", v_max) / k_i)
 
 
 def damped_pinv(J: np.ndarray, damping: float) -> np.ndarray:
@@ -547,7 +588,7 @@ class _Closing:
         limits) stay where they are. ``at_lower`` / ``at_upper`` (dof,) bool: joints at their
         limits; those the solution drives further in are left out and the rest solve again
         (:meth:`joint_step`)."""
-        v, info = self.velocity(x_c, f_c)
+        v, info = self.velocity(x_c, f_c, dt)
         if searching is not None and np.any(searching):
             v = guarded_velocity(v, self.targets.push, searching, self.params.search_speed)
         if hold is not None and np.any(hold):
@@ -578,7 +619,8 @@ class UncertaintyController(_Closing):
 
     name = "uncertainty"
 
-    def velocity(self, x_c, f_c) -> tuple[np.ndarray, dict]:
+    def velocity(self, x_c, f_c, dt: float | None = None) -> tuple[np.ndarray, dict]:
+        """The bracket of eq. (25) (``dt`` unused: the law has no state)."""
         t = self.targets
         v, lam = uncertainty_velocity(t.x_d, x_c, t.f_d, f_c, t.push, t.K_P, t.C_F, t.sigma_cov)
         return v, {"lam": lam}
@@ -589,20 +631,26 @@ class UncertaintyController(_Closing):
 
 
 class PositionController(_Closing):
-    """The baseline: v = k_iso (x_d - x_c) until the force reaches stop_force_n or x_c reaches x_d."""
+    """The baseline, PI (footnote 8): ``v = k_iso e + k_i int e dt``, ``e = x_d - x_c``, until the
+    force reaches ``stop_force_n`` or x_c reaches x_d (``k_i = 0``: P control)."""
 
     name = "position"
 
     def __init__(self, targets: FingerTargets, params: ControllerParams, finger_joints):
         super().__init__(targets, params, finger_joints)
         self.stopped = np.zeros(len(targets.x_d), dtype=bool)
+        self.integral = np.zeros_like(targets.x_d)
 
-    def velocity(self, x_c, f_c) -> tuple[np.ndarray, dict]:
+    def velocity(self, x_c, f_c, dt: float | None = None) -> tuple[np.ndarray, dict]:
+        """One period of the law; ``dt`` (s) advances the integral (None: it is left as it is)."""
         p, t = self.params, self.targets
         e = t.x_d - np.atleast_2d(x_c)
         reached = np.linalg.norm(e, axis=1) <= p.reach_tol_m
         self.stopped |= (np.asarray(f_c) >= p.stop_force_n) | reached
-        v = np.where(self.stopped[:, None], 0.0, p.isotropic_gain * e)
+        if dt is not None:
+            self.integral = integrate_error(self.integral, e, dt, p.k_i, p.max_tip_speed, ~self.stopped)
+        v = pi_velocity(e, self.integral, p.isotropic_gain, p.k_i)
+        v = np.where(self.stopped[:, None], 0.0, v)
         return v, {"stopped": self.stopped.copy()}
 
     def done(self, touching, stable) -> np.ndarray:

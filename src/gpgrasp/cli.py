@@ -742,10 +742,17 @@ def _executor(args):
 def _cmd_reproduce(args) -> int:
     from .experiments.reproduce import reproduce
 
+    gains = None
+    if args.gains is not None:
+        from .formats.gains import load_gains
+
+        gains = load_gains(args.gains)
     _check_out(args.out, what="output folder", folder=True, parents=True)
     ex = _executor(args)
     try:
-        summary = reproduce(args.out, quick=args.quick, executor=ex, seed=args.seed, progress=not args.json)
+        summary = reproduce(
+            args.out, quick=args.quick, executor=ex, seed=args.seed, progress=not args.json, gains=gains
+        )
     finally:
         ex.close()
     if args.json:
@@ -754,7 +761,64 @@ def _cmd_reproduce(args) -> int:
         print(
             f"reproduced in {summary['seconds']:.0f} s ({summary['executor']}): {', '.join(summary['files'])}"
         )
+        _print_protocol(summary["protocol"])
         print(f"wrote {args.out}/")
+    return 0
+
+
+def _print_protocol(p: dict) -> None:
+    """Issue 13's figures of a reproduction, one line each."""
+
+    def pct(v):
+        return "-" if v is None else f"{v:.1f} %"
+
+    print(f"S_thresh {p['s_thresh']:g}, stable % per object (unc. / pos.):")
+    for label, r in p["per_object_stable_percent"].items():
+        print(f"  {label}: {pct(r['uncertainty'])} / {pct(r['position'])}")
+    diff = p["difference_points"]
+    unc, pos = pct(p["uncertainty_mean_percent"]), pct(p["position_mean_percent"])
+    print(
+        f"mean over objects: unc. {unc}, pos. {pos}, difference {'-' if diff is None else f'{diff:+.1f}'} "
+        "points (paper, real Allegro: 40-63 % vs 10-17 %)"
+    )
+    tps = p["trials_per_second_per_core"]
+    print(
+        f"finger missed: {pct(p['finger_missed_percent'])} of {p['trials']} trials; "
+        f"{'-' if tps is None else f'{tps:.2f}'} trials/s/core"
+    )
+    print(
+        "targets: "
+        + ", ".join(
+            f"{k}: {'-' if v is None else ('met' if v else 'missed')}" for k, v in p["targets"].items()
+        )
+    )
+
+
+def _cmd_tune(args) -> int:
+    from .experiments.tuning import tune_controllers, tune_profile
+
+    profile = tune_profile(args.profile, candidates=args.candidates, trials=args.trials, grasps=args.grasps)
+    _check_out(args.out, what="output folder", folder=True, parents=True)
+    ex = _executor(args)
+    try:
+        doc = tune_controllers(args.out, profile=profile, seed=args.seed, executor=ex, progress=not args.json)
+    finally:
+        ex.close()
+    if args.json:
+        _print_json({k: v for k, v in doc.items() if k != "candidates"})
+        return 0
+    print(
+        f"tuned in {doc['seconds']:.0f} s: {doc['trials']} trials, {profile.candidates} candidates per "
+        f"controller, seed {doc['tuning_set']['seed']}"
+    )
+    for ctl, w in doc["winners"].items():
+        lo, hi = w["wilson95_percent"]
+        values = ", ".join(f"{k} {v:.4g}" for k, v in w["params"].items())
+        print(
+            f"  {ctl}: candidate {w['index']} ({values}): {w['successes']}/{w['trials']} stable "
+            f"[{lo:.1f}, {hi:.1f}] %"
+        )
+    print(f"wrote {args.out}/gains.json (use: gpgrasp reproduce --gains {args.out}/gains.json)")
     return 0
 
 
@@ -828,8 +892,47 @@ def _add_reproduce(sub) -> None:
     )
     p.add_argument("--quick", action="store_true", help="fewer objects, starts, samples and trials (~10 min)")
     p.add_argument("--out", default="reproduction", help="output folder (default reproduction)")
+    p.add_argument(
+        "--gains",
+        default=None,
+        metavar="GAINS.json",
+        help="the controllers' tuned parameters (gpgrasp tune-controllers); the tables are then made on "
+        "the evaluation set (the shared meshes, other azimuths than the tuning's)",
+    )
     _add_executor_args(p)
     p.set_defaults(func=_cmd_reproduce)
+
+
+@command("tune-controllers")
+def _add_tune(sub) -> None:
+    from .experiments.protocol import TUNING_SEED
+
+    p = sub.add_parser(
+        "tune-controllers",
+        help="tune both controllers with the same budget on the tuning set (resumable)",
+        description=(
+            "Tunes the uncertainty-aware controller (alpha_p, alpha_f, grip_gain) and the PI baseline "
+            "(k_iso, k_i, stop_force_n, grip_gain) by the same procedure and budget: N candidate "
+            "settings each (the defaults and a seeded log-uniform Latin hypercube), every one run on "
+            "the same trials of the built-in objects. Writes OUT/gains.json for gpgrasp reproduce "
+            "--gains; rerun to continue an interrupted run."
+        ),
+    )
+    p.add_argument(
+        "--profile", default="quick", help="quick (a few minutes on 2 cores) or full (default quick)"
+    )
+    p.add_argument(
+        "--candidates", type=int, default=None, help="settings per controller (overrides the profile)"
+    )
+    p.add_argument(
+        "--trials", type=int, default=None, help="trials per grasp and candidate (overrides the profile)"
+    )
+    p.add_argument(
+        "--grasps", type=int, default=None, help="grasps per object, view and hand (overrides the profile)"
+    )
+    p.add_argument("--out", default="tuning", help="output folder (default tuning)")
+    _add_executor_args(p)
+    p.set_defaults(func=_cmd_tune, seed=TUNING_SEED)
 
 
 @command("batch")

@@ -27,6 +27,7 @@ import numpy as np
 
 from .._io import check_writable, write_json
 from .executor import LocalPool, run_cells
+from .protocol import shared_objects_dir
 
 __all__ = [
     "PROFILES",
@@ -39,7 +40,7 @@ __all__ = [
     "trial_cell",
 ]
 
-SHARED_OBJECTS = Path(__file__).resolve().parents[3].parent / "shared" / "objects"
+SHARED_OBJECTS = shared_objects_dir()
 
 
 @dataclass(frozen=True)
@@ -83,9 +84,8 @@ def shape_cell(cell: dict) -> dict:
 
     obj = load_object(cell["source"])
     rng = np.random.default_rng(cell["seed"])
-    res = model_from_mesh(
-        obj.mesh, ViewSpec(view=cell["view"]), points=cell.get("points", 1000), gp=GPIS(), rng=rng
-    )
+    view = ViewSpec(view=cell["view"], azimuth_deg=cell.get("azimuth_deg", ViewSpec().azimuth_deg))
+    res = model_from_mesh(obj.mesh, view, points=cell.get("points", 1000), gp=GPIS(), rng=rng)
     res.gp.save(cell["model"], meta=model_meta(obj, res, cell["source"], cell["seed"]))
     t0 = time.perf_counter()
     q = res.gp.to_metric(rng.uniform(-1.0, 1.0, size=(100_000, 3)))
@@ -222,7 +222,10 @@ class ExperimentGrid:
     """Objects x S_thresh x hands x grasps x controllers x trials, run stage by stage.
 
     ``work`` holds the models, grasps, configurations and ``cells.jsonl``; the results of a
-    stage are read back from that file, so a rerun skips finished cells.
+    stage are read back from that file, so a rerun skips finished cells (:meth:`bind` refuses a
+    work folder made with other settings). ``azimuths`` gives the camera azimuth (degrees) of an
+    object's partial view by label (absent: the modelling stage's default); ``params`` the
+    controller parameters per controller (absent: :class:`ControllerParams`' defaults).
     """
 
     objects: list[tuple[str, str]]
@@ -233,6 +236,8 @@ class ExperimentGrid:
     executor: object = None
     progress: bool = False
     records: dict = field(default_factory=dict)
+    azimuths: dict = field(default_factory=dict)
+    params: dict = field(default_factory=dict)
 
     def __post_init__(self):
         self.work = Path(self.work)
@@ -240,6 +245,10 @@ class ExperimentGrid:
             (self.work / sub).mkdir(parents=True, exist_ok=True)
         self.executor = self.executor or LocalPool()
         self.cells_file = self.work / "cells.jsonl"
+
+    def run(self, fn, cells: list[dict], desc: str) -> dict[str, dict]:
+        """Run the ``cells`` not yet done (``fn`` a top-level cell function); their records by key."""
+        return self._run(fn, cells, desc)
 
     def _run(self, fn, cells: list[dict], desc: str) -> dict[str, dict]:
         recs = run_cells(fn, cells, self.cells_file, self.executor, progress=self.progress, desc=desc)
@@ -249,6 +258,30 @@ class ExperimentGrid:
 
     def model_path(self, label: str, view: str) -> str:
         return str(self.work / "models" / f"{label}-{view}.npz")
+
+    def bind(self, manifest: dict) -> None:
+        """Tie the work folder to ``manifest`` (what its cells depend on beyond their keys):
+        written on the first run, a ``ValueError`` when a later run's differs (its finished
+        cells would be taken for this run's)."""
+        import json
+
+        from .._io import to_json
+
+        path = self.work / "manifest.json"
+        want = json.loads(to_json(manifest))
+        if path.is_file():
+            try:
+                have = json.loads(path.read_text())
+            except (OSError, ValueError):
+                have = None
+            if have != want:
+                diff = sorted(k for k in set(want) | set(have or {}) if (have or {}).get(k) != want.get(k))
+                raise ValueError(
+                    f"{self.work} holds the cells of a run with other settings ({', '.join(diff)}); "
+                    "give another output folder or remove it"
+                )
+            return
+        write_json(path, want)
 
     def run_shapes(self, views=("full", "partial")) -> dict:
         cells = [
@@ -262,6 +295,10 @@ class ExperimentGrid:
             for label, src in self.objects
             for view in views
         ]
+        for c in cells:
+            label = c["key"].split("/")[1]
+            if label in self.azimuths:
+                c["azimuth_deg"] = float(self.azimuths[label])
         return self._run(shape_cell, cells, "shape models")
 
     def run_plans(self) -> dict:
@@ -297,35 +334,52 @@ class ExperimentGrid:
         ]
         return self._run(select_cell, cells, "hand configurations")
 
-    def trial_cells(self) -> list[dict]:
-        from ..execution.runner import cells_for, realizable_grasps
+    def robot_settings(self, label: str):
+        """The trials' settings for an object: what the robot knows of the mass, the partial-view
+        GP's volume x the density prior."""
         from ..execution.settings import TrialSettings
-        from ..formats.configurations import load_configurations
         from ..shape.gpis import GPIS
+
+        return TrialSettings().knowing(gp=GPIS.load(self.model_path(label, "partial")))
+
+    def chosen_grasps(self, label: str, s: float, hand: str) -> list:
+        """(index, grasp, configuration) of the grasps the selection stage chose."""
+        from ..execution.runner import realizable_grasps
+        from ..formats.configurations import load_configurations
+
+        _, results = load_configurations(self.work / "configs" / f"{label}-{s:g}-{hand}.json")
+        return [(r.index, r.grasp, r.best) for r in realizable_grasps(results)]
+
+    def trial_cells(self) -> list[dict]:
+        from dataclasses import replace
+
+        from ..execution.controller import ControllerParams
+        from ..execution.runner import cells_for
 
         cells = []
         for label, src in self.objects:
-            # what the robot knows of the mass: the partial-view GP's volume x the density prior
-            settings = TrialSettings().knowing(gp=GPIS.load(self.model_path(label, "partial")))
+            base = self.robot_settings(label)
             for s in self.profile.s_thresholds:
                 for hand in self.profile.hands:
-                    path = self.work / "configs" / f"{label}-{s:g}-{hand}.json"
-                    _, results = load_configurations(path)
-                    chosen = [(r.index, r.grasp, r.best) for r in realizable_grasps(results)]
-                    for c in cells_for(
-                        hand,
-                        src,
-                        chosen,
-                        controllers=self.controllers,
-                        trials=self.profile.trials,
-                        seed=self.seed,
-                        settings=settings,
-                    ):
-                        c["key"] = (
-                            f"trial/{label}/{s:g}/{hand}/{c['grasp_index']}/{c['controller']}/{c['seed']}"
-                        )
-                        c["label"], c["s_thresh"] = label, s
-                        cells.append(c)
+                    chosen = self.chosen_grasps(label, s, hand)
+                    for ctl in self.controllers:
+                        settings = base
+                        if ctl in self.params:
+                            settings = replace(base, controller=ControllerParams.from_dict(self.params[ctl]))
+                        for c in cells_for(
+                            hand,
+                            src,
+                            chosen,
+                            controllers=(ctl,),
+                            trials=self.profile.trials,
+                            seed=self.seed,
+                            settings=settings,
+                        ):
+                            c["key"] = (
+                                f"trial/{label}/{s:g}/{hand}/{c['grasp_index']}/{c['controller']}/{c['seed']}"
+                            )
+                            c["label"], c["s_thresh"] = label, s
+                            cells.append(c)
         return cells
 
     def run_trials(self) -> dict:
@@ -348,19 +402,25 @@ class ExperimentGrid:
 
     # ---------------------------------------------------------------------- tables
     def success_rows(self) -> list[dict]:
-        """Per object, S_thresh, hand and controller: trials, stable %, disturbance %."""
+        """Per object, S_thresh, hand and controller: trials, successes, stable % with its Wilson
+        95 % interval, disturbance %, the grasps executed and the failures by cause."""
+        from ..execution.runner import count_reasons
+        from .tables import wilson_interval
+
         groups: dict = {}
         for rec in self.records.values():
             if not rec["key"].startswith("trial/"):
                 continue
             c, r = rec["cell"], rec["result"]
             k = (c["label"], float(c["s_thresh"]), c["hand"], c["controller"])
-            groups.setdefault(k, []).append(r)
+            groups.setdefault(k, []).append((c, r))
         rows = []
         prior: dict = {}  # per object: the partial-view GP's prior variance psi^3
-        for (label, s, hand, ctl), rs in sorted(groups.items()):
+        for (label, s, hand, ctl), crs in sorted(groups.items()):
+            rs = [r for _, r in crs]
             if label not in prior:
                 prior[label] = _prior_variance(self.model_path(label, "partial"))
+            wins = int(sum(bool(r["success"]) for r in rs))
             rows.append(
                 {
                     "object": label,
@@ -368,9 +428,14 @@ class ExperimentGrid:
                     "s_thresh_relative": None if prior[label] is None else s / prior[label],
                     "hand": hand,
                     "controller": ctl,
+                    "grasps": len({c["grasp_index"] for c, _ in crs}),
                     "trials": len(rs),
-                    "stable_percent": 100.0 * float(np.mean([r["success"] for r in rs])),
+                    "successes": wins,
+                    "stable_percent": 100.0 * wins / len(rs),
+                    "stable_wilson95": [100.0 * v for v in wilson_interval(wins, len(rs))],
                     "disturbance_percent": 100.0 * float(np.mean([r["disturbance_success"] for r in rs])),
+                    "failures": count_reasons(_Reasons(r) for r in rs),
+                    "wall_seconds": float(sum(r["wall_seconds"] for r in rs)),
                 }
             )
         return rows
@@ -385,6 +450,13 @@ class ExperimentGrid:
             "executor": self.executor.describe(),
             "pid": os.getpid(),
         }
+
+
+class _Reasons:
+    """A trial record seen as :func:`count_reasons` reads a result (its ``reason``)."""
+
+    def __init__(self, rec: dict):
+        self.reason = rec.get("reason")
 
 
 # ------------------------------------------------------------------------------ tables
@@ -498,23 +570,49 @@ def table5(grid: ExperimentGrid):
     return Table("table5", title, rows, seed=grid.seed, notes=notes)
 
 
+def _pooled(rows: list[dict]) -> tuple[int, int, int]:
+    """(successes, trials, grasps) of success rows pooled."""
+    return (
+        sum(r["successes"] for r in rows),
+        sum(r["trials"] for r in rows),
+        sum(r["grasps"] for r in rows),
+    )
+
+
+def _rate(rows: list[dict]) -> tuple:
+    """(stable %, Wilson 95 % cell, trials) of success rows pooled; ``"-"`` where there are none."""
+    from .tables import rate_interval
+
+    k, n, _ = _pooled(rows)
+    return ("-", "-", 0) if n == 0 else (round(100.0 * k / n, 1), rate_interval(k, n), n)
+
+
+def _select(rows: list[dict], **match) -> list[dict]:
+    return [r for r in rows if all(r[k] == v for k, v in match.items())]
+
+
 def table6(grid: ExperimentGrid):
-    """Table 6: % stable grasps of the uncertainty-aware controller, by object and S_thresh."""
+    """Table 6: % stable grasps of the uncertainty-aware controller, by object and S_thresh, each
+    cell with its Wilson 95 % interval and its grasps and trials; the objects pooled per band."""
     from .tables import PAPER, Table
 
     rows = []
-    by = {(r["object"], r["s_thresh"], r["hand"], r["controller"]): r for r in grid.success_rows()}
-    for label, _ in grid.objects:
-        prior = _prior_variance(grid.model_path(label, "partial"))
+    unc = _select(grid.success_rows(), controller="uncertainty")
+    labels = [label for label, _ in grid.objects]
+    for label in [*labels, "all objects"]:
+        prior = None if label == "all objects" else _prior_variance(grid.model_path(label, "partial"))
         for s in grid.profile.s_thresholds:
             row = {"object": label, "S_thresh <": s}
             row["S_thresh / psi^3"] = "-" if prior is None else float(f"{s / prior:.3g}")
-            row["friction"] = _object_friction(label, grid)
+            row["friction"] = "-" if label == "all objects" else _object_friction(label, grid)
             for hand in grid.profile.hands:
-                r = by.get((label, float(s), hand, "uncertainty"))
-                sel = _result(grid, f"select/{label}/{s:g}/{hand}") or {}
-                row[f"{hand} stable %"] = "-" if r is None else round(r["stable_percent"], 1)
-                row[f"{hand} grasps x trials"] = f"{len(sel.get('chosen', []))} x {grid.profile.trials}"
+                match = dict(s_thresh=float(s), hand=hand)
+                sel = unc if label == "all objects" else _select(unc, object=label)
+                cell = _select(sel, **match)
+                pct, ci, n = _rate(cell)
+                grasps = _pooled(cell)[2]
+                row[f"{hand} stable %"], row[f"{hand} 95% CI"] = pct, ci
+                row[f"{hand} grasps / trials"] = f"{grasps} / {n}"
             row["paper (real Allegro) %"] = PAPER["table6"].get(label, {}).get(s, "-")
             rows.append(row)
     return Table(
@@ -523,33 +621,59 @@ def table6(grid: ExperimentGrid):
         rows,
         seed=grid.seed,
         notes=[
+            "95% CI: the Wilson score interval of the cell's trials; grasps / trials: how many "
+            "grasps were executed in the band and the trials behind the rate.",
             "'-' in a hand's column: no planned grasp of that band had a collision-free configuration.",
             "S_thresh / psi^3: the bound as a fraction of the GP's prior variance (psi = 1.5 D here; "
             "the paper's 0.03/0.06/0.10 with psi = D are 0.03/D^3 etc. of its prior, i.e. 3.375 x "
             "its values in absolute terms under psi = 1.5 D).",
             "friction: the true friction of the simulated object (trials draw +-20 % about it); "
             "the robot plans its forces with TrialSettings.assumed_mu.",
+            *_gains_notes(grid),
         ],
     )
 
 
+def _gains_notes(grid: ExperimentGrid) -> list[str]:
+    if not grid.params:
+        return ["Controller parameters: ControllerParams' defaults (not tuned)."]
+    return [
+        "Controller parameters tuned by gpgrasp tune-controllers on the tuning set (summary.json "
+        "'tuning'): "
+        + "; ".join(
+            f"{ctl}: " + ", ".join(f"{k} {v:.4g}" for k, v in p.items()) for ctl, p in grid.params.items()
+        )
+    ]
+
+
 def table7(grid: ExperimentGrid):
-    """Table 7: the two controllers at the smallest S_thresh."""
+    """Table 7: the two controllers at the smallest S_thresh, per hand and both hands pooled,
+    each with its Wilson 95 % interval; the objects pooled; the paper's real-robot figures."""
     from .tables import PAPER, Table
 
     s = float(min(grid.profile.s_thresholds))
-    by = {(r["object"], r["s_thresh"], r["hand"], r["controller"]): r for r in grid.success_rows()}
+    band = _select(grid.success_rows(), s_thresh=s)
     rows = []
-    for label, _ in grid.objects:
-        row = {"object": label, "friction": _object_friction(label, grid)}
+    for label in [*(label for label, _ in grid.objects), "all objects"]:
+        sel = band if label == "all objects" else _select(band, object=label)
+        row = {"object": label, "friction": "-" if label == "all objects" else _object_friction(label, grid)}
         for hand in grid.profile.hands:
             for ctl, short in (("uncertainty", "unc."), ("position", "pos.")):
-                r = by.get((label, s, hand, ctl))
-                row[f"{hand} {short} %"] = "-" if r is None else round(r["stable_percent"], 1)
+                cell = _select(sel, hand=hand, controller=ctl)
+                pct, ci, n = _rate(cell)
+                row[f"{hand} {short} %"], row[f"{hand} {short} 95% CI"] = pct, ci
+                row[f"{hand} {short} trials"] = n
                 row[f"{hand} {short} disturbance %"] = (
-                    "-" if r is None else round(r["disturbance_percent"], 1)
+                    "-"
+                    if not cell
+                    else round(sum(r["disturbance_percent"] * r["trials"] for r in cell) / n, 1)
                 )
+        for ctl, short in (("uncertainty", "unc."), ("position", "pos.")):
+            pct, ci, n = _rate(_select(sel, controller=ctl))
+            row[f"both hands {short} %"], row[f"both hands {short} 95% CI"] = pct, ci
         paper = PAPER["table7"].get(label)
+        if label == "all objects":
+            paper = ("40-63", "10-17")
         row["paper unc. %"], row["paper pos. %"] = paper if paper else ("-", "-")
         rows.append(row)
     return Table(
@@ -558,11 +682,85 @@ def table7(grid: ExperimentGrid):
         rows,
         seed=grid.seed,
         notes=[
+            "95% CI: Wilson score interval; 'both hands': the trials of both hands pooled.",
+            "Paper (real Allegro, 30 trials per object): unc. 40-63 %, pos. 10-17 % (cylinder, "
+            "spray bottle, jug); its 'all objects' row gives that range.",
             "Disturbance: the grasp also holds the object's weight applied along "
             "+-x, +-y, +-z in turn (DexGraspBench style).",
             "'-': no planned grasp of the band had a collision-free configuration (see Table 6).",
+            *_gains_notes(grid),
         ],
     )
+
+
+def failures_table(grid: ExperimentGrid):
+    """The failure causes per object and controller (every band and hand), with the share of
+    "finger missed"."""
+    from .tables import Table
+
+    srows = grid.success_rows()
+    causes = sorted({c for r in srows for c in r["failures"]})
+    rows = []
+    for label in [*(label for label, _ in grid.objects), "all objects"]:
+        sel = srows if label == "all objects" else _select(srows, object=label)
+        for ctl in grid.controllers:
+            cell = _select(sel, controller=ctl)
+            k, n, _ = _pooled(cell)
+            row = {"object": label, "controller": ctl, "trials": n, "stable": k}
+            for c in causes:
+                row[c] = sum(r["failures"].get(c, 0) for r in cell)
+            missed = row.get("finger missed", 0)
+            row["finger missed %"] = "-" if n == 0 else round(100.0 * missed / n, 1)
+            rows.append(row)
+    return Table(
+        "failures",
+        "Failure causes per object and controller (all S_thresh bands and hands)",
+        rows,
+        seed=grid.seed,
+        notes=["Each failed trial counts once, under the first cause (TrialResult.reason)."],
+    )
+
+
+def protocol_targets(grid: ExperimentGrid) -> dict:
+    """Issue 13's figures on this run: the controllers at the smallest band (per object, both hands
+    pooled), the share of "finger missed" over all trials and the trials per second per core."""
+    s = float(min(grid.profile.s_thresholds))
+    srows = grid.success_rows()
+    per_object = {}
+    for label, _ in grid.objects:
+        rates = {}
+        for ctl in ("uncertainty", "position"):
+            k, n, _ = _pooled(_select(srows, object=label, s_thresh=s, controller=ctl))
+            rates[ctl] = None if n == 0 else 100.0 * k / n
+        per_object[label] = rates
+    both = [v for v in per_object.values() if None not in v.values()]
+    unc = float(np.mean([v["uncertainty"] for v in both])) if both else None
+    pos = float(np.mean([v["position"] for v in both])) if both else None
+    k, n, _ = _pooled(srows)
+    missed = sum(r["failures"].get("finger missed", 0) for r in srows)
+    wall = sum(r["wall_seconds"] for r in srows)
+    return {
+        "s_thresh": s,
+        "per_object_stable_percent": per_object,
+        "uncertainty_mean_percent": unc,
+        "position_mean_percent": pos,
+        "difference_points": None if unc is None else unc - pos,
+        "objects_where_uncertainty_is_below": [
+            o for o, v in per_object.items() if v in both and v["uncertainty"] < v["position"]
+        ],
+        "finger_missed_percent": None if n == 0 else 100.0 * missed / n,
+        "trials": n,
+        "trials_per_second_per_core": None if wall <= 0 else n / wall,
+        "targets": {
+            "uncertainty_mean_percent >= 80": None if unc is None else unc >= 80,
+            "difference_points >= 20": None if unc is None else unc - pos >= 20,
+            "uncertainty never below position": None
+            if unc is None
+            else all(v["uncertainty"] >= v["position"] for v in both),
+            "finger_missed_percent < 10": None if n == 0 else 100.0 * missed / n < 10,
+            "trials_per_second_per_core >= 4": None if wall <= 0 else n / wall >= 4,
+        },
+    }
 
 
 # ------------------------------------------------------------------------------ runs
@@ -640,15 +838,46 @@ def reproduce(
     progress: bool = False,
     objects: list[tuple[str, str]] | None = None,
     profile: Profile | None = None,
+    gains: dict | None = None,
 ) -> dict:
-    """Regenerate the paper's tables (Markdown and CSV) and figures (PNG) into ``out``."""
+    """Regenerate the paper's tables (Markdown and CSV) and figures (PNG) into ``out``.
+
+    ``gains`` (a document of :func:`gpgrasp.formats.gains.load_gains`): the controllers run with
+    its tuned parameters on the evaluation set (:mod:`gpgrasp.experiments.protocol`: the shared
+    meshes from other azimuths, unless ``objects`` is given), and the tuning's record is written
+    into ``summary.json``. A ``ValueError`` when the gains were tuned on an object or azimuth of
+    this run.
+    """
     from .tables import machine_info
 
     profile = profile or PROFILES["quick" if quick else "full"]
+    azimuths: dict = {}
+    params: dict = {}
+    if gains is not None:
+        from ..formats.gains import controller_overrides
+        from .protocol import EVALUATION_AZIMUTHS_DEG, evaluation_objects, view_labels
+
+        params = controller_overrides(gains)
+        objects, azimuths = view_labels(
+            objects or evaluation_objects(SHARED_OBJECTS), EVALUATION_AZIMUTHS_DEG
+        )
+        _check_not_tuned_on(gains, objects, azimuths)
     objects = objects or default_objects(profile.shared)
     out = check_writable(out, what="output folder", folder=True, parents=True)
     out.mkdir(parents=True, exist_ok=True)
-    grid = ExperimentGrid(objects, profile, out / "work", seed, executor=executor, progress=progress)
+    grid = ExperimentGrid(
+        objects,
+        profile,
+        out / "work",
+        seed,
+        executor=executor,
+        progress=progress,
+        azimuths=azimuths,
+        params=params,
+    )
+    grid.bind(
+        {"objects": objects, "profile": asdict(profile), "seed": seed, "azimuths": azimuths, "params": params}
+    )
     t0 = time.perf_counter()
     timings = {}
     for name, stage in (
@@ -661,7 +890,7 @@ def reproduce(
         t = time.perf_counter()
         stage()
         timings[name] = round(time.perf_counter() - t, 2)
-    tables = [table3(grid), table4(grid), table5(grid), table6(grid), table7(grid)]
+    tables = [table3(grid), table4(grid), table5(grid), table6(grid), table7(grid), failures_table(grid)]
     files = [p for t in tables for p in t.write(out)]
     files += _figures(grid, out)
     summary = {
@@ -669,11 +898,35 @@ def reproduce(
         "stage_seconds": timings,
         "machine": machine_info(),
         **grid.summary(),
+        "azimuths_deg": azimuths,
+        "controller_params": {ctl: _full_params(params.get(ctl)) for ctl in grid.controllers},
+        "tuning": gains,
+        "protocol": protocol_targets(grid),
         "tables": {t.name: {"rows": len(t.rows), "filled": t.filled()} for t in tables},
         "files": sorted(p.name for p in files),
     }
     write_json(out / "summary.json", summary)
     return summary
+
+
+def _full_params(overrides: dict | None) -> dict:
+    """The full parameter set a controller ran with (the defaults under ``overrides``)."""
+    from ..execution.controller import ControllerParams
+
+    return ControllerParams.from_dict(overrides).to_dict()
+
+
+def _check_not_tuned_on(gains: dict, objects, azimuths: dict) -> None:
+    """A ``ValueError`` where the gains' tuning set holds an object (its source) or an azimuth
+    of the run: the tables would report what was tuned on."""
+    tuned = gains.get("tuning_set") or {}
+    sources = {str(s) for s in tuned.get("sources", [])}
+    same = sorted(label for label, src in objects if str(src) in sources)
+    if same:
+        raise ValueError(f"the gains were tuned on {', '.join(same)}: evaluate on other objects")
+    tuned_az = {float(a) for a in tuned.get("azimuths_deg", [])}
+    if tuned_az & set(azimuths.values()):
+        raise ValueError(f"the gains were tuned from the azimuths {sorted(tuned_az)}: evaluate from others")
 
 
 def batch(

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 import os
 import platform
 from dataclasses import dataclass, field
@@ -12,7 +13,7 @@ from pathlib import Path
 
 from .._io import atomic_write
 
-__all__ = ["PAPER", "Table", "machine_info"]
+__all__ = ["PAPER", "Table", "machine_info", "rate_interval", "wilson_interval"]
 
 #: The paper's published figures, by table.
 PAPER = {
@@ -45,6 +46,33 @@ PAPER = {
         "jug": (56.7, 13.3),
     },
 }
+
+
+def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
+    """The Wilson score interval of a binomial rate (fractions; ``z`` 1.96: 95 %).
+
+    ``(p + z^2/2n +- z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n)`` with ``p = successes / trials``;
+    unlike the normal approximation it stays inside [0, 1] and is not empty at 0 or n successes.
+    ``(0, 1)`` for no trials.
+    """
+    k, n = int(successes), int(trials)
+    if n < 0 or not 0 <= k <= max(n, 0):
+        raise ValueError(f"need 0 <= successes <= trials, got {k} of {n}")
+    if n == 0:
+        return 0.0, 1.0
+    p = k / n
+    centre = p + z * z / (2 * n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    den = 1 + z * z / n
+    return max(0.0, (centre - half) / den), min(1.0, (centre + half) / den)
+
+
+def rate_interval(successes: int, trials: int) -> str:
+    """A table cell for the Wilson 95 % interval in percent, ``"[38.2, 73.4]"`` (``"-"`` for none)."""
+    if not trials:
+        return "-"
+    lo, hi = wilson_interval(successes, trials)
+    return f"[{100 * lo:.1f}, {100 * hi:.1f}]"
 
 
 def machine_info() -> dict:

@@ -1003,6 +1003,7 @@ def flag_cases(v: dict, out: str):
     demo = ["demo", "--out", f"{out}/demo"]
     sim = ["simulate", v["configs"], "--object", "cylinder", "--animation", f"{out}/a.html"]
     rep = ["reproduce", "--quick", "--out", f"{out}/rep"]
+    tune = ["tune-controllers", "--out", f"{out}/tune"]
     batch = ["batch", v["meshes"], "--out", f"{out}/batch"]
     hand = ["hand", "allegro", "--out", f"{out}/s.npz"]
     train = ["train-ik", "--hand", "allegro", "--out", f"{out}/ik.npz"]
@@ -1046,6 +1047,13 @@ def flag_cases(v: dict, out: str):
         (sim, "--workers", _ints_below(1)),
     ]
     cases += [(rep, "--workers", _ints_below(1)), (rep, "--seed", _ints_below(0))]
+    cases += [
+        (tune, "--candidates", _ints_below(1)),
+        (tune, "--trials", _ints_below(1)),
+        (tune, "--grasps", _ints_below(1)),
+        (tune, "--workers", _ints_below(1)),
+        (tune, "--seed", _ints_below(0)),
+    ]
     cases += [
         (batch, "--s-thresh", POSITIVE),
         (batch, "--workers", _ints_below(1)),

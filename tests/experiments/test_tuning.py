@@ -47,9 +47,9 @@ def test_both_controllers_get_the_same_number_of_seeded_candidates_in_their_rang
             assert all(lo <= cand[k] <= hi for k, (lo, hi) in space.items()), cand
             ControllerParams.from_dict(cand)  # every candidate is a valid parameter set
     d = ControllerParams()
-    assert candidate_params("position", 1, 0) == [
-        {"k_iso": 6.0, "k_i": 0.0, "stop_force_n": 0.5, "grip_gain": 0.02}
-    ]
+    (pos,) = candidate_params("position", 1, 0)
+    assert pos == {"k_iso": d.isotropic_gain, "k_i": 0.0, "stop_force_n": 0.5, "grip_gain": 0.02}
+    assert pos["k_iso"] == pytest.approx(6.0)  # the defaults' gain exactly: their results again
     assert candidate_params("uncertainty", 1, 0) == [
         {"alpha_p": d.alpha_p, "alpha_f": d.alpha_f, "grip_gain": d.grip_gain}
     ]

@@ -14,6 +14,13 @@ Stages and their cells (all keyed by what they depend on):
                             choice: largest summed variance); save them
 ``trial/OBJECT/S/HAND/G/CONTROLLER/T``  one simulated execution (the trial's seed from the run's)
 ``ikeval/HAND``             the learned hand IK on held-out configurations (Table 5, Figs. 7-8)
+
+``work/manifest.json`` records what the cells depend on beyond their keys (objects, azimuths,
+profile, seed, controller parameters); a rerun with other settings into the same folder is refused.
+With the tuned parameters of ``gpgrasp tune-controllers`` (``gains``) the run is the evaluation of
+the fair protocol (:mod:`gpgrasp.experiments.protocol`): the shared meshes from other azimuths,
+every rate with its Wilson interval, the failure causes tabled, the tuning's record in
+``summary.json``.
 """
 
 from __future__ import annotations

@@ -80,11 +80,13 @@ def _threads() -> int:
 
 
 def _pool(n: int):
+    """The prediction threads of this process: a process forked from one that had them inherits
+    the pool but not its threads (a map on it would wait for ever), so it makes its own."""
     from concurrent.futures import ThreadPoolExecutor
 
-    if _POOL.get("n") != n:
+    if _POOL.get("n") != n or _POOL.get("pid") != os.getpid():
         _POOL["pool"] = ThreadPoolExecutor(n, thread_name_prefix="gpis")
-        _POOL["n"] = n
+        _POOL["n"], _POOL["pid"] = n, os.getpid()
     return _POOL["pool"]
 
 

@@ -21,7 +21,7 @@ def reproduced(tmp_path_factory):
 
 def test_every_table_is_filled_and_written(reproduced):
     out, summary = reproduced
-    assert set(summary["tables"]) == {"table3", "table4", "table5", "table6", "table7"}
+    assert set(summary["tables"]) == {"table3", "table4", "table5", "table6", "table7", "failures"}
     for name, info in summary["tables"].items():
         assert info["rows"] >= 1 and info["filled"], name
         text = (out / f"{name}.md").read_text()

@@ -36,7 +36,7 @@ def synthesized():
             obj.mesh, ViewSpec(), points=1000, gp=GPIS(), rng=np.random.default_rng(s), evaluate=False
         ).gp
         sd = SignedDistanceGrid.from_gp(gp)
-        seeds, _ = stage3_seeds(gp, hand, table_z_obj=table, starts=30, signed_distance=sd, seed=s)
+        seeds, _ = stage3_seeds(gp, hand, table_z_obj=table, grasps=30, signed_distance=sd, seed=s)
         opts = SynthesisOptions(seeds=8, max_configurations=1)
         res = synthesize_grasps(
             gp, hand, table_z_obj=table, seeds=seeds, options=opts, signed_distance=sd, seed=s

@@ -213,7 +213,6 @@ def stage3_seeds(
     *,
     table_z_obj=None,
     grasps=None,
-    starts: int = 60,
     wanted: int = 3,
     signed_distance=None,
     seed: int = 0,
@@ -223,8 +222,9 @@ def stage3_seeds(
 ):
     """Stage 3's configurations of the contact planner's grasps, colliding ones included.
 
-    ``grasps`` (GraspCandidates) default to :func:`~gpgrasp.planning.plan_grasps` from ``starts``
-    starts; they are configured the smallest summed variance first (the pipeline's order) by
+    ``grasps`` are GraspCandidates, or the number of starts (default 60) of the
+    :func:`~gpgrasp.planning.plan_grasps` that plans them; they are configured the smallest
+    summed variance first (the pipeline's order) by
     :func:`~gpgrasp.ik.configure_in_groups` until ``wanted`` are realizable (``order``, indices
     into ``grasps``, to configure them in another order), at most ``max_tried`` of them (None:
     all; a seed needs no realizable configuration, and stage 3 costs about 1 s a grasp where
@@ -239,9 +239,10 @@ def stage3_seeds(
     from ..ik import CollisionOptions, ConfigureOptions, ScreenOptions, configure_in_groups
     from ..planning.planner import PlannerSettings, plan_grasps
 
-    if grasps is None:
+    if grasps is None or isinstance(grasps, int):
+        starts = check_int("grasps (planner starts)", 60 if grasps is None else grasps, minimum=1)
         k = len(hand.contact_fingers)
-        grasps = plan_grasps(gp, PlannerSettings(starts=int(starts), contacts=k, seed=seed), workers=1).grasps
+        grasps = plan_grasps(gp, PlannerSettings(starts=starts, contacts=k, seed=seed), workers=1).grasps
     grasps = list(grasps)
     if not grasps:
         return [], []

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -71,7 +72,7 @@ def true_closure(obj_mesh, gp, contacts_m, mu=0.8, m=8) -> bool:
     return form_closure(primitive_wrenches(gp.to_normalized(contacts_m), normals, mu, m)).closure
 
 
-def execute(hand, source, gp, grasps, trials, seed, workers):
+def execute(hand, source, gp, grasps, trials, seed, workers, trial_settings=None):
     """``trials`` trials of each of ``grasps`` (GraspConfigurations) with the uncertainty-aware
     controller, the robot knowing the GP's mass estimate: ``(successes, trials, failure causes)``."""
     from gpgrasp.execution import TrialSettings, simulate_grasps
@@ -85,7 +86,7 @@ def execute(hand, source, gp, grasps, trials, seed, workers):
         controllers=("uncertainty",),
         trials=trials,
         seed=seed,
-        settings=TrialSettings().knowing(gp=gp),
+        settings=replace(TrialSettings(), **(trial_settings or {})).knowing(gp=gp),
         workers=workers,
     )
     rows = sim.results()
@@ -175,7 +176,7 @@ def run_one(label, source, hand, seeds, seed, starts, stage3=True, overrides=Non
 
         k, w = int(run.get("grasps", 3)), run.get("workers")
         for route, chosen in (("hand", passed[:k]), ("paper", realizable_grasps(results, k))):
-            ok, n, causes = execute(hand.name, source, gp, chosen, n_exec, seed, w)
+            ok, n, causes = execute(hand.name, source, gp, chosen, n_exec, seed, w, run.get("trial_settings"))
             lifted[route] = {"grasps": len(chosen), "successes": ok, "trials": n, "failures": causes}
     return {
         "object": label,
@@ -257,6 +258,13 @@ def main(argv=None):
         metavar="FIELD=VALUE",
         help="other SynthesisOptions fields, e.g. clearance_m=0.008 (values read as Python literals)",
     )
+    p.add_argument(
+        "--trial-set",
+        nargs="*",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="TrialSettings fields for --execute, e.g. guarded=True (values read as Python literals)",
+    )
     p.add_argument("--objects", nargs="*", default=BUILTIN + list(SHARED))
     p.add_argument("--hands", nargs="*", default=["barrett", "allegro"])
     a = p.parse_args(argv)
@@ -272,7 +280,12 @@ def main(argv=None):
             if a.mu is not None:
                 overrides["mu"] = a.mu
             overrides.update(_settings(a.set))
-            run = {"trials": a.execute, "grasps": a.grasps, "workers": a.workers}
+            run = {
+                "trials": a.execute,
+                "grasps": a.grasps,
+                "workers": a.workers,
+                "trial_settings": _settings(a.trial_set),
+            }
             rows.append(
                 run_one(name, source, hand, a.seeds, a.seed, a.starts, not a.no_stage3, overrides, run)
             )
@@ -300,6 +313,7 @@ def main(argv=None):
             "mu": a.mu,
             **_settings(a.set),
         },
+        "trial_settings": _settings(a.trial_set),
         "paper_realizable_overall": (sum(r["paper_realizable"] for r in rows) / tried) if tried else None,
         "rows_with_a_synthesis": sum(r["passed"] > 0 for r in rows),
         "rows_with_a_paper_grasp": sum(r["paper_realizable"] > 0 for r in rows),

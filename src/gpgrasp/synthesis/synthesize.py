@@ -36,8 +36,11 @@ __all__ = ["RANKINGS", "SynthesisOptions", "SynthesisResult", "synthesize_grasps
 #: largest normal force eq. (28) asks of a pad to hold the object's weight as the robot knows it
 #: (the GP's volume times the density prior, ``hold_mu``, the GP's centre; grasps that cannot hold
 #: it inside their cones last), then by pad alignment; ``"alignment"`` by pad alignment (as stage 3
-#: ranks), then by the closure margin.
-RANKINGS = ("hold", "alignment")
+#: ranks), then by the closure margin; ``"centre"`` by eq. (14)'s Q, the distance of the pads'
+#: centroid from the GP's centre (the contact planner's objective), smallest first;
+#: ``"variance"`` by the pads' summed GP variance, smallest first (the pipeline's "confident"
+#: order of planned grasps).
+RANKINGS = ("hold", "alignment", "centre", "variance")
 
 
 @dataclass(frozen=True)
@@ -104,7 +107,10 @@ class SynthesisOptions:
     quality_nfev: int = 0
     solve_closure: bool = True
     self_margin_m: float | None = 0.002
-    rank: str = "alignment"
+    # the kept configurations' order (RANKINGS): chosen on the tuning set (the built-in objects'
+    # partial views, seeds 0 and 1, Allegro, 10 trials x 3 grasps): 111 of 300 trials lifted
+    # with "variance", 102 "centre", 97 "alignment" (the earlier default)
+    rank: str = "variance"
     hold_mu: float = 0.5
     normal_margin_sigmas: float = 0.0
     closure_mu: float | None = None
@@ -396,6 +402,10 @@ def _ranked(gp, kept: list, opt: SynthesisOptions) -> list:
 
     if opt.rank == "hold":
         return sorted(kept, key=lambda r: (r["hold_force_n"], alignment(r)))
+    if opt.rank == "variance":
+        return sorted(kept, key=lambda r: (float(np.sum(r["variances"])), alignment(r)))
+    if opt.rank == "centre":
+        return sorted(kept, key=lambda r: (r["Q_cm"], alignment(r)))
     return sorted(kept, key=lambda r: (alignment(r), -r["closure_margin"]))
 
 

@@ -141,6 +141,18 @@ def read_json(path: str | os.PathLike, *, what: str = "JSON file"):
         raise ValueError(f"{what} {path} cannot be read: {exc}") from None
 
 
+def read_tagged_json(path: str | os.PathLike, kind: str, schema: int, *, name: str) -> dict:
+    """A gpgrasp JSON document (:func:`read_json`) whose ``kind`` and ``schema`` fields are
+    ``kind`` and ``schema``; ``name`` says what it is in the ``ValueError`` (e.g. "gains")."""
+    doc = read_json(path, what=f"{name} file")
+    if not isinstance(doc, dict) or doc.get("kind") != kind:
+        raise ValueError(f"{path} is not a gpgrasp {name} file (kind {kind!r})")
+    if doc.get("schema") != schema:
+        got = doc.get("schema")
+        raise ValueError(f"{path} has {name} schema {got!r}; this gpgrasp reads schema {schema}")
+    return doc
+
+
 def save_versioned_npz(
     path: str | os.PathLike, kind: str, schema: int, arrays: Mapping[str, np.ndarray], meta=None
 ) -> None:

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import os
 
-from .._io import read_json, write_json
+from .._io import read_tagged_json, write_json
 from ..ik.configure import GraspConfigurations
 from ..ik.learning import IKModel
 
@@ -67,13 +67,7 @@ def save_configurations(
 
 def load_configurations(path: str | os.PathLike) -> tuple[dict, list[GraspConfigurations]]:
     """Read a CONFIGS.json: ``(header, results)``; the header is the document without ``grasps``."""
-    doc = read_json(path, what="configurations file")
-    if not isinstance(doc, dict) or doc.get("kind") != CONFIGS_KIND:
-        raise ValueError(f"{path} is not a gpgrasp configurations file (kind {CONFIGS_KIND!r})")
-    if doc.get("schema") != CONFIGS_SCHEMA:
-        raise ValueError(
-            f"{path} has configurations schema {doc.get('schema')}, this gpgrasp reads {CONFIGS_SCHEMA}"
-        )
+    doc = read_tagged_json(path, CONFIGS_KIND, CONFIGS_SCHEMA, name="configurations")
     if not isinstance(doc.get("grasps"), list) or not isinstance(doc.get("hand"), str):
         raise ValueError(f"{path} is not a valid configurations file: it needs a hand name and a grasps list")
     results = []

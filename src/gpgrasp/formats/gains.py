@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import os
 
-from .._io import read_json, write_json
+from .._io import read_tagged_json, write_json
 
 __all__ = ["GAINS_KIND", "GAINS_SCHEMA", "controller_overrides", "load_gains", "save_gains"]
 
@@ -33,13 +33,7 @@ def save_gains(path: str | os.PathLike, doc: dict) -> None:
 def load_gains(path: str | os.PathLike) -> dict:
     """A GAINS.json document, its kind, schema and every controller's values checked; a
     ``ValueError`` names the file."""
-    doc = read_json(path, what="gains file")
-    if not isinstance(doc, dict) or doc.get("kind") != GAINS_KIND:
-        raise ValueError(f"{path} is not a gpgrasp gains file (kind {GAINS_KIND!r})")
-    if doc.get("schema") != GAINS_SCHEMA:
-        raise ValueError(
-            f"{path} has gains schema {doc.get('schema')!r}; this gpgrasp reads schema {GAINS_SCHEMA}"
-        )
+    doc = read_tagged_json(path, GAINS_KIND, GAINS_SCHEMA, name="gains")
     controller_overrides(doc, source=str(path))
     return doc
 

@@ -3,6 +3,8 @@ differences, the returned configurations against the stage-3 collision test, bad
 
 from __future__ import annotations
 
+import copy
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -211,3 +213,25 @@ def test_pipeline_planner_is_checked():
     assert Pipeline(planner="hand").planner == "hand"
     with pytest.raises(ValueError, match="planner"):
         Pipeline(planner="synthesis")
+
+
+def test_a_reused_nlp_gives_the_same_syntheses(cylinder_gp):
+    """The NLP cache (same hand, options, table and normalization) changes no result; an updated
+    GP (same normalization) gets the cached kinematics with its own posterior."""
+    from gpgrasp.synthesis import synthesize as S
+
+    gp, table = cylinder_gp
+    hand = Hand.load("allegro")
+    opts = SynthesisOptions(seeds=6, max_configurations=5, plan_approach=False, max_nfev=10)
+    S._NLP_CACHE.clear()
+    fresh = synthesize_grasps(gp, hand, table_z_obj=table, options=opts, seed=0)
+    assert fresh.started > 0 and len(S._NLP_CACHE) == 1
+    again = synthesize_grasps(gp, hand, table_z_obj=table, options=opts, seed=0)
+    assert len(S._NLP_CACHE) == 1
+    for a, b in zip(fresh.attempts, again.attempts, strict=True):
+        assert a["pad_distance_m"] == b["pad_distance_m"] and a["passed"] == b["passed"]
+    touched = copy.deepcopy(gp)
+    touched.update(gp.surface_points_m[:2] + 0.002 * gp.normals_[:2], gp.normals_[:2])
+    assert np.array_equal(touched.center_, gp.center_) and touched.scale_ == gp.scale_
+    nlp = S._nlp_for(touched, hand, tuple(hand.contact_fingers), opts, table)
+    assert nlp.gp is touched and len(S._NLP_CACHE) == 1

@@ -225,7 +225,6 @@ def synthesize_grasps(
     from threadpoolctl import threadpool_limits
 
     from ..ik.collision import HandClearance, SignedDistanceGrid
-    from .problem import HandGraspNLP
     from .seeds import closing_seeds
 
     t_all = time.perf_counter()
@@ -254,7 +253,7 @@ def synthesize_grasps(
             opt.to_dict(),
         )
     checker = HandClearance(hand, sd, table_z_obj)
-    nlp = HandGraspNLP(gp, hand, fingers, opt, table_z_obj, closure=opt.solve_closure)
+    nlp = _nlp_for(gp, hand, fingers, opt, table_z_obj)
     attempts, kept = [], []
     with threadpool_limits(1, user_api="blas"):
         for si, (T0, q0) in enumerate(starts):
@@ -280,6 +279,59 @@ def synthesize_grasps(
     grasps = tuple(_record(i, r, gp) for i, r in enumerate(kept))
     reason = None if grasps else _reason(attempts)
     return SynthesisResult(grasps, tuple(attempts), time.perf_counter() - t_all, reason, opt.to_dict())
+
+
+#: Built NLPs by hand, fingers, options, table and the GP's normalization (:func:`_nlp_for`).
+_NLP_CACHE: dict = {}
+_NLP_CACHE_SIZE = 4
+#: SynthesisOptions fields the NLP does not read (seeds, acceptance, ranking, screening)
+_NOT_IN_NLP = frozenset(
+    {
+        "seeds",
+        "max_configurations",
+        "plan_approach",
+        "rank",
+        "hold_mu",
+        "closure_mu",
+        "normal_margin_sigmas",
+        "screen_depth_m",
+        "screen_angle_deg",
+        "screen_variance",
+        "closing_tries",
+        "max_nfev",
+        "quality_nfev",
+    }
+)
+
+
+def _nlp_for(gp, hand, fingers, opt: SynthesisOptions, table_z_obj):
+    """The synthesis NLP on ``gp``: its CasADi kinematics and constraints depend on the hand,
+    the options, the table and the GP's normalization only (the GP's posterior enters through
+    numerical terms at every evaluation), so one built for the same of those is reused with
+    ``gp`` in place (about 0.35 s saved on each re-plan after a touch update, which keeps the
+    normalization)."""
+    import copy
+
+    from .problem import HandGraspNLP
+
+    key = (
+        id(hand),
+        tuple(fingers),
+        repr({k: v for k, v in opt.to_dict().items() if k not in _NOT_IN_NLP}),
+        None if table_z_obj is None else float(table_z_obj),
+        tuple(np.asarray(gp.center_, dtype=np.float64).round(12)),
+        round(float(gp.scale_), 12),
+    )
+    hit = _NLP_CACHE.get(key)
+    if hit is None or hit[0] is not hand:
+        nlp = HandGraspNLP(gp, hand, fingers, opt, table_z_obj, closure=opt.solve_closure)
+        if len(_NLP_CACHE) >= _NLP_CACHE_SIZE:
+            _NLP_CACHE.pop(next(iter(_NLP_CACHE)))
+        _NLP_CACHE[key] = (hand, nlp)
+        return nlp
+    nlp = copy.copy(hit[1])
+    nlp.gp, nlp.opt, nlp.evaluations = gp, opt, 0  # the fields read while solving are opt's
+    return nlp
 
 
 def _as_seed(s):

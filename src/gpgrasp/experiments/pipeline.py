@@ -65,6 +65,10 @@ PROFILES = {
 
 PLANNERS = ("contact", "hand")
 SYNTHESIS_SEEDS = 12  # sampled approaches of the hand route, besides stage 3's configurations
+#: Where the hand route synthesizes nothing and stage 3's first grasps are none realizable, stage 3
+#: goes on to this many planned grasps in all (about 0.6 s each where none is realizable: the
+#: cracker box's 203 took 145 s of its run and found none).
+STAGE3_FALLBACK_TRIED = 64
 
 
 def synthesis_options(sampled: int = SYNTHESIS_SEEDS, keep: int = 3, s_thresh: float | None = None):
@@ -403,6 +407,8 @@ class _Stages:
             figures.update({f"synthesis_{k}": v for k, v in synthesis.items()})
             if synthesized:
                 results, grasps_file = synthesized, None  # new grasps, not indices into grasps.json
+            elif not realizable_grasps(results):  # the fallback: stage 3 on the grasps it did not try
+                results += self._stage3_rest(grasps, order[len(results) : STAGE3_FALLBACK_TRIED], sd)
         else:
             options = ConfigureOptions(
                 screen=ScreenOptions(seed=cfg.seed, degenerate="skip"), collision=CollisionOptions()
@@ -445,6 +451,27 @@ class _Stages:
                 f"({len(results)} grasps tried); try more starts (--starts) or another view"
             )
         self.selected = realizable_grasps(results, cfg.grasps)  # already in the chosen order
+
+    def _stage3_rest(self, grasps, order, signed_distance) -> list:
+        """Stage 3 (colliding configurations dropped) on the planned grasps of ``order``, until
+        ``grasps`` of the run are realizable: where the synthesis kept nothing."""
+        from ..ik import CollisionOptions, ConfigureOptions, ScreenOptions, configure_in_groups
+
+        if not order:
+            return []
+        options = ConfigureOptions(
+            screen=ScreenOptions(seed=self.cfg.seed, degenerate="skip"), collision=CollisionOptions()
+        )
+        return configure_in_groups(
+            grasps,
+            self.hand,
+            self.gp,
+            order,
+            self.cfg.grasps,
+            signed_distance=signed_distance,
+            table_z_obj=self._table_z(),
+            options=options,
+        )
 
     def _synthesis_options(self):
         return synthesis_options(keep=self.cfg.grasps, s_thresh=self.s_thresh)

@@ -90,7 +90,10 @@ class ControllerParams:
     certain. A fifth of it (0.1 m/s for a certain 1 N) left fingers on uncertain contacts, whose
     f_d is large and uncertain, creeping in at 1-3 mm/s until the closing timed out; measured on
     the Allegro grasps of ``gpgrasp reproduce --quick`` (4 trials each): 27 % stable at 6e-3,
-    44 % at 3e-2 and at 0.1. ``position_sigma_m`` and ``force_sigma_n``
+    44 % at 3e-2 and at 0.1. That choice looked at the grasps the reproduction then reports, so
+    these defaults are not a fair comparison: ``gpgrasp tune-controllers`` tunes both controllers
+    by one procedure and budget on a tuning set, and ``gpgrasp reproduce --gains`` reports with
+    the tuned values on other objects. ``position_sigma_m`` and ``force_sigma_n``
     are the floors described in the module docstring; ``force_sigma_n`` is also the standard
     deviation of the simulated sensor noise (the paper's BioTac calibration: about 0.1 N normal).
     ``k_iso`` (1/s) is the position baseline's isotropic (proportional) gain; by default the gain

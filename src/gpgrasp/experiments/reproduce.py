@@ -13,7 +13,7 @@ Stages and their cells (all keyed by what they depend on):
 ``select/OBJECT/S/HAND``    hand configurations, best-scoring realizable grasps first (the paper's
                             choice: largest summed variance); save them
 ``trial/OBJECT/S/HAND/G/CONTROLLER/T``  one simulated execution (the trial's seed from the run's)
-``ikeval/HAND``             the learned hand IK on held-out configurations (Table 5, Figs. 7-8)
+``ik/HAND``                 the learned hand IK on held-out configurations (Table 5, Figs. 7-8)
 
 ``work/manifest.json`` records what the cells depend on beyond their keys (objects, azimuths,
 profile, seed, controller parameters); a rerun with other settings into the same folder is refused.

@@ -31,6 +31,14 @@ def test_preset_and_bad_protocol():
     )
     assert TrialSettings.from_dict(s.to_dict()) == s
     assert TrialSettings().protocol == "gpgrasp"
+    # their condim-4 friction (0.6, 0.02) on the object; our own trials keep a torsional 0.005
+    from gpgrasp.execution.trial import get_scene
+
+    for settings, torsional in ((s, 0.02), (TrialSettings(), 0.005)):
+        assert settings.scene.object_torsional_friction == torsional
+        sc = get_scene("allegro", "cylinder", settings)
+        gid = sc.model.geom("object_piece0").id
+        assert sc.model.geom_friction[gid][1] == pytest.approx(torsional)
     with pytest.raises(ValueError, match="protocol"):
         TrialSettings(protocol="dgb")
 

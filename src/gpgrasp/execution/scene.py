@@ -72,6 +72,7 @@ class SceneOptions:
     ls_iterations: int = 50
     noslip_iterations: int = 0
     table_friction: float = 0.8
+    object_torsional_friction: float = 0.005
     weld_solref: tuple = (0.01, 1.0)
     contact_solref: tuple = (0.004, 1.0)
     coacd_threshold: float = 0.05
@@ -92,6 +93,7 @@ class SceneOptions:
         check_int("ls_iterations", self.ls_iterations, minimum=1)
         check_int("noslip_iterations", self.noslip_iterations, minimum=0)
         check_positive("coacd_threshold", self.coacd_threshold)
+        check_positive("object_torsional_friction", self.object_torsional_friction)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -348,7 +350,7 @@ class Scene:
                 name=f"object_piece{i}",
                 type=mujoco.mjtGeom.mjGEOM_MESH,
                 meshname=f"object_piece{i}",
-                friction=[obj.friction, 0.005, 0.0001],
+                friction=[obj.friction, o.object_torsional_friction, 0.0001],
                 condim=4,
                 priority=1,
                 solref=list(o.contact_solref),

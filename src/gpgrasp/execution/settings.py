@@ -13,6 +13,7 @@ from .scene import SceneOptions
 __all__ = ["PROTOCOLS", "TrialSettings"]
 
 PROTOCOLS = ("gpgrasp", "dexgraspbench")
+DGB_TORSIONAL_FRICTION = 0.02  # DexGraspBench's judge: friction (0.6, 0.02), condim 4
 
 
 @dataclass(frozen=True)
@@ -223,8 +224,9 @@ class TrialSettings:
     @classmethod
     def dexgraspbench(cls, **overrides) -> TrialSettings:
         """The ``"dexgraspbench"`` protocol with DexGraspBench's judge's object: 0.1 kg, friction
-        0.6, placed exactly (no pose or friction perturbation; the judge has none). Their condim-4
-        torsional friction 0.02 is not set: the scene's object keeps its torsional 0.005."""
+        0.6 with their condim-4 torsional friction 0.02 (``SceneOptions.object_torsional_friction``;
+        our own trials keep 0.005), placed exactly (no pose or friction perturbation; the judge has
+        none)."""
         d = {
             "protocol": "dexgraspbench",
             "mass_kg": 0.1,
@@ -232,6 +234,7 @@ class TrialSettings:
             "pose_noise_m": 0.0,
             "yaw_noise_deg": 0.0,
             "friction_rel": 0.0,
+            "scene": SceneOptions(object_torsional_friction=DGB_TORSIONAL_FRICTION),
         }
         d.update(overrides)
         return cls(**d)

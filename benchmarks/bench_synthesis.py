@@ -102,10 +102,10 @@ def paper_route(gp, hand, table, starts, sd, seed, opts):
     first ``STAGE3_MAX_TRIED`` grasps configured, placements of the rest), and the paper's route:
     stage 3 on the planned grasps, the smallest summed variance first, until 3 are realizable
     (the first ``STAGE3_MAX_TRIED`` results are the same grasps, configured once)."""
-    from gpgrasp.ik import CollisionOptions, ConfigureOptions, ScreenOptions, configure_in_groups
+    from gpgrasp.ik import configure_in_groups
     from gpgrasp.planning.planner import PlannerSettings, plan_grasps
     from gpgrasp.synthesis import stage3_seeds
-    from gpgrasp.synthesis.seeds import STAGE3_MAX_TRIED
+    from gpgrasp.synthesis.seeds import STAGE3_MAX_TRIED, seeding_options
 
     settings = PlannerSettings(starts=int(starts), contacts=len(hand.contact_fingers), seed=seed)
     grasps = list(plan_grasps(gp, settings, workers=1).grasps)
@@ -115,10 +115,7 @@ def paper_route(gp, hand, table, starts, sd, seed, opts):
     )
     missing = 3 - sum(r.best is not None for r in results)
     if missing > 0 and len(order) > STAGE3_MAX_TRIED:
-        stage3 = ConfigureOptions(
-            screen=ScreenOptions(seed=seed, degenerate="skip"),
-            collision=CollisionOptions(keep_colliding=True),
-        )
+        stage3 = seeding_options(seed)
         results += configure_in_groups(
             grasps,
             hand,
@@ -213,7 +210,7 @@ def _settings(pairs) -> dict:
     for pair in pairs:
         key, sep, value = pair.partition("=")
         if not sep:
-            raise SystemExit(f"--set takes FIELD=VALUE, got {pair!r}")
+            raise SystemExit(f"--set and --trial-set take FIELD=VALUE, got {pair!r}")
         out[key] = ast.literal_eval(value)
     return out
 

@@ -371,7 +371,6 @@ class _Stages:
     def configure(self) -> None:
         from ..execution import realizable_grasps
         from ..formats.configurations import save_configurations
-        from ..ik import CollisionOptions, ConfigureOptions, ScreenOptions, configure_in_groups
         from ..ik.figure import plot_configurations
 
         cfg = self.cfg
@@ -408,14 +407,9 @@ class _Stages:
             if synthesized:
                 results, grasps_file = synthesized, None  # new grasps, not indices into grasps.json
             elif not realizable_grasps(results):  # the fallback: stage 3 on the grasps it did not try
-                results += self._stage3_rest(grasps, order[len(results) : STAGE3_FALLBACK_TRIED], sd)
+                results += self._stage3(grasps, order[len(results) : STAGE3_FALLBACK_TRIED], sd)
         else:
-            options = ConfigureOptions(
-                screen=ScreenOptions(seed=cfg.seed, degenerate="skip"), collision=CollisionOptions()
-            )
-            results = configure_in_groups(
-                grasps, self.hand, self.gp, order, cfg.grasps, table_z_obj=self._table_z(), options=options
-            )
+            results = self._stage3(grasps, order)
         save_configurations(
             self.dir / "configs.json",
             results,
@@ -452,9 +446,10 @@ class _Stages:
             )
         self.selected = realizable_grasps(results, cfg.grasps)  # already in the chosen order
 
-    def _stage3_rest(self, grasps, order, signed_distance) -> list:
+    def _stage3(self, grasps, order, signed_distance=None) -> list:
         """Stage 3 (colliding configurations dropped) on the planned grasps of ``order``, until
-        ``grasps`` of the run are realizable: where the synthesis kept nothing."""
+        ``grasps`` of the run are realizable: the contact route, and the hand route where the
+        synthesis kept nothing."""
         from ..ik import CollisionOptions, ConfigureOptions, ScreenOptions, configure_in_groups
 
         if not order:

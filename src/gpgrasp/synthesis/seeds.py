@@ -207,6 +207,16 @@ def closing_seeds(
     return np.stack(T), np.stack(Q), np.array(D)
 
 
+def seeding_options(seed: int):
+    """Stage 3's options when it seeds the synthesis: degenerate grasps skipped, colliding
+    configurations kept (a seed need not be collision-free)."""
+    from ..ik import CollisionOptions, ConfigureOptions, ScreenOptions
+
+    return ConfigureOptions(
+        screen=ScreenOptions(seed=seed, degenerate="skip"), collision=CollisionOptions(keep_colliding=True)
+    )
+
+
 def stage3_seeds(
     gp,
     hand,
@@ -236,7 +246,7 @@ def stage3_seeds(
     results)``: a list of HandConfigurations and ``(hand2obj, joints)`` pairs, and stage 3's
     GraspConfigurations.
     """
-    from ..ik import CollisionOptions, ConfigureOptions, ScreenOptions, configure_in_groups
+    from ..ik import configure_in_groups
     from ..planning.planner import PlannerSettings, plan_grasps
 
     if grasps is None or isinstance(grasps, int):
@@ -251,9 +261,6 @@ def stage3_seeds(
     order = list(order)
     n_tried = len(order) if max_tried is None else check_int("max_tried", max_tried, minimum=1)
     order, rest = order[:n_tried], order[n_tried:]
-    stage3 = ConfigureOptions(
-        screen=ScreenOptions(seed=seed, degenerate="skip"), collision=CollisionOptions(keep_colliding=True)
-    )
     results = configure_in_groups(
         grasps,
         hand,
@@ -262,7 +269,7 @@ def stage3_seeds(
         wanted,
         signed_distance=signed_distance,
         table_z_obj=table_z_obj,
-        options=stage3,
+        options=seeding_options(seed),
     )
     seeds = seeds_from_stage3(gp, hand, results, signed_distance, table_z_obj=table_z_obj, options=options)
     if rest and sum(r.best is not None for r in results) < wanted:
@@ -274,13 +281,23 @@ def stage3_seeds(
 
 def _screened_placements(gp, hand, grasps, signed_distance, table_z_obj, options) -> list:
     """The query's placements (:func:`planned_placements`) of ``grasps`` stage 3 did not try,
-    screened as the others (:func:`screen_seeds`)."""
+    screened as the others (:func:`_screen_placed`)."""
     placed = [c for g in grasps for c in planned_placements(hand, g)]
+    return _screen_placed(gp, hand, placed, signed_distance, table_z_obj, options)
+
+
+def _screen_placed(gp, hand, seeds: list, signed_distance, table_z_obj, options) -> list:
+    """``seeds`` without the ``(hand2obj, joints)`` placements :func:`screen_seeds` drops (the
+    configurations stage 3 refined are kept as they are; nothing is screened without
+    ``signed_distance``)."""
+    placed = [i for i, c in enumerate(seeds) if isinstance(c, tuple)]
     if not placed or signed_distance is None:
-        return placed
-    T, Q = np.stack([c[0] for c in placed]), np.stack([c[1] for c in placed])
+        return seeds
+    T = np.stack([seeds[i][0] for i in placed])
+    Q = np.stack([seeds[i][1] for i in placed])
     ok, _ = screen_seeds(gp, hand, T, Q, signed_distance, table_z_obj=table_z_obj, options=options)
-    return [c for c, keep in zip(placed, ok, strict=True) if keep]
+    drop = {i for i, keep in zip(placed, ok, strict=True) if not keep}
+    return [c for i, c in enumerate(seeds) if i not in drop]
 
 
 def seeds_from_stage3(gp, hand, results, signed_distance=None, *, table_z_obj=None, options=None) -> list:
@@ -294,14 +311,7 @@ def seeds_from_stage3(gp, hand, results, signed_distance=None, *, table_z_obj=No
             seeds += list(r.configurations)
         elif r.degenerate is None:
             seeds += planned_placements(hand, r.grasp)
-    placed = [i for i, c in enumerate(seeds) if isinstance(c, tuple)]
-    if placed and signed_distance is not None:
-        T = np.stack([seeds[i][0] for i in placed])
-        Q = np.stack([seeds[i][1] for i in placed])
-        ok, _ = screen_seeds(gp, hand, T, Q, signed_distance, table_z_obj=table_z_obj, options=options)
-        drop = {i for i, keep in zip(placed, ok, strict=True) if not keep}
-        seeds = [c for i, c in enumerate(seeds) if i not in drop]
-    return seeds
+    return _screen_placed(gp, hand, seeds, signed_distance, table_z_obj, options)
 
 
 def planned_placements(hand, grasp, per_grasp: int = 2) -> list:

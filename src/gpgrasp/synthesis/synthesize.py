@@ -430,35 +430,42 @@ def _judge(gp, hand, nlp, checker, fingers, x, par, opt) -> dict:
 
 
 def _ranked(gp, kept: list, opt: SynthesisOptions) -> list:
-    """``kept`` in the order of :data:`RANKINGS` ``opt.rank``; each record gains ``hold_force_n``
-    (inf where eq. 28 has no distribution inside the cones of ``opt.hold_mu``)."""
-    from ..execution.controller import force_distribution
-    from ..execution.knowledge import PRIOR_MASS_KG, estimate_mass_kg
-
-    if kept:
-        try:
-            mass_kg = estimate_mass_kg(gp)
-        except ValueError:  # a GP surface that encloses nothing: the trials' own prior
-            mass_kg = PRIOR_MASS_KG
-        for r in kept:
-            try:
-                f = force_distribution(
-                    r["contacts_m"], r["normals"], mass_kg=mass_kg, mu=opt.hold_mu, com_m=gp.center_
-                ).f_d
-                r["hold_force_n"] = float(np.max(f))
-            except ValueError:
-                r["hold_force_n"] = math.inf
+    """``kept`` in the order of :data:`RANKINGS` ``opt.rank``; with ``"hold"`` each record gains
+    ``hold_force_n`` (inf where eq. 28 has no distribution inside the cones of ``opt.hold_mu``)."""
 
     def alignment(r):
         return float(np.sum(1.0 - np.cos(np.radians(r["pad_angle_deg"]))))
 
     if opt.rank == "hold":
-        return sorted(kept, key=lambda r: (r["hold_force_n"], alignment(r)))
-    if opt.rank == "variance":
-        return sorted(kept, key=lambda r: (float(np.sum(r["variances"])), alignment(r)))
-    if opt.rank == "centre":
-        return sorted(kept, key=lambda r: (r["Q_cm"], alignment(r)))
-    return sorted(kept, key=lambda r: (alignment(r), -r["closure_margin"]))
+        _hold_forces(gp, kept, opt.hold_mu)
+    keys = {
+        "hold": lambda r: (r["hold_force_n"], alignment(r)),
+        "variance": lambda r: (float(np.sum(r["variances"])), alignment(r)),
+        "centre": lambda r: (r["Q_cm"], alignment(r)),
+        "alignment": lambda r: (alignment(r), -r["closure_margin"]),
+    }
+    return sorted(kept, key=keys[opt.rank])
+
+
+def _hold_forces(gp, kept: list, mu: float) -> None:
+    """Each record's ``hold_force_n``: eq. (28)'s largest pad force holding the weight the robot
+    assumes (the GP's volume times the density prior, else the trials' prior) about the GP's
+    centre at friction ``mu``; inf where no distribution lies inside the cones."""
+    from ..execution.controller import force_distribution
+    from ..execution.knowledge import PRIOR_MASS_KG, estimate_mass_kg
+
+    if not kept:
+        return
+    try:
+        mass_kg = estimate_mass_kg(gp)
+    except ValueError:  # a GP surface that encloses nothing
+        mass_kg = PRIOR_MASS_KG
+    for r in kept:
+        try:
+            f = force_distribution(r["contacts_m"], r["normals"], mass_kg=mass_kg, mu=mu, com_m=gp.center_)
+            r["hold_force_n"] = float(np.max(f.f_d))
+        except ValueError:
+            r["hold_force_n"] = math.inf
 
 
 def _with_approaches(hand, kept, sd, table_z_obj) -> list:

@@ -169,6 +169,32 @@ def test_bad_options_are_value_errors():
         SynthesisOptions(normal_margin_sigmas=-1.0)
     with pytest.raises(ValueError, match="hold_mu"):
         SynthesisOptions(hold_mu=0.0)
+    for bad in (-1.0, float("nan"), 40.0):  # 40 degrees: beyond the cone of mu 0.8 itself
+        with pytest.raises(ValueError, match="normal_margin_deg"):
+            SynthesisOptions(normal_margin_deg=bad)
+
+
+def test_normal_margin_narrows_the_solve_cones_robustly():
+    """The solve's friction with a cone margin is the narrowed cone's: every edge of its 8-edge
+    cone about a normal tilted by the margin stays inside the 8-edge cone of mu about the first
+    normal (any tangent bases), and no margin leaves mu as it is."""
+    from gpgrasp.planning.wrenches import friction_cone_edges
+
+    assert SynthesisOptions(normal_margin_deg=0.0).solve_mu == 0.8
+    opt = SynthesisOptions(normal_margin_deg=3.0)
+    assert opt.solve_mu < 0.8
+    rng = np.random.default_rng(3)
+    n = np.array([0.0, 0.0, 1.0])
+    half = np.arctan(0.8 * np.cos(np.pi / 8))  # the 8-edge cone's inscribed half-angle
+    for _ in range(20):
+        axis = rng.normal(size=3)
+        axis -= axis @ n * n
+        axis /= np.linalg.norm(axis)
+        a = np.radians(3.0)
+        n2 = np.cos(a) * n + np.sin(a) * axis
+        edges = friction_cone_edges(n2[None], opt.solve_mu, 8)[0]
+        edges = edges / np.linalg.norm(edges, axis=1, keepdims=True)
+        assert np.all(np.arccos(np.clip(-(edges @ n), -1, 1)) <= half + 1e-9)  # edges point in
 
 
 @pytest.mark.slow

@@ -201,7 +201,7 @@ class HandGraspNLP:
         k, m, d = self.k, self.m, self.dof
         theta = 2.0 * np.pi * np.arange(m) / m
         cos_t, sin_t = ca.DM(np.cos(theta)), ca.DM(np.sin(theta))
-        mu = float(self.opt.mu)
+        mu = self.opt.solve_mu
         phi = ca.reshape(xs[6 + d :], m, k).T if self.closure else None
         F_tot, tau_tot, align = ca.SX.zeros(3, 1), ca.SX.zeros(3, 1), []
         for i in range(k):

@@ -78,6 +78,10 @@ class SynthesisOptions:
     (:func:`~gpgrasp.planning.wrenches.narrowed_mu`; 0, the default: the GP's normals trusted. The
     GP's normal std at the pads is 40-50 degrees on the cylinder's partial view, and even 0.25
     sigma left 6 of 10 built-in views, seeds 0 and 1, without a passing synthesis).
+    ``normal_margin_deg`` (0: the paper's cones; 1.5 by default) builds eq. (13)'s cones in the solve and its
+    closure test with :attr:`solve_mu`, the narrowed cone of the planner's ``--normal-margin``
+    (:func:`~gpgrasp.planning.wrenches.narrowed_mu`): closure then holds for every true normal
+    within that angle of the GP's, at the same pad-angle cap (``max_pad_angle_deg``, from ``mu``).
     """
 
     seeds: int = 16
@@ -114,6 +118,11 @@ class SynthesisOptions:
     hold_mu: float = 0.5
     normal_margin_sigmas: float = 0.0
     closure_mu: float | None = None
+    # the solve's cones robust to 1.5 degrees of normal error (solve_mu 0.70 at mu 0.8): chosen on
+    # the tuning set (built-in objects, seeds 0 and 1, Allegro): closure on the true mesh's normals
+    # 99 of 118 passing grasps at 0 against 113 of 117 at 1.5 (3 degrees: 109 of 114), the same
+    # pass rate; lifted 29 of 162 trials at 0 and 29 of 168 at 1.5 (6 grasps x 3 trials)
+    normal_margin_deg: float = 1.5
     ipopt: dict | None = None
 
     def __post_init__(self):
@@ -142,6 +151,9 @@ class SynthesisOptions:
             check_positive("closure_mu", self.closure_mu)
         if not (math.isfinite(self.normal_margin_sigmas) and self.normal_margin_sigmas >= 0.0):
             raise ValueError(f"normal_margin_sigmas must be >= 0, got {self.normal_margin_sigmas}")
+        from ..planning.planner import check_normal_margin_deg
+
+        check_normal_margin_deg(self.normal_margin_deg, self.mu, self.cone_edges)
         if self.rank not in RANKINGS:
             raise ValueError(f"rank must be one of {', '.join(RANKINGS)}, got {self.rank!r}")
         if self.max_pad_angle_deg is not None and not 0.0 < self.max_pad_angle_deg < 90.0:
@@ -154,6 +166,17 @@ class SynthesisOptions:
         if self.max_pad_angle_deg is not None:
             return float(self.max_pad_angle_deg)
         return math.degrees(math.atan(self.mu))
+
+    @property
+    def solve_mu(self) -> float:
+        """The friction of eq. (13)'s cones in the solve and its closure test: ``mu``, or with
+        ``normal_margin_deg`` the narrowed cone robust to that much error of every contact normal
+        (:func:`~gpgrasp.planning.wrenches.narrowed_mu`)."""
+        if self.normal_margin_deg == 0:
+            return float(self.mu)
+        from ..planning.wrenches import narrowed_mu
+
+        return float(narrowed_mu(self.mu, math.radians(self.normal_margin_deg), self.cone_edges))
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -378,7 +401,7 @@ def _judge(gp, hand, nlp, checker, fingers, x, par, opt) -> dict:
     other, pad, table = checker.depth(joints, hand2obj, fingers)
     collides = bool(other > checker.tolerance_m or pad > checker.pad_depth_m or table > checker.tolerance_m)
     selfc = bool(hand.self_collision(joints)[0])
-    ct = form_closure(primitive_wrenches(pads_n, normals, opt.mu, opt.cone_edges))
+    ct = form_closure(primitive_wrenches(pads_n, normals, opt.solve_mu, opt.cone_edges))
     robust = ct.closure
     if ct.closure and opt.closure_mu is not None:  # in closure at the friction the robot assumes too
         robust = form_closure(primitive_wrenches(pads_n, normals, opt.closure_mu, opt.cone_edges)).closure

@@ -78,7 +78,7 @@ class SynthesisOptions:
     (:func:`~gpgrasp.planning.wrenches.narrowed_mu`; 0, the default: the GP's normals trusted. The
     GP's normal std at the pads is 40-50 degrees on the cylinder's partial view, and even 0.25
     sigma left 6 of 10 built-in views, seeds 0 and 1, without a passing synthesis).
-    ``normal_margin_deg`` (0: the paper's cones; 1.5 by default) builds eq. (13)'s cones in the solve and its
+    ``normal_margin_deg`` (0, the default: the paper's cones) builds eq. (13)'s cones in the solve and its
     closure test with :attr:`solve_mu`, the narrowed cone of the planner's ``--normal-margin``
     (:func:`~gpgrasp.planning.wrenches.narrowed_mu`): closure then holds for every true normal
     within that angle of the GP's, at the same pad-angle cap (``max_pad_angle_deg``, from ``mu``).
@@ -118,11 +118,11 @@ class SynthesisOptions:
     hold_mu: float = 0.5
     normal_margin_sigmas: float = 0.0
     closure_mu: float | None = None
-    # the solve's cones robust to 1.5 degrees of normal error (solve_mu 0.70 at mu 0.8): chosen on
-    # the tuning set (built-in objects, seeds 0 and 1, Allegro): closure on the true mesh's normals
-    # 99 of 118 passing grasps at 0 against 113 of 117 at 1.5 (3 degrees: 109 of 114), the same
-    # pass rate; lifted 29 of 162 trials at 0 and 29 of 168 at 1.5 (6 grasps x 3 trials)
-    normal_margin_deg: float = 1.5
+    # off by default: on the tuning set (built-in objects, seeds 0 and 1, Allegro) 1.5 degrees put
+    # 113 of 117 passing grasps in closure on the true mesh's normals against 99 of 118, at the
+    # same pass rate, but lifted no more (29 of 168 trials against 29 of 162, 6 grasps x 3 trials;
+    # 22 of 150 against 31 of 150, 3 x 5), and `run --quick` on the cylinder lifted nothing with it
+    normal_margin_deg: float = 0.0
     ipopt: dict | None = None
 
     def __post_init__(self):

@@ -78,10 +78,11 @@ class SynthesisOptions:
     (:func:`~gpgrasp.planning.wrenches.narrowed_mu`; 0, the default: the GP's normals trusted. The
     GP's normal std at the pads is 40-50 degrees on the cylinder's partial view, and even 0.25
     sigma left 6 of 10 built-in views, seeds 0 and 1, without a passing synthesis).
-    ``normal_margin_deg`` (0, the default: the paper's cones) builds eq. (13)'s cones in the solve and its
-    closure test with :attr:`solve_mu`, the narrowed cone of the planner's ``--normal-margin``
-    (:func:`~gpgrasp.planning.wrenches.narrowed_mu`): closure then holds for every true normal
-    within that angle of the GP's, at the same pad-angle cap (``max_pad_angle_deg``, from ``mu``).
+    ``normal_margin_deg`` (0, the default: the paper's cones) builds eq. (13)'s cones in the
+    solve and its closure test with :attr:`solve_mu`, the narrowed cone of the planner's
+    ``--normal-margin`` (:func:`~gpgrasp.planning.wrenches.narrowed_mu`): closure then holds for
+    every true normal within that angle of the GP's, at the same pad-angle cap
+    (``max_pad_angle_deg``, from ``mu``).
     """
 
     seeds: int = 16

@@ -17,7 +17,7 @@ from gpgrasp.shape.gpis import GPIS
 from gpgrasp.synthesis import SynthesisOptions, closing_seeds, synthesize_grasps
 from gpgrasp.synthesis.gp_terms import clearance_terms, normal_uncertainty_terms, pad_terms
 from gpgrasp.synthesis.kinematics import HandExpressions, rotation_from_omega
-from gpgrasp.synthesis.problem import HandGraspNLP
+from gpgrasp.synthesis.problem import ROLLING_TANGENCY_DEG, HandGraspNLP
 
 
 @pytest.fixture(scope="module")
@@ -102,12 +102,36 @@ def test_closing_seeds_touch_the_surface_and_pass_the_screen(cylinder_gp):
 
 
 @pytest.mark.parametrize("name", ["barrett", "allegro"])
-@pytest.mark.parametrize("closure", [True, False])
-def test_nlp_jacobian_matches_finite_differences(cylinder_gp, name, closure):
+def test_rolling_pads_roll_on_the_pads_sphere(name):
+    """At zero pad coordinates the rolling point is the pad's nominal point; elsewhere it stays on
+    the sphere of ``pad_radius_m`` about the same centre, its normal tilted by atan(|ab|)."""
+    hand = Hand.load(name)
+    hx = HandExpressions(hand)
+    k = len(hand.fingers)
+    q, ab = ca.SX.sym("q", hand.dof), ca.SX.sym("ab", 2 * k)
+    F = ca.Function("f", [q, ab], list(hx.rolling_pads(q, hand.fingers, ab)))
+    r = np.array([hand.spec.finger(f).pad_radius_m for f in hand.fingers])[:, None]
+    lo, hi = hand.joint_limits.T
+    rng = np.random.default_rng(2)
+    for qq in lo + (hi - lo) * rng.random((4, hand.dof)):
+        p0, n0 = hand.fk(qq)
+        p, n = (np.asarray(a) for a in F(qq, np.zeros(2 * k)))
+        assert np.abs(p - p0[0]).max() < 1e-9 and np.abs(n - n0[0]).max() < 1e-9
+        coords = rng.uniform(-0.8, 0.8, 2 * k)
+        p, n = (np.asarray(a) for a in F(qq, coords))
+        assert np.allclose(np.linalg.norm(n, axis=1), 1.0)
+        assert np.abs((p - r * n) - (p0[0] - r * n0[0])).max() < 1e-9  # the same centre
+        tilt = np.arctan(np.linalg.norm(coords.reshape(k, 2), axis=1))
+        assert np.allclose(np.arccos(np.clip(np.einsum("ij,ij->i", n, n0[0]), -1, 1)), tilt)
+
+
+@pytest.mark.parametrize("name", ["barrett", "allegro"])
+@pytest.mark.parametrize(("closure", "rolling"), [(True, False), (False, False), (True, True)])
+def test_nlp_jacobian_matches_finite_differences(cylinder_gp, name, closure, rolling):
     """Pad points, pad normals, link clearance, table, wrench rows, normal cap: the whole chain."""
     gp, table = cylinder_gp
     hand = Hand.load(name)
-    opt = SynthesisOptions(max_normal_std_deg=40.0)
+    opt = SynthesisOptions(max_normal_std_deg=40.0, rolling_pads=rolling)
     nlp = HandGraspNLP(gp, hand, hand.contact_fingers, opt, table, closure=closure)
     lo, hi = hand.joint_limits.T
     T = np.eye(4)
@@ -115,7 +139,9 @@ def test_nlp_jacobian_matches_finite_differences(cylinder_gp, name, closure):
     T[:3, 3] = gp.center_ + np.array([0.0, -0.12, 0.0])
     x0, par = nlp.seed_vector(T, (lo + hi) / 2)
     x0[3:6] = [0.1, -0.2, 0.05]
-    x0[6 + hand.dof :] = np.random.default_rng(0).random(nlp.nphi) / (nlp.k * nlp.m)
+    rng = np.random.default_rng(0)
+    x0[6 + hand.dof : nlp.nm] = rng.uniform(-0.5, 0.5, nlp.nab)
+    x0[nlp.nm :] = rng.random(nlp.nphi) / (nlp.k * nlp.m)
     _, J = nlp.evaluate(x0[None], par[None])
     h = 1e-6
     fd = np.empty_like(J[0])
@@ -142,6 +168,29 @@ def test_synthesis_never_returns_a_colliding_configuration(cylinder_gp):
         assert not hand.self_collision(c.joints)[0]
         assert max(c.synthesis["pad_distance_m"]) <= 0.002
         assert gp.surface_distance_m(g.grasp.contacts_m).max() <= 0.002
+
+
+@pytest.mark.slow
+def test_rolling_pads_put_the_contact_where_the_rolling_pad_touches(cylinder_gp):
+    """With ``rolling_pads`` the planned contact is the point the execution's rolling x_c reports
+    at the configured joints (the pad's centre plus its radius along the push, -n), and the pad's
+    sphere is tangent to the GP surface there: no farther apart than the 2 degree tangency allows."""
+    gp, table = cylinder_gp
+    hand = Hand.load("allegro")
+    opt = SynthesisOptions(seeds=4, rolling_pads=True)
+    res = synthesize_grasps(gp, hand, table_z_obj=table, options=opt)
+    assert res.grasps, res.reason
+    r = np.array([hand.spec.finger(f).pad_radius_m for f in hand.contact_fingers])[:, None]
+    for g in res.grasps:
+        c = g.configurations[0]
+        tips, U = (a[0] for a in hand.fk(c.joints, c.fingers))
+        R, t = c.hand2obj[:3, :3], c.hand2obj[:3, 3]
+        x_d = (g.grasp.contacts_m - t) @ R
+        push = -(g.grasp.normals @ R)
+        x_c = tips - r * U + r * push
+        assert np.linalg.norm(x_c - x_d, axis=1).max() <= 2 * 0.012 * np.sin(np.radians(1.0)) + 3e-4
+        # the nominal pad against the surface: its tilt on the pad and the tangency's tolerance
+        assert c.pad_angle_deg.max() <= opt.pad_angle_deg + ROLLING_TANGENCY_DEG + 0.5
 
 
 def test_object_too_large_is_a_value_error():

@@ -119,6 +119,32 @@ class HandExpressions:
             nrm.append((R @ ca.DM(self._kin.finger_normal[f])).T)
         return ca.vertcat(*pts), ca.vertcat(*nrm)
 
+    def rolling_pads(self, q, fingers, ab, frames=None):
+        """Touching points (k, 3) and outward normals (k, 3) of ``fingers``' rounded pads, palm frame.
+
+        Each pad is the sphere of ``pad_radius_m`` about its centre ``tip - r u`` (``u`` the pad's
+        nominal normal, as the execution's rolling contact, :meth:`Scene.finger_kinematics`); the
+        point on it in the body direction ``d = (u + a t1 + b t2) / |.|`` is ``centre + r d``, with
+        outward normal ``d`` (``t1``, ``t2`` fixed tangents of ``u``, ``ab`` (2k,) the pad
+        coordinates ``[a_1, b_1, a_2, ...]``). At ``ab = 0`` it is :meth:`pads`.
+        """
+        from ..planning.wrenches import reference_frame
+
+        frames = frames or self.frames(q)
+        pts, nrm = [], []
+        for i, f in enumerate(fingers):
+            R, p = self._body_frame(frames, self._kin.finger_body[f])
+            u = np.asarray(self._kin.finger_normal[f], dtype=np.float64)
+            u = u / np.linalg.norm(u)
+            r = float(self.hand.spec.finger(f).pad_radius_m)
+            t1, t2 = (v[0] for v in reference_frame(u[None]))
+            centre = np.asarray(self._kin.finger_tip[f], dtype=np.float64) - r * u
+            v = ca.DM(u) + ab[2 * i] * ca.DM(t1) + ab[2 * i + 1] * ca.DM(t2)
+            d = v / ca.sqrt(ca.dot(v, v))
+            pts.append((R @ (ca.DM(centre) + r * d) + p).T)
+            nrm.append((R @ d).T)
+        return ca.vertcat(*pts), ca.vertcat(*nrm)
+
     def link_points(self, q, spacing_m: float, keep=None, frames=None):
         """Points (P, 3) of the hand's collision surface (``keep``: a boolean mask of them)."""
         frames = frames or self.frames(q)

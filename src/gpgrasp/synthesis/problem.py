@@ -24,6 +24,12 @@ pad normal, ``n_i = f_w / |f_w|`` the GP's normal there (eq. 11):
                 [normal_std(p_i)^2 <= cap^2                            the normal's uncertainty]
                 [dist(links a, b) >= self_margin                       the hand's own links]
 
+With ``options.rolling_pads`` two more variables per pad, ``ab`` after ``q``, roll the contact
+over the pad's sphere (:meth:`~gpgrasp.synthesis.kinematics.HandExpressions.rolling_pads`):
+``p_i`` is the sphere's point of outward normal ``u_i(ab)``, the pad's alignment row asks it to
+face the surface within :data:`ROLLING_TANGENCY_DEG` (tangent there) and ``|ab_i|^2 <=
+tan^2(max_pad_angle)`` bounds the tilt of the pad's nominal normal instead.
+
 ``f_ij = -n_i + mu (cos theta_j t1_i + sin theta_j t2_i)`` with the tangents carried by the
 smallest rotation from a per-seed reference ``a_i`` (as :mod:`gpgrasp.planning.nlp`). The
 link clearance takes the points sampled on every collision geom of the hand
@@ -54,6 +60,7 @@ IPOPT_SYNTHESIS = {**IPOPT_DEFAULTS, "max_iter": 150}
 REACH_ALIGN_WEIGHT = 1.0  # reaching phase: a pad 0.1 of cos beyond the cone costs as f_d of 0.1
 WRENCH_TOL = 1e-2  # eq. (13)'s balance counts as met within this (the closure LP judges the result)
 QUALITY_WEIGHT = 0.05  # the quality phase: the pads' centroid (normalized) against the violations
+ROLLING_TANGENCY_DEG = 2.0  # rolling pads: the touching point's normal within this of the surface's
 OMEGA_BOUND = 3.0  # |omega| per axis: rotations up to about 2 atan(1.5 sqrt 3) = 137 deg from R0
 
 
@@ -135,7 +142,10 @@ class HandGraspNLP:
         self.m = m = int(options.cone_edges)
         self.dof = hand.dof
         self.nphi = k * m if self.closure else 0
-        self.nx = 6 + self.dof + self.nphi
+        self.rolling = bool(options.rolling_pads)
+        self.nab = 2 * k if self.rolling else 0  # the pads' rolling coordinates
+        self.nm = 6 + self.dof + self.nab  # the variables of the Levenberg-Marquardt steps
+        self.nx = self.nm + self.nphi
         self.npar = 9 + 9 * k
         self.phi_min = 0.1 / (k * m) if options.phi_min is None else float(options.phi_min)
         if self.phi_min * k * m >= 1.0:
@@ -163,7 +173,10 @@ class HandGraspNLP:
         t_n, om, q = xs[0:3], xs[3:6], xs[6 : 6 + d]
         R = ca.reshape(R0, 3, 3).T @ rotation_from_omega(om)  # R0 row-major
         frames = hx.frames(q)
-        pads_h, nrm_h = hx.pads(q, self.fingers, frames)
+        if self.rolling:
+            pads_h, nrm_h = hx.rolling_pads(q, self.fingers, xs[6 + d : self.nm], frames)
+        else:
+            pads_h, nrm_h = hx.pads(q, self.fingers, frames)
         # link points: coarse on every link, fine (the stage-3 test's spacing) on the contact
         # fingers' pad links, where a tilted pad's rim meets the surface first; the pads left out
         cidx = [hand.fingers.index(f) for f in self.fingers]
@@ -198,11 +211,11 @@ class HandGraspNLP:
 
     def _contact_terms(self, xs, par, P_n, U, pvm):
         """The wrench sums of eq. (13) and the pads' alignments ``-u_i . n_i`` (SX)."""
-        k, m, d = self.k, self.m, self.dof
+        k, m = self.k, self.m
         theta = 2.0 * np.pi * np.arange(m) / m
         cos_t, sin_t = ca.DM(np.cos(theta)), ca.DM(np.sin(theta))
         mu = self.opt.solve_mu
-        phi = ca.reshape(xs[6 + d :], m, k).T if self.closure else None
+        phi = ca.reshape(xs[self.nm :], m, k).T if self.closure else None
         F_tot, tau_tot, align = ca.SX.zeros(3, 1), ca.SX.zeros(3, 1), []
         for i in range(k):
             wi = pvm[i, 1:4].T
@@ -242,17 +255,23 @@ class HandGraspNLP:
             ubg.extend([hi] * int(expr.numel()))
 
         cos_max = float(np.cos(np.radians(options.pad_angle_deg)))
+        if self.rolling:  # the rolling point's normal against the surface's, the tilt on the pad
+            cos_max = float(np.cos(np.radians(ROLLING_TANGENCY_DEG)))
+            ab = ca.reshape(xs[6 + d : self.nm], 2, k).T
+            tilt_max2 = float(np.tan(np.radians(options.pad_angle_deg))) ** 2
         if not self.reach:
             add(pvm[:, 0], 0.0, 0.0)  # eq. (10) at the pads
             add(pvm[:, 4], -np.inf, float(options.s_thresh))  # eq. (12)
             add(align, cos_max, np.inf)
+            if self.rolling:
+                add(ca.sum2(ab * ab), -np.inf, tilt_max2)
             if self.closure:
                 self._wrench_rows = np.arange(len(lbg), len(lbg) + 6)
                 add(wrench, 0.0, 0.0)  # eq. (13)
                 # eq. (13) is homogeneous in phi: sum phi >= 1 (not = 1) keeps the weights away
                 # from 0 without an equality that the bounds' projection keeps breaking
                 self._sum_row = len(lbg)
-                add(ca.sum1(xs[6 + d :]), 1.0, np.inf)
+                add(ca.sum1(xs[self.nm :]), 1.0, np.inf)
         dmin2 = (float(options.d_min_m) / s) ** 2
         for i in range(k):
             for j in range(i + 1, k):
@@ -297,9 +316,10 @@ class HandGraspNLP:
         lo, hi = self.hand.joint_limits[:, 0], self.hand.joint_limits[:, 1]
         b = float(self.opt.pose_bound_n)
         ob = OMEGA_BOUND * np.ones(3)
+        tb = float(np.tan(np.radians(self.opt.pad_angle_deg))) * np.ones(self.nab)
         phi_lo, phi_hi = (1.0 / (k * m), 1.0 / (k * m)) if self.reach else (self.phi_min, 1.0)
-        self.lbx = np.concatenate([-b * np.ones(3), -ob, lo, phi_lo * np.ones(self.nphi)])
-        self.ubx = np.concatenate([b * np.ones(3), ob, hi, phi_hi * np.ones(self.nphi)])
+        self.lbx = np.concatenate([-b * np.ones(3), -ob, lo, -tb, phi_lo * np.ones(self.nphi)])
+        self.ubx = np.concatenate([b * np.ones(3), ob, hi, tb, phi_hi * np.ones(self.nphi)])
         scale = np.ones(self.ng)
         scale[self._metric_rows] = 1.0 / self.scale
         self._row_scale = scale
@@ -367,7 +387,7 @@ class HandGraspNLP:
         lo, hi = self.hand.joint_limits[:, 0], self.hand.joint_limits[:, 1]
         q = np.clip(np.asarray(joints, dtype=np.float64).reshape(-1), lo, hi)
         phi = np.full(self.nphi, 1.0 / (self.k * self.m))
-        x0 = np.concatenate([t_n, np.zeros(3), q, phi])
+        x0 = np.concatenate([t_n, np.zeros(3), q, np.zeros(self.nab), phi])
         pads = self.kinematics(x0, np.r_[R0.ravel(), np.zeros(9 * self.k)])[0]
         w = self.gp.predict(pads, normalized=True, cov=False).w
         norm = np.linalg.norm(w, axis=1, keepdims=True)
@@ -448,7 +468,7 @@ class HandGraspNLP:
         r, J = self.residuals(x, par)
         if not self.closure:
             return x, r, J
-        nm, rows = 6 + self.dof, self._wrench_rows
+        nm, rows = self.nm, self._wrench_rows
         W = J[rows, nm:] / self._row_scale[rows][:, None]
         phi = self._phi_star(W)
         x = np.concatenate([x[:nm], phi])
@@ -472,7 +492,7 @@ class HandGraspNLP:
 
         t0 = time.perf_counter()
         tol = np.where(self.eq, 1.0, 2.0) * self.tolerances()  # inequalities: met at the real bound
-        nm = 6 + self.dof
+        nm = self.nm
         x = np.clip(np.asarray(x0, dtype=np.float64), self.lbx, self.ubx)
         x, r, J = self._projected(x, par)
         cost, lam, nfev = float(r @ r), 1e-3, 1
@@ -512,7 +532,7 @@ class HandGraspNLP:
         ``QUALITY_WEIGHT`` times the pads' centroid (normalized frame, its square is eq. 14's
         objective), a step kept only when it lowers that sum and every row stays met;
         ``options.quality_nfev`` evaluations at most. Returns ``(x, r, evaluations)``."""
-        nm, w = 6 + self.dof, QUALITY_WEIGHT
+        nm, w = self.nm, QUALITY_WEIGHT
 
         def aug(x):
             x, r, J = self._projected(x, par)

@@ -82,7 +82,13 @@ class SynthesisOptions:
     solve and its closure test with :attr:`solve_mu`, the narrowed cone of the planner's
     ``--normal-margin`` (:func:`~gpgrasp.planning.wrenches.narrowed_mu`): closure then holds for
     every true normal within that angle of the GP's, at the same pad-angle cap
-    (``max_pad_angle_deg``, from ``mu``).
+    (``max_pad_angle_deg``, from ``mu``). ``rolling_pads`` puts each contact at the point of its
+    rounded pad (the sphere of ``pad_radius_m``) that touches the GP surface, the pad's tilt on
+    the surface within ``max_pad_angle_deg`` (two variables per pad,
+    :meth:`~gpgrasp.synthesis.kinematics.HandExpressions.rolling_pads`): the contact the
+    execution's rolling x_c reports at the configured joints, with the pad's sphere tangent to
+    the surface there (off: the pad's nominal point on the surface, the sphere entering it by
+    ``r (1 - cos tilt)`` and the controllers' x_c ``2 r sin(tilt / 2)`` beside it).
     """
 
     seeds: int = 16
@@ -124,6 +130,9 @@ class SynthesisOptions:
     # same pass rate, but lifted no more (29 of 168 trials against 29 of 162, 6 grasps x 3 trials;
     # 22 of 150 against 31 of 150, 3 x 5), and `run --quick` on the cylinder lifted nothing with it
     normal_margin_deg: float = 0.0
+    # off by default: on the tuning set (built-in objects, seeds 0 and 1, Allegro, 3 grasps x 5
+    # trials per view) 28 of 150 trials lifted with it against 31 of 150 with the pads' points
+    rolling_pads: bool = False
     ipopt: dict | None = None
 
     def __post_init__(self):
@@ -442,7 +451,7 @@ def _judge(gp, hand, nlp, checker, fingers, x, par, opt) -> dict:
         "contacts_n": pads_n,
         "normals": normals,
         "phi": (
-            x[6 + hand.dof :].reshape(len(fingers), -1)
+            x[nlp.nm :].reshape(len(fingers), -1)
             if nlp.closure
             else np.full((len(fingers), opt.cone_edges), 1.0 / (len(fingers) * opt.cone_edges))
         ),

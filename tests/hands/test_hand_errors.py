@@ -72,6 +72,9 @@ def test_spec_contradicting_the_model(tmp_path):
         Hand.load(spec_with(tmp_path, "", "", text))
 
 
+EXTENT = "pad_extent_m = [-0.029, 0.009, -0.0085, 0.0085]"
+
+
 def test_malformed_specs(tmp_path):
     cases = [
         ("[joints]", "[joints", "not valid TOML"),
@@ -82,6 +85,16 @@ def test_malformed_specs(tmp_path):
         ("pad_normal = [0.0, 0.0, 1.0]", "pad_normal = [0.0, 0.0, 0.0]", "non-zero length"),
         ('contact_fingers = ["f1", "f2", "f3"]', 'contact_fingers = ["f1", "f4"]', "'f4' is not"),
         ('follows = "f1_prox"', 'follows = "f1_dist"', "not an actuated joint"),
+        ('pad_shape = "flat"', 'pad_shape = "cube"', "'pad_shape' must be one of"),
+        ("pad_axis = [1.0, 0.0, 0.0]", "pad_axis = [0.0, 0.0, 2.0]", "not be parallel to 'pad_normal'"),
+        ("pad_axis = [1.0, 0.0, 0.0]", "pad_axis = [1.0, 0.0]", "'pad_axis' must be three numbers"),
+        (
+            "pad_extent_m = [-0.029, 0.009, -0.0085, 0.0085]",
+            "pad_extent_m = [0.01, 0.02, -0.01, 0.01]",
+            "lo <= 0",
+        ),
+        ("pad_extent_m = [-0.029, 0.009, -0.0085, 0.0085]", "pad_extent_m = [-0.01, 0.01]", "lo <= 0"),
+        ('pad_shape = "flat"', 'pad_shape = "sphere"', "belong to a flat pad"),
     ]
     for old, new, msg in cases:
         with pytest.raises(ValueError, match=msg):

@@ -102,27 +102,36 @@ def test_closing_seeds_touch_the_surface_and_pass_the_screen(cylinder_gp):
 
 
 @pytest.mark.parametrize("name", ["barrett", "allegro"])
-def test_rolling_pads_roll_on_the_pads_sphere(name):
-    """At zero pad coordinates the rolling point is the pad's nominal point; elsewhere it stays on
-    the sphere of ``pad_radius_m`` about the same centre, its normal tilted by atan(|ab|)."""
+def test_rolling_pads_roll_on_spheres_and_slide_on_faces(name):
+    """At zero pad coordinates the touching point is the pad's nominal point. Elsewhere a rounded
+    pad's stays on the sphere of ``pad_radius_m`` about the same centre, its normal tilted by
+    atan(|ab|); a flat pad's slides |ab| metres within the face's plane, at the face's normal."""
     hand = Hand.load(name)
     hx = HandExpressions(hand)
     k = len(hand.fingers)
     q, ab = ca.SX.sym("q", hand.dof), ca.SX.sym("ab", 2 * k)
     F = ca.Function("f", [q, ab], list(hx.rolling_pads(q, hand.fingers, ab)))
-    r = np.array([hand.spec.finger(f).pad_radius_m for f in hand.fingers])[:, None]
+    specs = [hand.spec.finger(f) for f in hand.fingers]
+    r = np.array([s.pad_radius_m for s in specs])[:, None]
+    flat = np.array([s.pad_shape == "flat" for s in specs])
+    assert flat.all() if name == "barrett" else not flat.any()
     lo, hi = hand.joint_limits.T
     rng = np.random.default_rng(2)
     for qq in lo + (hi - lo) * rng.random((4, hand.dof)):
-        p0, n0 = hand.fk(qq)
+        p0, n0 = (a[0] for a in hand.fk(qq))
         p, n = (np.asarray(a) for a in F(qq, np.zeros(2 * k)))
-        assert np.abs(p - p0[0]).max() < 1e-9 and np.abs(n - n0[0]).max() < 1e-9
-        coords = rng.uniform(-0.8, 0.8, 2 * k)
+        assert np.abs(p - p0).max() < 1e-9 and np.abs(n - n0).max() < 1e-9
+        coords = rng.uniform(-0.8, 0.8, 2 * k) * np.where(flat, 0.01, 1.0).repeat(2)
         p, n = (np.asarray(a) for a in F(qq, coords))
+        size = np.linalg.norm(coords.reshape(k, 2), axis=1)
         assert np.allclose(np.linalg.norm(n, axis=1), 1.0)
-        assert np.abs((p - r * n) - (p0[0] - r * n0[0])).max() < 1e-9  # the same centre
-        tilt = np.arctan(np.linalg.norm(coords.reshape(k, 2), axis=1))
-        assert np.allclose(np.arccos(np.clip(np.einsum("ij,ij->i", n, n0[0]), -1, 1)), tilt)
+        if flat.any():
+            assert np.abs(n - n0).max() < 1e-9 and np.abs(np.einsum("ij,ij->i", p - p0, n0)).max() < 1e-9
+            assert np.allclose(np.linalg.norm(p - p0, axis=1), size)
+        else:
+            assert np.abs((p - r * n) - (p0 - r * n0)).max() < 1e-9  # the same centre
+            cos = np.clip(np.einsum("ij,ij->i", n, n0), -1, 1)
+            assert np.allclose(np.arccos(cos), np.arctan(size))
 
 
 @pytest.mark.parametrize("name", ["barrett", "allegro"])

@@ -16,7 +16,8 @@ Keys (metres, radians)::
     exclude = [["palm", "a_link"]]    # optional extra body pairs left out of self-collision
     [joints]                          # actuated joints in order: [lower, upper] or "model"
     [[couplings]]                     # joint = offset + ratio * follows (MuJoCo's polycoef)
-    [fingers.NAME]                    # body, tip_m, pad_normal, pad_radius_m, touch_sensor
+    [fingers.NAME]                    # body, tip_m, pad_normal, pad_radius_m, touch_sensor,
+                                      # pad_shape ("sphere" or "flat": pad_axis, pad_extent_m)
     [actuators]                       # optional kp, kv for actuators gpgrasp adds
 """
 
@@ -43,7 +44,17 @@ _TOP_KEYS = {
     "fingers",
     "actuators",
 }
-_FINGER_KEYS = {"body", "tip_m", "pad_normal", "pad_radius_m", "touch_sensor"}
+_FINGER_KEYS = {
+    "body",
+    "tip_m",
+    "pad_normal",
+    "pad_radius_m",
+    "touch_sensor",
+    "pad_shape",
+    "pad_axis",
+    "pad_extent_m",
+}
+PAD_SHAPES = ("sphere", "flat")
 _COUPLING_KEYS = {"joint", "follows", "ratio", "offset"}
 _ACTUATOR_KEYS = {"kp", "kv"}
 
@@ -60,7 +71,13 @@ class CouplingSpec:
 
 @dataclass(frozen=True)
 class FingerSpec:
-    """A finger's contact: point ``tip_m`` and unit outward ``pad_normal`` in ``body``'s frame."""
+    """A finger's contact: point ``tip_m`` and unit outward ``pad_normal`` in ``body``'s frame.
+
+    ``pad_shape`` is the pad's form about that point: ``"sphere"`` (a rounded tip of
+    ``pad_radius_m``, its centre ``tip_m - pad_radius_m pad_normal``) or ``"flat"`` (a face of
+    normal ``pad_normal`` through ``tip_m``, usable from ``pad_extent_m[0]`` to ``[1]`` along the
+    unit ``pad_axis`` and from ``[2]`` to ``[3]`` along ``pad_normal x pad_axis``, metres).
+    """
 
     name: str
     body: str
@@ -68,6 +85,9 @@ class FingerSpec:
     pad_normal: tuple[float, float, float]
     pad_radius_m: float = 0.012
     touch_sensor: str | None = None
+    pad_shape: str = "sphere"
+    pad_axis: tuple[float, float, float] | None = None
+    pad_extent_m: tuple[float, float, float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -115,6 +135,12 @@ class HandSpec:
                     "pad_normal": list(f.pad_normal),
                     "pad_radius_m": f.pad_radius_m,
                     "touch_sensor": f.touch_sensor,
+                    "pad_shape": f.pad_shape,
+                    **(
+                        {"pad_axis": list(f.pad_axis), "pad_extent_m": list(f.pad_extent_m)}
+                        if f.pad_shape == "flat"
+                        else {}
+                    ),
                 }
                 for f in self.fingers
             },
@@ -289,10 +315,51 @@ def _fingers(fingers_tab, fail) -> list[FingerSpec]:
         touch = f.get("touch_sensor")
         if touch is not None and not isinstance(touch, str):
             fail(f"finger {fname!r}: 'touch_sensor' must be a sensor name, got {touch!r}")
+        normal = normal / norm
+        shape, axis, extent = _pad_shape(fname, f, normal, fail)
         fingers.append(
-            FingerSpec(fname, f["body"], tip, tuple(float(v) for v in normal / norm), float(radius), touch)
+            FingerSpec(
+                fname,
+                f["body"],
+                tip,
+                tuple(float(v) for v in normal),
+                float(radius),
+                touch,
+                shape,
+                axis,
+                extent,
+            )
         )
     return fingers
+
+
+def _pad_shape(fname: str, f: dict, normal: np.ndarray, fail):
+    """``(pad_shape, pad_axis, pad_extent_m)`` of a finger table: the axis made perpendicular to
+    the pad normal and unit, the extent four numbers ``lo <= 0 <= hi`` twice (flat pads only)."""
+    shape = f.get("pad_shape", "sphere")
+    if shape not in PAD_SHAPES:
+        fail(f"finger {fname!r}: 'pad_shape' must be one of {list(PAD_SHAPES)}, got {shape!r}")
+    if shape == "sphere":
+        if "pad_axis" in f or "pad_extent_m" in f:
+            fail(f"finger {fname!r}: 'pad_axis' and 'pad_extent_m' belong to a flat pad")
+        return shape, None, None
+    axis = np.array(_vec3(f.get("pad_axis"), f"finger {fname!r}: 'pad_axis'", fail))
+    axis = axis - (axis @ normal) * normal
+    if np.linalg.norm(axis) < 1e-6:
+        fail(f"finger {fname!r}: 'pad_axis' must not be parallel to 'pad_normal'")
+    axis /= np.linalg.norm(axis)
+    ext = f.get("pad_extent_m")
+    if (
+        not isinstance(ext, list)
+        or len(ext) != 4
+        or not all(isinstance(x, int | float) and math.isfinite(x) for x in ext)
+        or not (ext[0] <= 0.0 <= ext[1] and ext[2] <= 0.0 <= ext[3])
+    ):
+        fail(
+            f"finger {fname!r}: 'pad_extent_m' must be [lo1, hi1, lo2, hi2] with lo <= 0 <= hi "
+            f"(metres about tip_m), got {ext!r}"
+        )
+    return shape, tuple(float(v) for v in axis), tuple(float(v) for v in ext)
 
 
 def _vec3(v, what: str, fail) -> tuple[float, float, float]:

@@ -120,13 +120,15 @@ class HandExpressions:
         return ca.vertcat(*pts), ca.vertcat(*nrm)
 
     def rolling_pads(self, q, fingers, ab, frames=None):
-        """Touching points (k, 3) and outward normals (k, 3) of ``fingers``' rounded pads, palm frame.
+        """Touching points (k, 3) and outward normals (k, 3) of ``fingers``' pads, palm frame, at
+        the pad coordinates ``ab`` (2k,): ``[a_1, b_1, a_2, ...]``; at ``ab = 0`` :meth:`pads`.
 
-        Each pad is the sphere of ``pad_radius_m`` about its centre ``tip - r u`` (``u`` the pad's
-        nominal normal, as the execution's rolling contact, :meth:`Scene.finger_kinematics`); the
-        point on it in the body direction ``d = (u + a t1 + b t2) / |.|`` is ``centre + r d``, with
-        outward normal ``d`` (``t1``, ``t2`` fixed tangents of ``u``, ``ab`` (2k,) the pad
-        coordinates ``[a_1, b_1, a_2, ...]``). At ``ab = 0`` it is :meth:`pads`.
+        A ``"sphere"`` pad (``FingerSpec.pad_shape``) is the sphere of ``pad_radius_m`` about its
+        centre ``tip - r u`` (``u`` the pad's nominal normal, as the execution's rolling contact,
+        :meth:`Scene.finger_kinematics`): the point in the body direction
+        ``d = (u + a t1 + b t2) / |.|`` is ``centre + r d``, with outward normal ``d`` (``t1``,
+        ``t2`` fixed tangents of ``u``). A ``"flat"`` pad's point slides on its face,
+        ``tip + a t1 + b t2`` with ``t1`` its ``pad_axis`` and ``t2 = u x t1``, its normal ``u``.
         """
         from ..planning.wrenches import reference_frame
 
@@ -134,14 +136,21 @@ class HandExpressions:
         pts, nrm = [], []
         for i, f in enumerate(fingers):
             R, p = self._body_frame(frames, self._kin.finger_body[f])
-            u = np.asarray(self._kin.finger_normal[f], dtype=np.float64)
+            spec = self.hand.spec.finger(f)
+            u = np.asarray(spec.pad_normal, dtype=np.float64)
             u = u / np.linalg.norm(u)
-            r = float(self.hand.spec.finger(f).pad_radius_m)
+            tip = np.asarray(spec.tip_m, dtype=np.float64)
+            if spec.pad_shape == "flat":
+                t1 = np.asarray(spec.pad_axis, dtype=np.float64)
+                t2 = np.cross(u, t1)
+                pts.append((R @ (ca.DM(tip) + ab[2 * i] * ca.DM(t1) + ab[2 * i + 1] * ca.DM(t2)) + p).T)
+                nrm.append((R @ ca.DM(u)).T)
+                continue
+            r = float(spec.pad_radius_m)
             t1, t2 = (v[0] for v in reference_frame(u[None]))
-            centre = np.asarray(self._kin.finger_tip[f], dtype=np.float64) - r * u
             v = ca.DM(u) + ab[2 * i] * ca.DM(t1) + ab[2 * i + 1] * ca.DM(t2)
             d = v / ca.sqrt(ca.dot(v, v))
-            pts.append((R @ (ca.DM(centre) + r * d) + p).T)
+            pts.append((R @ (ca.DM(tip - r * u) + r * d) + p).T)
             nrm.append((R @ d).T)
         return ca.vertcat(*pts), ca.vertcat(*nrm)
 

@@ -24,11 +24,13 @@ pad normal, ``n_i = f_w / |f_w|`` the GP's normal there (eq. 11):
                 [normal_std(p_i)^2 <= cap^2                            the normal's uncertainty]
                 [dist(links a, b) >= self_margin                       the hand's own links]
 
-With ``options.rolling_pads`` two more variables per pad, ``ab`` after ``q``, roll the contact
-over the pad's sphere (:meth:`~gpgrasp.synthesis.kinematics.HandExpressions.rolling_pads`):
-``p_i`` is the sphere's point of outward normal ``u_i(ab)``, the pad's alignment row asks it to
-face the surface within :data:`ROLLING_TANGENCY_DEG` (tangent there) and ``|ab_i|^2 <=
-tan^2(max_pad_angle)`` bounds the tilt of the pad's nominal normal instead.
+With ``options.rolling_pads`` two more variables per pad, ``ab`` after ``q``, move the contact
+over the pad (:meth:`~gpgrasp.synthesis.kinematics.HandExpressions.rolling_pads`): on a rounded
+pad ``p_i`` is its sphere's point of outward normal ``u_i(ab)`` and ``|ab_i|^2 <=
+tan^2(max_pad_angle)`` bounds the tilt of the pad's nominal normal; on a flat pad ``p_i`` slides
+over the face's usable extent (the variables' bounds) at the face's normal. Either way the
+alignment row asks ``u_i`` to face the surface within :data:`ROLLING_TANGENCY_DEG`: the pad is
+tangent to the surface at its contact, neither its sphere nor its face's rim inside.
 
 ``f_ij = -n_i + mu (cos theta_j t1_i + sin theta_j t2_i)`` with the tangents carried by the
 smallest rotation from a per-seed reference ``a_i`` (as :mod:`gpgrasp.planning.nlp`). The
@@ -51,7 +53,7 @@ from ..planning.wrenches import reference_frame
 from .gp_terms import clearance_terms, normal_uncertainty_terms, pad_terms
 from .kinematics import HandExpressions, rotation_from_omega, surface_template
 
-__all__ = ["IPOPT_SYNTHESIS", "OMEGA_BOUND", "HandGraspNLP"]
+__all__ = ["IPOPT_SYNTHESIS", "OMEGA_BOUND", "ROLLING_TANGENCY_DEG", "HandGraspNLP"]
 
 #: IPOPT options for the NLP through the planner's driver (not the default solve); tolerances in
 #: the GP's normalized units (object radius 1).
@@ -255,16 +257,19 @@ class HandGraspNLP:
             ubg.extend([hi] * int(expr.numel()))
 
         cos_max = float(np.cos(np.radians(options.pad_angle_deg)))
-        if self.rolling:  # the rolling point's normal against the surface's, the tilt on the pad
+        if self.rolling:  # the touching point's normal against the surface's, the tilt on the pad
             cos_max = float(np.cos(np.radians(ROLLING_TANGENCY_DEG)))
             ab = ca.reshape(xs[6 + d : self.nm], 2, k).T
             tilt_max2 = float(np.tan(np.radians(options.pad_angle_deg))) ** 2
+            spheres = [
+                i for i, f in enumerate(self.fingers) if self.hand.spec.finger(f).pad_shape == "sphere"
+            ]
         if not self.reach:
             add(pvm[:, 0], 0.0, 0.0)  # eq. (10) at the pads
             add(pvm[:, 4], -np.inf, float(options.s_thresh))  # eq. (12)
             add(align, cos_max, np.inf)
-            if self.rolling:
-                add(ca.sum2(ab * ab), -np.inf, tilt_max2)
+            if self.rolling and spheres:  # a flat pad's normal is its own: no tilt
+                add(ca.sum2(ab[spheres, :] * ab[spheres, :]), -np.inf, tilt_max2)
             if self.closure:
                 self._wrench_rows = np.arange(len(lbg), len(lbg) + 6)
                 add(wrench, 0.0, 0.0)  # eq. (13)
@@ -316,13 +321,31 @@ class HandGraspNLP:
         lo, hi = self.hand.joint_limits[:, 0], self.hand.joint_limits[:, 1]
         b = float(self.opt.pose_bound_n)
         ob = OMEGA_BOUND * np.ones(3)
-        tb = float(np.tan(np.radians(self.opt.pad_angle_deg))) * np.ones(self.nab)
+        tb_lo, tb_hi = self._pad_bounds()
         phi_lo, phi_hi = (1.0 / (k * m), 1.0 / (k * m)) if self.reach else (self.phi_min, 1.0)
-        self.lbx = np.concatenate([-b * np.ones(3), -ob, lo, -tb, phi_lo * np.ones(self.nphi)])
-        self.ubx = np.concatenate([b * np.ones(3), ob, hi, tb, phi_hi * np.ones(self.nphi)])
+        self.lbx = np.concatenate([-b * np.ones(3), -ob, lo, tb_lo, phi_lo * np.ones(self.nphi)])
+        self.ubx = np.concatenate([b * np.ones(3), ob, hi, tb_hi, phi_hi * np.ones(self.nphi)])
         scale = np.ones(self.ng)
         scale[self._metric_rows] = 1.0 / self.scale
         self._row_scale = scale
+
+    def _pad_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds of the pad coordinates (``rolling_pads``): a sphere's tilt within
+        ``tan(max_pad_angle)`` per axis, a flat pad's point on its usable face (metres)."""
+        if not self.rolling:
+            return np.zeros(0), np.zeros(0)
+        t = float(np.tan(np.radians(self.opt.pad_angle_deg)))
+        lo, hi = [], []
+        for f in self.fingers:
+            spec = self.hand.spec.finger(f)
+            if spec.pad_shape == "flat":
+                e = spec.pad_extent_m
+                lo += [e[0], e[2]]
+                hi += [e[1], e[3]]
+            else:
+                lo += [-t, -t]
+                hi += [t, t]
+        return np.array(lo), np.array(hi)
 
     # ------------------------------------------------------------------ evaluation
     def evaluate(self, X: np.ndarray, PAR: np.ndarray, jac: bool = True):

@@ -66,3 +66,39 @@ def test_the_mass_estimate_is_the_gp_volume_times_the_density_prior(tmp_path):
     assert est == pytest.approx(m) and "GP volume" in note
     est, note = mass_from_model("absent.npz", relative_to=tmp_path / "CONFIGS.json")
     assert est is None and "not found" in note
+
+
+def test_forces_beyond_what_the_fingers_can_push_give_the_fallback(allegro_grasp):
+    """Eq. (28)'s distribution for a 0.4 kg cylinder stays within the Allegro's fingertip force
+    limits and is used; for 4 kg it asks more than the 0.7 N m servos push at the configured joints,
+    and the trial falls back to the friction-only forces, saying why (off: eq. 28's forces)."""
+    grasp, cfg = allegro_grasp
+    light = _planned(grasp, cfg, TrialSettings(nominal_mass_kg=0.4))
+    assert light.force_fallback is None
+    R_oh = cfg.hand2obj[:3, :3].T
+    limits = light.hand.fingertip_force_limits(cfg.joints, cfg.fingers, -(grasp.normals @ R_oh.T))
+    assert np.all(light.forces.f_d <= limits) and np.all(limits < 20.0)
+    heavy = _planned(grasp, cfg, TrialSettings(nominal_mass_kg=4.0))
+    assert heavy.force_fallback.startswith("friction-only desired forces: eq. (28) asks")
+    assert "its actuators push at the configured joints" in heavy.force_fallback
+    raw = _planned(grasp, cfg, TrialSettings(nominal_mass_kg=4.0, respect_force_limits=False))
+    assert raw.force_fallback is None and raw.forces.f_d.max() > limits.max()
+
+
+def test_fingertip_force_limits_saturate_one_servo():
+    """At the limit along u, tau = J^T f puts exactly one joint at its torque limit, none beyond."""
+    from gpgrasp.hands import Hand
+
+    for name in ("allegro", "barrett"):
+        hand = Hand.load(name)
+        lo, hi = hand.joint_limits.T
+        rng = np.random.default_rng(4)
+        for q in lo + (hi - lo) * rng.uniform(0.2, 0.8, (3, hand.dof)):
+            U = rng.normal(size=(len(hand.contact_fingers), 3))
+            U /= np.linalg.norm(U, axis=1, keepdims=True)
+            F = hand.fingertip_force_limits(q, hand.contact_fingers, U)
+            for i, f in enumerate(hand.contact_fingers):
+                tau = hand.jacobian(q, f)[0].T @ (F[i] * U[i])
+                assert np.max(np.abs(tau) / hand.joint_torque_limits) == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="directions"):
+        hand.fingertip_force_limits(q, hand.contact_fingers, U[:1])

@@ -42,7 +42,13 @@ class TrialSettings:
     the object's friction; 0.5 is a conservative value for a rubber or silicone fingertip on the
     household materials the objects stand for (dry plastic, glass, painted metal and card lie
     at about 0.5-1.0 against rubber), below the planner's 0.8, so that an object more slippery than
-    planned is still held: the normal forces grow as 1/mu. ``contact_n`` is the filtered
+    planned is still held: the normal forces grow as 1/mu. With ``respect_force_limits`` a
+    distribution that asks a finger for more than its actuators can push along its contact's
+    normal at the configured joints (:meth:`~gpgrasp.hands.Hand.fingertip_force_limits`: 9-11 N
+    for the Allegro's 0.7 N m servos) gives way to the friction-only fallback, as one that cannot
+    hold the weight in its cones does: such a distribution comes from contacts close to losing
+    closure at ``assumed_mu`` (tuning set, built-in objects, seeds 0 and 1, Allegro: 6 grasps
+    asked 33-2900 N of a finger and lifted in 0 of 30 trials). ``contact_n`` is the filtered
     force above which a finger counts as touching for the grip regulator.
 
     What the robot knows of the mass (:mod:`gpgrasp.execution.knowledge`): ``nominal_mass_kg``,
@@ -112,6 +118,7 @@ class TrialSettings:
     mass_rel_sigma: float = 0.1
     mu_rel_sigma: float = 0.2
     assumed_mu: float | None = 0.5
+    respect_force_limits: bool = True
     contact_n: float = 0.2
     filter_s: float = 0.03
     nominal_mass_kg: float | None = None

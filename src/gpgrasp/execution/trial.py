@@ -536,10 +536,32 @@ class Trial:
         mu = grasp.mu if s.assumed_mu is None else s.assumed_mu
         self._centre_m = centre_m
         try:
-            return self._forces_of(np.arange(grasp.k), raise_=True), None
+            forces = self._forces_of(np.arange(grasp.k), raise_=True)
+            over = self._over_force_limits(forces.f_d)
+            if over is None:
+                return forces, None
+            reason = over
         except ValueError as exc:  # recorded: the trial says its forces are the fallback's
-            forces = _fallback_forces(len(grasp.contacts_m), mass_kg, mass_rel_sigma, mu, s)
-            return forces, f"friction-only desired forces: {exc}"
+            reason = str(exc)
+        forces = _fallback_forces(len(grasp.contacts_m), mass_kg, mass_rel_sigma, mu, s)
+        return forces, f"friction-only desired forces: {reason}"
+
+    def _over_force_limits(self, f_d) -> str | None:
+        """Where eq. (28) asks a finger for more than its actuators can push along its contact's
+        inward normal at the configured joints (:meth:`Hand.fingertip_force_limits`; the robot
+        knows its own hand), why; else None (and None with ``respect_force_limits`` off)."""
+        if not self.s.respect_force_limits:
+            return None
+        R_oh = self.cfg.hand2obj[:3, :3].T
+        push = -(np.asarray(self.grasp.normals, dtype=np.float64) @ R_oh.T)
+        limits = self.hand.fingertip_force_limits(self.cfg.joints, self.fingers, push)
+        worst = int(np.argmax(np.asarray(f_d) / limits))
+        if f_d[worst] <= limits[worst]:
+            return None
+        return (
+            f"eq. (28) asks {f_d[worst]:.1f} N of {self.fingers[worst]}, over the "
+            f"{limits[worst]:.1f} N its actuators push at the configured joints"
+        )
 
     def _forces_of(self, fingers, raise_: bool = False) -> ForceDistribution | None:
         """Eq. (28)'s distribution on the planned contacts of ``fingers`` (indices) alone, or None

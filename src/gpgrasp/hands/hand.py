@@ -236,6 +236,43 @@ class Hand:
         self.check_finger(finger)
         return self._kin.jacobian(self._as_q(q), finger)
 
+    @property
+    def joint_torque_limits(self) -> np.ndarray:
+        """(dof,) the largest torque (N m; N on a slide) the actuators can put on each actuated
+        joint: ``|forcerange| x gear`` of the force-limited actuators driving it, inf where none."""
+        m = self.model
+        out = np.full(self.dof, np.inf)
+        for a in range(m.nu):
+            j = int(m.actuator_trnid[a, 0])
+            if m.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_JOINT or not m.actuator_forcelimited[a]:
+                continue
+            name = mujoco.mj_id2name(m, _OBJ.mjOBJ_JOINT, j)
+            if name in self.joint_names:
+                k = self.joint_names.index(name)
+                tau = float(np.max(np.abs(m.actuator_forcerange[a])) * abs(m.actuator_gear[a, 0]))
+                out[k] = tau if not np.isfinite(out[k]) else out[k] + tau
+        return out
+
+    def fingertip_force_limits(self, q, fingers, directions) -> np.ndarray:
+        """(k,) the largest static force each finger's tip can push along its unit ``directions``
+        (k, 3, palm frame) at the joints ``q`` (dof,): with ``tau = J^T f`` (:meth:`jacobian`),
+        ``min_j tau_max_j / |J_j . u|`` over the joints that bear on that direction (inf where the
+        hand's actuators are not force-limited)."""
+        q = self.check_joints(q)
+        if q.ndim != 1 and q.shape[0] != 1:
+            raise ValueError(f"fingertip_force_limits takes one joint vector, got shape {q.shape}")
+        U = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
+        names = (fingers,) if isinstance(fingers, str) else tuple(fingers)
+        if len(names) != len(U):
+            raise ValueError(f"{len(names)} fingers for {len(U)} directions")
+        tau = self.joint_torque_limits
+        out = np.empty(len(names))
+        for i, f in enumerate(names):
+            moment = np.abs(self.jacobian(q, f)[0].T @ U[i])  # (dof,) N m per N along u
+            bear = moment > 1e-9
+            out[i] = float(np.min(tau[bear] / moment[bear])) if bear.any() else np.inf
+        return out
+
     def normal_jacobian(self, q, finger: str) -> np.ndarray:
         """d(pad normal)/d(actuated joints) (B, 3, dof), palm frame."""
         self.check_finger(finger)

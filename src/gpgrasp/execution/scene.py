@@ -424,11 +424,7 @@ class Scene:
         # tips on the distal bodies, and d(full joints)/d(actuated joints) for the Jacobians
         self._tip_local = {f.name: np.asarray(f.tip_m, dtype=np.float64) for f in hand.spec.fingers}
         # the centre of the fingertip's rounded pad: pad_radius_m behind the contact point
-        self._pad_centre_local = {
-            f.name: np.asarray(f.tip_m, dtype=np.float64)
-            - f.pad_radius_m * np.asarray(f.pad_normal, dtype=np.float64) / np.linalg.norm(f.pad_normal)
-            for f in hand.spec.fingers
-        }
+        self._pad_centre_local = {f.name: f.pad_centre_m for f in hand.spec.fingers}
         self._pad_radius = {f.name: float(f.pad_radius_m) for f in hand.spec.fingers}
         b = hand.full_joints(np.zeros(hand.dof))[0]
         self._coupling = (hand.full_joints(np.eye(hand.dof)) - b).T  # (n_full, dof)

@@ -89,6 +89,12 @@ class FingerSpec:
     pad_axis: tuple[float, float, float] | None = None
     pad_extent_m: tuple[float, float, float, float] | None = None
 
+    @property
+    def pad_centre_m(self) -> np.ndarray:
+        """The rounded pad's centre in ``body``'s frame: ``tip_m - pad_radius_m pad_normal``."""
+        u = np.asarray(self.pad_normal, dtype=np.float64)
+        return np.asarray(self.tip_m, dtype=np.float64) - self.pad_radius_m * u / np.linalg.norm(u)
+
 
 @dataclass(frozen=True)
 class HandSpec:

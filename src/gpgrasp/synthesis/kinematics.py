@@ -139,18 +139,17 @@ class HandExpressions:
             spec = self.hand.spec.finger(f)
             u = np.asarray(spec.pad_normal, dtype=np.float64)
             u = u / np.linalg.norm(u)
-            tip = np.asarray(spec.tip_m, dtype=np.float64)
             if spec.pad_shape == "flat":
                 t1 = np.asarray(spec.pad_axis, dtype=np.float64)
                 t2 = np.cross(u, t1)
-                pts.append((R @ (ca.DM(tip) + ab[2 * i] * ca.DM(t1) + ab[2 * i + 1] * ca.DM(t2)) + p).T)
+                on_face = ca.DM(spec.tip_m) + ab[2 * i] * ca.DM(t1) + ab[2 * i + 1] * ca.DM(t2)
+                pts.append((R @ on_face + p).T)
                 nrm.append((R @ ca.DM(u)).T)
                 continue
-            r = float(spec.pad_radius_m)
             t1, t2 = (v[0] for v in reference_frame(u[None]))
             v = ca.DM(u) + ab[2 * i] * ca.DM(t1) + ab[2 * i + 1] * ca.DM(t2)
             d = v / ca.sqrt(ca.dot(v, v))
-            pts.append((R @ (ca.DM(tip - r * u) + r * d) + p).T)
+            pts.append((R @ (ca.DM(spec.pad_centre_m) + float(spec.pad_radius_m) * d) + p).T)
             nrm.append((R @ d).T)
         return ca.vertcat(*pts), ca.vertcat(*nrm)
 

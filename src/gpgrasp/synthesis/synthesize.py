@@ -84,11 +84,12 @@ class SynthesisOptions:
     every true normal within that angle of the GP's, at the same pad-angle cap
     (``max_pad_angle_deg``, from ``mu``). ``rolling_pads`` puts each contact at the point of its
     rounded pad (the sphere of ``pad_radius_m``) that touches the GP surface, the pad's tilt on
-    the surface within ``max_pad_angle_deg`` (two variables per pad,
-    :meth:`~gpgrasp.synthesis.kinematics.HandExpressions.rolling_pads`): the contact the
-    execution's rolling x_c reports at the configured joints, with the pad's sphere tangent to
-    the surface there (off: the pad's nominal point on the surface, the sphere entering it by
-    ``r (1 - cos tilt)`` and the controllers' x_c ``2 r sin(tilt / 2)`` beside it).
+    the surface within ``max_pad_angle_deg``, and slides a flat pad's (``FingerSpec.pad_shape``)
+    over its face, the face tangent to the surface (two variables per pad,
+    :meth:`~gpgrasp.synthesis.kinematics.HandExpressions.rolling_pads`): on a rounded pad the
+    contact the execution's rolling x_c reports at the configured joints (off: the pad's nominal
+    point on the surface, the sphere entering it by ``r (1 - cos tilt)`` and the controllers' x_c
+    ``2 r sin(tilt / 2)`` beside it).
     """
 
     seeds: int = 16
@@ -131,7 +132,8 @@ class SynthesisOptions:
     # 22 of 150 against 31 of 150, 3 x 5), and `run --quick` on the cylinder lifted nothing with it
     normal_margin_deg: float = 0.0
     # off by default: on the tuning set (built-in objects, seeds 0 and 1, Allegro, 3 grasps x 5
-    # trials per view) 28 of 150 trials lifted with it against 31 of 150 with the pads' points
+    # trials per view) 28 of 150 trials lifted with it against 31 of 150 with the pads' points,
+    # 36 against 41 with the fingers' force limits; the Barrett passed 1 of 21 against 3
     rolling_pads: bool = False
     ipopt: dict | None = None
 

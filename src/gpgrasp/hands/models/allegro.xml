@@ -14,6 +14,11 @@
   actuated order (allegro.toml) is thumb, index, middle, ring. Collision geometry: boxes sized
   to the links (19.6 mm x 27 mm), capsules of radius 12 mm for the fingertips. Total mass 1.03 kg.
   Finger links are gravity-compensated (gravcomp), as the hand's controller does.
+  Joint servos: the published MJCF's stiffness, kp = 24 N m/rad (kv 0.05, armature 0.001 and
+  implicitfast keep it stable), within the real servos' 0.7 N m. At kp = 2, the value of earlier
+  releases, a fingertip 10 cm out gave way 1 cm under 2 N and lifted objects turned 15-30 degrees
+  in the hand; on the tuning set (built-in objects, seeds 0 and 1, 3 grasps x 5 trials) kp = 24
+  lifted 59 of 150 trials against 41 (kp = 8: 23 against 21 on seed 0).
 -->
 <mujoco model="allegro">
   <compiler angle="radian" autolimits="true"/>
@@ -23,7 +28,7 @@
     <default class="allegro">
       <joint axis="0 1 0" damping="0.02" armature="0.001" frictionloss="0.0005"/>
       <geom type="box" friction="1 0.005 0.0001" condim="4" solref="0.004 1"/>
-      <position kp="2" kv="0.05" forcerange="-0.7 0.7"/>
+      <position kp="24" kv="0.05" forcerange="-0.7 0.7"/>
       <site group="4" rgba="0.9 0.3 0.2 0.3"/>
       <default class="twist">
         <joint axis="0 0 1" range="-0.47 0.47"/>

@@ -101,12 +101,23 @@ def test_finger_targets_put_the_contacts_in_the_hand_frame():
     P = np.array([[0.03, 0.0, 0.06], [-0.02, 0.02, 0.06], [0.0, -0.03, 0.06]])
     N = np.array([[1.0, 0.0, 0.0], [-0.7071, 0.7071, 0.0], [0.0, -1.0, 0.0]])
     forces = force_distribution(P, N, mass_kg=0.2, mu=0.8, com_m=[0, 0, 0.06])
-    t = finger_targets(P, N, [1e-3, 2e-3, 3e-3], hand2obj, 0.07, forces, ControllerParams())
+    on = ControllerParams(press_m=0.0)  # x_d on the planned contacts
+    t = finger_targets(P, N, [1e-3, 2e-3, 3e-3], hand2obj, 0.07, forces, on)
     back = t.x_d @ hand2obj[:3, :3].T + hand2obj[:3, 3]
     np.testing.assert_allclose(back, P, atol=1e-12)
     N_unit = N / np.linalg.norm(N, axis=1, keepdims=True)
     np.testing.assert_allclose(t.push @ hand2obj[:3, :3].T, -N_unit, atol=1e-12)
-    np.testing.assert_allclose(t.K_P, ControllerParams().alpha_p / t.sigma_cov)
+    np.testing.assert_allclose(t.K_P, on.alpha_p / t.sigma_cov)
+    # pressed: x_d moves press_m into the object along each push direction, nothing else changes
+    deep = ControllerParams(press_m=0.003)
+    pressed = finger_targets(P, N, [1e-3, 2e-3, 3e-3], hand2obj, 0.07, forces, deep)
+    back = pressed.x_d @ hand2obj[:3, :3].T + hand2obj[:3, 3]
+    np.testing.assert_allclose(back, P - 0.003 * N_unit, atol=1e-12)
+    np.testing.assert_allclose(pressed.push, t.push)
+    np.testing.assert_allclose(pressed.K_P, t.K_P)
+    np.testing.assert_allclose(pressed.C_F, t.C_F)
+    with pytest.raises(ValueError, match="press_m"):
+        ControllerParams(press_m=-0.001)
 
 
 # ----------------------------------------------------------------------------- desired forces

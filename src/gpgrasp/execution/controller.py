@@ -123,6 +123,15 @@ class ControllerParams:
     in the trials, and the fingertip's). 2 cm/s covers a 1.5 cm search (3 x the 5 mm floor of
     ``position_sigma_m``) in 0.75 s and moves 0.2 mm per control period, so the first touch
     does not knock the object away.
+
+    ``press_m`` (m) puts each finger's desired position ``x_d`` that far past its planned contact
+    along the push direction, inside the surface, for both controllers. Planned on the surface,
+    ``x_d`` is where the position term stops: a finger whose surface lies a millimetre beyond the
+    plan stops short of it, where the weak force term along the push direction (eq. 28's C_F is
+    smallest on the axis that carries f_d's variance) balances the position term pulling back.
+    Off (0) by default: on the tuning set (built-in objects, seeds 0 and 1, Allegro at kp 24,
+    3 grasps x 5 trials) 2 mm lifted 58 of 150 trials on the hand route against 59, and 44 of
+    110 on the paper's route against 39.
     """
 
     alpha_p: float = 1.5e-4
@@ -140,6 +149,7 @@ class ControllerParams:
     search_sigmas: float = 3.0
     search_floor_m: float = 0.01
     search_speed: float = 0.02
+    press_m: float = 0.0
 
     def __post_init__(self):
         for name in (
@@ -158,6 +168,7 @@ class ControllerParams:
         check_nonnegative("k_i", self.k_i)
         check_nonnegative("search_sigmas", self.search_sigmas)
         check_nonnegative("search_floor_m", self.search_floor_m)
+        check_nonnegative("press_m", self.press_m)
         if self.k_iso is not None:
             check_positive("k_iso", self.k_iso)
 
@@ -522,13 +533,14 @@ def finger_targets(
     forces: ForceDistribution,
     params: ControllerParams,
 ) -> FingerTargets:
-    """x_d, f_d, the covariances and the gains of eqs. (26)-(28) for one grasp and hand pose."""
+    """x_d, f_d, the covariances and the gains of eqs. (26)-(28) for one grasp and hand pose; x_d
+    lies ``params.press_m`` past the planned contacts along their push directions."""
     P = as_points("contacts_m", contacts_m)
     N = as_unit_vectors("normals", normals, count=len(P))
     T = np.asarray(hand2obj, dtype=np.float64)
     R_oh = T[:3, :3].T  # object -> hand
-    x_d = (P - T[:3, 3]) @ R_oh.T
     push = -(N @ R_oh.T)
+    x_d = (P - T[:3, 3]) @ R_oh.T + params.press_m * push
     s_cov = position_covariance(variance, N, R_oh, scale_m, params.position_sigma_m)
     s_fd = force_covariance(forces.variance, push, params.force_sigma_n)
     return FingerTargets(

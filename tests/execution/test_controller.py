@@ -15,9 +15,11 @@ from gpgrasp.execution.controller import (
     force_covariance,
     force_distribution,
     force_gain,
+    force_term_scale,
     grip_velocity,
     position_covariance,
     position_gain,
+    tip_stiffness,
     uncertainty_velocity,
 )
 
@@ -229,3 +231,110 @@ def test_controller_params_round_trip_and_refuse_nonsense():
         ControllerParams(alpha_f=0.0)
     with pytest.raises(ValueError, match="unknown controller parameter"):
         ControllerParams.from_dict({"gain": 1.0})
+
+
+# ----------------------------------------------------------------------------- force-loop bound
+def test_tip_stiffness_is_the_servos_stiffness_seen_through_the_jacobian():
+    # one joint, a lever L along y: pushing along y the tip stiffness is kp / L^2
+    L, kp = 0.1, 24.0
+    J = np.array([[[0.0], [L], [0.0]]])
+    np.testing.assert_allclose(tip_stiffness(J, [[0.0, 1.0, 0.0]], [kp]), [kp / L**2])
+    # two joints in series: their compliances add; a rigid joint (inf) adds none
+    J2 = np.array([[[0.0, 0.0], [0.1, 0.05], [0.0, 0.0]]])
+    expect = 1.0 / (0.1**2 / 24.0 + 0.05**2 / 6.0)
+    np.testing.assert_allclose(tip_stiffness(J2, [[0.0, 1.0, 0.0]], [24.0, 6.0]), [expect])
+    np.testing.assert_allclose(tip_stiffness(J2, [[0.0, 1.0, 0.0]], [np.inf, 6.0]), [6.0 / 0.05**2])
+    # a direction the joints cannot move the tip along: infinitely stiff there
+    assert np.isinf(tip_stiffness(J, [[1.0, 0.0, 0.0]], [kp])[0])
+    for bad in ([0.0], [-1.0], [np.nan]):
+        with pytest.raises(ValueError, match="servo_kp"):
+            tip_stiffness(J, [[0.0, 1.0, 0.0]], bad)
+
+
+def test_force_term_scale_bounds_the_share_of_the_error_closed_per_period():
+    c, k, dt = np.array([0.001, 0.3, 0.3]), np.array([2400.0, 2400.0, np.inf]), 0.01
+    s = force_term_scale(c, k, dt, 0.5)
+    assert s[0] == 1.0  # 0.001 x 2400 x 0.01 = 0.024 of the error a period: untouched
+    np.testing.assert_allclose(s[1] * c[1] * k[1] * dt, 0.5)  # 7.2 -> 0.5
+    assert s[2] == 0.0  # a finger that cannot move along u gets no force term
+    with pytest.raises(ValueError, match="loop_gain"):
+        force_term_scale(c, k, dt, 0.0)
+    with pytest.raises(ValueError, match="force_loop_gain"):
+        ControllerParams(force_loop_gain=-1.0)
+
+
+def test_the_force_term_of_a_touching_finger_closes_at_most_the_loop_gain_per_period():
+    t = _targets()
+    J = np.zeros((2, 3, 8))
+    J[0, 0, 1], J[1, 0, 5] = -0.08, 0.08  # each finger's second joint moves its tip along its push (x)
+    kp = np.full(8, 24.0)
+    ctl = UncertaintyController(t, ControllerParams(force_loop_gain=0.5), [np.arange(4), np.arange(4, 8)])
+    ctl.servo_kp = kp
+    k_u = tip_stiffness(J, t.push, kp)
+    np.testing.assert_allclose(k_u, 24.0 / 0.08**2)
+    x_c, f_c, dt = t.x_d.copy(), np.zeros(2), 0.01  # at x_d: lam = 1, the force term alone
+    free, _ = ctl.velocity(x_c, f_c, dt, J=J, touching=[False, False])
+    np.testing.assert_allclose(
+        free, uncertainty_velocity(t.x_d, x_c, t.f_d, f_c, t.push, t.K_P, t.C_F, t.sigma_cov)[0]
+    )
+    pressed, info = ctl.velocity(x_c, f_c, dt, J=J, touching=[True, False])
+    along = np.sum(pressed * t.push, axis=1)
+    # the touching finger: its target moves so that the force changes by 0.5 of its error per period
+    assert along[0] * dt * k_u[0] <= 0.5 * t.f_d[0] + 1e-12
+    np.testing.assert_allclose(pressed[1], free[1])  # the other, in free space, as the law says
+    assert info["force_scale"][0] < 1.0 and info["force_scale"][1] == 1.0
+    # off (the default): eq. (25) as written
+    off = UncertaintyController(t, ControllerParams(), [np.arange(4), np.arange(4, 8)])
+    off.servo_kp = kp
+    np.testing.assert_allclose(off.velocity(x_c, f_c, dt, J=J, touching=[True, True])[0], free)
+
+
+def test_tip_stiffness_matches_a_simulated_servo_pressing_on_a_wall():
+    # MuJoCo: a lever of 10 cm on a hinge (position servo kp = 24 N m/rad) presses its tip on a
+    # fixed wall; moving the servo target by d radians raises the contact force by about
+    # k_u * (L d), k_u = kp / L^2 from the Jacobian (the contact's own softness in series lowers it
+    # a little)
+    import mujoco
+
+    L, kp = 0.1, 24.0
+    xml = f"""<mujoco><option timestep="0.002" integrator="implicitfast"/><worldbody>
+      <body><joint name="h" type="hinge" axis="0 0 1" armature="0.001" damping="0.05"/>
+        <geom type="capsule" fromto="0 0 0 {L} 0 0" size="0.005" mass="0.02"/>
+        <geom name="tip" type="sphere" pos="{L} 0 0" size="0.006" mass="0.001"/></body>
+      <geom name="wall" type="box" pos="{L} 0.016 0" size="0.02 0.01 0.02" solref="0.004 1"/>
+    </worldbody><actuator><position joint="h" kp="{kp}" kv="0.05"/></actuator></mujoco>"""
+    m = mujoco.MjModel.from_xml_string(xml)
+    d = mujoco.MjData(m)
+
+    def force_at(target):
+        d.ctrl[0] = target
+        for _ in range(1500):
+            mujoco.mj_step(m, d)
+        total, f = 0.0, np.zeros(6)
+        for i in range(d.ncon):
+            mujoco.mj_contactForce(m, d, i, f)
+            total += f[0]  # the normal force, in the contact's frame
+        return total
+
+    f1, f2 = force_at(0.1), force_at(0.12)
+    J = np.array([[[0.0], [L], [0.0]]])  # the tip's velocity along +y per rad/s at q ~ 0
+    k_u = tip_stiffness(J, [[0.0, 1.0, 0.0]], [kp])[0]
+    measured = (f2 - f1) / (L * 0.02)
+    assert f1 > 0.5  # pressed on the wall at both targets
+    assert 0.8 * k_u < measured <= 1.02 * k_u, (measured, k_u)
+
+
+def test_the_grip_regulator_is_bounded_by_the_same_stiffness():
+    t = _targets()
+    J = np.zeros((2, 3, 8))
+    J[0, 0, 1], J[1, 0, 5] = -0.08, 0.08
+    kp, cols = np.full(8, 24.0), [np.arange(4), np.arange(4, 8)]
+    on = UncertaintyController(t, ControllerParams(force_loop_gain=0.5, damping=1e-6), cols)
+    off = UncertaintyController(t, ControllerParams(damping=1e-6), cols)
+    on.servo_kp = off.servo_kp = kp
+    f_c, touching, dt = np.zeros(2), np.array([True, True]), 0.02
+    dq_on, dq_off = on.grip_step(f_c, touching, J, 8, dt), off.grip_step(f_c, touching, J, 8, dt)
+    # 0.02 m/(N s) x 3750 N/m x 0.02 s = 1.5 of the error a period, bounded to 0.5: a third
+    k_u = tip_stiffness(J, t.push, kp)
+    np.testing.assert_allclose(dq_on, dq_off * force_term_scale([0.02, 0.02], k_u, dt, 0.5).repeat(4))
+    np.testing.assert_allclose(dq_on[[1, 5]], dq_off[[1, 5]] / 3.0)

@@ -62,6 +62,7 @@ __all__ = [
     "force_covariance",
     "force_distribution",
     "force_gain",
+    "force_term_scale",
     "grip_velocity",
     "guarded_velocity",
     "integrate_error",
@@ -70,6 +71,7 @@ __all__ = [
     "position_covariance",
     "position_gain",
     "search_distance",
+    "tip_stiffness",
     "uncertainty_velocity",
 ]
 
@@ -132,6 +134,22 @@ class ControllerParams:
     Off (0) by default: on the tuning set (built-in objects, seeds 0 and 1, Allegro at kp 24,
     3 grasps x 5 trials) 2 mm lifted 58 of 150 trials on the hand route against 59, and 44 of
     110 on the paper's route against 39.
+
+    ``force_loop_gain`` (None: off) bounds every force term (eq. 25's, the grip regulator's) by
+    the finger's own stiffness. A finger pressing on a surface through position servos of
+    stiffness ``kp`` per joint raises its force by ``k_u = 1 / (u^T J kp^-1 J^T u)`` newtons per
+    metre its servo targets move along the push direction ``u``
+    (:func:`tip_stiffness`); a force term of gain ``c`` (m/(N s)) run every ``dt`` then closes
+    ``c k_u dt`` of a force error per period: above 1 it overshoots, above 2 it diverges. The
+    force term's gain along ``u`` is scaled down to at most ``force_loop_gain / (k_u dt)``
+    (:func:`force_term_scale`). Eq. (28)'s C_F knows the force's variance, not the finger: on
+    the Allegro at kp = 24 N m/rad, ``k_u`` is 2,000-3,000 N/m and C_F 0.2-3 m/(N s) on a
+    low-variance contact, 5-70 times over the bound, and a finger that touched rang between 0
+    and 8 N. 0.5 closes half the error per period. Off by default: on the tuning set (built-in
+    objects, seeds 0 and 1, Allegro at kp 24, 3 grasps x 5 trials) 0.5 lifted 56 of 150 trials on
+    the hand route against 59 off, 29 of 110 against 39 on the paper's; with x_d moved to where
+    each finger touched, 4 and 6 against 10 and 7 on seed 0's cylinder and jug. The ringing it
+    removes costs less than the slower squeeze it brings.
     """
 
     alpha_p: float = 1.5e-4
@@ -150,6 +168,7 @@ class ControllerParams:
     search_floor_m: float = 0.01
     search_speed: float = 0.02
     press_m: float = 0.0
+    force_loop_gain: float | None = None
 
     def __post_init__(self):
         for name in (
@@ -169,6 +188,8 @@ class ControllerParams:
         check_nonnegative("search_sigmas", self.search_sigmas)
         check_nonnegative("search_floor_m", self.search_floor_m)
         check_nonnegative("press_m", self.press_m)
+        if self.force_loop_gain is not None:
+            check_positive("force_loop_gain", self.force_loop_gain)
         if self.k_iso is not None:
             check_positive("k_iso", self.k_iso)
 
@@ -253,18 +274,24 @@ def blend(x_d, x_c, sigma_cov) -> np.ndarray:
     return np.exp(-0.5 * np.sum(e * e / s, axis=1))
 
 
-def uncertainty_velocity(x_d, x_c, f_d, f_c, push_dirs, K_P, C_F, sigma_cov) -> tuple[np.ndarray, np.ndarray]:
+def uncertainty_velocity(
+    x_d, x_c, f_d, f_c, push_dirs, K_P, C_F, sigma_cov, force_scale=None
+) -> tuple[np.ndarray, np.ndarray]:
     """The bracket of eq. (25) for k fingers: fingertip velocities (k, 3) and lam (k,).
 
     ``x_d``, ``x_c`` (k, 3) metres; ``f_d`` desired and ``f_c`` measured normal forces (k,) in
     newtons along the unit push directions ``push_dirs`` (k, 3); ``K_P``, ``C_F``, ``sigma_cov`` the
-    diagonals (k, 3) of eqs. (27), (28) and (26). All in the hand frame.
+    diagonals (k, 3) of eqs. (27), (28) and (26). All in the hand frame. ``force_scale`` (k,),
+    optional, multiplies each finger's force term (:func:`force_term_scale`).
     """
     x_d = np.atleast_2d(np.asarray(x_d, dtype=np.float64))
     x_c = np.atleast_2d(np.asarray(x_c, dtype=np.float64))
     lam = blend(x_d, x_c, sigma_cov)
     df = (np.asarray(f_d, dtype=np.float64) - np.asarray(f_c, dtype=np.float64)).reshape(-1, 1)
-    v = (1.0 - lam)[:, None] * K_P * (x_d - x_c) + lam[:, None] * C_F * (df * push_dirs)  # eq. (25)
+    force = C_F * (df * push_dirs)
+    if force_scale is not None:
+        force = np.asarray(force_scale, dtype=np.float64).reshape(-1, 1) * force
+    v = (1.0 - lam)[:, None] * K_P * (x_d - x_c) + lam[:, None] * force  # eq. (25)
     return v, lam
 
 
@@ -278,6 +305,38 @@ def grip_velocity(f_d, f_c, push_dirs, gain, in_contact) -> np.ndarray:
     df = np.maximum(np.asarray(f_d, dtype=np.float64) - np.asarray(f_c, dtype=np.float64), 0.0).reshape(-1, 1)
     v = gain * (df * push_dirs)
     return np.where(np.asarray(in_contact, dtype=bool)[:, None], v, 0.0)
+
+
+def tip_stiffness(J, push_dirs, servo_kp) -> np.ndarray:
+    """(k,) N/m: how fast each fingertip's force along its push direction rises per metre its
+    servo targets move along it, ``1 / (u^T J diag(kp)^-1 J^T u)`` for the Jacobians ``J``
+    (k, 3, n) of the finger's joints, unit push directions ``u`` (k, 3) and the joints' servo
+    stiffness ``servo_kp`` (n,) N m/rad (inf: a rigid joint). A finger whose joints cannot move
+    along u is infinitely stiff there."""
+    J = np.asarray(J, dtype=np.float64)
+    u = np.atleast_2d(np.asarray(push_dirs, dtype=np.float64))
+    kp = np.asarray(servo_kp, dtype=np.float64)
+    if (kp <= 0).any() or np.isnan(kp).any():
+        raise ValueError("servo_kp must be > 0 (inf for a rigid joint)")
+    Ju = np.einsum("kij,ki->kj", J, u)  # (k, n): u^T J
+    compliance = np.sum(Ju * Ju / kp, axis=1)  # u^T J kp^-1 J^T u (m/N)
+    with np.errstate(divide="ignore"):
+        return np.where(compliance > 0, 1.0 / np.maximum(compliance, 1e-300), np.inf)
+
+
+def force_term_scale(gain_along_u, stiffness, dt: float, loop_gain: float) -> np.ndarray:
+    """(k,) factors in (0, 1] for the force terms whose gains along the push directions are
+    ``gain_along_u`` (k,) m/(N s): ``min(1, loop_gain / (gain k_u dt))`` with ``stiffness`` k_u
+    (k,) N/m (:func:`tip_stiffness`), so that no force term closes more than ``loop_gain`` of its
+    error per control period ``dt``."""
+    c = np.asarray(gain_along_u, dtype=np.float64)
+    k_u = np.asarray(stiffness, dtype=np.float64)
+    check_positive("dt", dt)
+    check_positive("loop_gain", loop_gain)
+    per_period = c * k_u * dt
+    with np.errstate(invalid="ignore", divide="ignore"):
+        scale = np.where(per_period > loop_gain, loop_gain / per_period, 1.0)
+    return np.nan_to_num(scale, nan=1.0)
 
 
 def search_distance(sigma_cov, push_dirs, n_sigma: float, floor_m: float) -> np.ndarray:
@@ -567,6 +626,7 @@ class _Closing:
         self.finger_joints = [np.asarray(j, dtype=int) for j in finger_joints]
         if len(self.finger_joints) != len(targets.x_d):
             raise ValueError(f"{len(self.finger_joints)} joint sets for {len(targets.x_d)} contacts")
+        self.servo_kp: np.ndarray | None = None  # (dof,) N m/rad, for force_loop_gain (set by the trial)
         widths = {len(c) for c in self.finger_joints}
         self._same_width = len(widths) == 1 and 0 not in widths
         if self._same_width:
@@ -594,16 +654,38 @@ class _Closing:
                 dq[cols] += damped_pinv(J[i][:, cols], p.damping) @ v[i] * dt
         return np.clip(dq, -p.max_joint_speed * dt, p.max_joint_speed * dt)
 
+    def force_scale(self, J, gain_along_u, dt: float, touching) -> np.ndarray | None:
+        """(k,) factors bounding the force terms of gain ``gain_along_u`` (k,) m/(N s) along the
+        push directions by the fingers' stiffness (``ControllerParams.force_loop_gain``), for the
+        fingers ``touching`` (k,) bool (in free space the force term is an approach speed, with
+        no loop through a surface: 1); None where off or the servos' stiffness is not known."""
+        if self.params.force_loop_gain is None or self.servo_kp is None or touching is None:
+            return None
+        k_u = tip_stiffness(J, self.targets.push, self.servo_kp)
+        scale = force_term_scale(gain_along_u, k_u, dt, self.params.force_loop_gain)
+        return np.where(np.asarray(touching, dtype=bool), scale, 1.0)
+
     def step(
-        self, x_c, f_c, J, dof: int, dt: float, searching=None, at_lower=None, at_upper=None, hold=None
+        self,
+        x_c,
+        f_c,
+        J,
+        dof: int,
+        dt: float,
+        searching=None,
+        at_lower=None,
+        at_upper=None,
+        hold=None,
+        touching=None,
     ) -> tuple[np.ndarray, dict]:
         """One control period: joint increments (dof,) and what the law used (``info``); the
         fingers ``searching`` (guarded closing) move along their push directions at least at
         ``search_speed``; the fingers ``hold`` (k,) bool (a search that ended, a finger at its
         limits) stay where they are. ``at_lower`` / ``at_upper`` (dof,) bool: joints at their
         limits; those the solution drives further in are left out and the rest solve again
-        (:meth:`joint_step`)."""
-        v, info = self.velocity(x_c, f_c, dt)
+        (:meth:`joint_step`). ``touching`` (k,) bool: the fingers in contact, whose force terms
+        are bounded by their stiffness (:meth:`force_scale`)."""
+        v, info = self.velocity(x_c, f_c, dt, J=J, touching=touching)
         if searching is not None and np.any(searching):
             v = guarded_velocity(v, self.targets.push, searching, self.params.search_speed)
         if hold is not None and np.any(hold):
@@ -625,7 +707,11 @@ class _Closing:
     def grip_step(self, f_c, in_contact, J, dof, dt) -> np.ndarray:
         """The shared grip regulator (lift, hold, disturbances)."""
         t = self.targets
-        v = grip_velocity(t.f_d, f_c, t.push, self.params.grip_gain, in_contact)
+        gain = self.params.grip_gain
+        scale = self.force_scale(J, np.full(len(t.f_d), gain), dt, in_contact)
+        if scale is not None:
+            gain = gain * scale[:, None]
+        v = grip_velocity(t.f_d, f_c, t.push, gain, in_contact)
         return self.joint_step(v, J, dof, dt)
 
 
@@ -634,11 +720,18 @@ class UncertaintyController(_Closing):
 
     name = "uncertainty"
 
-    def velocity(self, x_c, f_c, dt: float | None = None) -> tuple[np.ndarray, dict]:
-        """The bracket of eq. (25) (``dt`` unused: the law has no state)."""
+    def velocity(self, x_c, f_c, dt: float | None = None, J=None, touching=None) -> tuple[np.ndarray, dict]:
+        """The bracket of eq. (25), the force terms of the fingers ``touching`` bounded by their
+        stiffness where ``J`` and ``dt`` are given (:meth:`force_scale`; the law has no state)."""
         t = self.targets
-        v, lam = uncertainty_velocity(t.x_d, x_c, t.f_d, f_c, t.push, t.K_P, t.C_F, t.sigma_cov)
-        return v, {"lam": lam}
+        scale = None
+        if J is not None and dt is not None:
+            scale = self.force_scale(J, np.sum(t.C_F * t.push**2, axis=1), dt, touching)
+        v, lam = uncertainty_velocity(t.x_d, x_c, t.f_d, f_c, t.push, t.K_P, t.C_F, t.sigma_cov, scale)
+        info = {"lam": lam}
+        if scale is not None:
+            info["force_scale"] = scale
+        return v, info
 
     def done(self, touching, stable) -> np.ndarray:
         """(k,) fingers whose closing is over: in contact with a stable force."""
@@ -656,8 +749,9 @@ class PositionController(_Closing):
         self.stopped = np.zeros(len(targets.x_d), dtype=bool)
         self.integral = np.zeros_like(targets.x_d)
 
-    def velocity(self, x_c, f_c, dt: float | None = None) -> tuple[np.ndarray, dict]:
-        """One period of the law; ``dt`` (s) advances the integral (None: it is left as it is)."""
+    def velocity(self, x_c, f_c, dt: float | None = None, J=None, touching=None) -> tuple[np.ndarray, dict]:
+        """One period of the law; ``dt`` (s) advances the integral (None: it is left as it is);
+        ``J`` and ``touching`` unused (the law has no force term)."""
         p, t = self.params, self.targets
         e = t.x_d - np.atleast_2d(x_c)
         reached = np.linalg.norm(e, axis=1) <= p.reach_tol_m

@@ -517,6 +517,7 @@ class Trial:
         self.ctl = CONTROLLERS[self.controller_name](
             self.targets, s.controller, exclusive_joints(hand, self.fingers)
         )
+        self.ctl.servo_kp = self.scene.servo_kp  # the robot's own servos' stiffness
         self.push = self.targets.push if s.rolling_contact else None
         if planned:
             self.q_open = cfg.approach.open_joints.copy()
@@ -643,7 +644,16 @@ class Trial:
                 q, tol = scene.joints(), s.joint_limit_tol_rad
                 lower, upper = q <= scene.joint_lo + tol, q >= scene.joint_hi - tol
                 dq, info = ctl.step(
-                    x_c, f_c, J, self.hand.dof, s.control_dt, searching, lower, upper, hold=gave_up
+                    x_c,
+                    f_c,
+                    J,
+                    self.hand.dof,
+                    s.control_dt,
+                    searching,
+                    lower,
+                    upper,
+                    hold=gave_up,
+                    touching=f >= s.contact_n,
                 )
                 tips[(steps - 1) % n_stall] = x_c
                 if steps >= n_stall:
@@ -651,7 +661,7 @@ class Trial:
                         if not gave_up[i]:
                             status[i], gave_up[i] = "joint limit", True
             else:
-                dq, info = ctl.step(x_c, f_c, J, self.hand.dof, s.control_dt)
+                dq, info = ctl.step(x_c, f_c, J, self.hand.dof, s.control_dt, touching=f >= s.contact_n)
             if self.trace is not None:
                 self.trace.append((float(scene.data.time), x_c.copy(), f_c.copy(), info))
             q_target = self._target(q_target + dq)

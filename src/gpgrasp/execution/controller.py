@@ -133,7 +133,7 @@ class ControllerParams:
     smallest on the axis that carries f_d's variance) balances the position term pulling back.
     Off (0) by default: on the tuning set (built-in objects, seeds 0 and 1, Allegro at kp 24,
     3 grasps x 5 trials) 2 mm lifted 58 of 150 trials on the hand route against 59, and 44 of
-    110 on the paper's route against 39.
+    110 on the paper's route against 39; 4 mm 52 and 49.
 
     ``force_loop_gain`` (None: off) bounds every force term (eq. 25's, the grip regulator's) by
     the finger's own stiffness. A finger pressing on a surface through position servos of

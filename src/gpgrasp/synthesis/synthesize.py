@@ -133,7 +133,8 @@ class SynthesisOptions:
     normal_margin_deg: float = 0.0
     # off by default: on the tuning set (built-in objects, seeds 0 and 1, Allegro, 3 grasps x 5
     # trials per view) 28 of 150 trials lifted with it against 31 of 150 with the pads' points,
-    # 36 against 41 with the fingers' force limits; the Barrett passed 1 of 21 against 3
+    # 36 against 41 with the fingers' force limits, 57 against 59 with the Allegro's servos at
+    # kp 24; the Barrett passed 1 of 21 against 3
     rolling_pads: bool = False
     ipopt: dict | None = None
 

@@ -102,3 +102,30 @@ def test_fingertip_force_limits_saturate_one_servo():
                 assert np.max(np.abs(tau) / hand.joint_torque_limits) == pytest.approx(1.0)
     with pytest.raises(ValueError, match="directions"):
         hand.fingertip_force_limits(q, hand.contact_fingers, U[:1])
+
+
+def test_servo_stiffness_is_the_torque_per_radian_of_target_offset():
+    """MuJoCo's actuator torque on each actuated joint rises by servo_stiffness per radian its
+    servo target leads the joint (velocities zero, the servos' damping idle)."""
+    import mujoco
+
+    from gpgrasp.hands import Hand
+
+    for name in ("allegro", "barrett"):
+        hand = Hand.load(name)
+        m = hand.model
+        d = mujoco.MjData(m)
+        lo, hi = hand.joint_limits.T
+        q0 = lo + 0.5 * (hi - lo)
+        qf = hand.full_joints(q0)[0]
+        for j, n in enumerate(hand.full_joint_names):
+            d.qpos[m.jnt_qposadr[m.joint(n).id]] = qf[j]
+        k_expected = hand.servo_stiffness
+        assert np.isfinite(k_expected).all() and (k_expected > 0).all()
+        for k, jname in enumerate(hand.joint_names):
+            step = np.zeros(hand.dof)
+            step[k] = 0.01
+            d.ctrl[:] = hand.actuator_targets(q0 + step)[0]
+            mujoco.mj_forward(m, d)
+            tau = d.qfrc_actuator[m.jnt_dofadr[m.joint(jname).id]]
+            assert tau / 0.01 == pytest.approx(k_expected[k], rel=1e-6), (name, jname)

@@ -725,7 +725,7 @@ class UncertaintyController(_Closing):
         stiffness where ``J`` and ``dt`` are given (:meth:`force_scale`; the law has no state)."""
         t = self.targets
         scale = None
-        if J is not None and dt is not None:
+        if J is not None and dt is not None and self.params.force_loop_gain is not None:
             scale = self.force_scale(J, np.sum(t.C_F * t.push**2, axis=1), dt, touching)
         v, lam = uncertainty_velocity(t.x_d, x_c, t.f_d, f_c, t.push, t.K_P, t.C_F, t.sigma_cov, scale)
         info = {"lam": lam}

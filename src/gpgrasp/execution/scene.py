@@ -449,22 +449,17 @@ class Scene:
         self._ctrl_limited = m.actuator_ctrllimited.astype(bool)
         self.joint_lo = hand.joint_limits[:, 0].copy()
         self.joint_hi = hand.joint_limits[:, 1].copy()
-        # how far a servo target may lead its joint: where the servo's force saturates (else 0.5 rad);
-        # and each actuated joint's servo stiffness (N m/rad; inf where no position servo drives it)
+        # how far a servo target may lead its joint: where the servo's force saturates (else 0.5 rad)
         lead = np.full(hand.dof, 0.5)
-        stiffness = np.full(hand.dof, np.inf)
         for a in range(hm.nu):
             j = int(hm.actuator_trnid[a, 0])
             k = col.get(j)
-            if k is None or k >= hand.dof:
+            if k is None or k >= hand.dof or not hm.actuator_forcelimited[a]:
                 continue
             kp = float(hm.actuator_gainprm[a, 0] * hm.actuator_gear[a, 0])
-            if kp > 0:  # the torque kp (ctrl - gear q) times gear: kp gear^2 per radian
-                stiffness[k] = kp * float(hm.actuator_gear[a, 0])
-            if kp > 0 and hm.actuator_forcelimited[a]:
+            if kp > 0:
                 lead[k] = min(lead[k], float(np.max(np.abs(hm.actuator_forcerange[a]))) / kp)
         self.max_lead = lead
-        self.servo_kp = stiffness
         self._gravity = m.opt.gravity.copy()
         self._geom_contype = m.geom_contype.copy()
         self._geom_conaffinity = m.geom_conaffinity.copy()

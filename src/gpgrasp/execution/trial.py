@@ -517,7 +517,7 @@ class Trial:
         self.ctl = CONTROLLERS[self.controller_name](
             self.targets, s.controller, exclusive_joints(hand, self.fingers)
         )
-        self.ctl.servo_kp = self.scene.servo_kp  # the robot's own servos' stiffness
+        self.ctl.servo_kp = hand.servo_stiffness  # the robot knows its own servos
         self.push = self.targets.push if s.rolling_contact else None
         if planned:
             self.q_open = cfg.approach.open_joints.copy()

@@ -253,6 +253,24 @@ class Hand:
                 out[k] = tau if not np.isfinite(out[k]) else out[k] + tau
         return out
 
+    @property
+    def servo_stiffness(self) -> np.ndarray:
+        """(dof,) the position servos' stiffness on each actuated joint (N m/rad; N/m on a slide):
+        ``kp gear^2`` of the position actuators driving it (the torque ``gear kp (ctrl - gear q)``),
+        inf where none does."""
+        m = self.model
+        out = np.full(self.dof, np.inf)
+        for a in range(m.nu):
+            kp = float(m.actuator_gainprm[a, 0])
+            if m.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_JOINT or kp <= 0:
+                continue
+            name = mujoco.mj_id2name(m, _OBJ.mjOBJ_JOINT, int(m.actuator_trnid[a, 0]))
+            if name in self.joint_names:
+                k = self.joint_names.index(name)
+                stiff = kp * float(m.actuator_gear[a, 0]) ** 2
+                out[k] = stiff if not np.isfinite(out[k]) else out[k] + stiff
+        return out
+
     def fingertip_force_limits(self, q, fingers, directions) -> np.ndarray:
         """(k,) the largest static force each finger's tip can push along its unit ``directions``
         (k, 3, palm frame) at the joints ``q`` (dof,): with ``tau = J^T f`` (:meth:`jacobian`),

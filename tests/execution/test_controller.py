@@ -6,10 +6,12 @@ import pytest
 from gpgrasp.execution.controller import (
     GRAVITY_M_S2,
     ControllerParams,
+    ForceDistribution,
     ForceMargins,
     PositionController,
     UncertaintyController,
     blend,
+    contact_axes,
     damped_pinv,
     finger_targets,
     force_covariance,
@@ -120,6 +122,65 @@ def test_finger_targets_put_the_contacts_in_the_hand_frame():
     np.testing.assert_allclose(pressed.C_F, t.C_F)
     with pytest.raises(ValueError, match="press_m"):
         ControllerParams(press_m=-0.001)
+
+
+def test_contact_axes_are_a_right_handed_frame_led_by_the_push_direction():
+    rng = np.random.default_rng(3)
+    u = rng.normal(size=(50, 3))
+    u = np.vstack([u / np.linalg.norm(u, axis=1, keepdims=True), np.eye(3), -np.eye(3)])
+    A = contact_axes(u)
+    np.testing.assert_allclose(A[:, 0], u, atol=1e-12)
+    np.testing.assert_allclose(A @ np.swapaxes(A, 1, 2), np.broadcast_to(np.eye(3), A.shape), atol=1e-12)
+    np.testing.assert_allclose(np.linalg.det(A), 1.0, atol=1e-12)
+
+
+def _tilted_targets(gain_axes, hand2obj=None):
+    """One contact whose push direction lies 30 degrees between two hand axes, f_d 2 N uncertain."""
+    a = np.radians(30.0)
+    N = np.array([[-np.cos(a), -np.sin(a), 0.0]])  # push u = -n, in the hand's x-y plane
+    forces = ForceDistribution(np.array([2.0]), np.array([4.0]), 0.3, 0.5, 1.5, 0.3, 0.2)
+    T = np.eye(4) if hand2obj is None else hand2obj
+    params = ControllerParams(gain_axes=gain_axes)
+    return finger_targets([[0.02, 0.0, 0.05]], N, [2e-3], T, 0.07, forces, params)
+
+
+def _force_term(t):
+    """The eq. (25) bracket at x_d (lam = 1, the force term alone) for f_c = 0."""
+    v, _ = uncertainty_velocity(t.x_d, t.x_d, t.f_d, [0.0], t.push, t.K_P, t.C_F, t.sigma_cov, axes=t.axes)
+    return v[0]
+
+
+def test_contact_axes_gains_push_along_the_normal_and_do_not_depend_on_the_hand_frame():
+    p = ControllerParams()
+    hand, contact = _tilted_targets("hand"), _tilted_targets("contact")
+    u = contact.push[0]
+    v_hand, v_contact = _force_term(hand), _force_term(contact)
+    # the hand-frame diagonal turns the force term away from u; the contact axes keep it on u
+    assert np.degrees(np.arccos(v_hand @ u / np.linalg.norm(v_hand))) > 20.0
+    np.testing.assert_allclose(np.cross(v_contact, u), 0.0, atol=1e-12)
+    var = 4.0 + p.force_sigma_n**2
+    np.testing.assert_allclose(v_contact @ u, p.alpha_f / var * 2.0, rtol=1e-12)
+    np.testing.assert_allclose(contact.gain_along_push(), p.alpha_f / var, rtol=1e-12)
+    np.testing.assert_allclose(hand.gain_along_push(), np.sum(hand.C_F * hand.push**2, axis=1), rtol=1e-12)
+    # lam and the position term of the contact axes are those of the full covariance
+    s_n = 2e-3 * 0.07**2 + p.position_sigma_m**2
+    S = s_n * np.outer(u, u) + p.position_sigma_m**2 * (np.eye(3) - np.outer(u, u))
+    e = np.array([0.004, -0.003, 0.002])
+    c = contact
+    x_c = c.x_d - e
+    v, lam = uncertainty_velocity(c.x_d, x_c, c.f_d, c.f_d, c.push, c.K_P, c.C_F, c.sigma_cov, axes=c.axes)
+    np.testing.assert_allclose(lam[0], np.exp(-0.5 * e @ np.linalg.solve(S, e)), rtol=1e-12)
+    np.testing.assert_allclose(v[0], (1 - lam[0]) * p.alpha_p * np.linalg.solve(S, e), rtol=1e-10)
+    # the same contact seen from a hand turned about z: the contact-axes law turns with it
+    R = rot_z(50.0)
+    T = np.eye(4)
+    T[:3, :3] = R.T  # hand2obj; object -> hand is R
+    a = np.radians(30.0)
+    turned = _tilted_targets("contact", T)
+    np.testing.assert_allclose(turned.push[0], R @ [np.cos(a), np.sin(a), 0.0], atol=1e-12)
+    np.testing.assert_allclose(_force_term(turned), R @ v_contact, atol=1e-12)
+    with pytest.raises(ValueError, match="gain_axes"):
+        ControllerParams(gain_axes="world")
 
 
 # ----------------------------------------------------------------------------- desired forces

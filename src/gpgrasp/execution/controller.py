@@ -27,6 +27,19 @@ Readings of the paper made here (each is a parameter in :class:`ControllerParams
   inverse finite.
 * ``f_d - f_c``. Only the normal force is controlled (Sec. 6.5): both are taken along the planned
   push direction ``u = -R n`` (into the object), ``f_d - f_c = (|f_d| - f_touch) u``.
+* *Which diagonal* (``ControllerParams.gain_axes``). Eqs. (27) and (28) take the diagonals of
+  Sigma_cov and Sigma_fd in the hand frame (``"hand"``, the default). Both covariances are
+  ``a u u^T + b I`` about the contact's push direction u, so their hand-frame diagonals depend on
+  how the contact happens to sit in the hand, and the force term ``C_F (f_d - f_c)`` of a force
+  error along u does not point along u: where u is mostly along one hand axis, the diagonal is
+  small on that axis (it carries f_d's variance) and large on the others, so the force term
+  pushes the finger sideways more than into the surface (measured on an Allegro box trial: 0.14
+  against 0.03 m/s per unit lam). ``"contact"`` takes the diagonals in each contact's own axes
+  (u and two tangents, :func:`contact_axes`), where both covariances are diagonal: the gains are
+  then ``alpha_p Sigma_cov^-1`` and ``alpha_f Sigma_fd^-1``, independent of the hand frame, and
+  the force term acts along u with the gain ``alpha_f / (var_i + sigma_sensor^2)``. All the
+  diagonals (``sigma_cov``, ``sigma_fd``, ``K_P``, ``C_F``) are stored in the axes
+  ``FingerTargets.axes`` they were taken in (the identity for ``"hand"``).
 
 The position baseline (Sec. 6.5) drives every fingertip to ``x_d`` with one isotropic gain and
 stops a finger for good once its contact force reaches ``stop_force_n`` (0.5 N in the paper) or it
@@ -57,6 +70,7 @@ __all__ = [
     "PositionController",
     "UncertaintyController",
     "blend",
+    "contact_axes",
     "damped_pinv",
     "finger_targets",
     "force_covariance",
@@ -76,6 +90,7 @@ __all__ = [
 ]
 
 GRAVITY_M_S2 = 9.81
+GAIN_AXES = ("hand", "contact")
 
 
 @dataclass(frozen=True)
@@ -150,6 +165,11 @@ class ControllerParams:
     the hand route against 59 off, 29 of 110 against 39 on the paper's; with x_d moved to where
     each finger touched, 4 and 6 against 10 and 7 on seed 0's cylinder and jug. The ringing it
     removes costs less than the slower squeeze it brings.
+
+    ``gain_axes`` (``"hand"`` or ``"contact"``): the axes in which eqs. (26)-(28) take their
+    diagonals (module docstring). ``"hand"`` is the paper's hand frame; ``"contact"`` each
+    contact's own axes (push direction and two tangents), where the force term pushes along the
+    contact normal and the gains do not depend on how the contact sits in the hand.
     """
 
     alpha_p: float = 1.5e-4
@@ -169,6 +189,7 @@ class ControllerParams:
     search_speed: float = 0.02
     press_m: float = 0.0
     force_loop_gain: float | None = None
+    gain_axes: str = "hand"
 
     def __post_init__(self):
         for name in (
@@ -190,6 +211,8 @@ class ControllerParams:
         check_nonnegative("press_m", self.press_m)
         if self.force_loop_gain is not None:
             check_positive("force_loop_gain", self.force_loop_gain)
+        if self.gain_axes not in GAIN_AXES:
+            raise ValueError(f"gain_axes must be one of {GAIN_AXES}, got {self.gain_axes!r}")
         if self.k_iso is not None:
             check_positive("k_iso", self.k_iso)
 
@@ -214,8 +237,35 @@ class ControllerParams:
 
 
 # ----------------------------------------------------------------------------- eqs. (26)-(28)
-def position_covariance(variance, normals, obj2hand_R, scale_m: float, sigma_floor_m: float) -> np.ndarray:
-    """Diagonal of ``Sigma_cov`` (k, 3) in m^2, hand frame (eq. 27; see the module docstring).
+def contact_axes(push_dirs) -> np.ndarray:
+    """(k, 3, 3) orthonormal axes per contact, rows ``u, t1, t2``: the unit push direction ``u``
+    and two tangents (``t1`` the hand axis least aligned with u, made orthogonal to it), a
+    right-handed frame. Rotating a vector by it gives its components along u and the tangents."""
+    u = as_unit_vectors("push_dirs", push_dirs)
+    pick = np.eye(3)[np.argmin(np.abs(u), axis=1)]
+    t1 = pick - np.sum(pick * u, axis=1, keepdims=True) * u
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    t2 = np.cross(u, t1)
+    return np.stack([u, t1, t2], axis=1)
+
+
+def _in_axes(v, axes) -> np.ndarray:
+    """Vectors (k, 3) expressed in per-row ``axes`` (k, 3, 3), or unchanged where ``axes`` is None."""
+    v = np.atleast_2d(np.asarray(v, dtype=np.float64))
+    return v if axes is None else np.einsum("kij,kj->ki", np.asarray(axes, dtype=np.float64), v)
+
+
+def _from_axes(v, axes) -> np.ndarray:
+    """The inverse of :func:`_in_axes`: components along ``axes`` back to the hand frame."""
+    v = np.atleast_2d(np.asarray(v, dtype=np.float64))
+    return v if axes is None else np.einsum("kji,kj->ki", np.asarray(axes, dtype=np.float64), v)
+
+
+def position_covariance(
+    variance, normals, obj2hand_R, scale_m: float, sigma_floor_m: float, axes=None
+) -> np.ndarray:
+    """Diagonal of ``Sigma_cov`` (k, 3) in m^2, hand frame (eq. 27; see the module docstring), or
+    in the per-contact ``axes`` (k, 3, 3) given (:func:`contact_axes`).
 
     Parameters
     ----------
@@ -234,7 +284,7 @@ def position_covariance(variance, normals, obj2hand_R, scale_m: float, sigma_flo
         raise ValueError(f"variance must be finite and >= 0, got {var.tolist()}")
     check_positive("scale_m", scale_m)
     check_nonnegative("sigma_floor_m", sigma_floor_m)
-    n_hand = n @ np.asarray(obj2hand_R, dtype=np.float64).T
+    n_hand = _in_axes(n @ np.asarray(obj2hand_R, dtype=np.float64).T, axes)
     s_m2 = var * scale_m**2
     return np.abs(s_m2[:, None] * n_hand**2) + sigma_floor_m**2  # |diag(R s n n^T R^T)|
 
@@ -247,10 +297,11 @@ def position_gain(sigma_cov, alpha_p: float) -> np.ndarray:
     return check_positive("alpha_p", alpha_p) / np.abs(s)
 
 
-def force_covariance(force_variance, push_dirs_hand, sigma_sensor_n: float) -> np.ndarray:
-    """Diagonal of ``Sigma_fd`` (k, 3) in N^2, hand frame: ``var_i u_k^2 + sigma_sensor^2``."""
+def force_covariance(force_variance, push_dirs_hand, sigma_sensor_n: float, axes=None) -> np.ndarray:
+    """Diagonal of ``Sigma_fd`` (k, 3) in N^2, hand frame: ``var_i u_k^2 + sigma_sensor^2``; in
+    the per-contact ``axes`` (k, 3, 3) given, u's components along them."""
     var = np.asarray(force_variance, dtype=np.float64).reshape(-1)
-    u = as_unit_vectors("push_dirs_hand", push_dirs_hand, count=len(var))
+    u = _in_axes(as_unit_vectors("push_dirs_hand", push_dirs_hand, count=len(var)), axes)
     check_nonnegative("sigma_sensor_n", sigma_sensor_n)
     return var[:, None] * u**2 + sigma_sensor_n**2
 
@@ -263,36 +314,39 @@ def force_gain(sigma_fd, alpha_f: float) -> np.ndarray:
     return check_positive("alpha_f", alpha_f) / np.abs(s)
 
 
-def blend(x_d, x_c, sigma_cov) -> np.ndarray:
+def blend(x_d, x_c, sigma_cov, axes=None) -> np.ndarray:
     """lam of eq. (26) for each finger (k,): exp(-1/2 e^T Sigma_cov^-1 e), e = x_d - x_c.
 
-    ``sigma_cov`` is the diagonal (k, 3) of Sigma_cov. lam is 1 at x_c = x_d and falls with the
-    uncertainty-weighted distance.
+    ``sigma_cov`` is the diagonal (k, 3) of Sigma_cov, in the hand frame or in the per-contact
+    ``axes`` (k, 3, 3) given. lam is 1 at x_c = x_d and falls with the uncertainty-weighted
+    distance.
     """
-    e = np.atleast_2d(np.asarray(x_d, dtype=np.float64) - np.asarray(x_c, dtype=np.float64))
+    e = _in_axes(np.asarray(x_d, dtype=np.float64) - np.asarray(x_c, dtype=np.float64), axes)
     s = np.atleast_2d(np.asarray(sigma_cov, dtype=np.float64))
     return np.exp(-0.5 * np.sum(e * e / s, axis=1))
 
 
 def uncertainty_velocity(
-    x_d, x_c, f_d, f_c, push_dirs, K_P, C_F, sigma_cov, force_scale=None
+    x_d, x_c, f_d, f_c, push_dirs, K_P, C_F, sigma_cov, force_scale=None, axes=None
 ) -> tuple[np.ndarray, np.ndarray]:
     """The bracket of eq. (25) for k fingers: fingertip velocities (k, 3) and lam (k,).
 
     ``x_d``, ``x_c`` (k, 3) metres; ``f_d`` desired and ``f_c`` measured normal forces (k,) in
     newtons along the unit push directions ``push_dirs`` (k, 3); ``K_P``, ``C_F``, ``sigma_cov`` the
-    diagonals (k, 3) of eqs. (27), (28) and (26). All in the hand frame. ``force_scale`` (k,),
-    optional, multiplies each finger's force term (:func:`force_term_scale`).
+    diagonals (k, 3) of eqs. (27), (28) and (26). All in the hand frame, the diagonals in the
+    per-contact ``axes`` (k, 3, 3) where given (``ControllerParams.gain_axes``); the velocities
+    are returned in the hand frame. ``force_scale`` (k,), optional, multiplies each finger's
+    force term (:func:`force_term_scale`).
     """
     x_d = np.atleast_2d(np.asarray(x_d, dtype=np.float64))
     x_c = np.atleast_2d(np.asarray(x_c, dtype=np.float64))
-    lam = blend(x_d, x_c, sigma_cov)
+    lam = blend(x_d, x_c, sigma_cov, axes)
     df = (np.asarray(f_d, dtype=np.float64) - np.asarray(f_c, dtype=np.float64)).reshape(-1, 1)
-    force = C_F * (df * push_dirs)
+    force = C_F * (df * _in_axes(push_dirs, axes))
     if force_scale is not None:
         force = np.asarray(force_scale, dtype=np.float64).reshape(-1, 1) * force
-    v = (1.0 - lam)[:, None] * K_P * (x_d - x_c) + lam[:, None] * force  # eq. (25)
-    return v, lam
+    v = (1.0 - lam)[:, None] * K_P * _in_axes(x_d - x_c, axes) + lam[:, None] * force  # eq. (25)
+    return _from_axes(v, axes), lam
 
 
 def grip_velocity(f_d, f_c, push_dirs, gain, in_contact) -> np.ndarray:
@@ -339,12 +393,13 @@ def force_term_scale(gain_along_u, stiffness, dt: float, loop_gain: float) -> np
     return np.nan_to_num(scale, nan=1.0)
 
 
-def search_distance(sigma_cov, push_dirs, n_sigma: float, floor_m: float) -> np.ndarray:
+def search_distance(sigma_cov, push_dirs, n_sigma: float, floor_m: float, axes=None) -> np.ndarray:
     """How far past its planned contact a finger searches along its push direction (k,) metres:
     ``n_sigma`` standard deviations of eq. (27)'s Sigma_cov along the push direction u,
-    ``sqrt(u^T Sigma_cov u)`` (``sigma_cov`` its diagonal (k, 3)), at least ``floor_m``."""
+    ``sqrt(u^T Sigma_cov u)`` (``sigma_cov`` its diagonal (k, 3), in the per-contact ``axes``
+    where given), at least ``floor_m``."""
     s = np.atleast_2d(np.asarray(sigma_cov, dtype=np.float64))
-    u = np.atleast_2d(np.asarray(push_dirs, dtype=np.float64))
+    u = _in_axes(push_dirs, axes)
     check_nonnegative("n_sigma", n_sigma)
     check_nonnegative("floor_m", floor_m)
     return np.maximum(n_sigma * np.sqrt(np.sum(s * u * u, axis=1)), floor_m)
@@ -568,7 +623,8 @@ class FingerTargets:
     ``x_d`` (k, 3) planned contacts (m); ``push`` (k, 3) unit push directions ``-R n``; ``f_d`` (k,)
     desired normal forces (N); ``sigma_cov`` (k, 3) the diagonal of Sigma_cov (m^2); ``sigma_fd``
     (k, 3) the diagonal of Sigma_fd (N^2); ``K_P`` (1/s) and ``C_F`` (m/(N s)) the diagonal gains of
-    eqs. (27) and (28).
+    eqs. (27) and (28). The diagonals are taken in ``axes`` (k, 3, 3), rows the axes in the hand
+    frame: None for the hand frame itself, else each contact's (:func:`contact_axes`).
     """
 
     x_d: np.ndarray
@@ -578,9 +634,14 @@ class FingerTargets:
     sigma_fd: np.ndarray
     K_P: np.ndarray
     C_F: np.ndarray
+    axes: np.ndarray | None = None
 
     def to_dict(self) -> dict:
-        return {k: v.tolist() for k, v in self.__dict__.items()}
+        return {k: None if v is None else v.tolist() for k, v in self.__dict__.items()}
+
+    def gain_along_push(self) -> np.ndarray:
+        """(k,) m/(N s): the force gain along each push direction, ``u^T C_F u``."""
+        return np.sum(self.C_F * _in_axes(self.push, self.axes) ** 2, axis=1)
 
 
 def finger_targets(
@@ -600,8 +661,9 @@ def finger_targets(
     R_oh = T[:3, :3].T  # object -> hand
     push = -(N @ R_oh.T)
     x_d = (P - T[:3, 3]) @ R_oh.T + params.press_m * push
-    s_cov = position_covariance(variance, N, R_oh, scale_m, params.position_sigma_m)
-    s_fd = force_covariance(forces.variance, push, params.force_sigma_n)
+    axes = contact_axes(push) if params.gain_axes == "contact" else None
+    s_cov = position_covariance(variance, N, R_oh, scale_m, params.position_sigma_m, axes)
+    s_fd = force_covariance(forces.variance, push, params.force_sigma_n, axes)
     return FingerTargets(
         x_d=x_d,
         push=push,
@@ -610,6 +672,7 @@ def finger_targets(
         sigma_fd=s_fd,
         K_P=position_gain(s_cov, params.alpha_p),
         C_F=force_gain(s_fd, params.alpha_f),
+        axes=axes,
     )
 
 
@@ -726,8 +789,10 @@ class UncertaintyController(_Closing):
         t = self.targets
         scale = None
         if J is not None and dt is not None and self.params.force_loop_gain is not None:
-            scale = self.force_scale(J, np.sum(t.C_F * t.push**2, axis=1), dt, touching)
-        v, lam = uncertainty_velocity(t.x_d, x_c, t.f_d, f_c, t.push, t.K_P, t.C_F, t.sigma_cov, scale)
+            scale = self.force_scale(J, t.gain_along_push(), dt, touching)
+        v, lam = uncertainty_velocity(
+            t.x_d, x_c, t.f_d, f_c, t.push, t.K_P, t.C_F, t.sigma_cov, scale, t.axes
+        )
         info = {"lam": lam}
         if scale is not None:
             info["force_scale"] = scale

@@ -625,7 +625,11 @@ class Trial:
         tips = np.zeros((n_stall, k, 3))
         x_plan, push = self.targets.x_d.copy(), self.targets.push
         limit_m = search_distance(
-            self.targets.sigma_cov, push, s.controller.search_sigmas, s.controller.search_floor_m
+            self.targets.sigma_cov,
+            push,
+            s.controller.search_sigmas,
+            s.controller.search_floor_m,
+            self.targets.axes,
         )
         searched = np.zeros(k)
         status = ["closing"] * k

@@ -20,6 +20,7 @@ from gpgrasp.execution import (
     simulate_grasps,
     trial_seed,
 )
+from gpgrasp.execution.trial import Trial, get_scene
 from gpgrasp.formats import load_configurations as load_configuration_results
 from gpgrasp.ik.approach import backoff_direction
 
@@ -286,3 +287,49 @@ def test_a_hand_the_table_stops_short_of_its_pose_is_blocked_on_approach(allegro
     r = run_trial(_cell(low, low_cfg, "position", seed=2))
     assert r.approach_error_m > FAST.blocked_m and not r.success
     assert r.reason in ("hand blocked on approach", "object pushed on approach"), r.reason
+
+
+def _held(grasp, cfg, settings, seed):
+    """A trial run to its end (the scene left at the end of the hold) and its result."""
+    scene = get_scene("allegro", "cylinder", settings)
+    trial = Trial(scene, grasp, cfg, "uncertainty", seed, 0, settings, False)
+    return trial, trial.run(0.0)
+
+
+def test_the_pads_tangential_forces_carry_the_weight_of_a_held_cylinder(allegro_grasp):
+    # the grasp's normals are horizontal: friction alone carries the weight, so the magnitudes of the
+    # pads' tangential forces sum to at least the weight (measured 1.02-1.14 times it)
+    grasp, cfg = allegro_grasp
+    for seed in SEEDS[:3]:
+        trial, r = _held(grasp, cfg, FAST, seed)
+        assert r.success, r.reason
+        weight = trial.scene.obj.mass_kg * 9.81
+        f_t = trial.scene.finger_tangential_forces(trial.fingers)
+        assert f_t.shape == (3,) and (f_t >= 0).all()
+        assert 0.95 * weight < f_t.sum() < 1.3 * weight, (f_t, weight)
+    # a finger off the object feels no friction
+    moved = replace(cfg, hand2obj=cfg.hand2obj.copy())
+    moved.hand2obj[:3, 3] += [0.0, 0.2, 0.0]
+    trial, r = _held(grasp, moved, FAST, 0)
+    np.testing.assert_array_equal(trial.scene.finger_tangential_forces(trial.fingers), 0.0)
+
+
+def test_the_slip_aware_grip_scales_eq_28s_forces_by_one_factor_where_friction_is_lower(allegro_grasp):
+    grasp, cfg = allegro_grasp
+    slippery = replace(FAST, friction=0.3)  # the robot assumes 0.5
+    for seed in SEEDS[:3]:
+        off_trial, off = _held(grasp, cfg, slippery, seed)
+        on_trial, on = _held(grasp, cfg, replace(slippery, grip_slip_margin=0.7), seed)
+        # the closing is the same trial (the option acts in the grip only) ...
+        assert on.contact_forces_n == off.contact_forces_n
+        # ... and the grip asks more, one factor above 1 for every finger, within the actuators
+        f_d = np.asarray(on.desired_forces_n)
+        assert on_trial._grip_scale > 1.2
+        np.testing.assert_allclose(on_trial._grip_f_d, f_d)
+        limits = on_trial.hand.fingertip_force_limits(cfg.joints, on_trial.fingers, on_trial.targets.push)
+        assert (on_trial._grip_scale * f_d <= limits + 1e-9).all()
+        assert np.mean(on.hold_forces_n) > np.mean(off.hold_forces_n)
+        assert off_trial._grip_f_d is None  # off: the grip never looks
+    for bad in (0.0, -0.5, 1.5):
+        with pytest.raises(ValueError, match="grip_slip_margin"):
+            TrialSettings(grip_slip_margin=bad)

@@ -767,14 +767,15 @@ class _Closing:
         x_d[i] = x_d_i
         self.targets = replace(self.targets, x_d=x_d)
 
-    def grip_step(self, f_c, in_contact, J, dof, dt) -> np.ndarray:
-        """The shared grip regulator (lift, hold, disturbances)."""
+    def grip_step(self, f_c, in_contact, J, dof, dt, f_d=None) -> np.ndarray:
+        """The shared grip regulator (lift, hold, disturbances), toward the targets' f_d or the
+        desired forces ``f_d`` (k,) given."""
         t = self.targets
         gain = self.params.grip_gain
         scale = self.force_scale(J, np.full(len(t.f_d), gain), dt, in_contact)
         if scale is not None:
             gain = gain * scale[:, None]
-        v = grip_velocity(t.f_d, f_c, t.push, gain, in_contact)
+        v = grip_velocity(t.f_d if f_d is None else f_d, f_c, t.push, gain, in_contact)
         return self.joint_step(v, J, dof, dt)
 
 

@@ -591,6 +591,28 @@ class Scene:
             out[fi] += f6[0]
         return out
 
+    def finger_tangential_forces(self, fingers) -> np.ndarray:
+        """(k,) N: the magnitude of the tangential (friction) force between each of ``fingers``'
+        distal link and the object, summed as vectors over its contacts (the pad's 3-axis force
+        sensing); 0 without a contact."""
+        m, d = self.model, self.data
+        index = {self.finger_body[f]: i for i, f in enumerate(fingers)}
+        total = np.zeros((len(fingers), 3))
+        f6 = np.zeros(6)
+        for c in range(d.ncon):
+            con = d.contact[c]
+            b1, b2 = m.geom_bodyid[con.geom1], m.geom_bodyid[con.geom2]
+            if self.object_body not in (b1, b2):
+                continue
+            i = index.get(b2 if b1 == self.object_body else b1)
+            if i is None:
+                continue
+            mujoco.mj_contactForce(m, d, c, f6)
+            frame = np.asarray(con.frame, dtype=np.float64).reshape(3, 3)  # rows: normal, tangents
+            sign = 1.0 if b1 == self.object_body else -1.0  # one sense for every contact of a finger
+            total[i] += sign * (f6[1] * frame[1] + f6[2] * frame[2])
+        return np.linalg.norm(total, axis=1)
+
     def pad_contact(self, finger: str) -> tuple[np.ndarray, np.ndarray, float] | None:
         """Where ``finger``'s distal link touches the object, as its tactile pad senses it: the
         force-weighted mean of MuJoCo's contact points (world frame, metres), the mean outward

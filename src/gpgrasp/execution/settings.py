@@ -51,6 +51,15 @@ class TrialSettings:
     asked 33-2900 N of a finger and lifted in 0 of 30 trials). ``contact_n`` is the filtered
     force above which a finger counts as touching for the grip regulator.
 
+    ``grip_slip_margin`` (None: off) makes the grip regulator (lift, hold, disturbances) keep each
+    touching finger's sensed contact force inside that fraction of the assumed friction cone: a
+    finger whose tangential force ``f_t`` (the pad's 3-axis force sensing, with the sensor noise
+    on each axis) asks more than ``margin * mu * f_n`` has its desired force raised to
+    ``f_t / (margin * mu)``, never lowered during the grip, at most what its actuators push at the
+    configured joints. A grip that holds eq. (28)'s f_d while the load the robot did not expect
+    (a heavier object, a worse friction, a finger off its planned contact) comes onto the
+    fingers as they lift, squeezes harder before the object slides, as a human grip does.
+
     What the robot knows of the mass (:mod:`gpgrasp.execution.knowledge`): ``nominal_mass_kg``,
     given by the user (``nominal_mass_source="given"``, relative uncertainty ``mass_rel_sigma``) or
     estimated from the GP's volume (``"estimated"``, relative uncertainty
@@ -120,6 +129,7 @@ class TrialSettings:
     assumed_mu: float | None = 0.5
     respect_force_limits: bool = True
     contact_n: float = 0.2
+    grip_slip_margin: float | None = None
     filter_s: float = 0.03
     nominal_mass_kg: float | None = None
     nominal_mass_source: str = "given"
@@ -209,6 +219,8 @@ class TrialSettings:
         check_positive("prior_mass_kg", self.prior_mass_kg)
         if self.assumed_mu is not None:
             check_positive("assumed_mu", self.assumed_mu)
+        if self.grip_slip_margin is not None and not 0 < self.grip_slip_margin <= 1:
+            raise ValueError(f"grip_slip_margin must lie in (0, 1], got {self.grip_slip_margin!r}")
         if self.friction is not None:
             check_positive("friction", self.friction)
         check_choice("nominal_mass_source", self.nominal_mass_source, ("given", "estimated"))

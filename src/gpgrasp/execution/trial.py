@@ -356,6 +356,8 @@ class Trial:
         self.approach_error_m = 0.0
         self.touch = touch
         self.touch_rec: TouchRecorder | None = None
+        self._grip_f_d: np.ndarray | None = None  # grip_slip_margin: the grip's f_d, its factor, cap
+        self._grip_scale, self._grip_cap = 1.0, np.inf
 
     # -- recording --------------------------------------------------------------------------
     def _capture(self, phase: str) -> None:
@@ -402,17 +404,46 @@ class Trial:
         return np.clip(q_target, sc.joint_lo, sc.joint_hi)
 
     def _grip(self, q_target, n_steps: int, phase: str, hand_path=None):
-        """``n_steps`` of the grip regulator (lift, hold, disturbances), the hand along ``hand_path``."""
+        """``n_steps`` of the grip regulator (lift, hold, disturbances), the hand along ``hand_path``;
+        with ``grip_slip_margin`` its desired forces raised where a pad's friction nears the cone's
+        margin (:class:`TrialSettings`)."""
         for i in range(n_steps):
             if hand_path is not None:
                 self.scene.set_hand_target(hand_path(i))
             _x_c, J, f_c = self._read()
             f = self._filter(f_c, self.s.grip_dt)
-            dq = self.ctl.grip_step(f_c, f >= self.s.contact_n, J, self.hand.dof, self.s.grip_dt)
+            touching = f >= self.s.contact_n
+            f_d = self._slip_forces(touching) if self.s.grip_slip_margin is not None else None
+            dq = self.ctl.grip_step(f_c, touching, J, self.hand.dof, self.s.grip_dt, f_d)
             q_target = self._target(q_target + dq)
             self.scene.set_ctrl(q_target)
             self._advance(phase, self.nsub_grip)
         return q_target
+
+    def _slip_forces(self, touching) -> np.ndarray:
+        """The grip's desired forces (k,) N: the targets' f_d scaled up by one factor, the least
+        that gives every finger ``touching`` enough normal force for its sensed tangential force
+        to stay within ``grip_slip_margin`` of the assumed friction cone. One factor for all keeps
+        eq. (28)'s distribution in balance (raising one finger alone pushes the object across the
+        hand). Never lowered during the grip; at most what lets every finger stay within its
+        actuators at the configured joints (the robot knows its hand)."""
+        s = self.s
+        f_t = self.scene.finger_tangential_forces(self.fingers)
+        f_t = np.abs(f_t + self.noise.normal(0.0, s.sensor_noise_n, len(f_t)))
+        if self._grip_f_d is None:
+            self._grip_f_d = np.asarray(self.ctl.targets.f_d, dtype=np.float64).copy()
+            self._grip_scale, self._grip_cap = 1.0, np.inf
+            if s.respect_force_limits:
+                push = self.targets.push
+                limits = self.hand.fingertip_force_limits(self.cfg.joints, self.fingers, push)
+                ok = self._grip_f_d > 0
+                self._grip_cap = float(np.min(limits[ok] / self._grip_f_d[ok])) if ok.any() else 1.0
+        base = self._grip_f_d
+        need = np.where(touching & (base > 0), f_t / (s.grip_slip_margin * self.forces.mu), 0.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(base > 0, need / base, 0.0)
+        self._grip_scale = max(self._grip_scale, min(float(ratio.max(initial=0.0)), self._grip_cap))
+        return self._grip_scale * base
 
     # -- the phases ---------------------------------------------------------------------------
     def run(self, t_wall: float) -> TrialResult:

@@ -54,13 +54,15 @@ def test_a_well_placed_symmetric_grasp_lifts_the_cylinder(allegro_grasp):
     for r in rs:
         assert set(r.disturbance) == {"+x", "-x", "+y", "-y", "+z", "-z"}
         json.dumps(r.to_dict())  # JSON-ready
-    # the grip regulator brings each finger to its desired force (eq. 28) and, squeezing only, never
-    # relaxes below it: the mean held force over the lifted trials at least 0.7 f_d and at most
-    # 1.6 f_d, finger by finger (the stiff servos overshoot by 10-35 %, measured)
-    held = np.mean([r.hold_forces_n for r in lifted], axis=0)
+    # the grip regulator brings each finger to its desired force (eq. 28, scaled by the slip-aware
+    # grip's factor) and, squeezing only, never relaxes below it: the mean held force over the lifted
+    # trials at least 0.7 and at most 1.6 times it, finger by finger (the stiff servos overshoot by
+    # 10-35 %, measured)
+    held = np.mean([np.asarray(r.hold_forces_n) / r.grip_force_scale for r in lifted], axis=0)
     f_d = np.asarray(lifted[0].desired_forces_n)
     np.testing.assert_array_less(0.7 * f_d, held)
     np.testing.assert_array_less(held, 1.6 * f_d)
+    assert all(1.0 <= r.grip_force_scale for r in rs)
 
 
 def test_fingers_that_miss_the_object_fail(allegro_grasp):
@@ -298,10 +300,12 @@ def _held(grasp, cfg, settings, seed):
 
 def test_the_pads_tangential_forces_carry_the_weight_of_a_held_cylinder(allegro_grasp):
     # the grasp's normals are horizontal: friction alone carries the weight, so the magnitudes of the
-    # pads' tangential forces sum to at least the weight (measured 1.02-1.14 times it)
+    # pads' tangential forces sum to at least the weight (measured 1.02-1.14 times it with eq. 28's
+    # forces; a harder grip adds internal forces, which have tangential parts on these contacts)
     grasp, cfg = allegro_grasp
+    plain = replace(FAST, grip_slip_margin=None)
     for seed in SEEDS[:3]:
-        trial, r = _held(grasp, cfg, FAST, seed)
+        trial, r = _held(grasp, cfg, plain, seed)
         assert r.success, r.reason
         weight = trial.scene.obj.mass_kg * 9.81
         f_t = trial.scene.finger_tangential_forces(trial.fingers)
@@ -310,13 +314,14 @@ def test_the_pads_tangential_forces_carry_the_weight_of_a_held_cylinder(allegro_
     # a finger off the object feels no friction
     moved = replace(cfg, hand2obj=cfg.hand2obj.copy())
     moved.hand2obj[:3, 3] += [0.0, 0.2, 0.0]
-    trial, r = _held(grasp, moved, FAST, 0)
+    trial, r = _held(grasp, moved, plain, 0)
     np.testing.assert_array_equal(trial.scene.finger_tangential_forces(trial.fingers), 0.0)
 
 
 def test_the_slip_aware_grip_scales_eq_28s_forces_by_one_factor_where_friction_is_lower(allegro_grasp):
     grasp, cfg = allegro_grasp
     slippery = replace(FAST, friction=0.3)  # the robot assumes 0.5
+    assert slippery.grip_slip_margin is None  # off by default
     for seed in SEEDS[:3]:
         off_trial, off = _held(grasp, cfg, slippery, seed)
         on_trial, on = _held(grasp, cfg, replace(slippery, grip_slip_margin=0.7), seed)
@@ -324,7 +329,8 @@ def test_the_slip_aware_grip_scales_eq_28s_forces_by_one_factor_where_friction_i
         assert on.contact_forces_n == off.contact_forces_n
         # ... and the grip asks more, one factor above 1 for every finger, within the actuators
         f_d = np.asarray(on.desired_forces_n)
-        assert on_trial._grip_scale > 1.2
+        assert on_trial._grip_scale > 1.2 and on.grip_force_scale == on_trial._grip_scale
+        assert off.grip_force_scale == 1.0
         np.testing.assert_allclose(on_trial._grip_f_d, f_d)
         limits = on_trial.hand.fingertip_force_limits(cfg.joints, on_trial.fingers, on_trial.targets.push)
         assert (on_trial._grip_scale * f_d <= limits + 1e-9).all()

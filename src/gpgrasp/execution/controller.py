@@ -169,7 +169,11 @@ class ControllerParams:
     ``gain_axes`` (``"hand"`` or ``"contact"``): the axes in which eqs. (26)-(28) take their
     diagonals (module docstring). ``"hand"`` is the paper's hand frame; ``"contact"`` each
     contact's own axes (push direction and two tangents), where the force term pushes along the
-    contact normal and the gains do not depend on how the contact sits in the hand.
+    contact normal and the gains do not depend on how the contact sits in the hand. ``"hand"``
+    by default: on the tuning set (built-in objects, seeds 0 and 1, Allegro at kp 24, 3 grasps x
+    5 trials) ``"contact"`` lifted 52 of 150 trials on the hand route against 59, and 39 of 110
+    against 39 on the paper's; its fingers reached their contacts ("finger missed" fell) and
+    more grasps then dropped the object.
     """
 
     alpha_p: float = 1.5e-4

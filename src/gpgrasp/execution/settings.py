@@ -59,6 +59,13 @@ class TrialSettings:
     configured joints. A grip that holds eq. (28)'s f_d while the load the robot did not expect
     (a heavier object, a worse friction, a finger off its planned contact) comes onto the
     fingers as they lift, squeezes harder before the object slides, as a human grip does.
+    One factor for every finger keeps the distribution in balance: raised finger by finger, the
+    cylinder was pushed across the hand (0 of 5 lifted at 0.5 kg, against 5 of 5 without). Off
+    by default: on the tuning set (built-in objects, seeds 0 and 1, Allegro, 3 grasps x 5 trials)
+    0.9 lifted 70 of 150 trials on the hand route against 59 and 67 of 110 against 39 on the
+    paper's (0.7: 68 and 67), nearly all of it on the sphere; on the evaluation set (seed 2 and
+    the shared meshes, 3 grasps x 10 trials) 81 of 260 against 100 and 95 of 230 against 97, the
+    cylinder's hand-route grasps 11 of 30 against 30 (14 turned or shifted in the hand).
 
     What the robot knows of the mass (:mod:`gpgrasp.execution.knowledge`): ``nominal_mass_kg``,
     given by the user (``nominal_mass_source="given"``, relative uncertainty ``mass_rel_sigma``) or

@@ -136,7 +136,9 @@ class TrialResult:
     ``hold_forces_n`` are then 0, every disturbance direction fails).
     ``touches``: with touch sensing on (the cell's ``"touch"``, :mod:`gpgrasp.execution.touch`),
     each contact finger's first touch and the free-space path of each finger that touched nothing,
-    in the robot's object frame (the nominal pose); empty otherwise.
+    in the robot's object frame (the nominal pose); empty otherwise. ``grip_force_scale``: the
+    factor by which the grip regulator had raised ``desired_forces_n`` by the end of the hold
+    (``TrialSettings.grip_slip_margin``; 1 where it is off or never needed more).
     """
 
     grasp: int
@@ -167,6 +169,7 @@ class TrialResult:
     search_limit_m: tuple = ()
     approach_error_m: float = 0.0
     touches: tuple = ()
+    grip_force_scale: float = 1.0
     frames: dict | None = field(default=None, repr=False, compare=False)
 
     def to_dict(self) -> dict:
@@ -456,11 +459,13 @@ class Trial:
         closing = self.close()
         if closing.failure is None:
             shift, turn, in_hand, hold_forces = self.lift_and_hold(closing)
+            grip_scale = self._grip_scale
             success = bool(in_hand and shift < self.s.max_shift_m and turn < self.s.max_turn_deg)
             reason = None if success else self._failure(pushed, closing, in_hand)
             disturbance = self.disturb(closing) if self.s.disturbance else {}
         else:  # the closing failed: the robot knows it and does not lift
             shift, turn, in_hand, hold_forces = 0.0, 0.0, False, (0.0,) * len(self.fingers)
+            grip_scale = 1.0
             success = False
             reason = self._failure(pushed, closing, in_hand)
             disturbance = dict.fromkeys(DISTURBANCE_DIRECTIONS, False) if self.s.disturbance else {}
@@ -499,6 +504,7 @@ class Trial:
             search_limit_m=closing.search_limit_m,
             approach_error_m=self.approach_error_m,
             touches=closing.touches,
+            grip_force_scale=float(grip_scale),
             wall_seconds=time.perf_counter() - t_wall,
             perturbation=perturbation,
             frames=frames,
@@ -841,6 +847,7 @@ class Trial:
         for name in DISTURBANCE_DIRECTIONS:
             scene.set_state(closing.state)
             self.f_filt = closing.f_filt.copy()
+            self._grip_scale = 1.0  # grip_slip_margin: each push starts from the closed grasp
             scene.set_gravity(False)
             scene.set_table_contacts(False)
             r0 = np.linalg.inv(scene.palm_pose()) @ scene.object_pose()

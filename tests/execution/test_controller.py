@@ -10,6 +10,7 @@ from gpgrasp.execution.controller import (
     ForceMargins,
     PositionController,
     UncertaintyController,
+    balanced_squeeze,
     blend,
     contact_axes,
     damped_pinv,
@@ -184,6 +185,29 @@ def test_contact_axes_gains_push_along_the_normal_and_do_not_depend_on_the_hand_
 
 
 # ----------------------------------------------------------------------------- desired forces
+
+
+def test_the_balanced_squeeze_cancels_the_normal_forces_where_the_normals_allow():
+    a = np.radians(40.0)
+    thumb_vs_two = np.array([[-1.0, 0.0, 0.0], [np.cos(a), np.sin(a), 0.0], [np.cos(a), -np.sin(a), 0.0]])
+    f = balanced_squeeze(thumb_vs_two, 7.95, 0.3)
+    assert f.sum() == pytest.approx(7.95, rel=1e-12)
+    np.testing.assert_allclose(f @ thumb_vs_two, 0.0, atol=1e-9)
+    assert f[0] == pytest.approx(2 * np.cos(a) * f[1], rel=1e-9) and f[1] == pytest.approx(f[2], rel=1e-9)
+    # normals that cannot cancel: the least net force of every split with the same sum
+    rng = np.random.default_rng(5)
+    n = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-0.6, -0.2, 0.775]])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    f = balanced_squeeze(n, 6.0, 0.5)
+    assert f.sum() == pytest.approx(6.0, rel=1e-12) and (f >= 0.5 - 1e-12).all()
+    best = np.linalg.norm(f @ n)
+    for _ in range(300):
+        g = 0.5 + rng.dirichlet(np.ones(3)) * (6.0 - 1.5)
+        assert best <= np.linalg.norm(g @ n) + 1e-9
+    with pytest.raises(ValueError, match="below"):
+        balanced_squeeze(n, 1.0, 0.5)
+
+
 def _ring(angles_deg, z=0.06, r=0.035):
     a = np.radians(angles_deg)
     n = np.stack([np.cos(a), np.sin(a), np.zeros_like(a)], axis=1)

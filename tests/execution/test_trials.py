@@ -339,3 +339,24 @@ def test_the_slip_aware_grip_scales_eq_28s_forces_by_one_factor_where_friction_i
     for bad in (0.0, -0.5, 1.5):
         with pytest.raises(ValueError, match="grip_slip_margin"):
             TrialSettings(grip_slip_margin=bad)
+
+
+def test_the_balanced_fallback_shares_the_same_total_without_pushing_the_object(allegro_grasp):
+    grasp, cfg = allegro_grasp
+    plans = {}
+    for how in ("equal", "balanced"):
+        # assumed friction so low that eq. (28) asks more than the fingers can push: the fallback
+        settings = replace(FAST, assumed_mu=0.1, fallback_forces=how)
+        scene = get_scene("allegro", "cylinder", settings)
+        trial = Trial(scene, grasp, cfg, "uncertainty", 3, 0, settings, False)
+        trial.perturb()
+        trial.plan()
+        assert trial.force_fallback is not None
+        plans[how] = trial.forces.f_d
+    equal, balanced = plans["equal"], plans["balanced"]
+    assert len(set(equal)) == 1 and len(set(np.round(balanced, 9))) > 1
+    assert balanced.sum() == pytest.approx(equal.sum(), rel=1e-9)
+    n = grasp.normals
+    assert np.linalg.norm(balanced @ n) < 1e-6 < 0.1 * np.linalg.norm(equal @ n)
+    with pytest.raises(ValueError, match="fallback_forces"):
+        TrialSettings(fallback_forces="uniform")

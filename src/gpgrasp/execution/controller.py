@@ -57,7 +57,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, replace
 
 import numpy as np
-from scipy.optimize import linprog
+from scipy.optimize import linprog, lsq_linear
 
 from .._validation import as_points, as_unit_vectors, check_nonnegative, check_positive
 from ..planning.wrenches import friction_cone_edges
@@ -69,6 +69,7 @@ __all__ = [
     "ForceMargins",
     "PositionController",
     "UncertaintyController",
+    "balanced_squeeze",
     "blend",
     "contact_axes",
     "damped_pinv",
@@ -493,6 +494,23 @@ class ForceDistribution:
             "mass_rel_sigma": self.mass_rel_sigma,
             "mu_rel_sigma": self.mu_rel_sigma,
         }
+
+
+def balanced_squeeze(normals, total_n: float, f_min_n: float) -> np.ndarray:
+    """(k,) normal forces along the inward unit normals ``-normals`` (k, 3) that sum to ``total_n``
+    newtons, each at least ``f_min_n``, with the smallest net force ``|sum_i f_i n_i|``: a
+    bounded least-squares problem, the sum held by a heavily weighted row. Contacts whose normals
+    can cancel (any grasp in frictionless closure in the plane of its normals) get a net force of
+    zero; the others the least one."""
+    n = as_unit_vectors("normals", normals)
+    k = len(n)
+    if total_n < k * f_min_n:
+        raise ValueError(f"total force {total_n} N is below {k} x f_min_n = {k * f_min_n} N")
+    w = 100.0
+    A = np.vstack([n.T, w * np.ones((1, k))])
+    b = np.concatenate([np.zeros(3), [w * total_n]])
+    sol = lsq_linear(A, b, bounds=(f_min_n, np.inf), method="bvls")
+    return sol.x * (total_n / sol.x.sum())
 
 
 def _min_max_normal_forces(P, N, com, g_dir, weight_n, mu, m, f_min):

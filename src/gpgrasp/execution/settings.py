@@ -137,6 +137,7 @@ class TrialSettings:
     respect_force_limits: bool = True
     contact_n: float = 0.2
     grip_slip_margin: float | None = None
+    fallback_forces: str = "equal"
     filter_s: float = 0.03
     nominal_mass_kg: float | None = None
     nominal_mass_source: str = "given"
@@ -234,6 +235,7 @@ class TrialSettings:
         if self.nominal_mass_kg is not None:
             check_positive("nominal_mass_kg", self.nominal_mass_kg)
         check_choice("pregrasp", self.pregrasp, ("planned", "normals", "open"))
+        check_choice("fallback_forces", self.fallback_forces, ("equal", "balanced"))
         check_choice("protocol", self.protocol, PROTOCOLS)
         if self.friction_rel >= 1:
             raise ValueError(f"friction_rel must be < 1, got {self.friction_rel}")

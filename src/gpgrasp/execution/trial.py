@@ -66,6 +66,7 @@ from .controller import (
     FingerTargets,
     ForceDistribution,
     ForceMargins,
+    balanced_squeeze,
     finger_targets,
     force_distribution,
     past_contact,
@@ -581,7 +582,7 @@ class Trial:
             reason = over
         except ValueError as exc:  # recorded: the trial says its forces are the fallback's
             reason = str(exc)
-        forces = _fallback_forces(len(grasp.contacts_m), mass_kg, mass_rel_sigma, mu, s)
+        forces = _fallback_forces(len(grasp.contacts_m), mass_kg, mass_rel_sigma, mu, s, grasp.normals)
         return forces, f"friction-only desired forces: {reason}"
 
     def _over_force_limits(self, f_d) -> str | None:
@@ -992,17 +993,29 @@ class Trial:
 
 
 def _fallback_forces(
-    k: int, mass_kg: float, mass_rel_sigma: float, mu: float, s: TrialSettings
+    k: int, mass_kg: float, mass_rel_sigma: float, mu: float, s: TrialSettings, normals=None
 ) -> ForceDistribution:
     """Desired forces where no distribution inside the cones holds the weight about the assumed
-    centre (a grasp in form closure on the model need not hold the mass): every finger the normal
-    force that would hold ``safety`` times the weight by friction alone, shared by the k contacts,
-    with the stated relative uncertainties; the simulation then judges the grasp."""
+    centre (a grasp in form closure on the model need not hold the mass): normal forces that sum
+    to what would hold ``safety`` times the weight by friction alone, with the stated relative
+    uncertainties; the simulation then judges the grasp.
+
+    ``s.fallback_forces``: ``"equal"`` shares the sum equally among the k contacts; ``"balanced"``
+    (needs the planned unit ``normals`` (k, 3)) shares it so that the normal forces push the object
+    as little as possible, ``min |sum_i f_i n_i|`` with ``sum_i f_i`` fixed and every ``f_i >=
+    f_min_n`` (:func:`balanced_squeeze`): equal forces on contacts that are not symmetric push
+    the object across the hand (a thumb against two fingers at +-40 degrees: 1.4 N net of
+    2.65 N each).
+    """
     f = max(s.f_min_n, s.safety * mass_kg * GRAVITY_M_S2 / (k * mu))
-    var = f**2 * (mass_rel_sigma**2 + s.mu_rel_sigma**2)
+    if s.fallback_forces == "balanced" and normals is not None:
+        f_d = balanced_squeeze(normals, k * f, s.f_min_n)
+    else:
+        f_d = np.full(k, f)
+    var = f_d**2 * (mass_rel_sigma**2 + s.mu_rel_sigma**2)
     return ForceDistribution(
-        f_d=np.full(k, f),
-        variance=np.full(k, var),
+        f_d=f_d,
+        variance=var,
         mass_kg=mass_kg,
         mu=mu,
         safety=s.safety,

@@ -49,7 +49,14 @@ class TrialSettings:
     hold the weight in its cones does: such a distribution comes from contacts close to losing
     closure at ``assumed_mu`` (tuning set, built-in objects, seeds 0 and 1, Allegro: 6 grasps
     asked 33-2900 N of a finger and lifted in 0 of 30 trials). ``contact_n`` is the filtered
-    force above which a finger counts as touching for the grip regulator.
+    force above which a finger counts as touching for the grip regulator. ``fallback_forces``
+    shares the friction-only fallback's total among the fingers: ``"equal"`` (the default) or
+    ``"balanced"`` (:func:`~gpgrasp.execution.controller.balanced_squeeze`: the split whose normal
+    forces push the object least). On the tuning set (built-in objects, seeds 0 and 1, Allegro,
+    3 grasps x 5 trials) nearly every trial runs on the fallback (225 of 260 because eq. (28)
+    finds no distribution in the cones at the assumed mu 0.5, 35 over the force limits), and
+    ``"balanced"`` lifted 43 of 150 trials on the hand route against 59 (the cylinder 25 against
+    20 of 30, the spray bottle 4 against 22) and 41 of 110 against 39 on the paper's.
 
     ``grip_slip_margin`` (None: off) makes the grip regulator (lift, hold, disturbances) keep each
     touching finger's sensed contact force inside that fraction of the assumed friction cone: a

@@ -135,6 +135,18 @@ def test_table_plane(allegro):
         HandClearance(allegro)
     with pytest.raises(ValueError, match="table_z_obj must be finite"):
         HandClearance(allegro, table_z_obj=float("nan"))
+    # with a margin, a hand point lower than it above the table counts as in the table
+    kept = HandClearance(allegro, table_z_obj=0.0, tolerance_m=0.001, table_margin_m=0.005)
+    for lift, hit in ((0.0065, False), (0.0045, False), (0.003, True)):
+        T = _at([0.0, 0.0, lift - low])
+        assert kept.depth(q, T)[2] == pytest.approx(max(0.0, 0.005 - lift), abs=1e-9)
+        assert kept.collides(q, T) == hit
+    with pytest.raises(ValueError, match="table_margin_m"):
+        HandClearance(allegro, table_z_obj=0.0, table_margin_m=-0.001)
+    from gpgrasp.ik.options import CollisionOptions
+
+    with pytest.raises(ValueError, match="table_margin_m"):
+        CollisionOptions(table_margin_m=-0.001)
 
 
 def test_clearance_agrees_with_the_mesh_test(allegro, ball):

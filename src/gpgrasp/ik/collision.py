@@ -28,6 +28,7 @@ GRID_SPACING_M = 0.003  # spacing of the GP's signed-distance grid
 CLEARANCE_SPACING_M = 0.004  # spacing of the hand's surface points in the clearance test
 CLEARANCE_TOLERANCE_M = 0.001  # depth inside the object that still counts as touching
 CLEARANCE_PAD_DEPTH_M = 0.01  # depth the contact pads may sink (what the compliant controller absorbs)
+CLEARANCE_TABLE_MARGIN_M = 0.0  # height above the table under which a hand point collides with it
 
 
 class SurfaceCollision:
@@ -235,8 +236,9 @@ class HandClearance:
 
     A configuration collides when a point of the hand's surface (``Hand.surface_points``, in the
     object frame by ``hand2obj``) lies deeper than ``tolerance_m`` inside the object, or below the
-    table plane ``z = table_z_obj`` (object frame) by more than ``tolerance_m``. The pads of the
-    fingers on contacts may sink up to ``pad_depth_m`` into the object (not into the table).
+    table plane ``z = table_z_obj`` (object frame) by more than ``tolerance_m``, or, with a
+    ``table_margin_m``, lower than that above the plane. The pads of the fingers on contacts may
+    sink up to ``pad_depth_m`` into the object (not into the table).
 
     Parameters
     ----------
@@ -248,6 +250,8 @@ class HandClearance:
         The table's height in the object frame (the built-in objects stand on z = 0).
     spacing_m, tolerance_m, pad_depth_m : float
         As for :class:`SurfaceCollision`.
+    table_margin_m : float
+        The clearance every hand point keeps above the table (0: touching it is allowed).
     """
 
     def __init__(
@@ -259,6 +263,7 @@ class HandClearance:
         spacing_m: float = CLEARANCE_SPACING_M,
         tolerance_m: float = CLEARANCE_TOLERANCE_M,
         pad_depth_m: float = CLEARANCE_PAD_DEPTH_M,
+        table_margin_m: float = CLEARANCE_TABLE_MARGIN_M,
     ):
         if signed_distance is None and table_z_obj is None:
             raise ValueError("the clearance needs a signed distance, a table height or both")
@@ -270,11 +275,12 @@ class HandClearance:
         self.spacing_m = check_positive("spacing_m", spacing_m)
         self.tolerance_m = check_nonnegative("tolerance_m", tolerance_m)
         self.pad_depth_m = check_nonnegative("pad_depth_m", pad_depth_m)
+        self.table_margin_m = check_nonnegative("table_margin_m", table_margin_m)
 
     def depth(self, joints, hand2obj, contact_fingers=()) -> tuple[float, float, float]:
         """``(other, pad, table)`` deepest penetrations (metres, 0 if none) of one configuration:
         of the points other than the contact pads into the object, of the contact pads into it,
-        and of any point below the table."""
+        and of any point below the table (its margin counted as table)."""
         surf = self.hand.surface_points(joints, self.spacing_m)
         T = np.asarray(hand2obj, dtype=np.float64)
         pts = surf.points[0] @ T[:3, :3].T + T[:3, 3]
@@ -288,7 +294,7 @@ class HandClearance:
             if pad.any():
                 pad_d = max(0.0, float(-s[pad].min()))
         if self.table_z_obj is not None:
-            table = max(0.0, float(self.table_z_obj - pts[:, 2].min()))
+            table = max(0.0, float(self.table_z_obj + self.table_margin_m - pts[:, 2].min()))
         return other, pad_d, table
 
     def collides(self, joints, hand2obj, contact_fingers=()) -> bool:

@@ -323,6 +323,7 @@ class _Stage:
                 spacing_m=col.spacing_m,
                 tolerance_m=col.tolerance_m,
                 pad_depth_m=col.pad_depth_m,
+                table_margin_m=col.table_margin_m,
             )
         rest = self.screen.rest
         self.base = hand.zero_pose if rest is None else hand.check_joints(rest, "rest")[0]

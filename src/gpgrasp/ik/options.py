@@ -15,9 +15,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from .._validation import check_int, check_positive
+from .._validation import check_int, check_nonnegative, check_positive
 from .approach import ApproachOptions
-from .collision import CLEARANCE_PAD_DEPTH_M, CLEARANCE_SPACING_M, CLEARANCE_TOLERANCE_M, GRID_SPACING_M
+from .collision import (
+    CLEARANCE_PAD_DEPTH_M,
+    CLEARANCE_SPACING_M,
+    CLEARANCE_TABLE_MARGIN_M,
+    CLEARANCE_TOLERANCE_M,
+    GRID_SPACING_M,
+)
 from .learning import FEASIBLE_F
 from .refine import RefineOptions
 
@@ -119,6 +125,9 @@ class CollisionOptions:
         Of the test (:class:`~gpgrasp.ik.collision.HandClearance`): the hand's surface points'
         spacing (4 mm), the depth that still counts as touching (1 mm), the depth the contact
         pads may sink (10 mm).
+    table_margin_m : float
+        The clearance every hand point keeps above the table in the test (0: touching it is
+        allowed).
     keep_colliding : bool
         Keep the colliding configurations (``collision=True``) after the others, for inspection;
         they are still counted in ``colliding``.
@@ -134,12 +143,14 @@ class CollisionOptions:
     spacing_m: float = CLEARANCE_SPACING_M
     tolerance_m: float = CLEARANCE_TOLERANCE_M
     pad_depth_m: float = CLEARANCE_PAD_DEPTH_M
+    table_margin_m: float = CLEARANCE_TABLE_MARGIN_M
     keep_colliding: bool = False
     move_other_fingers: bool = True
 
     def __post_init__(self):
         if self.geometry not in ("auto", "gp", "mesh"):
             raise ValueError(f"collision must be 'auto', 'gp' or 'mesh', got {self.geometry!r}")
+        check_nonnegative("table_margin_m", self.table_margin_m)
 
 
 @dataclass(frozen=True)

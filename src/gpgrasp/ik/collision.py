@@ -29,6 +29,7 @@ CLEARANCE_SPACING_M = 0.004  # spacing of the hand's surface points in the clear
 CLEARANCE_TOLERANCE_M = 0.001  # depth inside the object that still counts as touching
 CLEARANCE_PAD_DEPTH_M = 0.01  # depth the contact pads may sink (what the compliant controller absorbs)
 CLEARANCE_TABLE_MARGIN_M = 0.0  # height above the table under which a hand point collides with it
+# (0: 5 mm on the tuning set lost the paper's route 20 -> 5 of 75 trials on seed 0, see the README)
 
 
 class SurfaceCollision:

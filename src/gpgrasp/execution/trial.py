@@ -662,13 +662,8 @@ class Trial:
         history = np.zeros((need, k))
         tips = np.zeros((n_stall, k, 3))
         x_plan, push = self.targets.x_d.copy(), self.targets.push
-        limit_m = search_distance(
-            self.targets.sigma_cov,
-            push,
-            s.controller.search_sigmas,
-            s.controller.search_floor_m,
-            self.targets.axes,
-        )
+        t, c = self.targets, s.controller
+        limit_m = search_distance(t.sigma_cov, push, c.search_sigmas, c.search_floor_m, t.axes)
         searched = np.zeros(k)
         status = ["closing"] * k
         gave_up = np.zeros(k, dtype=bool)  # guarded: a search that ended or a finger at its limits

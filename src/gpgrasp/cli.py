@@ -655,6 +655,15 @@ def _add_simulate(sub) -> None:
         "gravity off, 0.1 kg, friction 0.6, pre-grasp -> grasp -> squeeze, six 1 N pushes of 2 s)",
     )
     _add_mass_arg(p)
+    p.add_argument(
+        "--set",
+        metavar="KEY=VALUE",
+        action="append",
+        default=[],
+        help="a trial setting (TrialSettings field, controller.FIELD or scene.FIELD; VALUE as "
+        "JSON, else a string), repeatable, e.g. --set grip_slip_margin=0.9 --set "
+        "controller.gain_axes=contact",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--animation", metavar="OUT.html", help="also write a plotly replay of one trial")
     p.set_defaults(func=_cmd_simulate)
@@ -679,6 +688,7 @@ def _cmd_simulate(args) -> int:
         settings = TrialSettings.dexgraspbench()
     else:
         settings = TrialSettings(disturbance=not args.no_disturbance)
+    settings = settings.with_overrides(args.set)
     if mass_kg is not None:
         settings, mass_note = settings.knowing(mass_kg=mass_kg), "given (--mass-kg)"
     else:  # the robot's mass from the shape model the configurations were planned on

@@ -360,3 +360,36 @@ def test_the_balanced_fallback_shares_the_same_total_without_pushing_the_object(
     assert np.linalg.norm(balanced @ n) < 1e-6 < 0.1 * np.linalg.norm(equal @ n)
     with pytest.raises(ValueError, match="fallback_forces"):
         TrialSettings(fallback_forces="uniform")
+
+
+def test_trial_settings_are_set_by_key_from_the_command_line(allegro_grasp, tmp_path, capsys):
+    pairs = ["grip_slip_margin=0.9", "controller.gain_axes=contact", "scene.weld_solref=[0.02, 1]"]
+    s = TrialSettings().with_overrides([*pairs, "assumed_mu=null"])
+    assert s.grip_slip_margin == 0.9 and s.controller.gain_axes == "contact"
+    assert s.scene.weld_solref == (0.02, 1) and s.assumed_mu is None
+    assert TrialSettings.from_dict(s.to_dict()) == s  # the round trip keeps them
+    assert TrialSettings().with_overrides([]) == TrialSettings()
+    for bad, match in (
+        ("grip_slip_margin", "KEY=VALUE"),
+        ("no_such_field=1", "unknown trial setting 'no_such_field'"),
+        ("controller.no_such=1", "unknown trial setting 'controller.no_such'"),
+        ("controller=1", "one by one"),
+        ("grip_slip_margin=2", "grip_slip_margin must lie in"),
+        ("controller.gain_axes=world", "gain_axes must be one of"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            TrialSettings().with_overrides([bad])
+    grasp, cfg = allegro_grasp
+    path = tmp_path / "configs.json"
+    _configs_file(path, grasp, cfg)
+    argv = [
+        "simulate", str(path), "--object", "cylinder", "--controller", "uncertainty", "--trials", "1",
+        "--no-disturbance", "--workers", "1", "--json", "--set", "grip_slip_margin=0.7",
+        "--set", "controller.gain_axes=contact",
+    ]  # fmt: skip
+    assert main(argv) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["settings"]["grip_slip_margin"] == 0.7
+    assert out["settings"]["controller"]["gain_axes"] == "contact"
+    assert main([*argv[:-2], "--set", "controller.gain_axes=world"]) == 2
+    assert "gain_axes must be one of" in capsys.readouterr().err

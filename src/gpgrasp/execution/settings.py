@@ -313,3 +313,32 @@ class TrialSettings:
             return cls(**d)
         except TypeError as exc:
             raise ValueError(f"unknown trial setting: {exc}") from None
+
+    def with_overrides(self, pairs) -> TrialSettings:
+        """These settings with ``pairs`` (``"KEY=VALUE"`` strings, e.g. from the command line)
+        set: KEY a field of these settings, or ``controller.FIELD`` / ``scene.FIELD``; VALUE read
+        as JSON (``0.9``, ``true``, ``null``, ``[0.01, 1]``), else as a string (``contact``).
+        Unknown keys and values the fields refuse raise a ``ValueError`` naming them."""
+        import json
+
+        d = self.to_dict()
+        for pair in pairs:
+            key, sep, raw = str(pair).partition("=")
+            key = key.strip()
+            if not sep or not key:
+                raise ValueError(f"a setting must read KEY=VALUE, got {pair!r}")
+            try:
+                value = json.loads(raw)
+            except json.JSONDecodeError:
+                value = raw.strip()
+            section, dot, name = key.rpartition(".")
+            target = d if not dot else d.get(section) if section in ("controller", "scene") else None
+            if target is None or name not in target or name == "isotropic_gain":
+                known = sorted(k for k in d if k not in ("controller", "scene"))
+                known += [f"controller.{k}" for k in d["controller"] if k != "isotropic_gain"]
+                known += [f"scene.{k}" for k in d["scene"]]
+                raise ValueError(f"unknown trial setting {key!r}; known: {', '.join(known)}")
+            if isinstance(target[name], dict) or name in ("controller", "scene"):
+                raise ValueError(f"set the fields of {key!r} one by one ({key}.FIELD=VALUE)")
+            target[name] = tuple(value) if isinstance(value, list) else value
+        return TrialSettings.from_dict(d)

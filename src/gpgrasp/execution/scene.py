@@ -573,38 +573,38 @@ class Scene:
                 out[i] = contact_forces[self.hand.fingers.index(f)]
         return out
 
-    def _object_contacts(self):
-        """Each contact of the object with another body: ``(contact, other body, object is geom 1,
-        its force in the contact frame (6,))``."""
+    def _finger_contacts(self, index):
+        """Each contact of the object with a body that ``index`` (body id -> finger slot, < 0:
+        none) maps to a finger: ``(slot, contact, object is geom 1, force (6,) in the contact
+        frame)``; the force array is reused, valid until the next item."""
         m, d = self.model, self.data
+        f6 = np.zeros(6)
         for c in range(d.ncon):
             con = d.contact[c]
             b1, b2 = m.geom_bodyid[con.geom1], m.geom_bodyid[con.geom2]
             if self.object_body not in (b1, b2):
                 continue
-            f6 = np.zeros(6)
+            slot = index[b2 if b1 == self.object_body else b1]
+            if slot < 0:
+                continue
             mujoco.mj_contactForce(m, d, c, f6)
-            yield con, (b2 if b1 == self.object_body else b1), b1 == self.object_body, f6
+            yield slot, con, b1 == self.object_body, f6
 
     def finger_object_forces(self) -> np.ndarray:
         """Sum of contact normal forces between each finger's distal link and the object, (F,)."""
         out = np.zeros(len(self.hand.fingers))
-        for _con, other, _first, f6 in self._object_contacts():
-            fi = self._finger_of_body[other]
-            if fi >= 0:
-                out[fi] += f6[0]
+        for fi, _con, _first, f6 in self._finger_contacts(self._finger_of_body):
+            out[fi] += f6[0]
         return out
 
     def finger_tangential_forces(self, fingers) -> np.ndarray:
         """(k,) N: the magnitude of the tangential (friction) force between each of ``fingers``'
         distal link and the object, summed as vectors over its contacts (the pad's 3-axis force
         sensing); 0 without a contact."""
-        index = {self.finger_body[f]: i for i, f in enumerate(fingers)}
+        index = np.full(self.model.nbody, -1)
+        index[[self.finger_body[f] for f in fingers]] = np.arange(len(fingers))
         total = np.zeros((len(fingers), 3))
-        for con, other, first, f6 in self._object_contacts():
-            i = index.get(other)
-            if i is None:
-                continue
+        for i, con, first, f6 in self._finger_contacts(index):
             frame = np.asarray(con.frame, dtype=np.float64).reshape(3, 3)  # rows: normal, tangents
             sign = 1.0 if first else -1.0  # one sense for every contact of a finger
             total[i] += sign * (f6[1] * frame[1] + f6[2] * frame[2])

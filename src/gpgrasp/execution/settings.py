@@ -59,13 +59,14 @@ class TrialSettings:
     20 of 30, the spray bottle 4 against 22) and 41 of 110 against 39 on the paper's.
 
     ``grip_slip_margin`` (None: off) makes the grip regulator (lift, hold, disturbances) keep each
-    touching finger's sensed contact force inside that fraction of the assumed friction cone: a
-    finger whose tangential force ``f_t`` (the pad's 3-axis force sensing, with the sensor noise
-    on each axis) asks more than ``margin * mu * f_n`` has its desired force raised to
-    ``f_t / (margin * mu)``, never lowered during the grip, at most what its actuators push at the
-    configured joints. A grip that holds eq. (28)'s f_d while the load the robot did not expect
-    (a heavier object, a worse friction, a finger off its planned contact) comes onto the
-    fingers as they lift, squeezes harder before the object slides, as a human grip does.
+    touching finger's sensed contact force inside that fraction of the assumed friction cone: the
+    desired forces are scaled by the least common factor that gives every finger at least
+    ``f_t / (margin * mu)``, ``f_t`` its tangential force (the pad's 3-axis force sensing, with
+    the sensor noise on each axis), never lowered during the grip, at most what keeps every
+    finger within what its actuators push at the configured joints. A grip that holds eq. (28)'s
+    f_d while the load the robot did not expect (a heavier object, a worse friction, a finger off
+    its planned contact) comes onto the fingers as they lift, squeezes harder before the object
+    slides, as a human grip does.
     One factor for every finger keeps the distribution in balance: raised finger by finger, the
     cylinder was pushed across the hand (0 of 5 lifted at 0.5 kg, against 5 of 5 without). Off
     by default: on the tuning set (built-in objects, seeds 0 and 1, Allegro, 3 grasps x 5 trials)
@@ -331,14 +332,14 @@ class TrialSettings:
                 value = json.loads(raw)
             except json.JSONDecodeError:
                 value = raw.strip()
-            section, dot, name = key.rpartition(".")
-            target = d if not dot else d.get(section) if section in ("controller", "scene") else None
+            section, _, name = key.rpartition(".")
+            target = {"": d, "controller": d["controller"], "scene": d["scene"]}.get(section)
             if target is None or name not in target or name == "isotropic_gain":
                 known = sorted(k for k in d if k not in ("controller", "scene"))
                 known += [f"controller.{k}" for k in d["controller"] if k != "isotropic_gain"]
                 known += [f"scene.{k}" for k in d["scene"]]
                 raise ValueError(f"unknown trial setting {key!r}; known: {', '.join(known)}")
-            if isinstance(target[name], dict) or name in ("controller", "scene"):
+            if isinstance(target[name], dict):
                 raise ValueError(f"set the fields of {key!r} one by one ({key}.FIELD=VALUE)")
             target[name] = tuple(value) if isinstance(value, list) else value
         return TrialSettings.from_dict(d)

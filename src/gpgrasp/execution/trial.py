@@ -362,6 +362,7 @@ class Trial:
         self.touch_rec: TouchRecorder | None = None
         self._grip_f_d: np.ndarray | None = None  # grip_slip_margin: the grip's f_d, its factor, cap
         self._grip_scale, self._grip_cap = 1.0, np.inf
+        self._limits: np.ndarray | None = None  # the contact fingers' force limits (_force_limits)
 
     # -- recording --------------------------------------------------------------------------
     def _capture(self, phase: str) -> None:
@@ -434,14 +435,11 @@ class Trial:
         s = self.s
         f_t = self.scene.finger_tangential_forces(self.fingers)
         f_t = np.abs(f_t + self.noise.normal(0.0, s.sensor_noise_n, len(f_t)))
-        if self._grip_f_d is None:
+        if self._grip_f_d is None:  # the first step of the grip: its base and its cap
             self._grip_f_d = np.asarray(self.ctl.targets.f_d, dtype=np.float64).copy()
-            self._grip_scale, self._grip_cap = 1.0, np.inf
-            if s.respect_force_limits:
-                push = self.targets.push
-                limits = self.hand.fingertip_force_limits(self.cfg.joints, self.fingers, push)
-                ok = self._grip_f_d > 0
-                self._grip_cap = float(np.min(limits[ok] / self._grip_f_d[ok])) if ok.any() else 1.0
+            ok = self._grip_f_d > 0
+            if s.respect_force_limits and ok.any():
+                self._grip_cap = float(np.min(self._force_limits()[ok] / self._grip_f_d[ok]))
         base = self._grip_f_d
         need = np.where(touching & (base > 0), f_t / (s.grip_slip_margin * self.forces.mu), 0.0)
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -582,8 +580,18 @@ class Trial:
             reason = over
         except ValueError as exc:  # recorded: the trial says its forces are the fallback's
             reason = str(exc)
-        forces = _fallback_forces(len(grasp.contacts_m), mass_kg, mass_rel_sigma, mu, s, grasp.normals)
+        forces = _fallback_forces(grasp.normals, mass_kg, mass_rel_sigma, mu, s)
         return forces, f"friction-only desired forces: {reason}"
+
+    def _force_limits(self) -> np.ndarray:
+        """(k,) N the contact fingers' actuators push along their contacts' inward normals at the
+        configured joints (:meth:`Hand.fingertip_force_limits`; the robot knows its own hand),
+        computed once per trial."""
+        if self._limits is None:
+            R_oh = self.cfg.hand2obj[:3, :3].T
+            push = -(np.asarray(self.grasp.normals, dtype=np.float64) @ R_oh.T)
+            self._limits = self.hand.fingertip_force_limits(self.cfg.joints, self.fingers, push)
+        return self._limits
 
     def _over_force_limits(self, f_d) -> str | None:
         """Where eq. (28) asks a finger for more than its actuators can push along its contact's
@@ -591,9 +599,7 @@ class Trial:
         knows its own hand), why; else None (and None with ``respect_force_limits`` off)."""
         if not self.s.respect_force_limits:
             return None
-        R_oh = self.cfg.hand2obj[:3, :3].T
-        push = -(np.asarray(self.grasp.normals, dtype=np.float64) @ R_oh.T)
-        limits = self.hand.fingertip_force_limits(self.cfg.joints, self.fingers, push)
+        limits = self._force_limits()
         worst = int(np.argmax(np.asarray(f_d) / limits))
         if f_d[worst] <= limits[worst]:
             return None
@@ -988,22 +994,23 @@ class Trial:
 
 
 def _fallback_forces(
-    k: int, mass_kg: float, mass_rel_sigma: float, mu: float, s: TrialSettings, normals=None
+    normals, mass_kg: float, mass_rel_sigma: float, mu: float, s: TrialSettings
 ) -> ForceDistribution:
     """Desired forces where no distribution inside the cones holds the weight about the assumed
     centre (a grasp in form closure on the model need not hold the mass): normal forces that sum
     to what would hold ``safety`` times the weight by friction alone, with the stated relative
     uncertainties; the simulation then judges the grasp.
 
-    ``s.fallback_forces``: ``"equal"`` shares the sum equally among the k contacts; ``"balanced"``
-    (needs the planned unit ``normals`` (k, 3)) shares it so that the normal forces push the object
+    ``s.fallback_forces``: ``"equal"`` shares the sum equally among the k contacts of the planned
+    unit ``normals`` (k, 3); ``"balanced"`` shares it so that the normal forces push the object
     as little as possible, ``min |sum_i f_i n_i|`` with ``sum_i f_i`` fixed and every ``f_i >=
     f_min_n`` (:func:`balanced_squeeze`): equal forces on contacts that are not symmetric push
     the object across the hand (a thumb against two fingers at +-40 degrees: 1.4 N net of
     2.65 N each).
     """
+    k = len(normals)
     f = max(s.f_min_n, s.safety * mass_kg * GRAVITY_M_S2 / (k * mu))
-    if s.fallback_forces == "balanced" and normals is not None:
+    if s.fallback_forces == "balanced":
         f_d = balanced_squeeze(normals, k * f, s.f_min_n)
     else:
         f_d = np.full(k, f)

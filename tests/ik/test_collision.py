@@ -116,6 +116,44 @@ def test_grid_from_the_gp_follows_f_d():
     assert np.all((sd(G) < 0) <= (every(G) < 0))
 
 
+@pytest.mark.parametrize("name", ["cylinder", "jug"])
+def test_grid_evaluated_in_a_band_equals_the_grid_evaluated_everywhere(name):
+    """The GP evaluated on a coarse grid and in the band around its surface gives the grid of the
+    GP evaluated at every point, with and without the kappa shift and the largest piece, at a
+    fraction of the GP evaluations (the jug's handle is a thin part the coarse grid must not
+    lose)."""
+    from gpgrasp.ik.collision import SignedDistanceGrid
+    from gpgrasp.objects import load_object
+    from gpgrasp.shape.gpis import GPIS
+    from gpgrasp.shape.modeling import ViewSpec, model_from_mesh
+
+    gp = model_from_mesh(
+        load_object(name).mesh, ViewSpec(view="partial"), rng=np.random.default_rng(1), evaluate=False
+    ).gp
+    for kw in ({}, {"kappa": 1.0}, {"keep_largest": False, "spacing_m": 0.004}):
+        every = SignedDistanceGrid.from_gp(gp, coarse=1, **kw)
+        for coarse in (2, 3):
+            band = SignedDistanceGrid.from_gp(gp, coarse=coarse, **kw)
+            assert band.values_m.shape == every.values_m.shape
+            np.testing.assert_allclose(band.values_m, every.values_m, rtol=0, atol=1e-12)
+    evaluated = []
+    predict = GPIS.predict
+
+    def counting(self, X, *a, **k):
+        evaluated.append(len(X))
+        return predict(self, X, *a, **k)
+
+    GPIS.predict = counting
+    try:
+        sd = SignedDistanceGrid.from_gp(gp)
+    finally:
+        GPIS.predict = predict
+    assert sum(evaluated) < 0.65 * sd.values_m.size  # 57 % on the cylinder, 37 % on the jug
+    for bad in (0, -1, 1.5, True, "2"):
+        with pytest.raises(ValueError, match="coarse must be an integer >= 1"):
+            SignedDistanceGrid.from_gp(gp, coarse=bad)
+
+
 # ----------------------------------------------------------------------------- the clearance
 def test_table_plane(allegro):
     from gpgrasp.ik.collision import HandClearance

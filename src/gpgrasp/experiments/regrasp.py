@@ -173,11 +173,15 @@ def _replan(gp, hand, table_z_obj, last_cfg, options: RegraspOptions, seed: int,
     warm start alone is solved first (the grasp nearest the last one, moved onto the updated
     surface); where it does not pass, the synthesis from it and ``options.sampled`` sampled
     approaches, the best kept."""
+    from ..ik.collision import SignedDistanceGrid
     from .pipeline import synthesis_options, synthesize_from
 
+    sd = SignedDistanceGrid.from_gp(gp)  # the updated GP's, once for both tries
     for sampled, kind in ((0, "warm start"), (options.sampled, "warm start and sampled approaches")):
         opts = synthesis_options(sampled=sampled, keep=1, s_thresh=s_thresh)
-        found, _ = synthesize_from(gp, hand, table_z_obj, [last_cfg], options=opts, seed=seed)
+        found, _ = synthesize_from(
+            gp, hand, table_z_obj, [last_cfg], options=opts, signed_distance=sd, seed=seed
+        )
         best = next((r for r in found if r.best is not None), None)
         if best is not None:
             return best.grasp, best.best, kind

@@ -479,3 +479,36 @@ def test_batched_prediction_does_not_depend_on_the_blas_threads(seventy_gp, rng)
         b = gp.predict(q, normalized=True, grad=True, w_cov=True)
     for f in ("d", "w", "cov", "grad_cov", "w_cov"):
         np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
+
+
+def test_normal_spread_on_a_sphere_near_a_box_edge_and_bad_input():
+    """How far the mean normal turns within a radius: on a sphere about atan(r / R) (the GP's own
+    normal error on top), growing with the radius; on a box, near an edge (which the GP rounds
+    off) several times what it is at a face's centre; one sample more never lowers it."""
+    sphere = load_object("sphere").mesh
+    cloud = sample_surface(sphere, 400, np.random.default_rng(0))
+    gp = GPIS().fit(cloud.points, cloud.normals)
+    P = sample_surface(sphere, 50, np.random.default_rng(1)).points
+    last = 0.0
+    for r in (0.005, 0.01, 0.02):
+        s = gp.normal_spread(P, r)
+        assert s.shape == (50,) and np.all(s >= 0)
+        expect = np.arctan(r / 0.05)
+        assert 0.9 * expect < np.median(s) < 1.6 * expect
+        assert np.median(s) > last
+        last = np.median(s)
+    box = load_object("box").mesh
+    cloud = sample_surface(box, 400, np.random.default_rng(0))
+    gp = GPIS().fit(cloud.points, cloud.normals)
+    lo, hi = box.bounds
+    mid = 0.5 * (lo + hi)
+    face = np.array([[mid[0], mid[1], hi[2]]])  # the top face's centre
+    edge = np.array([[mid[0], hi[1] - 0.002, hi[2]]])  # 2 mm from the top's edge
+    s_face, s_edge = gp.normal_spread(face, 0.005)[0], gp.normal_spread(edge, 0.005)[0]
+    assert np.degrees(s_edge) > 30.0 and s_edge > 3 * s_face
+    assert np.all(gp.normal_spread(P, 0.005, samples=16) >= gp.normal_spread(P, 0.005, samples=8) - 1e-12)
+    assert gp.normal_spread(np.zeros((0, 3)), 0.005).shape == (0,)
+    with pytest.raises(ValueError, match="radius_m"):
+        gp.normal_spread(P, 0.0)
+    with pytest.raises(ValueError, match="samples"):
+        gp.normal_spread(P, 0.005, samples=2)

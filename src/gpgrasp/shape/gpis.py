@@ -977,6 +977,36 @@ class GPIS:
         p = self.predict(x_m, cov=False)
         return np.abs(p.d) / np.maximum(np.linalg.norm(p.w, axis=1), 1e-12) * self.scale_
 
+    def normal_spread(self, x_m, radius_m: float, samples: int = 8) -> np.ndarray:
+        """How far the GP's normal turns near each point (m,), radians: the largest angle between
+        the mean normal ``f_w / |f_w|`` at ``x_m`` (m, 3, metres) and at ``samples`` points on the
+        circle of ``radius_m`` about it in the plane normal to it.
+
+        A finger meant for ``x_m`` lands within the object-pose error of it; the normal it meets
+        there is turned by up to this angle. On a sphere of radius R it is ``atan(r / R)``; near a
+        box's edge, where the GP rounds the edge off, it approaches the edge's 90 degrees. Unlike
+        :attr:`GPPrediction.normal_std` (the posterior's uncertainty of the normal at the point
+        itself), it measures the mean's own curvature over the disc.
+        """
+        r = check_positive("radius_m", radius_m)
+        k = check_int("samples", samples, minimum=3)
+        X = as_points("x_m", x_m, min_count=0)
+        if len(X) == 0:
+            return np.zeros(0)
+        w = self.predict(X, cov=False).w
+        n = w / np.maximum(np.linalg.norm(w, axis=1, keepdims=True), 1e-12)
+        pick = np.eye(3)[np.argmin(np.abs(n), axis=1)]
+        a = np.cross(n, pick)
+        a /= np.linalg.norm(a, axis=1, keepdims=True)
+        b = np.cross(n, a)
+        th = 2.0 * np.pi * np.arange(k) / k
+        c, s = np.cos(th)[None, :, None], np.sin(th)[None, :, None]
+        ring = X[:, None] + r * (c * a[:, None] + s * b[:, None])  # (m, k, 3)
+        wr = self.predict(ring.reshape(-1, 3), cov=False).w.reshape(len(X), k, 3)
+        nr = wr / np.maximum(np.linalg.norm(wr, axis=2, keepdims=True), 1e-12)
+        cos = np.clip(np.einsum("mkj,mj->mk", nr, n), -1.0, 1.0)
+        return np.arccos(cos.min(axis=1))
+
     # ------------------------------------------------------------- save / load
     def save(self, path: str | os.PathLike, meta: dict | None = None) -> None:
         """Write the model as a versioned ``.npz`` (atomically).

@@ -227,9 +227,12 @@ def test_bad_options_are_value_errors():
         SynthesisOptions(normal_margin_sigmas=-1.0)
     with pytest.raises(ValueError, match="hold_mu"):
         SynthesisOptions(hold_mu=0.0)
-    for bad in (-0.001, float("nan")):
+    for bad in (0.0, -0.001, float("nan")):
         with pytest.raises(ValueError, match="normal_spread_m"):
             SynthesisOptions(normal_spread_m=bad)
+    for bad in (0.0, 200.0, float("nan")):
+        with pytest.raises(ValueError, match="max_normal_spread_deg"):
+            SynthesisOptions(max_normal_spread_deg=bad)
     for bad in (-1.0, float("nan"), 40.0):  # 40 degrees: beyond the cone of mu 0.8 itself
         with pytest.raises(ValueError, match="normal_margin_deg"):
             SynthesisOptions(normal_margin_deg=bad)
@@ -272,17 +275,15 @@ def test_narrowed_cones_and_the_hold_ranking(cylinder_gp):
     assert [a["closure"] for a in plain.attempts] == [a["closure"] for a in robust.attempts]
     assert all(a["passed"] <= b["passed"] for a, b in zip(robust.attempts, plain.attempts, strict=True))
     assert all(len(a["normal_std_deg"]) == 3 for a in robust.attempts)
-    # cones narrowed by the normal's turn within 5 mm of each pad: a subset again, the turn recorded
-    spread = synthesize_grasps(
-        gp, "allegro", table_z_obj=table, options=SynthesisOptions(normal_spread_m=0.005, **base)
-    )
-    assert [a["closure"] for a in plain.attempts] == [a["closure"] for a in spread.attempts]
-    assert all(a["passed"] <= b["passed"] for a, b in zip(spread.attempts, plain.attempts, strict=True))
-    for a in spread.attempts:
-        turn = np.radians(a["normal_spread_deg"])
-        assert len(turn) == 3 and plain.attempts[0]["normal_spread_deg"] is None
-        if a["passed"]:  # the turn is under the cone's half-angle, and closure holds without it
-            assert turn.max() < np.arctan(0.8 * np.cos(np.pi / 8))
+    # a cap on the normal's turn within 5 mm of each pad: a subset again, the turn recorded
+    for cap in (30.0, 5.0):
+        spread = synthesize_grasps(
+            gp, "allegro", table_z_obj=table, options=SynthesisOptions(max_normal_spread_deg=cap, **base)
+        )
+        assert [a["closure"] for a in plain.attempts] == [a["closure"] for a in spread.attempts]
+        for a, b in zip(spread.attempts, plain.attempts, strict=True):
+            assert len(a["normal_spread_deg"]) == 3 and b["normal_spread_deg"] is None
+            assert a["passed"] == (b["passed"] and max(a["normal_spread_deg"]) <= cap)
     held = synthesize_grasps(gp, "allegro", table_z_obj=table, options=SynthesisOptions(rank="hold", **base))
     forces = [g.configurations[0].synthesis["hold_force_n"] for g in held.grasps]
     finite = [f for f in forces if f is not None]

@@ -90,12 +90,14 @@ class SynthesisOptions:
     contact the execution's rolling x_c reports at the configured joints (off: the pad's nominal
     point on the surface, the sphere entering it by ``r (1 - cos tilt)`` and the controllers' x_c
     ``2 r sin(tilt / 2)`` beside it).
-    ``normal_spread_m`` (0, the default: off) asks a passing solve to be in closure with each
-    pad's cone narrowed by how far the GP's normal turns within that radius of the pad
-    (:meth:`~gpgrasp.shape.gpis.GPIS.normal_spread`): the finger lands within the object-pose
-    error of its planned point, and the grasp must hold for any normal it may meet there. A pad
-    whose normal turns by the cone's half-angle or more there (a rounded-off edge, a spurious
-    fold of the GP) fails it.
+    ``max_normal_spread_deg`` (None, the default: off) rejects a solve where the GP's normal
+    turns by more than that within ``normal_spread_m`` of a pad
+    (:meth:`~gpgrasp.shape.gpis.GPIS.normal_spread`; 5 mm, the object-pose error of the trials):
+    the finger lands within that error of its planned point, and near an edge the GP rounds off
+    (or a spurious fold of the GP) the normal it meets there is not the one planned. Narrowing
+    each pad's cone by that turn instead left 10 % and 4.5 % of the syntheses passing on the
+    tuning set's seeds 0 and 1 (the GP's normal turns 8-10 degrees within 5 mm even on the
+    cylinder's sides, and three pads seldom stay in closure at the mu 0.5 that leaves).
     """
 
     seeds: int = 16
@@ -142,7 +144,8 @@ class SynthesisOptions:
     # 36 against 41 with the fingers' force limits, 57 against 59 with the Allegro's servos at
     # kp 24; the Barrett passed 1 of 21 against 3
     rolling_pads: bool = False
-    normal_spread_m: float = 0.0
+    max_normal_spread_deg: float | None = None
+    normal_spread_m: float = 0.005
     ipopt: dict | None = None
 
     def __post_init__(self):
@@ -167,8 +170,9 @@ class SynthesisOptions:
         ):
             check_positive(name, getattr(self, name))
         check_positive("hold_mu", self.hold_mu)
-        if not (math.isfinite(self.normal_spread_m) and self.normal_spread_m >= 0.0):
-            raise ValueError(f"normal_spread_m must be >= 0, got {self.normal_spread_m}")
+        check_positive("normal_spread_m", self.normal_spread_m)
+        if self.max_normal_spread_deg is not None and not 0.0 < self.max_normal_spread_deg <= 180.0:
+            raise ValueError(f"max_normal_spread_deg must be in (0, 180], got {self.max_normal_spread_deg}")
         if self.closure_mu is not None:
             check_positive("closure_mu", self.closure_mu)
         if not (math.isfinite(self.normal_margin_sigmas) and self.normal_margin_sigmas >= 0.0):
@@ -338,6 +342,7 @@ _NOT_IN_NLP = frozenset(
         "rank",
         "hold_mu",
         "closure_mu",
+        "max_normal_spread_deg",
         "normal_spread_m",
         "normal_margin_sigmas",
         "screen_depth_m",
@@ -434,13 +439,9 @@ def _judge(gp, hand, nlp, checker, fingers, x, par, opt) -> dict:
         )
         mu_eff = narrowed_mu(opt.mu, margin, opt.cone_edges)
         robust = form_closure(primitive_wrenches(pads_n, normals, mu_eff, opt.cone_edges)).closure
-    spread = gp.normal_spread(pads_m, opt.normal_spread_m) if opt.normal_spread_m > 0 else None
-    if robust and spread is not None:  # cones narrowed by the normal's turn where the pad may land
-        top = max_margin(opt.mu, opt.cone_edges)
-        robust = bool(spread.max() < top)
-        if robust:
-            mu_eff = narrowed_mu(opt.mu, spread, opt.cone_edges)
-            robust = form_closure(primitive_wrenches(pads_n, normals, mu_eff, opt.cone_edges)).closure
+    spread = None
+    if opt.max_normal_spread_deg is not None:  # the normal may turn this much where the pad lands
+        spread = np.degrees(gp.normal_spread(pads_m, opt.normal_spread_m))
     _, U = hand.fk(joints, fingers)
     cos = -np.einsum("ij,kj,ki->k", hand2obj[:3, :3], U[0], normals)
     ang = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
@@ -451,6 +452,7 @@ def _judge(gp, hand, nlp, checker, fingers, x, par, opt) -> dict:
         and ct.closure
         and robust
         and pr.cov.max() <= opt.s_thresh * 1.05
+        and (spread is None or spread.max() <= opt.max_normal_spread_deg)
     )
     return {
         "passed": passed,
@@ -463,7 +465,7 @@ def _judge(gp, hand, nlp, checker, fingers, x, par, opt) -> dict:
         "closure": bool(ct.closure),
         "robust_closure": bool(robust),
         "normal_std_deg": np.degrees(pr.normal_std).tolist(),
-        "normal_spread_deg": None if spread is None else np.degrees(spread).tolist(),
+        "normal_spread_deg": None if spread is None else spread.tolist(),
         "closure_margin": float(ct.margin),
         "Q_cm": 100.0 * contact_centre_distance(pads_n) * gp.scale_,
         "joints": joints,

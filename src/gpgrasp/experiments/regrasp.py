@@ -171,22 +171,22 @@ def _update(gp, touches, noise) -> dict:
 def _replan(gp, hand, table_z_obj, last_cfg, options: RegraspOptions, seed: int, s_thresh=None):
     """The re-plan warm-started from ``last_cfg``: ``(grasp, configuration, kind)`` or None. The
     warm start alone is solved first (the grasp nearest the last one, moved onto the updated
-    surface); where it does not pass, the synthesis from it and ``options.sampled`` sampled
-    approaches, the best kept."""
+    surface); where it does not pass, ``options.sampled`` sampled approaches, the best kept (the
+    warm start is not solved again: the sampled seeds do not depend on it, so the result is that
+    of one synthesis from both)."""
     from ..ik.collision import SignedDistanceGrid
     from .pipeline import synthesis_options, synthesize_from
 
     sd = SignedDistanceGrid.from_gp(gp)  # the updated GP's, once for both tries
-    for sampled, kind in ((0, "warm start"), (options.sampled, "warm start and sampled approaches")):
+    tries = [(0, [last_cfg], "warm start")]
+    if options.sampled:
+        tries.append((options.sampled, [], "sampled approaches"))
+    for sampled, seeds, kind in tries:
         opts = synthesis_options(sampled=sampled, keep=1, s_thresh=s_thresh)
-        found, _ = synthesize_from(
-            gp, hand, table_z_obj, [last_cfg], options=opts, signed_distance=sd, seed=seed
-        )
+        found, _ = synthesize_from(gp, hand, table_z_obj, seeds, options=opts, signed_distance=sd, seed=seed)
         best = next((r for r in found if r.best is not None), None)
         if best is not None:
             return best.grasp, best.best, kind
-        if not options.sampled:
-            break
     return None
 
 

@@ -3,7 +3,6 @@
 import json
 from dataclasses import replace
 
-import mujoco
 import numpy as np
 import pytest
 
@@ -75,16 +74,10 @@ def test_a_regrasp_after_a_miss_touches_and_updates_the_model(shifted, chains):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    # the outcome hangs on the contact solver's release: with the lock's mujoco 4.1.0 the margin is
-    # missed; with 4.2.0 (`make test-latest`, 2026-12-20) it is met, and the test must pass there
-    condition=tuple(int(v) for v in mujoco.__version__.split(".")[:2]) < (4, 2),
-    strict=True,
-    reason="issue 14's margin is not reached with mujoco < 4.2: measured 0 of 3 lifted after <= 2 "
-    "re-grasps (0 of 6 on seeds 0-5): the touches contradict the 1 cm shifted view's own points near "
-    "the seen side, the update averages the two, and the re-planned grasps slip or miss again",
-)
 def test_a_regrasp_after_a_miss_lifts_in_at_least_2_of_3_seeds(chains):
+    # met with the synthesis' robust cones (normal_margin_deg 3, 2026-12-21): 2 of 3 with the
+    # lock's mujoco 4.1.0, 3 of 3 with 4.2.0; without them 0 of 3 with 4.1.0 (the re-planned
+    # grasps slipped or missed again)
     assert sum(c.success for c in chains) >= 2, [(c.single_shot, c.success) for c in chains]
 
 

@@ -244,7 +244,8 @@ def test_normal_margin_narrows_the_solve_cones_robustly():
     normal (any tangent bases), and no margin leaves mu as it is."""
     from gpgrasp.planning.wrenches import friction_cone_edges
 
-    assert SynthesisOptions().solve_mu == 0.8
+    assert SynthesisOptions(normal_margin_deg=0.0).solve_mu == 0.8
+    assert SynthesisOptions().solve_mu < 0.8  # the default: 3 degrees
     opt = SynthesisOptions(normal_margin_deg=3.0)
     assert opt.solve_mu < 0.8
     rng = np.random.default_rng(3)

@@ -78,7 +78,7 @@ class SynthesisOptions:
     (:func:`~gpgrasp.planning.wrenches.narrowed_mu`; 0, the default: the GP's normals trusted. The
     GP's normal std at the pads is 40-50 degrees on the cylinder's partial view, and even 0.25
     sigma left 6 of 10 built-in views, seeds 0 and 1, without a passing synthesis).
-    ``normal_margin_deg`` (0, the default: the paper's cones) builds eq. (13)'s cones in the
+    ``normal_margin_deg`` (3, the default; 0: the paper's cones) builds eq. (13)'s cones in the
     solve and its closure test with :attr:`solve_mu`, the narrowed cone of the planner's
     ``--normal-margin`` (:func:`~gpgrasp.planning.wrenches.narrowed_mu`): closure then holds for
     every true normal within that angle of the GP's, at the same pad-angle cap
@@ -87,7 +87,8 @@ class SynthesisOptions:
     the surface within ``max_pad_angle_deg``, and slides a flat pad's (``FingerSpec.pad_shape``)
     over its face, the face tangent to the surface (two variables per pad,
     :meth:`~gpgrasp.synthesis.kinematics.HandExpressions.rolling_pads`): on a rounded pad the
-    contact the execution's rolling x_c reports at the configured joints (off: the pad's nominal
+    contact the execution's rolling x_c reports at the configured joints; a passing solve's pad
+    tilt is checked against the cap plus the tangency's tolerance (off: the pad's nominal
     point on the surface, the sphere entering it by ``r (1 - cos tilt)`` and the controllers' x_c
     ``2 r sin(tilt / 2)`` beside it).
     ``max_normal_spread_deg`` (None, the default: off) rejects a solve where the GP's normal
@@ -134,11 +135,11 @@ class SynthesisOptions:
     hold_mu: float = 0.5
     normal_margin_sigmas: float = 0.0
     closure_mu: float | None = None
-    # off by default: on the tuning set (built-in objects, seeds 0 and 1, Allegro) 1.5 degrees put
-    # 113 of 117 passing grasps in closure on the true mesh's normals against 99 of 118, at the
-    # same pass rate, but lifted no more (29 of 168 trials against 29 of 162, 6 grasps x 3 trials;
-    # 22 of 150 against 31 of 150, 3 x 5), and `run --quick` on the cylinder lifted nothing with it
-    normal_margin_deg: float = 0.0
+    # chosen on the tuning set (built-in objects' partial views, seeds 0 and 1, Allegro at kp 24,
+    # 2026-12-21): 3 degrees put 108 of 113 passing grasps in closure on the true mesh's normals
+    # (95.6 %) against 100 of 112 without (1.5: 105 of 114), at the same pass rate, and lifted
+    # 58 of 150 trials (3 grasps x 5) against 59 (1.5: 64); at kp 2 1.5 lifted 22 of 150 against 31
+    normal_margin_deg: float = 3.0
     # off by default: on the tuning set (built-in objects, seeds 0 and 1, Allegro, 3 grasps x 5
     # trials per view) 28 of 150 trials lifted with it against 31 of 150 with the pads' points,
     # 36 against 41 with the fingers' force limits, 57 against 59 with the Allegro's servos at
@@ -417,6 +418,7 @@ def _judge(gp, hand, nlp, checker, fingers, x, par, opt) -> dict:
         narrowed_mu,
         primitive_wrenches,
     )
+    from .problem import ROLLING_TANGENCY_DEG
 
     lo, hi = hand.joint_limits[:, 0], hand.joint_limits[:, 1]
     joints = np.clip(x[6 : 6 + hand.dof], lo, hi)
@@ -453,6 +455,7 @@ def _judge(gp, hand, nlp, checker, fingers, x, par, opt) -> dict:
         and robust
         and pr.cov.max() <= opt.s_thresh * 1.05
         and (spread is None or spread.max() <= opt.max_normal_spread_deg)
+        and (not opt.rolling_pads or ang.max() <= opt.pad_angle_deg + ROLLING_TANGENCY_DEG)
     )
     return {
         "passed": passed,

@@ -61,6 +61,13 @@ def _stages(source: str, hand: str, args):
     return st
 
 
+def _options(args):
+    from gpgrasp.experiments.regrasp import RegraspOptions
+
+    kept = {} if args.keep_held is None else {"keep_held": bool(args.keep_held)}
+    return RegraspOptions(rounds=args.rounds, **kept)
+
+
 def run_row(label: str, source: str, hand: str, args) -> dict:
     from gpgrasp.execution import TrialSettings, trial_seed
     from gpgrasp.experiments.regrasp import RegraspOptions, regrasp, summarize
@@ -82,9 +89,7 @@ def run_row(label: str, source: str, hand: str, args) -> dict:
                 "table_z_obj": st._table_z(),
             }
             start = (r.index, r.grasp, r.best)
-            chains.append(
-                regrasp(st.gp, hand, obj, start, options=RegraspOptions(rounds=args.rounds), **common)
-            )
+            chains.append(regrasp(st.gp, hand, obj, start, options=_options(args), **common))
             if args.explore:
                 opts = RegraspOptions(rounds=0, explore=args.explore)
                 explored.append(regrasp(st.gp, hand, obj, start, options=opts, **common))
@@ -136,6 +141,8 @@ def main() -> None:
     p.add_argument("--rounds", type=int, default=2, help="re-grasp rounds at most")
     p.add_argument("--explore", type=int, default=2, help="exploratory touches (0: not measured)")
     p.add_argument("--s-thresh", type=float, default=0.10)
+    p.add_argument("--keep-held", type=int, choices=(0, 1), default=None,
+                   help="RegraspOptions.keep_held (default its own)")  # fmt: skip
     p.add_argument("--starts", type=int, default=60)
     p.add_argument("--controller", default="uncertainty", choices=("uncertainty", "position"))
     args = p.parse_args()

@@ -81,6 +81,37 @@ def test_a_regrasp_after_a_miss_lifts_in_at_least_2_of_3_seeds(chains):
     assert sum(c.success for c in chains) >= 2, [(c.single_shot, c.success) for c in chains]
 
 
+def test_the_robots_own_judgement_of_an_attempt_and_keep_held():
+    """regrasp_reason in its order (closing failed, miss, far touch, slip on lift), from what the
+    robot senses; with keep_held a grasp with enough pads pressing after the hold is kept."""
+    from types import SimpleNamespace as NS
+
+    from gpgrasp.experiments.regrasp import regrasp_reason
+
+    grasp = NS(contacts_m=np.array([[0.05, 0.0, 0.05], [-0.05, 0.02, 0.05], [-0.05, -0.02, 0.05]]))
+    fingers = ("thumb", "index", "middle")
+    s = TrialSettings()
+    touch = lambda f, p, kind="surface": NS(finger=f, kind=kind, points_m=np.array([p]))  # noqa: E731
+    on = [touch(f, p) for f, p in zip(fingers, grasp.contacts_m, strict=True)]
+    far = [touch("thumb", grasp.contacts_m[0] + [0.02, 0.0, 0.0]), *on[1:]]
+    miss = [on[0], on[1], touch("middle", grasp.contacts_m[2], "free")]
+
+    def why(lifted, touches, hold, keep=False):
+        res = NS(lifted=lifted, reason="finger missed", touches=touches, hold_forces_n=hold)
+        return regrasp_reason(res, grasp, fingers, s, 0.015, keep)
+
+    pressing, two, one = [1.0, 1.0, 1.0], [1.0, 1.0, 0.0], [1.0, 0.0, 0.0]
+    assert why(False, on, pressing).startswith("closing failed")
+    assert why(True, miss, two).startswith("finger missed: middle")
+    assert why(True, far, pressing).startswith("touch 20 mm from the planned contact (thumb)")
+    assert why(True, on, one).startswith("slip on lift: 1 pad(s)")
+    assert why(True, on, pressing) is None
+    # keep_held: a grasp that holds is kept; one that failed or slipped is not
+    assert why(True, miss, two, keep=True) is None and why(True, far, pressing, keep=True) is None
+    assert why(True, miss, one, keep=True).startswith("finger missed")
+    assert why(False, on, pressing, keep=True).startswith("closing failed")
+
+
 def test_bad_rounds_are_a_value_error(tmp_path, capsys):
     with pytest.raises(ValueError, match="touch"):
         Pipeline(touch=-1)

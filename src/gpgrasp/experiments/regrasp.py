@@ -55,7 +55,10 @@ class RegraspOptions:
     (:class:`~gpgrasp.shape.gpis.TouchNoise`, its defaults). ``guarded``: every attempt closes
     guarded (``TrialSettings.guarded``, the default here though not of a plain trial): a finger
     that reaches its planned contact searches on past it, so that a miss is known as one and its
-    free-space path reaches inside the model where the surface is not.
+    free-space path reaches inside the model where the surface is not. ``keep_held``: an attempt
+    after whose hold at least ``TrialSettings.min_lift_fingers`` pads still press is kept, whatever
+    it sensed while closing (a miss, a touch far from its plan): the robot does not give up a
+    grasp that holds; off, those make it re-grasp even then.
     """
 
     rounds: int = 2
@@ -64,6 +67,7 @@ class RegraspOptions:
     sampled: int = 4
     probe_reach_m: float = 0.03
     guarded: bool = True
+    keep_held: bool = False
     sensing: dict = field(default_factory=dict)
     noise: dict = field(default_factory=dict)
 
@@ -87,6 +91,7 @@ class RegraspOptions:
             "sampled": self.sampled,
             "probe_reach_m": self.probe_reach_m,
             "guarded": self.guarded,
+            "keep_held": self.keep_held,
             "sensing": dict(self.sensing),
             "noise": dict(self.noise),
         }
@@ -127,13 +132,18 @@ class RegraspRecord:
         }
 
 
-def regrasp_reason(result, grasp, fingers, settings, far_m: float) -> str | None:
+def regrasp_reason(result, grasp, fingers, settings, far_m: float, keep_held: bool = False) -> str | None:
     """Why the robot re-grasps after the attempt ``result`` (a TrialResult with touches) of
     ``grasp`` (its planned contacts, the robot's object frame) with ``fingers`` (the
     configuration's, in the contacts' order), from what it senses; None: it keeps the grasp.
-    In order: the closing failed, a miss, a touch far from its plan, a slip on lift."""
+    In order: the closing failed, a miss, a touch far from its plan, a slip on lift; with
+    ``keep_held`` a grasp that held (at least ``settings.min_lift_fingers`` pads pressing after
+    the hold) is kept before the miss and the far touch are asked."""
     if not result.lifted:
         return f"closing failed: {result.reason}"
+    held = sum(f >= settings.contact_n for f in result.hold_forces_n)
+    if keep_held and held >= settings.min_lift_fingers:
+        return None
     missed = [t.finger for t in result.touches if t.kind == "free"]
     if missed:
         return f"finger missed: {', '.join(missed)}"
@@ -141,7 +151,6 @@ def regrasp_reason(result, grasp, fingers, settings, far_m: float) -> str | None
         off = float(np.linalg.norm(t.points_m[0] - grasp.contacts_m[list(fingers).index(t.finger)]))
         if off > far_m:
             return f"touch {1e3 * off:.0f} mm from the planned contact ({t.finger})"
-    held = sum(f >= settings.contact_n for f in result.hold_forces_n)
     if held < settings.min_lift_fingers:
         return f"slip on lift: {held} pad(s) pressing after the hold"
     return None
@@ -271,7 +280,7 @@ def regrasp(gp, hand, obj, start, *, controller, seed, settings=None, options=No
         res = run_trial(_cell(hand_key, obj, start, controller, seed, settings, options))
         if r == 0:
             single = bool(res.success)
-        why = regrasp_reason(res, grasp, cfg.fingers, settings, options.far_m)
+        why = regrasp_reason(res, grasp, cfg.fingers, settings, options.far_m, options.keep_held)
         rec = {
             "round": r,
             "grasp": int(index),

@@ -49,10 +49,16 @@ def shifted(allegro):
 def chains(shifted):
     gp, g, cfg = shifted
     settings = TrialSettings(disturbance=False)
+    # the late thumb's touch lies far from its plan: the robot re-grasps on it even where the first
+    # attempt holds (keep_held off; with it, those attempts are kept and nothing is re-grasped)
+    opts = RegraspOptions(keep_held=False)
     return [
-        regrasp(gp, "allegro", "cylinder", (0, g, cfg), controller="uncertainty", seed=s, settings=settings)
+        regrasp(
+            gp, "allegro", "cylinder", (0, g, cfg), controller="uncertainty", seed=s, settings=settings,
+            options=opts,
+        )
         for s in SEEDS
-    ]
+    ]  # fmt: skip
 
 
 @pytest.mark.slow

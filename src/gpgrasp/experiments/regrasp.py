@@ -58,7 +58,10 @@ class RegraspOptions:
     free-space path reaches inside the model where the surface is not. ``keep_held``: an attempt
     after whose hold at least ``TrialSettings.min_lift_fingers`` pads still press is kept, whatever
     it sensed while closing (a miss, a touch far from its plan): the robot does not give up a
-    grasp that holds; off, those make it re-grasp even then.
+    grasp that holds; off, those make it re-grasp even then. On by default: chosen on the
+    touch benchmark's seed 1 (built-in objects, Allegro, 1 grasp x 5 trials, S_thresh 0.10),
+    where both lifted 5 of 20 after re-grasps (4 of 20 single shot) and it spent 67 touches
+    against 100.
     """
 
     rounds: int = 2
@@ -67,7 +70,7 @@ class RegraspOptions:
     sampled: int = 4
     probe_reach_m: float = 0.03
     guarded: bool = True
-    keep_held: bool = False
+    keep_held: bool = True
     sensing: dict = field(default_factory=dict)
     noise: dict = field(default_factory=dict)
 

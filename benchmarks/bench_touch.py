@@ -65,6 +65,8 @@ def _options(args):
     from gpgrasp.experiments.regrasp import RegraspOptions
 
     kept = {} if args.keep_held is None else {"keep_held": bool(args.keep_held)}
+    if args.slip_m is not None:
+        kept["slip_m"] = args.slip_m
     return RegraspOptions(rounds=args.rounds, **kept)
 
 
@@ -143,6 +145,7 @@ def main() -> None:
     p.add_argument("--s-thresh", type=float, default=0.10)
     p.add_argument("--keep-held", type=int, choices=(0, 1), default=None,
                    help="RegraspOptions.keep_held (default its own)")  # fmt: skip
+    p.add_argument("--slip-m", type=float, default=None, help="RegraspOptions.slip_m (default its own)")
     p.add_argument("--starts", type=int, default=60)
     p.add_argument("--controller", default="uncertainty", choices=("uncertainty", "position"))
     args = p.parse_args()

@@ -66,6 +66,7 @@ def test_a_trial_without_touch_sensing_is_unchanged_by_it(allegro_grasp):
     touched = run_trial(trial_cell(grasp, cfg, "uncertainty", 1, FAST, touch={}))
     a, b = plain.to_dict(), touched.to_dict()
     assert "touches" not in a and len(b.pop("touches")) == 3
+    assert "hold_drift_m" not in a and len(b.pop("hold_drift_m")) == 3  # what the pads felt on the lift
     a.pop("wall_seconds"), b.pop("wall_seconds")
     assert a == b  # the touch noise has a stream of its own
 

@@ -70,6 +70,9 @@ def test_a_regrasp_after_a_miss_touches_and_updates_the_model(shifted, chains):
     for c in regrasped:
         first = c.rounds[0]
         assert first["regrasp_reason"] and first["touches"], first
+        # a lifted attempt felt its pads' contacts move during the hold (None: that pad touched
+        # nothing), one that did not lift has none
+        assert len(first["hold_drift_m"]) in (0, 3)
         assert first["update"]["error"] is None and first["update"]["surface"] >= 1
         assert first["round_seconds"] > 0 and first["replanned_from"]
         # the touched contacts' variance fell; the caller's model is left as it was
@@ -77,6 +80,8 @@ def test_a_regrasp_after_a_miss_touches_and_updates_the_model(shifted, chains):
         assert c.gp.n_train > n0 == gp.n_train
         json.dumps(c.to_dict())  # serializable into trials.json
     assert all(c.single_shot is not None for c in chains)
+    felt = [v for c in regrasped for v in c.rounds[0]["hold_drift_m"] if v is not None]
+    assert felt and all(0.0 <= v < 0.1 for v in felt)
 
 
 @pytest.mark.slow
@@ -102,9 +107,9 @@ def test_the_robots_own_judgement_of_an_attempt_and_keep_held():
     far = [touch("thumb", grasp.contacts_m[0] + [0.02, 0.0, 0.0]), *on[1:]]
     miss = [on[0], on[1], touch("middle", grasp.contacts_m[2], "free")]
 
-    def why(lifted, touches, hold, keep=False):
-        res = NS(lifted=lifted, reason="finger missed", touches=touches, hold_forces_n=hold)
-        return regrasp_reason(res, grasp, fingers, s, 0.015, keep)
+    def why(lifted, touches, hold, keep=False, drift=(), slip=None):
+        res = NS(lifted=lifted, reason="missed", touches=touches, hold_forces_n=hold, hold_drift_m=drift)
+        return regrasp_reason(res, grasp, fingers, s, 0.015, keep, slip)
 
     pressing, two, one = [1.0, 1.0, 1.0], [1.0, 1.0, 0.0], [1.0, 0.0, 0.0]
     assert why(False, on, pressing).startswith("closing failed")
@@ -116,6 +121,16 @@ def test_the_robots_own_judgement_of_an_attempt_and_keep_held():
     assert why(True, miss, two, keep=True) is None and why(True, far, pressing, keep=True) is None
     assert why(True, miss, one, keep=True).startswith("finger missed")
     assert why(False, on, pressing, keep=True).startswith("closing failed")
+    # slip_m: a pad's contact that moved in the hand during the hold, even where the grasp held
+    drift = (0.002, float("nan"), 0.012)
+    assert why(True, on, pressing, keep=True, drift=drift) is None  # off
+    assert why(True, on, pressing, keep=True, drift=drift, slip=0.01) == (
+        "slip in the hand: the middle's contact moved 12 mm"
+    )
+    assert why(True, on, pressing, keep=True, drift=drift, slip=0.015) is None
+    assert why(True, on, pressing, keep=True, drift=(), slip=0.01) is None  # no touch sensing
+    with pytest.raises(ValueError, match="slip_m"):
+        RegraspOptions(slip_m=0.0)
 
 
 def test_bad_rounds_are_a_value_error(tmp_path, capsys):

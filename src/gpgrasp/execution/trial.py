@@ -140,6 +140,10 @@ class TrialResult:
     in the robot's object frame (the nominal pose); empty otherwise. ``grip_force_scale``: the
     factor by which the grip regulator had raised ``desired_forces_n`` by the end of the hold
     (``TrialSettings.grip_slip_margin``; 1 where it is off or never needed more).
+    ``hold_drift_m``: with touch sensing on and the hand lifted, how far each contact finger's
+    sensed contact (its pad's reading, with the touch noise) moved in the palm frame from
+    lift-off to the end of the hold (NaN where the pad touched nothing at one of the two; empty
+    otherwise): the object sliding or turning in the hand, as the robot feels it.
     """
 
     grasp: int
@@ -171,12 +175,16 @@ class TrialResult:
     approach_error_m: float = 0.0
     touches: tuple = ()
     grip_force_scale: float = 1.0
+    hold_drift_m: tuple = ()
     frames: dict | None = field(default=None, repr=False, compare=False)
 
     def to_dict(self) -> dict:
-        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("frames", "touches")}
+        skip = ("frames", "touches", "hold_drift_m")
+        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in skip}
         if self.touches:  # only trials run with touch sensing have them (the record is otherwise as before)
             d["touches"] = [t.to_dict() for t in self.touches]
+        if self.hold_drift_m:  # the same; JSON has no NaN
+            d["hold_drift_m"] = [v if math.isfinite(v) else None for v in self.hold_drift_m]
         d["disturbance"] = dict(self.disturbance)
         d["perturbation"] = dict(self.perturbation)
         for key in (
@@ -360,6 +368,7 @@ class Trial:
         self.approach_error_m = 0.0
         self.touch = touch
         self.touch_rec: TouchRecorder | None = None
+        self.hold_drift: tuple = ()
         self._grip_f_d: np.ndarray | None = None  # grip_slip_margin: the grip's f_d, its factor, cap
         self._grip_scale, self._grip_cap = 1.0, np.inf
         self._limits: np.ndarray | None = None  # the contact fingers' force limits (_force_limits)
@@ -504,6 +513,7 @@ class Trial:
             approach_error_m=self.approach_error_m,
             touches=closing.touches,
             grip_force_scale=float(grip_scale),
+            hold_drift_m=self.hold_drift if closing.failure is None else (),
             wall_seconds=time.perf_counter() - t_wall,
             perturbation=perturbation,
             frames=frames,
@@ -806,6 +816,7 @@ class Trial:
         s, scene = self.s, self.scene
         rel0 = np.linalg.inv(scene.palm_pose()) @ scene.object_pose()
         z0 = scene.object_com()[2]
+        felt0 = self._felt_contacts()
         n_lift = max(1, round(s.lift_s / s.grip_dt))
         start = self.hand2world.copy()
 
@@ -818,11 +829,28 @@ class Trial:
         self._grip(qt, round(s.hold_s / s.grip_dt), "hold")
         rel1 = np.linalg.inv(scene.palm_pose()) @ scene.object_pose()
         shift, turn = _relative_motion(rel0, rel1, scene.obj.com_m)
+        if felt0 is not None:
+            self.hold_drift = tuple(float(v) for v in np.linalg.norm(self._felt_contacts() - felt0, axis=1))
         end = scene.contact_summary()
         lifted = scene.object_com()[2] - z0 > s.lifted_fraction * s.lift_m
         in_hand = bool(end["hand_object"] and not end["object_table"] and lifted)
         forces = scene.finger_object_forces()
         return shift, turn, in_hand, tuple(float(forces[i]) for i in self._finger_idx)
+
+    def _felt_contacts(self) -> np.ndarray | None:
+        """The contact fingers' sensed contacts in the palm frame (k, 3), NaN where a pad touches
+        nothing; None without touch sensing. The pads' readings with the touch noise, mapped by
+        the arm's kinematics (what the robot feels, not where the object is)."""
+        if self.touch_rec is None:
+            return None
+        palm = self.scene.palm_pose()
+        out = np.full((len(self.fingers), 3), np.nan)
+        for i, f in enumerate(self.fingers):
+            hit = self.scene.pad_contact(f)
+            if hit is not None:
+                p, _ = noisy_touch(hit[0], hit[1], self.touch_rec.rng, self.touch)
+                out[i] = (p - palm[:3, 3]) @ palm[:3, :3]
+        return out
 
     def _failure(self, pushed: bool, closing: _Closing, in_hand: bool) -> str:
         """The first cause of a failed trial, in the order the phases could cause it."""

@@ -61,7 +61,12 @@ class RegraspOptions:
     grasp that holds; off, those make it re-grasp even then. On by default: chosen on the
     touch benchmark's seed 1 (built-in objects, Allegro, 1 grasp x 5 trials, S_thresh 0.10),
     where both lifted 5 of 20 after re-grasps (4 of 20 single shot) and it spent 67 touches
-    against 100.
+    against 100. ``slip_m`` (None: off): a pad whose sensed contact moved more than this in the
+    hand during the lift and hold (``TrialResult.hold_drift_m``) makes the robot re-grasp, even
+    where the grasp held: the object slid or turned in the hand. Off by default: on the touch
+    benchmark's seed 1 (as for ``keep_held``) 1 cm and 5 mm both re-grasped the jug's slipping
+    grasps (4 chains against 1) and lifted the same 5 of 20 after re-grasps, with 85 touches
+    against 67.
     """
 
     rounds: int = 2
@@ -71,6 +76,7 @@ class RegraspOptions:
     probe_reach_m: float = 0.03
     guarded: bool = True
     keep_held: bool = True
+    slip_m: float | None = None
     sensing: dict = field(default_factory=dict)
     noise: dict = field(default_factory=dict)
 
@@ -80,6 +86,8 @@ class RegraspOptions:
         check_positive("far_m", self.far_m)
         check_int("sampled", self.sampled, minimum=0)
         check_positive("probe_reach_m", self.probe_reach_m)
+        if self.slip_m is not None:
+            check_positive("slip_m", self.slip_m)
         from ..execution.touch import TouchSensing
         from ..shape.gpis import TouchNoise
 
@@ -95,6 +103,7 @@ class RegraspOptions:
             "probe_reach_m": self.probe_reach_m,
             "guarded": self.guarded,
             "keep_held": self.keep_held,
+            "slip_m": self.slip_m,
             "sensing": dict(self.sensing),
             "noise": dict(self.noise),
         }
@@ -135,15 +144,23 @@ class RegraspRecord:
         }
 
 
-def regrasp_reason(result, grasp, fingers, settings, far_m: float, keep_held: bool = False) -> str | None:
+def regrasp_reason(
+    result, grasp, fingers, settings, far_m: float, keep_held: bool = False, slip_m: float | None = None
+) -> str | None:
     """Why the robot re-grasps after the attempt ``result`` (a TrialResult with touches) of
     ``grasp`` (its planned contacts, the robot's object frame) with ``fingers`` (the
     configuration's, in the contacts' order), from what it senses; None: it keeps the grasp.
-    In order: the closing failed, a miss, a touch far from its plan, a slip on lift; with
-    ``keep_held`` a grasp that held (at least ``settings.min_lift_fingers`` pads pressing after
-    the hold) is kept before the miss and the far touch are asked."""
+    In order: the closing failed, (with ``slip_m``) a pad's contact that moved more than
+    ``slip_m`` in the hand during the lift and hold (``result.hold_drift_m``), a miss, a touch far
+    from its plan, a slip on lift; with ``keep_held`` a grasp that held (at least
+    ``settings.min_lift_fingers`` pads pressing after the hold) is kept before the miss and the far
+    touch are asked."""
     if not result.lifted:
         return f"closing failed: {result.reason}"
+    drift = np.asarray(result.hold_drift_m, dtype=np.float64)
+    if slip_m is not None and len(drift) and np.nanmax(drift, initial=0.0) > slip_m:
+        i = int(np.nanargmax(drift))
+        return f"slip in the hand: the {fingers[i]}'s contact moved {1e3 * drift[i]:.0f} mm"
     held = sum(f >= settings.contact_n for f in result.hold_forces_n)
     if keep_held and held >= settings.min_lift_fingers:
         return None
@@ -283,7 +300,9 @@ def regrasp(gp, hand, obj, start, *, controller, seed, settings=None, options=No
         res = run_trial(_cell(hand_key, obj, start, controller, seed, settings, options))
         if r == 0:
             single = bool(res.success)
-        why = regrasp_reason(res, grasp, cfg.fingers, settings, options.far_m, options.keep_held)
+        why = regrasp_reason(
+            res, grasp, cfg.fingers, settings, options.far_m, options.keep_held, options.slip_m
+        )
         rec = {
             "round": r,
             "grasp": int(index),
@@ -296,6 +315,7 @@ def regrasp(gp, hand, obj, start, *, controller, seed, settings=None, options=No
             "variance_before": _variance(gp, grasp.contacts_m),
             "simulated_seconds": _simulated_seconds(res, settings),
             "trial_wall_seconds": float(res.wall_seconds),
+            "hold_drift_m": res.to_dict().get("hold_drift_m", []),
         }
         rounds.append(rec)
         if why is None or r == options.rounds:

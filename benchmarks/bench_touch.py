@@ -26,6 +26,7 @@ import math
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -67,12 +68,14 @@ def _options(args):
     kept = {} if args.keep_held is None else {"keep_held": bool(args.keep_held)}
     if args.slip_m is not None:
         kept["slip_m"] = args.slip_m
+    if args.explore_confirmed is not None:
+        kept["explore_confirmed"] = bool(args.explore_confirmed)
     return RegraspOptions(rounds=args.rounds, **kept)
 
 
 def run_row(label: str, source: str, hand: str, args) -> dict:
     from gpgrasp.execution import TrialSettings, trial_seed
-    from gpgrasp.experiments.regrasp import RegraspOptions, regrasp, summarize
+    from gpgrasp.experiments.regrasp import regrasp, summarize
 
     t0 = time.perf_counter()
     try:
@@ -93,7 +96,7 @@ def run_row(label: str, source: str, hand: str, args) -> dict:
             start = (r.index, r.grasp, r.best)
             chains.append(regrasp(st.gp, hand, obj, start, options=_options(args), **common))
             if args.explore:
-                opts = RegraspOptions(rounds=0, explore=args.explore)
+                opts = replace(_options(args), rounds=0, explore=args.explore)
                 explored.append(regrasp(st.gp, hand, obj, start, options=opts, **common))
     s = summarize(chains)
     n = s["chains"]
@@ -146,6 +149,8 @@ def main() -> None:
     p.add_argument("--keep-held", type=int, choices=(0, 1), default=None,
                    help="RegraspOptions.keep_held (default its own)")  # fmt: skip
     p.add_argument("--slip-m", type=float, default=None, help="RegraspOptions.slip_m (default its own)")
+    p.add_argument("--explore-confirmed", type=int, choices=(0, 1), default=None,
+                   help="RegraspOptions.explore_confirmed (default its own)")  # fmt: skip
     p.add_argument("--starts", type=int, default=60)
     p.add_argument("--controller", default="uncertainty", choices=("uncertainty", "position"))
     args = p.parse_args()

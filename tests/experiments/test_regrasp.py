@@ -133,6 +133,22 @@ def test_the_robots_own_judgement_of_an_attempt_and_keep_held():
         RegraspOptions(slip_m=0.0)
 
 
+def test_exploratory_touches_that_confirm_the_plan():
+    """An exploration surprises the robot where a probe met nothing or touched farther than
+    far_m from its point; with explore_confirmed the planned grasp is kept otherwise."""
+    from types import SimpleNamespace as NS
+
+    from gpgrasp.experiments.regrasp import _surprised
+
+    P = np.array([[0.05, 0.0, 0.05], [-0.05, 0.02, 0.05]])
+    near = [NS(kind="contact", points_m=(p + np.array([0.004, 0.0, 0.0]))[None]) for p in P]
+    far = [near[0], NS(kind="contact", points_m=(P[1] + np.array([0.0, 0.0, 0.02]))[None])]
+    free = [near[0], NS(kind="free", points_m=P[1][None])]
+    assert not _surprised(near, P, 0.015)
+    assert _surprised(far, P, 0.015) and _surprised(free, P, 0.015)
+    assert RegraspOptions().to_dict()["explore_confirmed"] is RegraspOptions().explore_confirmed
+
+
 def test_bad_rounds_are_a_value_error(tmp_path, capsys):
     with pytest.raises(ValueError, match="touch"):
         Pipeline(touch=-1)

@@ -66,7 +66,11 @@ class RegraspOptions:
     where the grasp held: the object slid or turned in the hand. Off by default: on the touch
     benchmark's seed 1 (as for ``keep_held``) 1 cm and 5 mm both re-grasped the jug's slipping
     grasps (4 chains against 1) and lifted the same 5 of 20 after re-grasps, with 85 touches
-    against 67.
+    against 67. ``explore_confirmed``: after the exploratory touches, the planned grasp is kept
+    (the GP updated all the same) where every probe touched within ``far_m`` of its point: the
+    touches confirmed the model there; off, the grasp is re-planned after any exploration. Off by
+    default: on the touch benchmark's seed 1 (2 probes per trial) every probe confirmed its point,
+    so it kept the single shot's 4 of 20, where the re-plan after the probes lifted 9 of 20.
     """
 
     rounds: int = 2
@@ -77,6 +81,7 @@ class RegraspOptions:
     guarded: bool = True
     keep_held: bool = True
     slip_m: float | None = None
+    explore_confirmed: bool = False
     sensing: dict = field(default_factory=dict)
     noise: dict = field(default_factory=dict)
 
@@ -104,6 +109,7 @@ class RegraspOptions:
             "guarded": self.guarded,
             "keep_held": self.keep_held,
             "slip_m": self.slip_m,
+            "explore_confirmed": self.explore_confirmed,
             "sensing": dict(self.sensing),
             "noise": dict(self.noise),
         }
@@ -246,9 +252,10 @@ def _explore(gp, hand, table_z_obj, cell, start, options, seed) -> tuple:
     before = _variance(gp, grasp.contacts_m)
     t0 = time.perf_counter()
     added = _update(gp, touches, options.noise)
-    new = (
-        _replan(gp, hand, table_z_obj, cfg, options, seed, grasp.s_thresh) if added["error"] is None else None
-    )
+    surprised = not options.explore_confirmed or _surprised(touches, grasp.contacts_m[order], options.far_m)
+    new = None
+    if added["error"] is None and surprised:
+        new = _replan(gp, hand, table_z_obj, cfg, options, seed, grasp.s_thresh)
     record = {
         "touches": [t.to_dict() for t in touches],
         "update": added,
@@ -258,6 +265,16 @@ def _explore(gp, hand, table_z_obj, cell, start, options, seed) -> tuple:
         "seconds": time.perf_counter() - t0,
     }
     return (start if new is None else (index, new[0], new[1])), record
+
+
+def _surprised(touches, points_m, far_m: float) -> bool:
+    """Whether the exploratory ``touches`` (one per probed point ``points_m``, in order)
+    contradict the plan: a probe that met nothing, or a touch farther than ``far_m`` from its
+    point."""
+    for t, p in zip(touches, points_m, strict=True):
+        if t.kind != "contact" or np.linalg.norm(t.points_m[0] - p) > far_m:
+            return True
+    return False
 
 
 def regrasp(gp, hand, obj, start, *, controller, seed, settings=None, options=None, table_z_obj=0.0):

@@ -142,7 +142,7 @@ class TrialResult:
     (``TrialSettings.grip_slip_margin``; 1 where it is off or never needed more).
     ``hold_drift_m``: with touch sensing on and the hand lifted, how far each contact finger's
     sensed contact (its pad's reading, with the touch noise) moved in the palm frame from
-    lift-off to the end of the hold (NaN where the pad touched nothing at one of the two; empty
+    lift-off to the end of the hold (None where the pad touched nothing at one of the two; empty
     otherwise): the object sliding or turning in the hand, as the robot feels it.
     """
 
@@ -183,8 +183,8 @@ class TrialResult:
         d = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in skip}
         if self.touches:  # only trials run with touch sensing have them (the record is otherwise as before)
             d["touches"] = [t.to_dict() for t in self.touches]
-        if self.hold_drift_m:  # the same; JSON has no NaN
-            d["hold_drift_m"] = [v if math.isfinite(v) else None for v in self.hold_drift_m]
+        if self.hold_drift_m:  # the same
+            d["hold_drift_m"] = list(self.hold_drift_m)
         d["disturbance"] = dict(self.disturbance)
         d["perturbation"] = dict(self.perturbation)
         for key in (
@@ -513,7 +513,7 @@ class Trial:
             approach_error_m=self.approach_error_m,
             touches=closing.touches,
             grip_force_scale=float(grip_scale),
-            hold_drift_m=self.hold_drift if closing.failure is None else (),
+            hold_drift_m=self.hold_drift,
             wall_seconds=time.perf_counter() - t_wall,
             perturbation=perturbation,
             frames=frames,
@@ -829,8 +829,9 @@ class Trial:
         self._grip(qt, round(s.hold_s / s.grip_dt), "hold")
         rel1 = np.linalg.inv(scene.palm_pose()) @ scene.object_pose()
         shift, turn = _relative_motion(rel0, rel1, scene.obj.com_m)
-        if felt0 is not None:
-            self.hold_drift = tuple(float(v) for v in np.linalg.norm(self._felt_contacts() - felt0, axis=1))
+        if felt0 is not None:  # None where a pad touched nothing at one of the two
+            moved = np.linalg.norm(self._felt_contacts() - felt0, axis=1)
+            self.hold_drift = tuple(float(v) if np.isfinite(v) else None for v in moved)
         end = scene.contact_summary()
         lifted = scene.object_com()[2] - z0 > s.lifted_fraction * s.lift_m
         in_hand = bool(end["hand_object"] and not end["object_table"] and lifted)

@@ -332,7 +332,7 @@ def regrasp(gp, hand, obj, start, *, controller, seed, settings=None, options=No
             "variance_before": _variance(gp, grasp.contacts_m),
             "simulated_seconds": _simulated_seconds(res, settings),
             "trial_wall_seconds": float(res.wall_seconds),
-            "hold_drift_m": res.to_dict().get("hold_drift_m", []),
+            "hold_drift_m": list(res.hold_drift_m),
         }
         rounds.append(rec)
         if why is None or r == options.rounds:

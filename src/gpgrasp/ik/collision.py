@@ -162,7 +162,7 @@ class SignedDistanceGrid:
         origin = gp.center_ - 0.5 * (n - 1) * h
         axis = np.arange(n) * h
         G = origin + np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), axis=-1).reshape(-1, 3)
-        f_d, first = _band_prediction(gp, origin, h, n, float(kappa), _check_coarse(coarse))
+        f_d, first = _band_prediction(gp, G, origin, h, n, float(kappa), _check_coarse(coarse))
         ball = np.linalg.norm(G - gp.center_, axis=1) <= r_m
         inside = ((f_d < 0) & ball).reshape(n, n, n)
         first = np.where(ball, first, np.inf).reshape(n, n, n)
@@ -257,9 +257,10 @@ def _first_order(gp, points, kappa: float) -> tuple[np.ndarray, np.ndarray]:
     return f_d, f_d / w * gp.scale_
 
 
-def _band_prediction(gp, origin, h: float, n: int, kappa: float, coarse: int):
-    """f_d and its first-order distance (metres) on the grid ``origin + h (i, j, k)``, ``n``
-    points a side, flattened: the GP evaluated where the surface may be, the sign elsewhere.
+def _band_prediction(gp, G, origin, h: float, n: int, kappa: float, coarse: int):
+    """f_d and its first-order distance (metres) at the grid points ``G`` (n^3, 3), ``origin + h
+    (i, j, k)`` with ``n`` points a side, flattened: the GP evaluated where the surface may be,
+    the sign elsewhere.
 
     The GP is evaluated on every ``coarse``-th point (one more row beyond the grid where it does
     not divide). A fine point is in the band unless all 8 corners of its coarse cell have one
@@ -267,13 +268,11 @@ def _band_prediction(gp, origin, h: float, n: int, kappa: float, coarse: int):
     there. Outside the band f_d is a corner's (its sign is all the grid uses there: the distance
     transform) and the first-order distance is infinite (the grid does not use it more than two
     fine cells from the surface, well inside the band). ``coarse=1`` evaluates every point."""
-    G = lambda idx: origin + h * idx  # noqa: E731 - grid index (m, 3) -> object frame
     if coarse == 1:
-        idx = np.stack(np.meshgrid(*[np.arange(n)] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
-        return _first_order(gp, G(idx), kappa)
+        return _first_order(gp, G, kappa)
     m = -(-(n - 1) // coarse) + 1  # coarse points a side, covering the fine grid
     cidx = np.stack(np.meshgrid(*[np.arange(m) * coarse] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
-    cf, cfirst = _first_order(gp, G(cidx), kappa)
+    cf, cfirst = _first_order(gp, origin + h * cidx, kappa)
     cf, cfirst = cf.reshape(m, m, m), cfirst.reshape(m, m, m)
     far = np.abs(cfirst) >= BAND_CELLS * coarse * h
     pos, neg = far & (cf > 0), far & (cf <= 0)
@@ -289,8 +288,7 @@ def _band_prediction(gp, origin, h: float, n: int, kappa: float, coarse: int):
     first = np.full(n**3, np.inf)
     band = np.flatnonzero(~(out_f | in_f))
     if len(band):
-        fine = np.stack(np.unravel_index(band, (n, n, n)), axis=-1)
-        f_d[band], first[band] = _first_order(gp, G(fine), kappa)
+        f_d[band], first[band] = _first_order(gp, G[band], kappa)
     return f_d, first
 
 

@@ -107,3 +107,49 @@ def test_bad_spacing(barrett):
     for bad in (0.0, -1.0, 1e-5, float("nan")):
         with pytest.raises(ValueError, match="spacing"):
             barrett.surface_points(barrett.zero_pose, spacing=bad)
+
+
+def _random_poses(n: int, seed: int) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(seed)
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[:, :3, :3] = Rotation.random(n, random_state=seed).as_matrix()
+    T[:, :3, 3] = rng.normal(0.0, 0.05, (n, 3))
+    return T
+
+
+def test_lowest_point_bounds_the_surface_and_converges(hand, poses):
+    """The support points' lowest point is never above any surface sample, and fine samples
+    come within the rim polygon's 2 % of a radius (cylinders) or 0.4 mm (a 0.7 mm spacing)."""
+    q, T = poses(hand, 12, seed=3), _random_poses(12, 3)
+    low = hand.lowest_points(q, T)
+    fine = hand.surface_points(q, 0.0007).points
+    z = (np.einsum("bij,bpj->bpi", T[:, :3, :3], fine) + T[:, None, :3, 3])[..., 2].min(axis=1)
+    assert np.all(z >= low - 1e-12)
+    cylinders = hand.model.geom_type[hand.collision_geoms] == G.mjGEOM_CYLINDER
+    slack = 0.0004 + (0.021 * hand.model.geom_size[hand.collision_geoms][cylinders, 0].max() if cylinders.any() else 0.0)
+    assert np.all(z - low <= slack)
+    coarse = hand.surface_points(q, 0.015).points
+    zc = (np.einsum("bij,bpj->bpi", T[:, :3, :3], coarse) + T[:, None, :3, 3])[..., 2].min(axis=1)
+    assert np.max(zc - low) > 0.003  # what sampled points miss at the synthesis' link spacing
+
+
+def test_lowest_point_along_any_direction_is_a_plane_shift(allegro, poses):
+    """Along ``up`` the lowest height moves with the palm's offset along it, and a box's corner
+    is the extreme: a hand translated by d is exactly d lower."""
+    q, T = poses(allegro, 3, seed=5), _random_poses(3, 5)
+    up = np.array([1.0, 2.0, 2.0]) / 3.0
+    base = allegro.lowest_points(q, T, up=up)
+    T2 = T.copy()
+    T2[:, :3, 3] -= 0.01 * up
+    np.testing.assert_allclose(allegro.lowest_points(q, T2, up=up), base - 0.01, atol=1e-12)
+
+
+def test_lowest_point_bad_input(allegro):
+    with pytest.raises(ValueError, match="hand2obj"):
+        allegro.lowest_points(allegro.zero_pose, np.eye(3))
+    with pytest.raises(ValueError, match="up"):
+        allegro.lowest_points(allegro.zero_pose, np.eye(4), up=(0.0, 0.0, 2.0))
+    with pytest.raises(ValueError, match="q must"):
+        allegro.lowest_points(np.zeros(3), np.eye(4))

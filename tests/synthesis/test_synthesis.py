@@ -177,6 +177,8 @@ def test_synthesis_never_returns_a_colliding_configuration(cylinder_gp):
         assert not hand.self_collision(c.joints)[0]
         assert max(c.synthesis["pad_distance_m"]) <= 0.002
         assert gp.surface_distance_m(g.grasp.contacts_m).max() <= 0.002
+        # every geom's exact lowest point above the table by the solve's margin (less its tolerance)
+        assert hand.lowest_points(c.joints, c.hand2obj)[0] >= table + 0.75 * SynthesisOptions().table_margin_m
 
 
 @pytest.mark.slow

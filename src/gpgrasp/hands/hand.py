@@ -34,7 +34,7 @@ from .model import BUILTIN_HANDS, LIMIT_TOL, MODELS_DIR, build_mjspec, builtin_s
 from .model import with_contact_fingers as _with_contact_fingers
 from .samples import SAMPLES_SCHEMA, HandSamples, sample_hand
 from .spec import HandSpec, load_spec
-from .surface import HandSurface, SurfaceTemplate
+from .surface import HandSurface, SupportTemplate, SurfaceTemplate
 
 __all__ = [
     "BUILTIN_HANDS",
@@ -134,6 +134,7 @@ class Hand:
         self._collision_geoms = np.array(geoms, dtype=int)
         self._checkers: dict[float, SelfCollisionChecker] = {}
         self._surface_cache: dict[float, SurfaceTemplate] = {}
+        self._support: SupportTemplate | None = None
 
     @property
     def collision_geoms(self) -> np.ndarray:
@@ -367,6 +368,33 @@ class Hand:
         tmpl = self._surface_cache[spacing]
         R, p = self._kin.body_frames(self._as_q(q), tmpl.bodies)
         return tmpl.pose(R, p)
+
+    @property
+    def support_template(self) -> SupportTemplate:
+        """The support points of the hand's collision geoms (built once)."""
+        if self._support is None:
+            self._support = SupportTemplate(self)
+        return self._support
+
+    def lowest_points(self, q, hand2obj, up=(0.0, 0.0, 1.0)) -> np.ndarray:
+        """The height (B,) along the unit ``up`` of the lowest point of the hand's collision
+        geometry at joints ``q`` (B, dof) and palm poses ``hand2obj`` (4, 4) or (B, 4, 4): exact
+        for boxes, spheres and capsules (:func:`~gpgrasp.hands.surface.geom_support`), where the
+        surface points' minimum misses a tilted box's edge between two of them."""
+        q = self._as_q(q)
+        T = np.asarray(hand2obj, dtype=np.float64)
+        if T.shape == (4, 4):
+            T = np.broadcast_to(T, (q.shape[0], 4, 4))
+        if T.shape != (q.shape[0], 4, 4):
+            raise ValueError(f"hand2obj must be (4, 4) or ({q.shape[0]}, 4, 4), got {T.shape}")
+        u = np.asarray(up, dtype=np.float64)
+        if u.shape != (3,) or not np.isclose(np.linalg.norm(u), 1.0):
+            raise ValueError(f"up must be a unit 3-vector, got {up!r}")
+        tmpl = self.support_template
+        R, p = self._kin.body_frames(q, tmpl.bodies)
+        pts = tmpl.pose(R, p)  # palm frame
+        w = np.einsum("bij,i->bj", T[:, :3, :3], u)  # up in each palm frame
+        return (np.einsum("bpj,bj->bp", pts, w) - tmpl.radii).min(axis=1) + T[:, :3, 3] @ u
 
     def actuator_targets(self, q) -> np.ndarray:
         """MuJoCo ``ctrl`` rows (B, nu) that hold the hand at actuated ``q`` (couplings applied).

@@ -5,6 +5,12 @@ cylindrical parts, a Fibonacci lattice on spherical ones), each with its outward
 :class:`SurfaceTemplate` labels the points of a hand by link, finger and pad in the links'
 frames, once per spacing; :meth:`SurfaceTemplate.pose` moves them with the links
 (:meth:`gpgrasp.hands.Hand.surface_points`) into a :class:`HandSurface`.
+
+:func:`geom_support` gives each geom's *support points*: a few points and radii whose extreme
+along any direction is the geom's own (a box's corners, a capsule's axis ends with its radius, a
+cylinder's rims as circumscribed polygons, a mesh's vertices), so a plane test on them is exact
+where surface samples leave the gaps between them: a box's edge dips between two samples by up to
+half the spacing times its tilt. :class:`SupportTemplate` holds them for a hand.
 """
 
 from __future__ import annotations
@@ -17,7 +23,10 @@ import numpy as np
 
 from .._geometry import quat_to_mat
 
-__all__ = ["HandSurface", "SurfaceTemplate", "geom_surface"]
+__all__ = ["HandSurface", "SupportTemplate", "SurfaceTemplate", "geom_support", "geom_surface"]
+
+#: sides of the polygon circumscribing a cylinder's rim in :func:`geom_support`
+RIM_SIDES = 16
 
 _G = mujoco.mjtGeom
 
@@ -125,6 +134,41 @@ def geom_surface(model, geom: int, spacing: float) -> tuple[np.ndarray, np.ndarr
     )
 
 
+def geom_support(model, geom: int) -> tuple[np.ndarray, np.ndarray]:
+    """Support points (k, 3) in ``geom``'s frame and radii (k,) such that for every unit ``u``
+    ``min over the geom of u . x >= min_i (u . p_i - r_i)``: equal for boxes, spheres, capsules
+    and meshes (the extreme of a linear function over a convex set is at a vertex, or a
+    sphere's centre less its radius), and within ``r (1 / cos(pi / RIM_SIDES) - 1)`` (2 % of
+    the radius) for cylinders and ellipsoids, whose rims or bounding boxes are taken
+    circumscribed: never an underestimate of the clearance."""
+    gtype = int(model.geom_type[geom])
+    size = model.geom_size[geom].astype(np.float64)
+    if gtype == _G.mjGEOM_BOX:
+        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
+        return corners * size, np.zeros(8)
+    if gtype == _G.mjGEOM_SPHERE:
+        return np.zeros((1, 3)), np.array([size[0]])
+    if gtype == _G.mjGEOM_CAPSULE:
+        return np.array([[0.0, 0.0, -size[1]], [0.0, 0.0, size[1]]]), np.full(2, size[0])
+    if gtype == _G.mjGEOM_CYLINDER:
+        a = 2.0 * np.pi * np.arange(RIM_SIDES) / RIM_SIDES
+        rim = size[0] / math.cos(math.pi / RIM_SIDES) * np.column_stack([np.cos(a), np.sin(a)])
+        pts = [np.column_stack([rim, np.full(RIM_SIDES, z)]) for z in (-size[1], size[1])]
+        return np.vstack(pts), np.zeros(2 * RIM_SIDES)
+    if gtype == _G.mjGEOM_ELLIPSOID:  # its bounding box's corners
+        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
+        return corners * size, np.zeros(8)
+    if gtype == _G.mjGEOM_MESH:
+        mid = int(model.geom_dataid[geom])
+        va, vn = model.mesh_vertadr[mid], model.mesh_vertnum[mid]
+        verts = model.mesh_vert[va : va + vn].astype(np.float64)
+        return verts, np.zeros(len(verts))
+    raise ValueError(
+        f"geom {model.geom(geom).name or geom} has type {_G(gtype).name}, which has no support "
+        "points (box, sphere, capsule, cylinder, ellipsoid and mesh do)"
+    )
+
+
 @dataclass(frozen=True, eq=False)
 class HandSurface:
     """Points on a hand's collision geometry, in the palm frame.
@@ -220,3 +264,29 @@ class SurfaceTemplate:
             self.body_names,
             self.finger_names,
         )
+
+
+class SupportTemplate:
+    """The support points of a hand's collision geoms (:func:`geom_support`) in their bodies'
+    frames: ``bodies`` (model ids), ``points`` (P, 3), ``radii`` (P,) and ``body`` (P,) indexing
+    ``bodies``; :meth:`pose` moves them into the palm frame."""
+
+    def __init__(self, hand):
+        m = hand.model
+        self.bodies = sorted({int(m.geom_bodyid[g]) for g in hand.collision_geoms})
+        pts, rad, bidx = [], [], []
+        for g in hand.collision_geoms:
+            p, r = geom_support(m, int(g))
+            pts.append(p @ quat_to_mat(m.geom_quat[g]).T + m.geom_pos[g])
+            rad.append(r)
+            bidx.append(np.full(len(p), self.bodies.index(int(m.geom_bodyid[g]))))
+        self.points, self.radii = np.vstack(pts), np.concatenate(rad)
+        self.body = np.concatenate(bidx)
+
+    def pose(self, R: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """The points (B, P, 3) moved by the frames ``R`` (B, k, 3, 3), ``p`` (B, k, 3) of :attr:`bodies`."""
+        out = np.empty((R.shape[0], len(self.points), 3))
+        for k in range(len(self.bodies)):
+            sel = self.body == k
+            out[:, sel] = np.einsum("bij,pj->bpi", R[:, k], self.points[sel]) + p[:, k, None, :]
+        return out

@@ -296,7 +296,8 @@ class HandClearance:
     """The hand against the object as the planner knows it (a signed distance) and a table.
 
     A configuration collides when a point of the hand's surface (``Hand.surface_points``, in the
-    object frame by ``hand2obj``) lies deeper than ``tolerance_m`` inside the object, or below the
+    object frame by ``hand2obj``) lies deeper than ``tolerance_m`` inside the object, or when the
+    hand's lowest point (``Hand.lowest_points``, exact for its boxes and capsules) lies below the
     table plane ``z = table_z_obj`` (object frame) by more than ``tolerance_m``, or, with a
     ``table_margin_m``, lower than that above the plane. The pads of the fingers on contacts may
     sink up to ``pad_depth_m`` into the object (not into the table).
@@ -354,8 +355,9 @@ class HandClearance:
                 other = max(0.0, float(-s[~pad].min()))
             if pad.any():
                 pad_d = max(0.0, float(-s[pad].min()))
-        if self.table_z_obj is not None:
-            table = max(0.0, float(self.table_z_obj + self.table_margin_m - pts[:, 2].min()))
+        if self.table_z_obj is not None:  # the geoms' exact lowest point, not the samples'
+            low = float(self.hand.lowest_points(joints, T)[0])
+            table = max(0.0, self.table_z_obj + self.table_margin_m - low)
         return other, pad_d, table
 
     def collides(self, joints, hand2obj, contact_fingers=()) -> bool:

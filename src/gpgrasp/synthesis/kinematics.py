@@ -66,7 +66,8 @@ class HandExpressions:
 
     ``q`` is the actuated joint vector (``hand.dof``). :meth:`pads` gives the contact points and
     pad normals of ``fingers``; :meth:`link_points` the points of the hand's collision surface
-    (``hand.surface_points`` at ``spacing_m``, the same template), all in the palm frame.
+    (``hand.surface_points`` at ``spacing_m``, the same template); :meth:`support_points` its
+    geoms' support points (the lowest point above a table), all in the palm frame.
     """
 
     def __init__(self, hand):
@@ -152,6 +153,20 @@ class HandExpressions:
             pts.append((R @ (ca.DM(spec.pad_centre_m) + float(spec.pad_radius_m) * d) + p).T)
             nrm.append((R @ d).T)
         return ca.vertcat(*pts), ca.vertcat(*nrm)
+
+    def support_points(self, q, frames=None):
+        """The support points (P, 3) of the hand's collision geoms, palm frame, and their radii
+        (P,) (:class:`~gpgrasp.hands.surface.SupportTemplate`): ``min_i (u . p_i - r_i)`` is the
+        geometry's extreme along ``u`` (its lowest point above a table)."""
+        frames = frames or self.frames(q)
+        tmpl = self.hand.support_template
+        out = []
+        for k, b in enumerate(tmpl.bodies):
+            sel = tmpl.body == k
+            R, p = self._body_frame(frames, b)
+            out.append(ca.DM(tmpl.points[sel]) @ R.T + ca.repmat(p.T, int(sel.sum()), 1))
+        order = np.concatenate([np.flatnonzero(tmpl.body == k) for k in range(len(tmpl.bodies))])
+        return ca.vertcat(*out), tmpl.radii[order]
 
     def link_points(self, q, spacing_m: float, keep=None, frames=None):
         """Points (P, 3) of the hand's collision surface (``keep``: a boolean mask of them)."""

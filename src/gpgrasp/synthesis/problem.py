@@ -19,7 +19,7 @@ pad normal, ``n_i = f_w / |f_w|`` the GP's normal there (eq. 11):
                 phi_ij >= phi_min                                      eq. (13)
                 ||p_i - p_j||^2 >= d_min^2                             distinct contacts
                 softmin_b(sd(x_b)) >= clearance_m   for each link b    the hand outside the object
-                softmin(z(x)) >= table_z + table_margin_m              the hand above the table
+                softmin(z(c) - r_c) >= table_z + table_margin_m        the hand above the table
                 q_lo <= q <= q_hi                                      joint limits
                 [normal_std(p_i)^2 <= cap^2                            the normal's uncertainty]
                 [dist(links a, b) >= self_margin                       the hand's own links]
@@ -38,8 +38,9 @@ link clearance takes the points sampled on every collision geom of the hand
 (``Hand.surface_points``), but the contact fingers' pads, into the GP's signed-distance grid
 (:class:`~gpgrasp.ik.collision.SignedDistanceGrid`, the geometry stage 3 tests against); per link,
 their soft minimum ``-log(sum exp(-beta sd)) / beta`` is never above the true minimum, so the
-bound holds for every point. The soft minimum of the points' heights keeps the hand above the
-table the same way.
+bound holds for every point. The soft minimum of the heights of the geoms' support points
+less their radii (``Hand.lowest_points``: a box's corners, a capsule's axis ends) keeps the hand
+above the table the same way, exact where sampled points would miss a tilted box's edge.
 """
 
 from __future__ import annotations
@@ -195,7 +196,9 @@ class HandGraspNLP:
         body_of = np.concatenate(body_parts)
         self.bodies = np.unique(body_of)
         self.n_links = int(links_h.shape[0])
-        all_h, _ = hx.link_points(q, options.link_spacing_m, frames=frames)
+        # the table: the geoms' support points less their radii (exact for boxes and capsules,
+        # where the 15 mm link points let a tilted palm's edge 7 mm lower than they are)
+        all_h, radii = hx.support_points(q, frames)
 
         def to_n(P):
             return (P @ R.T) / s + ca.repmat(t_n.T, P.shape[0], 1)
@@ -203,7 +206,7 @@ class HandGraspNLP:
         pads_n = ca.reshape(to_n(pads_h).T, -1, 1)  # (3k,) point-major
         nrm_o = ca.reshape((nrm_h @ R.T).T, -1, 1)
         links_n = ca.reshape(to_n(links_h).T, -1, 1)
-        z_m = c[2] + s * to_n(all_h)[:, 2]
+        z_m = c[2] + s * to_n(all_h)[:, 2] - ca.DM(radii)
         y1 = ca.vertcat(pads_n, nrm_o, links_n, z_m)
         self._n1 = [3 * k, 3 * k, 3 * self.n_links, int(all_h.shape[0])]
         self._off = np.cumsum([0, *self._n1])
@@ -360,7 +363,7 @@ class HandGraspNLP:
 
     def kinematics(self, x: np.ndarray, par: np.ndarray):
         """Pads (k, 3, normalized), pad normals (k, 3, object frame), link points (P, 3,
-        normalized) and heights (metres) of all surface points, at ``x``."""
+        normalized) and the heights less radii (metres) of the geoms' support points, at ``x``."""
         y = self._stage1(x, par[:9])[0].copy()
         off = self._off
         return (

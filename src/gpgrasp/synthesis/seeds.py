@@ -157,7 +157,7 @@ def _screen_depth(hand, fingers, joints, hand2obj, sd, table_z_obj, clearance_m)
     s = sd(pts[:, other].reshape(-1, 3)).reshape(len(joints), -1)
     depth = np.maximum(clearance_m - s.min(axis=1), 0.0)
     if table_z_obj is not None:
-        depth = np.maximum(depth, table_z_obj - pts[..., 2].min(axis=1))
+        depth = np.maximum(depth, table_z_obj - hand.lowest_points(joints, hand2obj))
     return depth
 
 

@@ -17,7 +17,8 @@ distance, the table plane), for one configuration:
   (:func:`backoff_direction`), the contacts' mean normal and ``directions`` more spread over
   the sphere, the one whose straight sweep of the opened hand from ``backoff_m`` away to the
   planned pose stays farthest from the object and the table (at least ``margin_m`` where that
-  is possible); ties go to the direction closest to the reverse palm axis.
+  is possible); ties go to the direction closest to the reverse palm axis. The table's
+  clearance is the hand's exact lowest point (``Hand.lowest_points``) moved by the sweep.
 
 The result (:class:`Approach`) is stored with the configuration (``HandConfiguration.approach``)
 and used by the simulated execution (:mod:`gpgrasp.execution.trial`).
@@ -259,25 +260,28 @@ def plan_approach(
     # close to the object) to margin_m at the pre-grasp pose
     need = margin_m * steps / backoff_m - tolerance_m
 
-    def slack(pts: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per direction, the smallest clearance beyond what is asked, and the smallest clearance."""
+    def slack(pts: np.ndarray, low: float, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per direction, the smallest clearance beyond what is asked, and the smallest clearance;
+        ``low`` the hand's exact lowest height at the planned pose (a translation moves it by
+        the step's height, so the table needs no samples)."""
         P = pts[None, None] + steps[None, :, None, None] * dirs[:, None, None, :]  # (D, S, m, 3)
-        c = np.full(P.shape[:3], np.inf)
+        c = np.full(P.shape[:2], np.inf)
         if signed_distance is not None:
-            c = np.asarray(signed_distance(P.reshape(-1, 3)), dtype=np.float64).reshape(P.shape[:3])
+            sd = np.asarray(signed_distance(P.reshape(-1, 3)), dtype=np.float64)
+            c = sd.reshape(P.shape[:3]).min(axis=2)
         if table_z_obj is not None:
-            c = np.minimum(c, P[..., 2] - table_z_obj)
-        c = c.min(axis=2)
+            c = np.minimum(c, low + steps[None, :] * dirs[:, None, 2] - table_z_obj)
         return (c - need).min(axis=1), c.min(axis=1)
 
     best = None
     for f in fr:
         q = open_pose(hand, joints, fingers, push_hand, f * open_m)
         pts = hand.surface_points(q, spacing_m).points[0] @ R.T + p  # at the planned pose
+        low = float(hand.lowest_points(q, T)[0]) if table_z_obj is not None else 0.0
         for dirs in (first, spread):  # the preferred directions first, the spread only if needed
             if not len(dirs):
                 continue
-            sl, c = slack(pts, dirs)
+            sl, c = slack(pts, low, dirs)
             ok = sl >= 0
             if ok.any():  # clear sweeps: the one closest to the palm axis
                 i = int(np.flatnonzero(ok)[np.argmax(dirs[ok] @ palm_back)])

@@ -127,8 +127,10 @@ def test_lowest_point_bounds_the_surface_and_converges(hand, poses):
     fine = hand.surface_points(q, 0.0007).points
     z = (np.einsum("bij,bpj->bpi", T[:, :3, :3], fine) + T[:, None, :3, 3])[..., 2].min(axis=1)
     assert np.all(z >= low - 1e-12)
-    cylinders = hand.model.geom_type[hand.collision_geoms] == G.mjGEOM_CYLINDER
-    slack = 0.0004 + (0.021 * hand.model.geom_size[hand.collision_geoms][cylinders, 0].max() if cylinders.any() else 0.0)
+    geoms = hand.collision_geoms
+    cylinders = hand.model.geom_type[geoms] == G.mjGEOM_CYLINDER
+    rim = 0.021 * hand.model.geom_size[geoms][cylinders, 0].max() if cylinders.any() else 0.0
+    slack = 0.0004 + rim
     assert np.all(z - low <= slack)
     coarse = hand.surface_points(q, 0.015).points
     zc = (np.einsum("bij,bpj->bpi", T[:, :3, :3], coarse) + T[:, None, :3, 3])[..., 2].min(axis=1)

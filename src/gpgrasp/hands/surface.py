@@ -134,6 +134,9 @@ def geom_surface(model, geom: int, spacing: float) -> tuple[np.ndarray, np.ndarr
     )
 
 
+_CORNERS = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=np.float64)
+
+
 def geom_support(model, geom: int) -> tuple[np.ndarray, np.ndarray]:
     """Support points (k, 3) in ``geom``'s frame and radii (k,) such that for every unit ``u``
     ``min over the geom of u . x >= min_i (u . p_i - r_i)``: equal for boxes, spheres, capsules
@@ -144,8 +147,7 @@ def geom_support(model, geom: int) -> tuple[np.ndarray, np.ndarray]:
     gtype = int(model.geom_type[geom])
     size = model.geom_size[geom].astype(np.float64)
     if gtype == _G.mjGEOM_BOX:
-        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
-        return corners * size, np.zeros(8)
+        return _CORNERS * size, np.zeros(8)
     if gtype == _G.mjGEOM_SPHERE:
         return np.zeros((1, 3)), np.array([size[0]])
     if gtype == _G.mjGEOM_CAPSULE:
@@ -156,8 +158,7 @@ def geom_support(model, geom: int) -> tuple[np.ndarray, np.ndarray]:
         pts = [np.column_stack([rim, np.full(RIM_SIDES, z)]) for z in (-size[1], size[1])]
         return np.vstack(pts), np.zeros(2 * RIM_SIDES)
     if gtype == _G.mjGEOM_ELLIPSOID:  # its bounding box's corners
-        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
-        return corners * size, np.zeros(8)
+        return _CORNERS * size, np.zeros(8)
     if gtype == _G.mjGEOM_MESH:
         mid = int(model.geom_dataid[geom])
         va, vn = model.mesh_vertadr[mid], model.mesh_vertnum[mid]

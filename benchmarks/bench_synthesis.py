@@ -32,9 +32,9 @@ poses. Figures per row:
 
 from __future__ import annotations
 
+import json
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -86,7 +86,9 @@ def execute(hand, source, gp, grasps, trials, seed, workers, trial_settings=None
         controllers=("uncertainty",),
         trials=trials,
         seed=seed,
-        settings=replace(TrialSettings(), **(trial_settings or {})).knowing(gp=gp),
+        settings=TrialSettings()
+        .with_overrides(f"{k}={json.dumps(v)}" for k, v in (trial_settings or {}).items())
+        .knowing(gp=gp),
         workers=workers,
     )
     rows = sim.results()
@@ -260,7 +262,8 @@ def main(argv=None):
         nargs="*",
         default=[],
         metavar="FIELD=VALUE",
-        help="TrialSettings fields for --execute, e.g. guarded=True (values read as Python literals)",
+        help="TrialSettings fields for --execute, e.g. guarded=True or "
+        "controller.gain_axes='contact' (values read as Python literals)",
     )
     p.add_argument("--objects", nargs="*", default=BUILTIN + list(SHARED))
     p.add_argument("--hands", nargs="*", default=["barrett", "allegro"])

@@ -188,7 +188,7 @@ def test_rolling_pads_put_the_contact_where_the_rolling_pad_touches(cylinder_gp)
     sphere is tangent to the GP surface there: no farther apart than the 2 degree tangency allows."""
     gp, table = cylinder_gp
     hand = Hand.load("allegro")
-    opt = SynthesisOptions(seeds=4, rolling_pads=True)
+    opt = SynthesisOptions(seeds=8, rolling_pads=True)
     res = synthesize_grasps(gp, hand, table_z_obj=table, options=opt)
     assert res.grasps, res.reason
     r = np.array([hand.spec.finger(f).pad_radius_m for f in hand.contact_fingers])[:, None]

@@ -108,7 +108,16 @@ class SynthesisOptions:
     phi_min: float | None = None
     s_thresh: float = 0.03
     max_pad_angle_deg: float | None = None
-    d_min_m: float = 0.02
+    # chosen on the tuning set (built-in objects' partial views, seeds 0 and 1, Allegro, 3 grasps x
+    # 5 trials, 2026-12-21): at 0.02 the index and middle pads (24 mm wide) sat 2 mm apart, rubbed
+    # and pushed each other while closing (20 of the cylinder's 30 seed-0 trials ended with the two
+    # distal links touching and the index's touch sensor reading the middle finger); lifted 46,
+    # 58, 70 and 73 (of 145) of 150 trials at 0.02, 0.035, 0.045 and 0.055, with 96.5, 97.3, 96.4
+    # and 95.4 % in closure on the true mesh and 72, 72, 71 and 69 % of the syntheses passing.
+    # 0.035, not 0.045: the 12 trials between them are within the trials' spread, and at 0.045 the
+    # re-grasp loop's test (a cylinder of radius 35 mm, index and middle 45 mm apart) re-planned
+    # grasps that lifted in 1 of 3 seeds against 2 of 3: a wide spread costs small objects
+    d_min_m: float = 0.035
     link_spacing_m: float = 0.015
     pad_link_spacing_m: float = 0.004
     clearance_m: float = 0.003

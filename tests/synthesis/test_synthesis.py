@@ -291,6 +291,15 @@ def test_narrowed_cones_and_the_hold_ranking(cylinder_gp):
     forces = [g.configurations[0].synthesis["hold_force_n"] for g in held.grasps]
     finite = [f for f in forces if f is not None]
     assert finite == sorted(finite) and forces[: len(finite)] == finite  # those that cannot hold last
+    # held_variance: the same grasps, those that can hold first, each group by summed variance
+    hv = synthesize_grasps(
+        gp, "allegro", table_z_obj=table, options=SynthesisOptions(rank="held_variance", **base)
+    )
+    key = [
+        (g.configurations[0].synthesis["hold_force_n"] is None, float(np.sum(g.grasp.variances)))
+        for g in hv.grasps
+    ]
+    assert key == sorted(key) and len(hv.grasps) == len(held.grasps)
 
 
 def test_cone_weights_of_the_projection_balance_a_balanced_set(cylinder_gp):

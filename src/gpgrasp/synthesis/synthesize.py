@@ -39,8 +39,10 @@ __all__ = ["RANKINGS", "SynthesisOptions", "SynthesisResult", "synthesize_grasps
 #: ranks), then by the closure margin; ``"centre"`` by eq. (14)'s Q, the distance of the pads'
 #: centroid from the GP's centre (the contact planner's objective), smallest first;
 #: ``"variance"`` by the pads' summed GP variance, smallest first (the pipeline's "confident"
-#: order of planned grasps).
-RANKINGS = ("hold", "alignment", "centre", "variance")
+#: order of planned grasps); ``"held_variance"`` the grasps eq. (28) can hold inside their cones
+#: at ``hold_mu`` first (the controller then has its distribution, not the friction-only
+#: fallback), each group by summed variance.
+RANKINGS = ("hold", "alignment", "centre", "variance", "held_variance")
 
 
 @dataclass(frozen=True)
@@ -498,17 +500,23 @@ def _judge(gp, hand, nlp, checker, fingers, x, par, opt) -> dict:
 
 
 def _ranked(gp, kept: list, opt: SynthesisOptions) -> list:
-    """``kept`` in the order of :data:`RANKINGS` ``opt.rank``; with ``"hold"`` each record gains
-    ``hold_force_n`` (inf where eq. 28 has no distribution inside the cones of ``opt.hold_mu``)."""
+    """``kept`` in the order of :data:`RANKINGS` ``opt.rank``; with ``"hold"`` or
+    ``"held_variance"`` each record gains ``hold_force_n`` (inf where eq. 28 has no distribution
+    inside the cones of ``opt.hold_mu``)."""
 
     def alignment(r):
         return float(np.sum(1.0 - np.cos(np.radians(r["pad_angle_deg"]))))
 
-    if opt.rank == "hold":
+    if opt.rank in ("hold", "held_variance"):
         _hold_forces(gp, kept, opt.hold_mu)
     keys = {
         "hold": lambda r: (r["hold_force_n"], alignment(r)),
         "variance": lambda r: (float(np.sum(r["variances"])), alignment(r)),
+        "held_variance": lambda r: (
+            not np.isfinite(r["hold_force_n"]),
+            float(np.sum(r["variances"])),
+            alignment(r),
+        ),
         "centre": lambda r: (r["Q_cm"], alignment(r)),
         "alignment": lambda r: (alignment(r), -r["closure_margin"]),
     }

@@ -662,7 +662,7 @@ def _add_simulate(sub) -> None:
         default=[],
         help="a trial setting (TrialSettings field, controller.FIELD or scene.FIELD; VALUE as "
         "JSON, else a string), repeatable, e.g. --set grip_slip_margin=0.9 --set "
-        "controller.gain_axes=contact",
+        "controller.gain_axes=hand",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--animation", metavar="OUT.html", help="also write a plotly replay of one trial")

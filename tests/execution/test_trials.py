@@ -368,9 +368,9 @@ def test_the_balanced_fallback_shares_the_same_total_without_pushing_the_object(
 
 
 def test_trial_settings_are_set_by_key_from_the_command_line(allegro_grasp, tmp_path, capsys):
-    pairs = ["grip_slip_margin=0.9", "controller.gain_axes=contact", "scene.weld_solref=[0.02, 1]"]
+    pairs = ["grip_slip_margin=0.9", "controller.gain_axes=hand", "scene.weld_solref=[0.02, 1]"]
     s = TrialSettings().with_overrides([*pairs, "assumed_mu=null"])
-    assert s.grip_slip_margin == 0.9 and s.controller.gain_axes == "contact"
+    assert s.grip_slip_margin == 0.9 and s.controller.gain_axes == "hand"
     assert s.scene.weld_solref == (0.02, 1) and s.assumed_mu is None
     assert TrialSettings.from_dict(s.to_dict()) == s  # the round trip keeps them
     assert TrialSettings().with_overrides([]) == TrialSettings()
@@ -390,11 +390,11 @@ def test_trial_settings_are_set_by_key_from_the_command_line(allegro_grasp, tmp_
     argv = [
         "simulate", str(path), "--object", "cylinder", "--controller", "uncertainty", "--trials", "1",
         "--no-disturbance", "--workers", "1", "--json", "--set", "grip_slip_margin=0.7",
-        "--set", "controller.gain_axes=contact",
+        "--set", "controller.gain_axes=hand",
     ]  # fmt: skip
     assert main(argv) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["settings"]["grip_slip_margin"] == 0.7
-    assert out["settings"]["controller"]["gain_axes"] == "contact"
+    assert out["settings"]["controller"]["gain_axes"] == "hand"
     assert main([*argv[:-2], "--set", "controller.gain_axes=world"]) == 2
     assert "gain_axes must be one of" in capsys.readouterr().err

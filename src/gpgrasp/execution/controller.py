@@ -27,8 +27,8 @@ Readings of the paper made here (each is a parameter in :class:`ControllerParams
   inverse finite.
 * ``f_d - f_c``. Only the normal force is controlled (Sec. 6.5): both are taken along the planned
   push direction ``u = -R n`` (into the object), ``f_d - f_c = (|f_d| - f_touch) u``.
-* *Which diagonal* (``ControllerParams.gain_axes``). Eqs. (27) and (28) take the diagonals of
-  Sigma_cov and Sigma_fd in the hand frame (``"hand"``, the default). Both covariances are
+* *Which diagonal* (``ControllerParams.gain_axes``). Read literally, eqs. (27) and (28) take the
+  diagonals of Sigma_cov and Sigma_fd in the hand frame (``"hand"``). Both covariances are
   ``a u u^T + b I`` about the contact's push direction u, so their hand-frame diagonals depend on
   how the contact happens to sit in the hand, and the force term ``C_F (f_d - f_c)`` of a force
   error along u does not point along u: where u is mostly along one hand axis, the diagonal is
@@ -37,7 +37,8 @@ Readings of the paper made here (each is a parameter in :class:`ControllerParams
   against 0.03 m/s per unit lam). ``"contact"`` takes the diagonals in each contact's own axes
   (u and two tangents, :func:`contact_axes`), where both covariances are diagonal: the gains are
   then ``alpha_p Sigma_cov^-1`` and ``alpha_f Sigma_fd^-1``, independent of the hand frame, and
-  the force term acts along u with the gain ``alpha_f / (var_i + sigma_sensor^2)``. All the
+  the force term acts along u with the gain ``alpha_f / (var_i + sigma_sensor^2)``
+  (``"contact"``, the default since 2026-12-21, see :class:`ControllerParams`). All the
   diagonals (``sigma_cov``, ``sigma_fd``, ``K_P``, ``C_F``) are stored in the axes
   ``FingerTargets.axes`` they were taken in (the identity for ``"hand"``).
 
@@ -170,11 +171,15 @@ class ControllerParams:
     ``gain_axes`` (``"hand"`` or ``"contact"``): the axes in which eqs. (26)-(28) take their
     diagonals (module docstring). ``"hand"`` is the paper's hand frame; ``"contact"`` each
     contact's own axes (push direction and two tangents), where the force term pushes along the
-    contact normal and the gains do not depend on how the contact sits in the hand. ``"hand"``
-    by default: on the tuning set (built-in objects, seeds 0 and 1, Allegro at kp 24, 3 grasps x
-    5 trials) ``"contact"`` lifted 52 of 150 trials on the hand route against 59, and 39 of 110
-    against 39 on the paper's; its fingers reached their contacts ("finger missed" fell) and
-    more grasps then dropped the object.
+    contact normal and the gains do not depend on how the contact sits in the hand.
+    ``"contact"`` by default since 2026-12-21. At the synthesized grasps' configurations the
+    hand-frame force term points 66-78 degrees away from the push direction (a coffee-can trial:
+    the index went 9 mm sideways, 3 mm past x_d, and touched nothing). On the tuning set
+    (built-in objects, seeds 0 and 1, Allegro at kp 24, 3 grasps x 5 trials, contacts 3.5 cm
+    apart) ``"contact"`` lifted 70 of 150 trials on the hand route against 58: "finger missed"
+    15 against 64, dropped 45 against 9 (with the balanced fallback forces 54). With contacts
+    4.5 cm apart: 75 against 70. Measured earlier, before the exact table and the wider contacts:
+    52 against 59 on the hand route, 39 against 39 of 110 on the paper's.
     """
 
     alpha_p: float = 1.5e-4
@@ -194,7 +199,7 @@ class ControllerParams:
     search_speed: float = 0.02
     press_m: float = 0.0
     force_loop_gain: float | None = None
-    gain_axes: str = "hand"
+    gain_axes: str = "contact"
 
     def __post_init__(self):
         for name in (

@@ -50,8 +50,11 @@ def chains(shifted):
     gp, g, cfg = shifted
     settings = TrialSettings(disturbance=False)
     # the late thumb's touch lies far from its plan: the robot re-grasps on it even where the first
-    # attempt holds (keep_held off; with it, those attempts are kept and nothing is re-grasped)
-    opts = RegraspOptions(keep_held=False)
+    # attempt holds (keep_held off; with it, those attempts are kept and nothing is re-grasped).
+    # With the contact gain axes the thumb reaches the surface 1 cm beyond its plan along its push
+    # direction, so its touch lands about 1 cm from the planned point: a touch 8 mm off counts as
+    # far here (15 mm by default)
+    opts = RegraspOptions(keep_held=False, far_m=0.008)
     return [
         regrasp(
             gp, "allegro", "cylinder", (0, g, cfg), controller="uncertainty", seed=s, settings=settings,

@@ -48,13 +48,13 @@ def shifted(allegro):
 @pytest.fixture(scope="module")
 def chains(shifted):
     gp, g, cfg = shifted
-    settings = TrialSettings(disturbance=False)
+    # the hand-frame gain axes (the literal reading of eq. 28): their force term moves the late
+    # thumb sideways, so the 1 cm shift is a miss; with the contact axes (the default) the thumb
+    # reaches the surface along its push direction and the first attempts hold
+    settings = TrialSettings(disturbance=False).with_overrides(["controller.gain_axes=hand"])
     # the late thumb's touch lies far from its plan: the robot re-grasps on it even where the first
-    # attempt holds (keep_held off; with it, those attempts are kept and nothing is re-grasped).
-    # With the contact gain axes the thumb reaches the surface 1 cm beyond its plan along its push
-    # direction, so its touch lands about 1 cm from the planned point: a touch 8 mm off counts as
-    # far here (15 mm by default)
-    opts = RegraspOptions(keep_held=False, far_m=0.008)
+    # attempt holds (keep_held off; with it, those attempts are kept and nothing is re-grasped)
+    opts = RegraspOptions(keep_held=False)
     return [
         regrasp(
             gp, "allegro", "cylinder", (0, g, cfg), controller="uncertainty", seed=s, settings=settings,
@@ -91,7 +91,9 @@ def test_a_regrasp_after_a_miss_touches_and_updates_the_model(shifted, chains):
 def test_a_regrasp_after_a_miss_lifts_in_at_least_2_of_3_seeds(chains):
     # met with the synthesis' robust cones (normal_margin_deg 3, 2026-12-21): 2 of 3 with the
     # lock's mujoco 4.1.0, 3 of 3 with 4.2.0; without them 0 of 3 with 4.1.0 (the re-planned
-    # grasps slipped or missed again)
+    # grasps slipped or missed again). Met again with contacts 3.5 cm apart and the exact table,
+    # the chains on the hand-frame axes, with both mujoco 4.1.0 and 4.2.0 (the contact axes and
+    # a touch 8 mm off counting as far: 1 of 3 with 4.2.0)
     assert sum(c.success for c in chains) >= 2, [(c.single_shot, c.success) for c in chains]
 
 

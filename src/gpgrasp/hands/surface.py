@@ -247,17 +247,10 @@ class SurfaceTemplate:
 
     def pose(self, R: np.ndarray, p: np.ndarray) -> HandSurface:
         """The points moved by the frames ``R`` (B, k, 3, 3), ``p`` (B, k, 3) of :attr:`bodies`."""
-        lp, ln, bidx = self.points, self.normals, self.body
-        B = R.shape[0]
-        pts = np.empty((B, len(lp), 3))
-        nrm = np.empty((B, len(lp), 3))
-        for k in range(len(self.bodies)):
-            sel = bidx == k
-            pts[:, sel] = np.einsum("bij,pj->bpi", R[:, k], lp[sel]) + p[:, k, None, :]
-            nrm[:, sel] = np.einsum("bij,pj->bpi", R[:, k], ln[sel])
+        bidx = self.body
         return HandSurface(
-            pts,
-            nrm,
+            _moved(self.points, bidx, R, p),
+            _moved(self.normals, bidx, R, None),
             self.geom.copy(),
             bidx.copy(),
             self.finger.copy(),
@@ -286,8 +279,16 @@ class SupportTemplate:
 
     def pose(self, R: np.ndarray, p: np.ndarray) -> np.ndarray:
         """The points (B, P, 3) moved by the frames ``R`` (B, k, 3, 3), ``p`` (B, k, 3) of :attr:`bodies`."""
-        out = np.empty((R.shape[0], len(self.points), 3))
-        for k in range(len(self.bodies)):
-            sel = self.body == k
-            out[:, sel] = np.einsum("bij,pj->bpi", R[:, k], self.points[sel]) + p[:, k, None, :]
-        return out
+        return _moved(self.points, self.body, R, p)
+
+
+def _moved(local: np.ndarray, body: np.ndarray, R: np.ndarray, p: np.ndarray | None) -> np.ndarray:
+    """Rows of ``local`` (P, 3), each in the frame of body ``body[i]``, moved by those frames
+    ``R`` (B, k, 3, 3) and ``p`` (B, k, 3) into (B, P, 3); ``p`` None rotates only (directions)."""
+    out = np.empty((R.shape[0], len(local), 3))
+    for k in range(R.shape[1]):
+        sel = body == k
+        out[:, sel] = np.einsum("bij,pj->bpi", R[:, k], local[sel])
+        if p is not None:
+            out[:, sel] += p[:, k, None, :]
+    return out

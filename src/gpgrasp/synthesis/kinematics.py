@@ -158,20 +158,19 @@ class HandExpressions:
         """The support points (P, 3) of the hand's collision geoms, palm frame, and their radii
         (P,) (:class:`~gpgrasp.hands.surface.SupportTemplate`): ``min_i (u . p_i - r_i)`` is the
         geometry's extreme along ``u`` (its lowest point above a table)."""
-        frames = frames or self.frames(q)
         tmpl = self.hand.support_template
-        out = []
-        for k, b in enumerate(tmpl.bodies):
-            sel = tmpl.body == k
-            R, p = self._body_frame(frames, b)
-            out.append(ca.DM(tmpl.points[sel]) @ R.T + ca.repmat(p.T, int(sel.sum()), 1))
-        order = np.concatenate([np.flatnonzero(tmpl.body == k) for k in range(len(tmpl.bodies))])
-        return ca.vertcat(*out), tmpl.radii[order]
+        pts, order = self._on_bodies(q, tmpl.bodies, tmpl.points, tmpl.body, None, frames)
+        return pts, tmpl.radii[order]
 
     def link_points(self, q, spacing_m: float, keep=None, frames=None):
         """Points (P, 3) of the hand's collision surface (``keep``: a boolean mask of them)."""
-        frames = frames or self.frames(q)
         bodies, lp, _, _, bidx, _, _ = surface_template(self.hand, spacing_m)
+        return self._on_bodies(q, bodies, lp, bidx, keep, frames)
+
+    def _on_bodies(self, q, bodies, lp, bidx, keep, frames):
+        """Points ``lp`` (P, 3), each in the frame of ``bodies[bidx[i]]``, moved into the palm
+        frame (those ``keep`` selects, all for None), grouped by body: ``(points, their rows)``."""
+        frames = frames or self.frames(q)
         keep = np.ones(len(lp), dtype=bool) if keep is None else np.asarray(keep, dtype=bool)
         out = []
         for k, b in enumerate(bodies):

@@ -70,6 +70,8 @@ def _options(args):
         kept["slip_m"] = args.slip_m
     if args.explore_confirmed is not None:
         kept["explore_confirmed"] = bool(args.explore_confirmed)
+    if args.locate_sigma_m is not None:
+        kept["locate_sigma_m"] = args.locate_sigma_m or None
     return RegraspOptions(rounds=args.rounds, **kept)
 
 
@@ -151,6 +153,8 @@ def main() -> None:
     p.add_argument("--slip-m", type=float, default=None, help="RegraspOptions.slip_m (default its own)")
     p.add_argument("--explore-confirmed", type=int, choices=(0, 1), default=None,
                    help="RegraspOptions.explore_confirmed (default its own)")  # fmt: skip
+    p.add_argument("--locate-sigma-m", type=float, default=None,
+                   help="RegraspOptions.locate_sigma_m (default its own; 0: off)")  # fmt: skip
     p.add_argument("--starts", type=int, default=60)
     p.add_argument("--controller", default="uncertainty", choices=("uncertainty", "position"))
     args = p.parse_args()

@@ -82,6 +82,7 @@ class RegraspOptions:
     keep_held: bool = True
     slip_m: float | None = None
     explore_confirmed: bool = False
+    locate_sigma_m: float | None = None
     sensing: dict = field(default_factory=dict)
     noise: dict = field(default_factory=dict)
 
@@ -93,6 +94,8 @@ class RegraspOptions:
         check_positive("probe_reach_m", self.probe_reach_m)
         if self.slip_m is not None:
             check_positive("slip_m", self.slip_m)
+        if self.locate_sigma_m is not None:
+            check_positive("locate_sigma_m", self.locate_sigma_m)
         from ..execution.touch import TouchSensing
         from ..shape.gpis import TouchNoise
 
@@ -110,6 +113,7 @@ class RegraspOptions:
             "keep_held": self.keep_held,
             "slip_m": self.slip_m,
             "explore_confirmed": self.explore_confirmed,
+            "locate_sigma_m": self.locate_sigma_m,
             "sensing": dict(self.sensing),
             "noise": dict(self.noise),
         }
@@ -186,21 +190,32 @@ def _variance(gp, points_m) -> list:
     return [float(v) for v in gp.predict(np.asarray(points_m).reshape(-1, 3)).cov]
 
 
-def _update(gp, touches, noise) -> dict:
-    """Add ``touches`` to ``gp`` in place; what went in."""
-    from ..execution.touch import update_inputs
+def _update(gp, touches, options: RegraspOptions) -> dict:
+    """Add ``touches`` to ``gp`` in place, the model first moved to where they say the object is
+    (with ``options.locate_sigma_m``); what went in."""
+    from ..execution.touch import TouchSensing, update_inputs
     from ..shape.gpis import TouchNoise
+    from ..shape.registration import locate
 
     inp = update_inputs(touches, gp)
     P, N, Po = inp["points"], inp["normals"], inp["outside"]
+    out = {"surface": 0, "outside": 0, "dropped": inp["dropped"], "offset": None}
     if len(P) + len(Po) == 0:
-        return {"surface": 0, "outside": 0, "dropped": inp["dropped"], "error": "no touch to add"}
+        return {**out, "error": "no touch to add"}
+    if options.locate_sigma_m is not None and len(P):
+        sensing = TouchSensing.from_dict(options.sensing)
+        found = locate(gp, P, prior_sigma_m=options.locate_sigma_m, touch_sigma_m=max(sensing.noise_m, 1e-4))
+        gp.translate(found.offset_m)
+        out["offset"] = found.to_dict()
+        inp = update_inputs(touches, gp)  # the valid radius moved with the model
+        P, N, Po = inp["points"], inp["normals"], inp["outside"]
+        out["dropped"] = inp["dropped"]
     try:
         gp.update(P if len(P) else None, N if len(P) else None, outside=Po if len(Po) else None,
-                  noise=TouchNoise(**noise))  # fmt: skip
+                  noise=TouchNoise(**options.noise))  # fmt: skip
     except ValueError as exc:  # e.g. the new points span more than psi: recorded, the model kept
-        return {"surface": 0, "outside": 0, "dropped": inp["dropped"], "error": str(exc)}
-    return {"surface": len(P), "outside": len(Po), "dropped": inp["dropped"], "error": None}
+        return {**out, "error": str(exc)}
+    return {**out, "surface": len(P), "outside": len(Po), "error": None}
 
 
 def _replan(gp, hand, table_z_obj, last_cfg, options: RegraspOptions, seed: int, s_thresh=None):
@@ -251,7 +266,7 @@ def _explore(gp, hand, table_z_obj, cell, start, options, seed) -> tuple:
     touches = probe_touches(cell, grasp.contacts_m[order], grasp.normals[order], reach)
     before = _variance(gp, grasp.contacts_m)
     t0 = time.perf_counter()
-    added = _update(gp, touches, options.noise)
+    added = _update(gp, touches, options)
     surprised = not options.explore_confirmed or _surprised(touches, grasp.contacts_m[order], options.far_m)
     new = None
     if added["error"] is None and surprised:
@@ -338,7 +353,7 @@ def regrasp(gp, hand, obj, start, *, controller, seed, settings=None, options=No
         if why is None or r == options.rounds:
             break
         t0 = time.perf_counter()
-        rec["update"] = _update(gp, res.touches, options.noise)
+        rec["update"] = _update(gp, res.touches, options)
         rec["update_seconds"] = time.perf_counter() - t0
         rec["variance_after"] = _variance(gp, grasp.contacts_m)
         new = _replan(gp, hand, table_z_obj, cfg, options, seed + r + 1, grasp.s_thresh)

@@ -465,6 +465,22 @@ class GPIS:
         ]
         return self
 
+    def translate(self, offset_m) -> GPIS:
+        """Move the whole model by ``offset_m`` (3,) metres in its input frame, in place: afterwards
+        ``f_d(x)``, its gradient and every variance equal the old model's at ``x - offset_m``
+        (the normalization's centre moves; the training set, the factor and ``psi_`` stay, in the
+        normalized frame). E.g. the object found elsewhere than the nominal pose by touch
+        (:func:`~gpgrasp.shape.registration.locate`). Returns self."""
+        self.check_fitted()
+        try:
+            t = np.asarray(offset_m, dtype=np.float64)
+        except (TypeError, ValueError):
+            t = np.zeros(0)
+        if t.shape != (3,) or not np.isfinite(t).all():
+            raise ValueError(f"offset_m must be 3 finite numbers (metres), got {offset_m!r}")
+        self.center_ = np.asarray(self.center_, dtype=np.float64) + t
+        return self
+
     def _touch_inputs(self, points, normals, outside, normalized):
         """Checked ``(points_n, normals or None, outside_n)`` of :meth:`update`, in the normalized frame."""
         P = np.zeros((0, 3)) if points is None else as_points("points", points, min_count=0)

@@ -52,7 +52,10 @@ class TrialSettings:
     force above which a finger counts as touching for the grip regulator. ``fallback_forces``
     shares the friction-only fallback's total among the fingers: ``"equal"`` (the default) or
     ``"balanced"`` (:func:`~gpgrasp.execution.controller.balanced_squeeze`: the split whose normal
-    forces push the object least). On the tuning set (built-in objects, seeds 0 and 1, Allegro,
+    forces push the object least) or ``"planner_mu"`` (eq. (28) at the planner's friction,
+    ``GraspCandidate.mu``, where that holds the weight within the force limits; else the equal
+    split): a grasp the planner put in closure at its mu keeps forces in balance there. On the
+    tuning set (built-in objects, seeds 0 and 1, Allegro,
     3 grasps x 5 trials) nearly every trial runs on the fallback (225 of 260 because eq. (28)
     finds no distribution in the cones at the assumed mu 0.5, 35 over the force limits), and
     ``"balanced"`` lifted 43 of 150 trials on the hand route against 59 (the cylinder 25 against
@@ -243,7 +246,7 @@ class TrialSettings:
         if self.nominal_mass_kg is not None:
             check_positive("nominal_mass_kg", self.nominal_mass_kg)
         check_choice("pregrasp", self.pregrasp, ("planned", "normals", "open"))
-        check_choice("fallback_forces", self.fallback_forces, ("equal", "balanced"))
+        check_choice("fallback_forces", self.fallback_forces, ("equal", "balanced", "planner_mu"))
         check_choice("protocol", self.protocol, PROTOCOLS)
         if self.friction_rel >= 1:
             raise ValueError(f"friction_rel must be < 1, got {self.friction_rel}")

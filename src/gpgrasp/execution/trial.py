@@ -590,6 +590,10 @@ class Trial:
             reason = over
         except ValueError as exc:  # recorded: the trial says its forces are the fallback's
             reason = str(exc)
+        if s.fallback_forces == "planner_mu" and grasp.mu > mu:
+            planned = self._forces_of(np.arange(grasp.k), mu=grasp.mu)
+            if planned is not None and self._over_force_limits(planned.f_d) is None:
+                return planned, f"eq. (28) at the planner's mu {grasp.mu:g}: {reason}"
         forces = _fallback_forces(grasp.normals, mass_kg, mass_rel_sigma, mu, s)
         return forces, f"friction-only desired forces: {reason}"
 
@@ -618,9 +622,10 @@ class Trial:
             f"{limits[worst]:.1f} N its actuators push at the configured joints"
         )
 
-    def _forces_of(self, fingers, raise_: bool = False) -> ForceDistribution | None:
+    def _forces_of(self, fingers, raise_: bool = False, mu: float | None = None) -> ForceDistribution | None:
         """Eq. (28)'s distribution on the planned contacts of ``fingers`` (indices) alone, or None
-        (``raise_``: the ValueError) where they cannot hold the assumed weight in their cones."""
+        (``raise_``: the ValueError) where they cannot hold the assumed weight in their cones
+        (``mu``: that friction instead of the assumed one)."""
         s, grasp = self.s, self.grasp
         mass_kg, mass_rel_sigma, _ = s.robot_mass()
         idx = np.asarray(fingers, dtype=int)
@@ -631,7 +636,7 @@ class Trial:
                 grasp.contacts_m[idx],
                 grasp.normals[idx],
                 mass_kg=mass_kg,
-                mu=grasp.mu if s.assumed_mu is None else s.assumed_mu,
+                mu=mu if mu is not None else grasp.mu if s.assumed_mu is None else s.assumed_mu,
                 com_m=self._centre_m,
                 gravity_dir=self.obj2world_nom[:3, :3].T @ np.array([0.0, 0.0, -1.0]),
                 mass_rel_sigma=mass_rel_sigma,

@@ -1,5 +1,6 @@
 """Touch, learn, re-grasp (issue 14): the loop's record, `--touch 0` unchanged, bad input."""
 
+import copy
 import json
 from dataclasses import replace
 
@@ -95,6 +96,33 @@ def test_a_regrasp_after_a_miss_lifts_in_at_least_2_of_3_seeds(chains):
     # the chains on the hand-frame axes, with both mujoco 4.1.0 and 4.2.0 (the contact axes and
     # a touch 8 mm off counting as far: 1 of 3 with 4.2.0)
     assert sum(c.success for c in chains) >= 2, [(c.single_shot, c.success) for c in chains]
+
+
+@pytest.mark.slow
+def test_the_first_attempts_touches_locate_the_shifted_model(shifted):
+    """With the default controller the late thumb reaches the surface and the grasp holds; its
+    touches say where the object is: the model's 1 cm offset and the trial's own pose draw (which
+    the robot does not know) are found back, the vertical that the horizontal pushes do not see
+    stays at the prior, and the touches end near the moved surface."""
+    from gpgrasp.experiments.regrasp import _update
+
+    gp, g, cfg = shifted
+    opts = RegraspOptions(locate_sigma_m=0.01)
+    once = dict(settings=TrialSettings(disturbance=False), options=replace(opts, rounds=0))
+    for s in SEEDS:
+        chain = regrasp(gp, "allegro", "cylinder", (0, g, cfg), controller="uncertainty", seed=s, **once)
+        touches = chain.rounds[0]["touches"]
+        assert [t["kind"] for t in touches] == ["contact"] * 3, touches
+        moved = copy.deepcopy(gp)
+        found = _update(moved, touches, opts)["offset"]
+        dx, dy, dz = found["offset_m"]
+        world = chain.rounds[0]["perturbation"]  # the object's true offset from the nominal pose
+        # within 4 mm of it (the yaw, +-5 degrees, is not estimated: up to 4.4 mm at the contacts)
+        true_dx, true_dy = world["dx_m"] - SHIFT_M[0], world["dy_m"]
+        assert abs(dx - true_dx) < 0.004 and abs(dy - true_dy) < 0.004, (found, world)
+        assert found["std_m"][2] > 0.9 * opts.locate_sigma_m and abs(dz) < 0.002, found
+        assert found["rms_after_m"] < 0.5 * found["rms_before_m"], found
+        assert moved.n_train == gp.n_train + 3
 
 
 def test_the_robots_own_judgement_of_an_attempt_and_keep_held():

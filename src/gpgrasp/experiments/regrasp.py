@@ -13,10 +13,12 @@ perturbed object pose and friction in every round):
    ``TrialSettings.min_lift_fingers`` pads still press on the object (a slip on lift). None of
    these: the attempt is final (whatever the judge then says);
 3. otherwise it opens the hand, adds the touches to its GP (:meth:`GPIS.update`, a block Cholesky
-   update), re-plans warm-started from the last configuration (the pipeline's hand-aware
-   synthesis, :func:`~gpgrasp.experiments.pipeline.synthesize_from`, seeded by it, with
-   ``sampled`` sampled approaches beside it; the synthesis plans the configuration and its
-   approach: stage 3 in one), and executes again; at most ``rounds`` times. The last round is
+   update; with ``locate_sigma_m`` the model is first moved to where the touches say the object
+   stands, :func:`~gpgrasp.shape.registration.locate`), re-plans warm-started from the last
+   configuration (the pipeline's hand-aware synthesis,
+   :func:`~gpgrasp.experiments.pipeline.synthesize_from`, seeded by it, with ``sampled`` sampled
+   approaches beside it; the synthesis plans the configuration and its approach: stage 3 in
+   one), and executes again; at most ``rounds`` times. The last round is
    lifted and judged whatever the robot sensed.
 
 What the robot uses is its GP, the nominal pose and its touches, in its object frame; the world
@@ -71,6 +73,11 @@ class RegraspOptions:
     touches confirmed the model there; off, the grasp is re-planned after any exploration. Off by
     default: on the touch benchmark's seed 1 (2 probes per trial) every probe confirmed its point,
     so it kept the single shot's 4 of 20, where the re-plan after the probes lifted 9 of 20.
+    ``locate_sigma_m`` (None: off): before each update the whole model is moved by the offset its
+    surface touches say (:func:`~gpgrasp.shape.registration.locate`, a prior of this standard
+    deviation on where the object stands, each touch weighed by the sensing noise and the GP's
+    variance at it; recorded in the round's ``update["offset"]``), so that a pose error is not
+    read as shape and folded into the surface.
     """
 
     rounds: int = 2
@@ -348,6 +355,7 @@ def regrasp(gp, hand, obj, start, *, controller, seed, settings=None, options=No
             "simulated_seconds": _simulated_seconds(res, settings),
             "trial_wall_seconds": float(res.wall_seconds),
             "hold_drift_m": list(res.hold_drift_m),
+            "perturbation": dict(res.perturbation),  # the world's draw: for the record, never read
         }
         rounds.append(rec)
         if why is None or r == options.rounds:

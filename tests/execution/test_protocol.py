@@ -34,11 +34,14 @@ def test_preset_and_bad_protocol():
     # their condim-4 friction (0.6, 0.02) on the object; our own trials keep a torsional 0.005
     from gpgrasp.execution.trial import get_scene
 
-    for settings, torsional in ((s, 0.02), (TrialSettings(), 0.005)):
+    # and their simulation: a 4 ms step, the targets set every step, the Allegro's servos at kp 5
+    for settings, torsional, step, kp in ((s, 0.02, 0.004, 5.0), (TrialSettings(), 0.005, 0.002, 24.0)):
         assert settings.scene.object_torsional_friction == torsional
         sc = get_scene("allegro", "cylinder", settings)
         gid = sc.model.geom("object_piece0").id
         assert sc.model.geom_friction[gid][1] == pytest.approx(torsional)
+        assert sc.model.opt.timestep == step and np.allclose(sc.model.actuator_gainprm[:, 0], kp)
+    assert s.control_dt == s.scene.timestep
     with pytest.raises(ValueError, match="protocol"):
         TrialSettings(protocol="dgb")
 

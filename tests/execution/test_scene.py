@@ -2,6 +2,7 @@
 
 import warnings
 
+import mujoco
 import numpy as np
 import pytest
 import trimesh
@@ -110,3 +111,33 @@ def test_scene_options_are_checked_and_round_trip():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         SceneOptions()
+
+
+@pytest.mark.parametrize("hand_name", ["allegro", "barrett"])
+def test_servo_kp_sets_every_joint_servos_stiffness(hand_name, allegro, barrett):
+    """``SceneOptions.servo_kp`` (DexGraspBench's Allegro runs at kp 5): a joint held 0.05 rad from
+    its target, at rest, feels kp times that from its servo (the Barrett's gear included); the
+    damping and the force range stay the model's."""
+    hand = {"allegro": allegro, "barrett": barrett}[hand_name]
+    obj = prepare_object(load_object("cylinder"))
+    base, soft = Scene(hand, obj, SceneOptions()), Scene(hand, obj, SceneOptions(servo_kp=5.0))
+    lo, hi = hand.joint_limits[:, 0], hand.joint_limits[:, 1]
+    q = lo + 0.4 * (hi - lo)
+    away = np.eye(4)
+    away[2, 3] = 0.5  # the hand half a metre above the object: no contact
+    for sc in (base, soft):
+        sc.reset(np.eye(4), away, q, friction=0.8)
+        sc.data.ctrl[:] = hand.actuator_targets(q + 0.05)[0]
+        sc.data.qvel[:] = 0.0
+        mujoco.mj_forward(sc.model, sc.data)
+    m = soft.model
+    gear = m.actuator_gear[:, 0]
+    np.testing.assert_allclose(m.actuator_gainprm[:, 0] * gear**2, 5.0)
+    np.testing.assert_allclose(m.actuator_biasprm[:, 1], -m.actuator_gainprm[:, 0])
+    np.testing.assert_array_equal(m.actuator_biasprm[:, 2], base.model.actuator_biasprm[:, 2])
+    np.testing.assert_array_equal(m.actuator_forcerange, base.model.actuator_forcerange)
+    torque = soft.data.actuator_force * gear  # on the joint, before the force range clips it
+    assert np.all(np.abs(torque) <= np.abs(base.data.actuator_force * gear) + 1e-12)
+    np.testing.assert_allclose(torque, np.clip(5.0 * 0.05, *m.actuator_forcerange.T * gear), rtol=1e-6)
+    with pytest.raises(ValueError, match="servo_kp"):
+        SceneOptions(servo_kp=0.0)

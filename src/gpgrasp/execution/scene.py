@@ -61,7 +61,10 @@ def cache_dir() -> Path:
 
 @dataclass(frozen=True)
 class SceneOptions:
-    """MuJoCo options and physical constants of the scene (see the module docstring)."""
+    """MuJoCo options and physical constants of the scene (see the module docstring).
+
+    ``servo_kp`` (None: the hand model's own) sets every position servo's joint stiffness in
+    N m/rad, e.g. the 5 of DexGraspBench's Allegro (``TrialSettings.dexgraspbench``)."""
 
     timestep: float = 0.002
     integrator: str = "implicitfast"
@@ -77,6 +80,7 @@ class SceneOptions:
     contact_solref: tuple = (0.004, 1.0)
     coacd_threshold: float = 0.05
     coacd_max_hulls: int = 24
+    servo_kp: float | None = None
 
     def __post_init__(self):
         check_positive("timestep", self.timestep)
@@ -94,6 +98,8 @@ class SceneOptions:
         check_int("noslip_iterations", self.noslip_iterations, minimum=0)
         check_positive("coacd_threshold", self.coacd_threshold)
         check_positive("object_torsional_friction", self.object_torsional_friction)
+        if self.servo_kp is not None:
+            check_positive("servo_kp", self.servo_kp)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -297,6 +303,8 @@ class Scene:
         self.obj = obj
         self.options = options or SceneOptions()
         self.model = self._build().compile()
+        if self.options.servo_kp is not None:
+            self._set_servo_kp(float(self.options.servo_kp))
         self.data = mujoco.MjData(self.model)
         self._index()
 
@@ -378,6 +386,18 @@ class Scene:
             solref=list(o.weld_solref),
         )
         return s
+
+    def _set_servo_kp(self, kp: float) -> None:
+        """Every position servo of the hand at joint stiffness ``kp`` (N m/rad): the gain and the
+        bias's position term of MuJoCo's affine position actuator (``force = g (ctrl - g q)``
+        through its gear ``g``, so the joint sees ``g^2`` times the gain); its damping and force
+        range stay the model's."""
+        m = self.model
+        for a in range(m.nu):
+            if m.actuator_biastype[a] == mujoco.mjtBias.mjBIAS_AFFINE and m.actuator_gainprm[a, 0] > 0:
+                gain = kp / float(m.actuator_gear[a, 0]) ** 2
+                m.actuator_gainprm[a, 0] = gain
+                m.actuator_biasprm[a, 1] = -gain
 
     def _index(self) -> None:
         m, hand, P = self.model, self.hand, self.PREFIX

@@ -14,6 +14,8 @@ __all__ = ["PROTOCOLS", "TrialSettings"]
 
 PROTOCOLS = ("gpgrasp", "dexgraspbench")
 DGB_TORSIONAL_FRICTION = 0.02  # DexGraspBench's judge: friction (0.6, 0.02), condim 4
+DGB_TIMESTEP_S = 0.004  # DexGraspBench's judge: its MuJoCo step
+DGB_SERVO_KP = 5.0  # DexGraspBench's Allegro MJCF: position gains kp = 5 (N m/rad)
 
 
 @dataclass(frozen=True)
@@ -262,10 +264,12 @@ class TrialSettings:
 
     @classmethod
     def dexgraspbench(cls, **overrides) -> TrialSettings:
-        """The ``"dexgraspbench"`` protocol with DexGraspBench's judge's object: 0.1 kg, friction
-        0.6 with their condim-4 torsional friction 0.02 (``SceneOptions.object_torsional_friction``;
-        our own trials keep 0.005), placed exactly (no pose or friction perturbation; the judge has
-        none)."""
+        """The ``"dexgraspbench"`` protocol with DexGraspBench's judge's object and simulation:
+        0.1 kg, friction 0.6 with their condim-4 torsional friction 0.02
+        (``SceneOptions.object_torsional_friction``; our own trials keep 0.005), placed exactly (no
+        pose or friction perturbation; the judge has none), their 4 ms step with the joint targets
+        set every step, and their Allegro's servos at kp 5 N m/rad (``SceneOptions.servo_kp``; our
+        own model's are the published 24)."""
         d = {
             "protocol": "dexgraspbench",
             "mass_kg": 0.1,
@@ -273,7 +277,12 @@ class TrialSettings:
             "pose_noise_m": 0.0,
             "yaw_noise_deg": 0.0,
             "friction_rel": 0.0,
-            "scene": SceneOptions(object_torsional_friction=DGB_TORSIONAL_FRICTION),
+            "control_dt": DGB_TIMESTEP_S,
+            "scene": SceneOptions(
+                object_torsional_friction=DGB_TORSIONAL_FRICTION,
+                timestep=DGB_TIMESTEP_S,
+                servo_kp=DGB_SERVO_KP,
+            ),
         }
         d.update(overrides)
         return cls(**d)

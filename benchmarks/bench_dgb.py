@@ -4,10 +4,11 @@
 Per object (the built-in ones, and the shared meshes where present) and route (``hand``: the
 hand-aware synthesis; ``contact``: the paper's contact planning and stage 3): the pipeline's model,
 plan and configure stages (``gpgrasp run OBJECT --quick --planner ROUTE``'s, partial view), then
-every grasp with a collision-free configuration (what ``gpgrasp export`` writes) run ``--trials``
-times under each protocol (``gpgrasp simulate --protocol dexgraspbench|gpgrasp``, the
-uncertainty-aware controller, the robot's mass estimated from its GP). DexGraspBench's protocol
-places the object exactly, so its trials of a grasp agree; ours perturbs pose and friction.
+every grasp with a collision-free configuration (what ``gpgrasp export`` writes) run once under
+DexGraspBench's protocol (``gpgrasp simulate --protocol dexgraspbench``: the object placed exactly,
+the joints moved open-loop, so trials of a grasp agree) and ``--trials`` times under ours
+(``--protocol gpgrasp``: pose and friction perturbed; the uncertainty-aware controller, the
+robot's mass estimated from its GP).
 
     python benchmarks/bench_dgb.py --json [--objects cylinder,jug] [--routes hand,contact] [--trials 3]
 """
@@ -56,9 +57,14 @@ def run_row(label: str, source: str, route: str, args) -> dict:
     if note is not None:
         return {**row, "grasps": 0, "note": note, "wall_s": round(time.perf_counter() - t0, 1)}
     obj = st._object_source()
-    for name, settings in (("dgb", TrialSettings.dexgraspbench()), ("ours", TrialSettings())):
+    # their judge places the object exactly and moves the joints open-loop: one trial per grasp
+    protocols = [("ours", TrialSettings(), args.trials)]
+    for i, sq in enumerate(args.squeeze_m):
+        name = "dgb" if i == 0 else f"dgb_squeeze_{sq:g}"
+        protocols.insert(i, (name, TrialSettings.dexgraspbench(dgb_squeeze_m=sq), 1))
+    for name, settings, trials in protocols:
         sim = simulate_grasps(
-            "allegro", obj, grasps, controllers=("uncertainty",), trials=args.trials, seed=args.seed,
+            "allegro", obj, grasps, controllers=("uncertainty",), trials=trials, seed=args.seed,
             settings=settings.knowing(gp=st.gp), workers=args.workers,
         )  # fmt: skip
         ok = int(sum(r.success for r in sim.trials))
@@ -66,18 +72,25 @@ def run_row(label: str, source: str, route: str, args) -> dict:
         for r in sim.trials:
             if not r.success:
                 failures[r.reason] = failures.get(r.reason, 0) + 1
-        row.update({name: ok, f"{name}_ci": wilson(ok, len(sim.trials)), f"{name}_failures": failures})
-    n = len(grasps) * args.trials
-    return {**row, "grasps": len(grasps), "trials": n, "wall_s": round(time.perf_counter() - t0, 1)}
+        row.update({name: ok, f"{name}_trials": len(sim.trials), f"{name}_ci": wilson(ok, len(sim.trials)),
+                    f"{name}_failures": failures})  # fmt: skip
+    return {**row, "grasps": len(grasps), "wall_s": round(time.perf_counter() - t0, 1)}
 
 
 def main() -> None:
     p = parser(__doc__.splitlines()[0])
     p.add_argument("--objects", default=",".join(BUILTIN) + ",shared", help="comma list; 'shared' adds them")
     p.add_argument("--routes", default="hand,contact")
-    p.add_argument("--trials", type=int, default=3, help="trials per grasp and protocol")
+    p.add_argument("--trials", type=int, default=3, help="trials per grasp of our protocol")
     p.add_argument("--workers", type=int, default=None, help="trial worker processes (default all cores)")
+    p.add_argument("--squeeze-m", type=lambda v: [float(x) for x in v.split(",")], default=None,
+                   help="comma list of their judge's squeeze depths (the export's, m): the first is "
+                   "'dgb', each other one 'dgb_squeeze_<value>' (default: the export's own)")  # fmt: skip
     args = p.parse_args()
+    if args.squeeze_m is None:
+        from gpgrasp.formats.dexgraspbench import SQUEEZE_M
+
+        args.squeeze_m = [SQUEEZE_M]
     from bench_synthesis import SHARED, _shared
 
     sources = []
@@ -91,20 +104,27 @@ def main() -> None:
             sources.append((name, name))
     t0 = time.perf_counter()
     rows = [run_row(label, src, route, args) for label, src in sources for route in args.routes.split(",")]
-    n = sum(r.get("trials", 0) for r in rows)
+    by_squeeze = {}
+    for i, sq in enumerate(args.squeeze_m):  # every squeeze depth, pooled over the rows
+        k = "dgb" if i == 0 else f"dgb_squeeze_{sq:g}"
+        ok, n = sum(r.get(k, 0) for r in rows), sum(r.get(k + "_trials", 0) for r in rows)
+        by_squeeze[f"{sq:g}"] = f"{ok}/{n}"
+    n, m = sum(r.get("dgb_trials", 0) for r in rows), sum(r.get("ours_trials", 0) for r in rows)
     dgb, ours = sum(r.get("dgb", 0) for r in rows), sum(r.get("ours", 0) for r in rows)
     extra = {
         "command": " ".join(sys.argv),
-        "total_trials": n,
+        "grasps": sum(r.get("grasps", 0) for r in rows),
         "dgb": f"{dgb}/{n}",
         "dgb_share": round(dgb / n, 3) if n else None,
         "dgb_ci": wilson(dgb, n),
-        "ours": f"{ours}/{n}",
-        "ours_share": round(ours / n, 3) if n else None,
+        "ours": f"{ours}/{m}",
+        "ours_share": round(ours / m, 3) if m else None,
+        "ours_ci": wilson(ours, m),
+        "dgb_by_squeeze_m": by_squeeze,
         "target_dgb_share": TARGET,
         "wall_s": round(time.perf_counter() - t0, 1),
     }
-    columns = ["object", "route", "grasps", "trials", "dgb", "dgb_ci", "ours", "ours_ci", "dgb_failures",
+    columns = ["object", "route", "grasps", "dgb", "dgb_ci", "ours", "ours_trials", "ours_ci", "dgb_failures",
                "ours_failures", "wall_s", "note"]  # fmt: skip
     emit("bench_dgb", columns, rows, args.json, extra)
 

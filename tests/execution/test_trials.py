@@ -367,6 +367,33 @@ def test_the_balanced_fallback_shares_the_same_total_without_pushing_the_object(
         TrialSettings(fallback_forces="uniform")
 
 
+def test_the_planner_mu_fallback_is_eq_28_at_the_planners_friction(allegro_grasp):
+    """Where eq. (28) finds no distribution at the assumed friction, the default fallback asks the
+    distribution at the planner's mu (0.8, the grasp's), which holds the weight in balance; where
+    that fails too (a grasp planned with no more friction than assumed), the equal split."""
+    grasp, cfg = allegro_grasp
+
+    def planned(settings, g=grasp):
+        trial = Trial(
+            get_scene("allegro", "cylinder", settings), g, cfg, "uncertainty", 3, 0, settings, False
+        )
+        trial.perturb()
+        trial.plan()
+        return trial
+
+    assert TrialSettings().fallback_forces == "planner_mu"
+    low = planned(replace(FAST, assumed_mu=0.1))  # the cones of mu 0.1 cannot hold the cylinder
+    at_planner = planned(replace(FAST, assumed_mu=None))  # eq. (28) at the grasp's own mu
+    assert at_planner.force_fallback is None and grasp.mu == 0.8
+    assert low.force_fallback.startswith("eq. (28) at the planner's mu 0.8: ")
+    np.testing.assert_allclose(low.forces.f_d, at_planner.forces.f_d, rtol=1e-12)
+    assert len(set(np.round(low.forces.f_d, 9))) > 1  # not the equal split
+    flat = planned(replace(FAST, assumed_mu=0.1, fallback_forces="equal"))
+    assert flat.force_fallback.startswith("friction-only") and len(set(flat.forces.f_d)) == 1
+    slippery = replace(grasp, mu=0.1)  # planned at the assumed friction: nothing better to ask
+    assert planned(replace(FAST, assumed_mu=0.1), slippery).force_fallback.startswith("friction-only")
+
+
 def test_trial_settings_are_set_by_key_from_the_command_line(allegro_grasp, tmp_path, capsys):
     pairs = ["grip_slip_margin=0.9", "controller.gain_axes=hand", "scene.weld_solref=[0.02, 1]"]
     s = TrialSettings().with_overrides([*pairs, "assumed_mu=null"])

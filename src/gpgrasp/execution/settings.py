@@ -52,16 +52,20 @@ class TrialSettings:
     closure at ``assumed_mu`` (tuning set, built-in objects, seeds 0 and 1, Allegro: 6 grasps
     asked 33-2900 N of a finger and lifted in 0 of 30 trials). ``contact_n`` is the filtered
     force above which a finger counts as touching for the grip regulator. ``fallback_forces``
-    shares the friction-only fallback's total among the fingers: ``"equal"`` (the default) or
-    ``"balanced"`` (:func:`~gpgrasp.execution.controller.balanced_squeeze`: the split whose normal
-    forces push the object least) or ``"planner_mu"`` (eq. (28) at the planner's friction,
-    ``GraspCandidate.mu``, where that holds the weight within the force limits; else the equal
-    split): a grasp the planner put in closure at its mu keeps forces in balance there. On the
-    tuning set (built-in objects, seeds 0 and 1, Allegro,
-    3 grasps x 5 trials) nearly every trial runs on the fallback (225 of 260 because eq. (28)
-    finds no distribution in the cones at the assumed mu 0.5, 35 over the force limits), and
-    ``"balanced"`` lifted 43 of 150 trials on the hand route against 59 (the cylinder 25 against
-    20 of 30, the spray bottle 4 against 22) and 41 of 110 against 39 on the paper's.
+    is what the robot asks where eq. (28) finds no distribution at ``assumed_mu``:
+    ``"planner_mu"`` (the default) eq. (28) at the planner's friction (``GraspCandidate.mu``)
+    where that holds the weight within the force limits, else the equal split; ``"equal"`` the
+    friction-only total shared equally; ``"balanced"``
+    (:func:`~gpgrasp.execution.controller.balanced_squeeze`) that total split so that the normal
+    forces push the object least. A grasp the planner put in closure at its mu keeps its forces in
+    balance there; the equal split of a one-sided grasp (three contacts on one side of a sphere)
+    pushes the object out of the hand. On the tuning set (built-in objects, seeds 0 and 1,
+    Allegro, 3 grasps x 5 trials) nearly every trial runs on the fallback (225 of 260 because
+    eq. (28) finds no distribution in the cones at the assumed mu 0.5, 35 over the force limits).
+    With the contact gain axes (2026-12-21) ``"planner_mu"`` lifted 85 of 150 trials on the hand
+    route against 70 with ``"equal"`` (drops 16 against 45; the sphere 15 of 30 against 1) and 47
+    of 110 against 37 on the paper's; earlier, with the hand-frame axes, ``"balanced"`` lifted 43
+    of 150 against 59.
 
     ``grip_slip_margin`` (None: off) makes the grip regulator (lift, hold, disturbances) keep each
     touching finger's sensed contact force inside that fraction of the assumed friction cone: the
@@ -150,7 +154,7 @@ class TrialSettings:
     respect_force_limits: bool = True
     contact_n: float = 0.2
     grip_slip_margin: float | None = None
-    fallback_forces: str = "equal"
+    fallback_forces: str = "planner_mu"
     filter_s: float = 0.03
     nominal_mass_kg: float | None = None
     nominal_mass_source: str = "given"

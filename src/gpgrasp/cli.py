@@ -779,7 +779,13 @@ def _cmd_reproduce(args) -> int:
     ex = _executor(args)
     try:
         summary = reproduce(
-            args.out, quick=args.quick, executor=ex, seed=args.seed, progress=not args.json, gains=gains
+            args.out,
+            quick=args.quick,
+            executor=ex,
+            seed=args.seed,
+            progress=not args.json,
+            gains=gains,
+            planner=args.planner,
         )
     finally:
         ex.close()
@@ -825,7 +831,9 @@ def _print_protocol(p: dict) -> None:
 def _cmd_tune(args) -> int:
     from .experiments.tuning import tune_controllers, tune_profile
 
-    profile = tune_profile(args.profile, candidates=args.candidates, trials=args.trials, grasps=args.grasps)
+    profile = tune_profile(
+        args.profile, candidates=args.candidates, trials=args.trials, grasps=args.grasps, planner=args.planner
+    )
     _check_out(args.out, what="output folder", folder=True, parents=True)
     ex = _executor(args)
     try:
@@ -927,6 +935,14 @@ def _add_reproduce(sub) -> None:
         help="the controllers' tuned parameters (gpgrasp tune-controllers); the tables are then made on "
         "the evaluation set (the shared meshes, other azimuths than the tuning's)",
     )
+    p.add_argument(
+        "--planner",
+        choices=("contact", "hand"),
+        default=None,
+        help="stage 3: contact (the paper's route: the planned contacts configured) or hand (the "
+        "hand-aware synthesis seeded by them); default contact, or with --gains the route they were "
+        "tuned on",
+    )
     _add_executor_args(p)
     p.set_defaults(func=_cmd_reproduce)
 
@@ -957,6 +973,13 @@ def _add_tune(sub) -> None:
     )
     p.add_argument(
         "--grasps", type=int, default=None, help="grasps per object, view and hand (overrides the profile)"
+    )
+    p.add_argument(
+        "--planner",
+        choices=("contact", "hand"),
+        default=None,
+        help="stage 3's route of the tuning grasps (default the profile's: contact); reproduce --gains "
+        "then takes it",
     )
     p.add_argument("--out", default="tuning", help="output folder (default tuning)")
     _add_executor_args(p)

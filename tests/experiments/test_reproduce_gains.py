@@ -48,3 +48,31 @@ def test_a_small_reproduction_with_gains_fills_every_table_with_intervals(tmp_pa
     )
     with pytest.raises(ValueError, match="other settings"):  # untuned into the tuned run's folder
         reproduce(tmp_path, profile=TINY, objects=[("cylinder", "cylinder")], executor=LocalPool(1))
+
+
+def test_the_hand_route_synthesizes_the_grasps_and_follows_the_gains(tmp_path):
+    """Gains tuned on the hand-aware route make the reproduction synthesize its grasps (the cell's
+    variance bound on every pad), record the route, and refuse another one."""
+    hand_gains = {**GAINS, "procedure": {**GAINS["procedure"], "planner": "hand"}}
+    with pytest.raises(ValueError, match="tuned on the hand route"):
+        reproduce(tmp_path / "x", profile=TINY, objects=[("cylinder", "cylinder")], gains=hand_gains,
+                  planner="contact", executor=LocalPool(1))  # fmt: skip
+    assert not (tmp_path / "x").exists()
+    summary = reproduce(
+        tmp_path / "hand",
+        profile=TINY,
+        objects=[("cylinder", "cylinder")],
+        gains=hand_gains,
+        executor=LocalPool(2),
+    )
+    assert summary["profile"]["planner"] == "hand" and summary["tables"]["table7"]["filled"]
+    cells = [json.loads(ln) for ln in (tmp_path / "hand" / "work" / "cells.jsonl").read_text().splitlines()]
+    (select,) = [c for c in cells if c["key"].startswith("select/")]
+    assert select["cell"]["planner"] == "hand" and select["result"]["synthesis"]["passed"] >= 1, select
+    from gpgrasp.formats.configurations import load_configurations
+
+    _, results = load_configurations(select["cell"]["configs"])
+    chosen = [r for r in results if r.best is not None]
+    assert chosen and all(float(r.grasp.variances.max()) <= 0.03 + 1e-6 for r in chosen)
+    with pytest.raises(ValueError, match="planner"):
+        Profile(starts=4, trials=1, planner="paper")

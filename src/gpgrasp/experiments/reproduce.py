@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from .._io import check_writable, write_json
+from .._validation import check_choice
 from .executor import LocalPool, run_cells
 from .protocol import shared_objects_dir
 
@@ -62,6 +63,12 @@ class Profile:
     ik_test: int = 20000
     shared: bool = True
     max_tried: int | None = None  # grasps given to stage 3 per cell at most (None: all planned)
+    planner: str = "contact"  # stage 3: the paper's contact route, or "hand" (the pipeline's synthesis)
+
+    def __post_init__(self):
+        from .pipeline import PLANNERS
+
+        check_choice("planner", self.planner, PLANNERS)
 
 
 PROFILES = {
@@ -147,7 +154,11 @@ def plan_cell(cell: dict) -> dict:
 
 def select_cell(cell: dict) -> dict:
     """Hand configurations for the planned grasps, taken in the paper's order (largest summed
-    variance first) until ``grasps_per_cell`` are realizable; save and return them."""
+    variance first) until ``grasps_per_cell`` are realizable; save and return them. With
+    ``cell["planner"] == "hand"`` those configurations, colliding ones too, seed the hand-aware
+    synthesis under the cell's variance bound (the pipeline's hand route,
+    :func:`~gpgrasp.experiments.pipeline.synthesize_from`), whose grasps are kept where it passes
+    any (stage 3's realizable ones otherwise)."""
     from ..execution.runner import realizable_grasps
     from ..formats.configurations import save_configurations
     from ..formats.grasps import load_grasps
@@ -162,15 +173,23 @@ def select_cell(cell: dict) -> dict:
         order = order[: int(cell["max_tried"])]
     table_z = float(load_object(cell["source"]).mesh.bounds[0, 2])
     t0 = time.perf_counter()
-    options = ConfigureOptions(screen=ScreenOptions(degenerate="skip"))
-    tried = configure_in_groups(
-        grasps, cell["hand"], gp, order, cell["grasps_per_cell"], table_z_obj=table_z, options=options
-    )
-    chosen = realizable_grasps(tried, cell["grasps_per_cell"])
+    n = cell["grasps_per_cell"]
+    synthesis = None
+    if cell.get("planner", "contact") == "hand":
+        tried, synthesized, synthesis = _hand_route(gp, grasps, order, cell, table_z)
+    else:
+        options = ConfigureOptions(screen=ScreenOptions(degenerate="skip"))
+        tried = configure_in_groups(grasps, cell["hand"], gp, order, n, table_z_obj=table_z, options=options)
+        synthesized = []
+    chosen = realizable_grasps(synthesized or tried, n)
     save_configurations(
-        cell["configs"], chosen, cell["hand"], model_path=cell["model"], grasps_file=cell["grasps"]
+        cell["configs"],
+        chosen,
+        cell["hand"],
+        model_path=cell["model"],
+        grasps_file=None if synthesized else cell["grasps"],
     )
-    return {
+    out = {
         "planned": len(grasps),
         "tried": len(tried),
         "feasible": int(sum(r.feasible for r in tried)),
@@ -179,6 +198,30 @@ def select_cell(cell: dict) -> dict:
         "summed_variance": [float(np.sum(r.grasp.variances)) for r in chosen],
         "seconds": round(time.perf_counter() - t0, 3),
     }
+    if synthesis is not None:
+        out["synthesis"] = synthesis
+    return out
+
+
+def _hand_route(gp, grasps, order, cell: dict, table_z: float) -> tuple[list, list, dict]:
+    """Stage 3's configurations of ``grasps`` (in ``order``; colliding ones kept as seeds) and the
+    hand-aware synthesis they seed: ``(stage 3's results, the synthesized ones, its figures)``."""
+    from ..execution.trial import get_hand
+    from ..ik.collision import SignedDistanceGrid
+    from ..synthesis.seeds import stage3_seeds
+    from .pipeline import synthesis_options, synthesize_from
+
+    hand, n, seed = get_hand(cell["hand"]), cell["grasps_per_cell"], int(cell.get("seed", 0))
+    options = synthesis_options(keep=n, s_thresh=cell["s_thresh"])
+    sd = SignedDistanceGrid.from_gp(gp)
+    seeds, tried = stage3_seeds(
+        gp, hand, table_z_obj=table_z, grasps=grasps, wanted=n, signed_distance=sd, seed=seed,
+        options=options, order=order, max_tried=cell.get("max_tried"),
+    )  # fmt: skip
+    synthesized, figures = synthesize_from(
+        gp, hand, table_z, seeds, options=options, signed_distance=sd, seed=seed
+    )
+    return tried, synthesized, figures
 
 
 def ik_cell(cell: dict) -> dict:
@@ -334,12 +377,20 @@ class ExperimentGrid:
                 "configs": str(self.work / "configs" / f"{label}-{s:g}-{hand}.json"),
                 "grasps_per_cell": self.profile.grasps_per_cell,
                 "max_tried": self.profile.max_tried,
+                **(
+                    {"planner": "hand", "s_thresh": s, "seed": self.seed}
+                    if self.profile.planner == "hand"
+                    else {}
+                ),
             }
             for label, src in self.objects
             for s in self.profile.s_thresholds
             for hand in self.profile.hands
         ]
         return self._run(select_cell, cells, "hand configurations")
+
+    def _hand_route_keys(self, s: float) -> dict:
+        return {"planner": "hand", "s_thresh": s, "seed": self.seed}
 
     def robot_settings(self, label: str):
         """The trials' settings for an object: what the robot knows of the mass, the partial-view
@@ -846,8 +897,12 @@ def reproduce(
     objects: list[tuple[str, str]] | None = None,
     profile: Profile | None = None,
     gains: dict | None = None,
+    planner: str | None = None,
 ) -> dict:
     """Regenerate the paper's tables (Markdown and CSV) and figures (PNG) into ``out``.
+
+    ``planner`` is stage 3's route (:attr:`Profile.planner`; None: the profile's, or with
+    ``gains`` the route they were tuned on; a ``ValueError`` where it differs from theirs).
 
     ``gains`` (a document of :func:`gpgrasp.formats.gains.load_gains`): the controllers run with
     its tuned parameters on the evaluation set (:mod:`gpgrasp.experiments.protocol`: the shared
@@ -858,6 +913,13 @@ def reproduce(
     from .tables import machine_info
 
     profile = profile or PROFILES["quick" if quick else "full"]
+    if gains is not None:
+        tuned = (gains.get("procedure") or {}).get("planner", "contact")
+        if planner is not None and planner != tuned:
+            raise ValueError(f"the gains were tuned on the {tuned} route: reproduce with --planner {tuned}")
+        planner = tuned
+    if planner is not None:
+        profile = replace(profile, planner=planner)
     azimuths: dict = {}
     params: dict = {}
     if gains is not None:

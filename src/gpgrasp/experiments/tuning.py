@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from .._io import check_writable
-from .._validation import check_int
+from .._validation import check_choice, check_int
 
 __all__ = [
     "SEARCH_SPACE",
@@ -70,7 +70,8 @@ class TuneProfile:
     """The tuning budget: ``candidates`` settings per controller (the same for both), each run on
     ``grasps`` grasps per object, view and hand (``hands``) ``trials`` times; the planner's
     ``starts`` and the grasps given to the hand stage at most (``max_tried``); the tuning
-    azimuths ``azimuths_deg``."""
+    azimuths ``azimuths_deg``; stage 3's route ``planner`` (``"contact"``: the paper's, or
+    ``"hand"``: the hand-aware synthesis), which ``reproduce --gains`` then takes."""
 
     candidates: int
     trials: int
@@ -79,8 +80,12 @@ class TuneProfile:
     azimuths_deg: tuple = (30.0,)
     starts: int = 100
     max_tried: int = 24
+    planner: str = "contact"
 
     def __post_init__(self):
+        from .pipeline import PLANNERS
+
+        check_choice("planner", self.planner, PLANNERS)
         check_int("candidates", self.candidates, minimum=1)
         check_int("trials", self.trials, minimum=1)
         check_int("grasps", self.grasps, minimum=1)
@@ -108,15 +113,20 @@ TUNE_PROFILES = {
 
 
 def tune_profile(
-    name: str, *, candidates: int | None = None, trials: int | None = None, grasps: int | None = None
+    name: str,
+    *,
+    candidates: int | None = None,
+    trials: int | None = None,
+    grasps: int | None = None,
+    planner: str | None = None,
 ) -> TuneProfile:
-    """The named profile (``quick`` or ``full``) with the budget flags given in place of its own."""
+    """The named profile (``quick`` or ``full``) with the budget flags (and the route) given in
+    place of its own."""
     if name not in TUNE_PROFILES:
         raise ValueError(f"unknown tuning profile {name!r} (known: {', '.join(TUNE_PROFILES)})")
     p = TUNE_PROFILES[name]
-    over = {
-        k: v for k, v in (("candidates", candidates), ("trials", trials), ("grasps", grasps)) if v is not None
-    }
+    given = (("candidates", candidates), ("trials", trials), ("grasps", grasps), ("planner", planner))
+    over = {k: v for k, v in given if v is not None}
     return replace(p, **over)
 
 
@@ -232,6 +242,7 @@ def _procedure(profile: TuneProfile) -> dict:
         "tie_break": "most disturbance successes, then the lower candidate index",
         "same_trials": "every candidate of both controllers runs the same grasps with the same trial seeds",
         "s_thresh": TUNE_S_THRESH,
+        "planner": profile.planner,
     }
 
 
@@ -271,6 +282,7 @@ def tune_controllers(
         s_thresholds=(TUNE_S_THRESH,),
         shared=False,
         max_tried=profile.max_tried,
+        planner=profile.planner,
     )
     grid = ExperimentGrid(
         views,

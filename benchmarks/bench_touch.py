@@ -72,6 +72,10 @@ def _options(args):
         kept["explore_confirmed"] = bool(args.explore_confirmed)
     if args.locate_sigma_m is not None:
         kept["locate_sigma_m"] = args.locate_sigma_m or None
+    if args.warm_start is not None:
+        kept["warm_start"] = bool(args.warm_start)
+    if args.sampled is not None:
+        kept["sampled"] = args.sampled
     return RegraspOptions(rounds=args.rounds, **kept)
 
 
@@ -155,6 +159,9 @@ def main() -> None:
                    help="RegraspOptions.explore_confirmed (default its own)")  # fmt: skip
     p.add_argument("--locate-sigma-m", type=float, default=None,
                    help="RegraspOptions.locate_sigma_m (default its own; 0: off)")  # fmt: skip
+    p.add_argument("--warm-start", type=int, choices=(0, 1), default=None,
+                   help="RegraspOptions.warm_start (default its own)")  # fmt: skip
+    p.add_argument("--sampled", type=int, default=None, help="RegraspOptions.sampled (default its own)")
     p.add_argument("--starts", type=int, default=60)
     p.add_argument("--controller", default="uncertainty", choices=("uncertainty", "position"))
     args = p.parse_args()

@@ -191,6 +191,10 @@ def test_bad_rounds_are_a_value_error(tmp_path, capsys):
         RegraspOptions(rounds=-1)
     with pytest.raises(ValueError, match="far_m"):
         RegraspOptions(far_m=0.0)
+    with pytest.raises(ValueError, match="sampled"):  # without the warm start nothing to re-plan from
+        RegraspOptions(warm_start=False, sampled=0)
+    with pytest.raises(ValueError, match="locate_sigma_m"):
+        RegraspOptions(locate_sigma_m=0.0)
     out = tmp_path / "run"
     for flag in ("--touch", "--explore"):
         assert main(["run", "cylinder", "--quick", flag, "-1", "--out", str(out)]) == 2

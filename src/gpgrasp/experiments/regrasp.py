@@ -77,7 +77,9 @@ class RegraspOptions:
     surface touches say (:func:`~gpgrasp.shape.registration.locate`, a prior of this standard
     deviation on where the object stands, each touch weighed by the sensing noise and the GP's
     variance at it; recorded in the round's ``update["offset"]``), so that a pose error is not
-    read as shape and folded into the surface.
+    read as shape and folded into the surface. ``warm_start``: the re-plan first solves the last
+    configuration moved onto the updated surface (the same grasp, corrected), and only where that
+    does not pass the ``sampled`` approaches; off, only the sampled approaches (another grasp).
     """
 
     rounds: int = 2
@@ -90,6 +92,7 @@ class RegraspOptions:
     slip_m: float | None = None
     explore_confirmed: bool = False
     locate_sigma_m: float | None = None
+    warm_start: bool = True
     sensing: dict = field(default_factory=dict)
     noise: dict = field(default_factory=dict)
 
@@ -97,7 +100,7 @@ class RegraspOptions:
         check_int("rounds", self.rounds, minimum=0)
         check_int("explore", self.explore, minimum=0)
         check_positive("far_m", self.far_m)
-        check_int("sampled", self.sampled, minimum=0)
+        check_int("sampled", self.sampled, minimum=0 if self.warm_start else 1)
         check_positive("probe_reach_m", self.probe_reach_m)
         if self.slip_m is not None:
             check_positive("slip_m", self.slip_m)
@@ -121,6 +124,7 @@ class RegraspOptions:
             "slip_m": self.slip_m,
             "explore_confirmed": self.explore_confirmed,
             "locate_sigma_m": self.locate_sigma_m,
+            "warm_start": self.warm_start,
             "sensing": dict(self.sensing),
             "noise": dict(self.noise),
         }
@@ -235,7 +239,7 @@ def _replan(gp, hand, table_z_obj, last_cfg, options: RegraspOptions, seed: int,
     from .pipeline import synthesis_options, synthesize_from
 
     sd = SignedDistanceGrid.from_gp(gp)  # the updated GP's, once for both tries
-    tries = [(0, [last_cfg], "warm start")]
+    tries = [(0, [last_cfg], "warm start")] if options.warm_start else []
     if options.sampled:
         tries.append((options.sampled, [], "sampled approaches"))
     for sampled, seeds, kind in tries:

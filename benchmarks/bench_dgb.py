@@ -91,17 +91,9 @@ def main() -> None:
         from gpgrasp.formats.dexgraspbench import SQUEEZE_M
 
         args.squeeze_m = [SQUEEZE_M]
-    from bench_synthesis import SHARED, _shared
+    from bench_synthesis import object_sources
 
-    sources = []
-    for name in args.objects.split(","):
-        if name == "shared":
-            sources += [(n, path) for n in SHARED if (path := _shared(n))]
-        elif name in SHARED:
-            if path := _shared(name):
-                sources.append((name, path))
-        else:
-            sources.append((name, name))
+    sources = object_sources(args.objects)
     t0 = time.perf_counter()
     rows = [run_row(label, src, route, args) for label, src in sources for route in args.routes.split(",")]
     by_squeeze = {}

@@ -61,6 +61,21 @@ def _shared(name: str) -> str | None:
     return None
 
 
+def object_sources(names: str) -> list[tuple[str, str]]:
+    """(label, source) of a comma list of objects: built-in names, shared labels, and 'shared' for
+    every shared mesh present (the others skipped with a note)."""
+    sources = []
+    for name in names.split(","):
+        if name == "shared":
+            sources += [(n, path) for n in SHARED if (path := _shared(n))]
+        elif name in SHARED:
+            if path := _shared(name):
+                sources.append((name, path))
+        else:
+            sources.append((name, name))
+    return sources
+
+
 def true_closure(obj_mesh, gp, contacts_m, mu=0.8, m=8) -> bool:
     """Form closure with the true mesh's normals at the pads' closest points (the judge)."""
     import trimesh

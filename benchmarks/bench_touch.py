@@ -165,17 +165,9 @@ def main() -> None:
     p.add_argument("--starts", type=int, default=60)
     p.add_argument("--controller", default="uncertainty", choices=("uncertainty", "position"))
     args = p.parse_args()
-    from bench_synthesis import SHARED, _shared
+    from bench_synthesis import object_sources
 
-    sources = []
-    for name in args.objects.split(","):
-        if name == "shared":
-            sources += [(n, path) for n in SHARED if (path := _shared(n))]
-        elif name in SHARED:
-            if path := _shared(name):
-                sources.append((name, path))
-        else:
-            sources.append((name, name))
+    sources = object_sources(args.objects)
     t0 = time.perf_counter()
     rows = [run_row(label, src, hand, args) for label, src in sources for hand in args.hands.split(",")]
     n = sum(r.get("trials", 0) for r in rows)

@@ -70,12 +70,17 @@ def test_pregrasp_opens_and_squeeze_presses(allegro, tmp_path):
     ]
     inv = np.argsort(perm)
     tips, normals = allegro.fk(cfg.joints, cfg.fingers)
-    for key, sign in (("pregrasp_qpos", -1), ("squeeze_qpos", 1)):
+    from gpgrasp.execution.settings import DGB_SQUEEZE_M, TrialSettings
+    from gpgrasp.formats.dexgraspbench import OPEN_M, SQUEEZE_M
+
+    # the export's squeeze is what the dexgraspbench protocol presses (2 cm), its pre-grasp 1 cm open
+    assert SQUEEZE_M == DGB_SQUEEZE_M == TrialSettings.dexgraspbench().dgb_squeeze_m == 0.02
+    for key, sign, dist in (("pregrasp_qpos", -1, OPEN_M), ("squeeze_qpos", 1, SQUEEZE_M)):
         q = rec[key][7:][inv]
         moved, _ = allegro.fk(q, cfg.fingers)
         along = np.einsum("fk,fk->f", moved[0] - tips[0], normals[0])
-        assert np.all(sign * along > 0.006), (key, along)  # ~1 cm, first-order step
-        assert np.all(np.abs(along) < 0.014)
+        assert np.all(sign * along > 0.6 * dist), (key, along)  # first-order step
+        assert np.all(np.abs(along) < 1.4 * dist)
     # fingers off the grasp do not move
     ring = allegro.finger_joint_indices("ring")
     np.testing.assert_allclose(rec["squeeze_qpos"][7:][inv][ring], cfg.joints[ring])

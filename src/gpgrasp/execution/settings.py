@@ -16,6 +16,7 @@ PROTOCOLS = ("gpgrasp", "dexgraspbench")
 DGB_TORSIONAL_FRICTION = 0.02  # DexGraspBench's judge: friction (0.6, 0.02), condim 4
 DGB_TIMESTEP_S = 0.004  # DexGraspBench's judge: its MuJoCo step
 DGB_SERVO_KP = 5.0  # DexGraspBench's Allegro MJCF: position gains kp = 5 (N m/rad)
+DGB_SQUEEZE_M = 0.02  # the export's squeeze (gpgrasp.formats.dexgraspbench.SQUEEZE_M, a test checks)
 
 
 @dataclass(frozen=True)
@@ -178,7 +179,7 @@ class TrialSettings:
     joint_limit_tol_rad: float = 0.01
     protocol: str = "gpgrasp"
     dgb_open_m: float = 0.01  # DexGraspBench's judge (our export's pre-grasp): fingers 1 cm open
-    dgb_squeeze_m: float = 0.01  # DexGraspBench's judge (our export's squeeze): 1 cm pressed
+    dgb_squeeze_m: float = DGB_SQUEEZE_M  # DexGraspBench's judge (our export's squeeze): 2 cm pressed
     dgb_move_s: float = 0.4  # DexGraspBench's judge: pre-grasp -> grasp, grasp -> squeeze, each
     dgb_force_n: float = 1.0  # DexGraspBench's judge: the constant external force
     dgb_push_s: float = 2.0  # DexGraspBench's judge: per direction

@@ -15,7 +15,8 @@ ring; the joint angles themselves are the same, see :data:`PALM2ROOT`). The obje
 
 Only the Allegro hand is written. The pre-grasp and squeeze poses (:func:`grasp_record`): the
 pre-grasp is the grasp pose with each contact finger opened 1 cm back against its pad normal,
-the squeeze the grasp pose with each contact finger pressed 1 cm further along it, both through
+the squeeze the grasp pose with each contact finger pressed 2 cm further along it (chosen for
+their judge on the tuning set, :data:`SQUEEZE_M`), both through
 the finger's Jacobian (one least-squares step) and clipped into the joint limits. gpgrasp's
 planned approach (10 cm back) is not used: in DexGraspBench's judge it knocks objects away,
 while a pre-grasp 1 cm open at the grasp pose does better (issue 16).
@@ -51,7 +52,10 @@ DGB_FINGER_ORDER = ("index", "middle", "ring", "thumb")
 DGB_KEYS = ("obj_path", "obj_scale", "obj_pose", "pregrasp_qpos", "grasp_qpos", "squeeze_qpos")
 QPOS_LEN = 23
 OPEN_M = 0.01
-SQUEEZE_M = 0.01
+# chosen for their judge (the dexgraspbench protocol: 4 ms, kp 5) on the tuning set (the built-in
+# objects' quick runs, seed 1, both routes, every realizable Allegro grasp, 2026-12-21): 16, 22,
+# 22, 17 and 18 of 43 grasps passed at 1, 2, 3, 4 and 5 cm; 2 cm, the smaller of the two best
+SQUEEZE_M = 0.02
 
 # gpgrasp's Allegro palm frame in DexGraspBench's root frame. Their model is the published MuJoCo
 # Allegro (mujoco_menagerie wonik_allegro right_hand.xml) with the palm body's quat set to

@@ -389,9 +389,6 @@ class ExperimentGrid:
         ]
         return self._run(select_cell, cells, "hand configurations")
 
-    def _hand_route_keys(self, s: float) -> dict:
-        return {"planner": "hand", "s_thresh": s, "seed": self.seed}
-
     def robot_settings(self, label: str):
         """The trials' settings for an object: what the robot knows of the mass, the partial-view
         GP's volume x the density prior."""

@@ -225,6 +225,8 @@ def _update(gp, touches, options: RegraspOptions) -> dict:
         gp.update(P if len(P) else None, N if len(P) else None, outside=Po if len(Po) else None,
                   noise=TouchNoise(**options.noise))  # fmt: skip
     except ValueError as exc:  # e.g. the new points span more than psi: recorded, the model kept
+        if out["offset"] is not None:  # ... where it stood
+            gp.translate(-np.asarray(out["offset"]["offset_m"]))
         return {**out, "error": str(exc)}
     return {**out, "surface": len(P), "outside": len(Po), "error": None}
 

@@ -517,6 +517,8 @@ def _cmd_run(args) -> int:
 
 
 def _add_pipeline_args(p: argparse.ArgumentParser, *, quick_default: bool, azimuth: float = 30.0) -> None:
+    from .experiments.pipeline import PLANNERS
+
     p.add_argument(
         "--hand", default="allegro", help="allegro, barrett, leap or a hand spec .toml (default allegro)"
     )
@@ -546,7 +548,7 @@ def _add_pipeline_args(p: argparse.ArgumentParser, *, quick_default: bool, azimu
     )
     p.add_argument(
         "--planner",
-        choices=("contact", "hand"),
+        choices=PLANNERS,
         default=None,
         help="stage 3: synthesize hand grasps on the GP seeded by the configured contact grasps "
         "(gpgrasp.synthesis; default hand) or execute those configured contact grasps (the paper's route)",
@@ -921,6 +923,8 @@ def _add_executor_args(p: argparse.ArgumentParser) -> None:
 
 @command("reproduce")
 def _add_reproduce(sub) -> None:
+    from .experiments.pipeline import PLANNERS
+
     p = sub.add_parser(
         "reproduce",
         help="regenerate the paper's Tables 3-7 and Figures 4-8, 11, 12",
@@ -937,7 +941,7 @@ def _add_reproduce(sub) -> None:
     )
     p.add_argument(
         "--planner",
-        choices=("contact", "hand"),
+        choices=PLANNERS,
         default=None,
         help="stage 3: contact (the paper's route: the planned contacts configured) or hand (the "
         "hand-aware synthesis seeded by them); default contact, or with --gains the route they were "
@@ -949,6 +953,7 @@ def _add_reproduce(sub) -> None:
 
 @command("tune-controllers")
 def _add_tune(sub) -> None:
+    from .experiments.pipeline import PLANNERS
     from .experiments.protocol import TUNING_SEED
 
     p = sub.add_parser(
@@ -976,7 +981,7 @@ def _add_tune(sub) -> None:
     )
     p.add_argument(
         "--planner",
-        choices=("contact", "hand"),
+        choices=PLANNERS,
         default=None,
         help="stage 3's route of the tuning grasps (default the profile's: contact); reproduce --gains "
         "then takes it",

@@ -70,11 +70,12 @@ def test_pregrasp_opens_and_squeeze_presses(allegro, tmp_path):
     ]
     inv = np.argsort(perm)
     tips, normals = allegro.fk(cfg.joints, cfg.fingers)
-    from gpgrasp.execution.settings import DGB_SQUEEZE_M, TrialSettings
+    from gpgrasp.execution.settings import TrialSettings
     from gpgrasp.formats.dexgraspbench import OPEN_M, SQUEEZE_M
 
     # the export's squeeze is what the dexgraspbench protocol presses (2 cm), its pre-grasp 1 cm open
-    assert SQUEEZE_M == DGB_SQUEEZE_M == TrialSettings.dexgraspbench().dgb_squeeze_m == 0.02
+    dgb = TrialSettings.dexgraspbench()
+    assert SQUEEZE_M == dgb.dgb_squeeze_m == 0.02 and OPEN_M == dgb.dgb_open_m == 0.01
     for key, sign, dist in (("pregrasp_qpos", -1, OPEN_M), ("squeeze_qpos", 1, SQUEEZE_M)):
         q = rec[key][7:][inv]
         moved, _ = allegro.fk(q, cfg.fingers)

@@ -6,6 +6,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 
 from .._validation import check_choice, check_nonnegative, check_positive
+from ..formats.dexgraspbench import OPEN_M as DGB_OPEN_M
+from ..formats.dexgraspbench import SQUEEZE_M as DGB_SQUEEZE_M
 from .controller import ControllerParams
 from .knowledge import ESTIMATED_MASS_REL_SIGMA, PRIOR_MASS_KG
 from .scene import SceneOptions
@@ -16,7 +18,6 @@ PROTOCOLS = ("gpgrasp", "dexgraspbench")
 DGB_TORSIONAL_FRICTION = 0.02  # DexGraspBench's judge: friction (0.6, 0.02), condim 4
 DGB_TIMESTEP_S = 0.004  # DexGraspBench's judge: its MuJoCo step
 DGB_SERVO_KP = 5.0  # DexGraspBench's Allegro MJCF: position gains kp = 5 (N m/rad)
-DGB_SQUEEZE_M = 0.02  # the export's squeeze (gpgrasp.formats.dexgraspbench.SQUEEZE_M, a test checks)
 
 
 @dataclass(frozen=True)
@@ -178,7 +179,7 @@ class TrialSettings:
     stall_m: float = 0.001
     joint_limit_tol_rad: float = 0.01
     protocol: str = "gpgrasp"
-    dgb_open_m: float = 0.01  # DexGraspBench's judge (our export's pre-grasp): fingers 1 cm open
+    dgb_open_m: float = DGB_OPEN_M  # DexGraspBench's judge (our export's pre-grasp): fingers 1 cm open
     dgb_squeeze_m: float = DGB_SQUEEZE_M  # DexGraspBench's judge (our export's squeeze): 2 cm pressed
     dgb_move_s: float = 0.4  # DexGraspBench's judge: pre-grasp -> grasp, grasp -> squeeze, each
     dgb_force_n: float = 1.0  # DexGraspBench's judge: the constant external force

@@ -56,13 +56,14 @@ class TouchOffset:
         }
 
 
-def _distances(gp, P):
+def _distances(gp, P, cov: bool = False):
     """First-order signed distances (m,) in metres of ``P`` (metres) to the GP's surface, the unit
-    GP normals (m, 3) there and the model's own distance variance (m,) m^2 there."""
-    pr = gp.predict(P, cov=True)
+    GP normals (m, 3) there and (with ``cov``; else None) the model's own distance variance (m,)
+    m^2 there."""
+    pr = gp.predict(P, cov=cov)
     g = np.maximum(np.linalg.norm(pr.w, axis=1), 1e-9)
     r = pr.d / g * gp.scale_
-    model_var = np.maximum(pr.cov, 0.0) / g**2 * gp.scale_**2
+    model_var = np.maximum(pr.cov, 0.0) / g**2 * gp.scale_**2 if cov else None
     return r, pr.w / g[:, None], model_var
 
 
@@ -77,7 +78,7 @@ def locate(gp, points_m, *, prior_sigma_m: float, touch_sigma_m: float = 0.001, 
     touch = check_positive("touch_sigma_m", touch_sigma_m)
     iterations = check_int("iterations", iterations, minimum=1)
     tol = check_positive("tol_m", tol_m)
-    r0, _, model_var = _distances(gp, P)
+    r0, _, model_var = _distances(gp, P, cov=True)
     w = 1.0 / (touch**2 + model_var)  # the weights stay those of the unshifted model's variance
     t = np.zeros(3)
     H = np.eye(3) / prior**2

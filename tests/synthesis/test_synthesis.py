@@ -9,6 +9,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from gpgrasp.execution.controller import force_distribution
+from gpgrasp.execution.knowledge import ESTIMATED_MASS_REL_SIGMA, estimate_mass_kg
 from gpgrasp.hands import Hand
 from gpgrasp.ik.collision import HandClearance, SignedDistanceGrid
 from gpgrasp.objects import load_object
@@ -291,6 +293,35 @@ def test_narrowed_cones_and_the_hold_ranking(cylinder_gp):
     forces = [g.configurations[0].synthesis["hold_force_n"] for g in held.grasps]
     finite = [f for f in forces if f is not None]
     assert finite == sorted(finite) and forces[: len(finite)] == finite  # those that cannot hold last
+    # a held grasp's distribution is one a trial's robot would ask: at the assumed mu 0.5, else at
+    # the planner's 0.8, within what each finger's actuators push at its configured joints
+    hand = Hand.load("allegro")
+    for g in held.grasps:
+        cfg = g.configurations[0]
+        mu = cfg.synthesis["hold_mu"]
+        assert (mu is None) == (cfg.synthesis["hold_force_n"] is None)
+        push = -(g.grasp.normals @ cfg.hand2obj[:3, :3])
+        limits = hand.fingertip_force_limits(cfg.joints, cfg.fingers, push)
+        dists = []
+        for m in (0.5, 0.8):
+            try:
+                f = force_distribution(
+                    g.grasp.contacts_m,
+                    g.grasp.normals,
+                    mass_kg=estimate_mass_kg(gp),
+                    mu=m,
+                    com_m=gp.center_,
+                    mass_rel_sigma=ESTIMATED_MASS_REL_SIGMA,
+                ).f_d
+            except ValueError:
+                f = None
+            dists.append(f if f is not None and np.all(f <= limits) else None)
+        if mu is None:
+            assert dists == [None, None]
+        else:
+            f = dists[0] if mu == 0.5 else dists[1]
+            assert (mu == 0.5) == (dists[0] is not None)
+            assert f is not None and np.isclose(np.max(f), cfg.synthesis["hold_force_n"])
     # held_variance: the same grasps, those that can hold first, each group by summed variance
     hv = synthesize_grasps(
         gp, "allegro", table_z_obj=table, options=SynthesisOptions(rank="held_variance", **base)

@@ -34,14 +34,15 @@ __all__ = ["RANKINGS", "SynthesisOptions", "SynthesisResult", "synthesize_grasps
 
 #: How the kept configurations are ordered (:attr:`SynthesisOptions.rank`): ``"hold"`` by the
 #: largest normal force eq. (28) asks of a pad to hold the object's weight as the robot knows it
-#: (the GP's volume times the density prior, ``hold_mu``, the GP's centre; grasps that cannot hold
-#: it inside their cones last), then by pad alignment; ``"alignment"`` by pad alignment (as stage 3
+#: (the GP's volume times the density prior, the GP's centre; at ``hold_mu``, else at the
+#: planner's ``mu``, within the fingers' force limits, as a trial asks it: ``_hold_forces``;
+#: grasps that cannot hold it so last), then by pad alignment; ``"alignment"`` by pad alignment (as stage 3
 #: ranks), then by the closure margin; ``"centre"`` by eq. (14)'s Q, the distance of the pads'
 #: centroid from the GP's centre (the contact planner's objective), smallest first;
 #: ``"variance"`` by the pads' summed GP variance, smallest first (the pipeline's "confident"
-#: order of planned grasps); ``"held_variance"`` the grasps eq. (28) can hold inside their cones
-#: at ``hold_mu`` first (the controller then has its distribution, not the friction-only
-#: fallback), each group by summed variance.
+#: order of planned grasps); ``"held_variance"`` the grasps eq. (28) can hold so first (the
+#: controller then has its distribution, not the friction-only fallback), each group by summed
+#: variance.
 RANKINGS = ("hold", "alignment", "centre", "variance", "held_variance")
 
 
@@ -334,7 +335,7 @@ def synthesize_grasps(
             attempts.append({k: v for k, v in rec.items() if k not in ("config", "grasp")})
             if rec["passed"]:
                 kept.append(rec)
-    kept = _ranked(gp, kept, opt)[: opt.max_configurations]
+    kept = _ranked(gp, hand, kept, opt)[: opt.max_configurations]
     if opt.plan_approach:
         kept = _with_approaches(hand, kept, sd, table_z_obj)
     grasps = tuple(_record(i, r, gp) for i, r in enumerate(kept))
@@ -499,16 +500,15 @@ def _judge(gp, hand, nlp, checker, fingers, x, par, opt) -> dict:
     }
 
 
-def _ranked(gp, kept: list, opt: SynthesisOptions) -> list:
+def _ranked(gp, hand, kept: list, opt: SynthesisOptions) -> list:
     """``kept`` in the order of :data:`RANKINGS` ``opt.rank``; with ``"hold"`` or
-    ``"held_variance"`` each record gains ``hold_force_n`` (inf where eq. 28 has no distribution
-    inside the cones of ``opt.hold_mu``)."""
+    ``"held_variance"`` each record gains ``hold_force_n`` and ``hold_mu`` (:func:`_hold_forces`)."""
 
     def alignment(r):
         return float(np.sum(1.0 - np.cos(np.radians(r["pad_angle_deg"]))))
 
     if opt.rank in ("hold", "held_variance"):
-        _hold_forces(gp, kept, opt.hold_mu)
+        _hold_forces(gp, hand, kept, opt)
     keys = {
         "hold": lambda r: (r["hold_force_n"], alignment(r)),
         "variance": lambda r: (float(np.sum(r["variances"])), alignment(r)),
@@ -523,12 +523,18 @@ def _ranked(gp, kept: list, opt: SynthesisOptions) -> list:
     return sorted(kept, key=keys[opt.rank])
 
 
-def _hold_forces(gp, kept: list, mu: float) -> None:
-    """Each record's ``hold_force_n``: eq. (28)'s largest pad force holding the weight the robot
-    assumes (the GP's volume times the density prior, else the trials' prior) about the GP's
-    centre at friction ``mu``; inf where no distribution lies inside the cones."""
-    from ..execution.controller import force_distribution
-    from ..execution.knowledge import PRIOR_MASS_KG, estimate_mass_kg
+def _hold_forces(gp, hand, kept: list, opt: SynthesisOptions) -> None:
+    """Each record's ``hold_force_n`` and ``hold_mu``: the distribution of eq. (28) that a trial's
+    robot would ask (:meth:`~gpgrasp.execution.trial.Trial._desired_forces`, its defaults), the
+    weight it assumes (the GP's volume times the density prior, its relative uncertainty, else
+    the trials' prior) about the GP's centre, at ``opt.hold_mu`` (the friction the trials assume)
+    and, where that finds none within the fingers' force limits at the record's joints
+    (:meth:`~gpgrasp.hands.Hand.fingertip_force_limits`), at the planner's ``opt.mu`` (the
+    trials' ``fallback_forces="planner_mu"``); ``hold_force_n`` is that distribution's largest
+    pad force, inf (``hold_mu`` None) where neither holds: the trial then falls back on the
+    friction-only equal split, which pushes a one-sided grasp out of the hand."""
+    from ..execution.controller import ForceMargins, force_distribution
+    from ..execution.knowledge import ESTIMATED_MASS_REL_SIGMA, PRIOR_MASS_KG, estimate_mass_kg
 
     if not kept:
         return
@@ -536,12 +542,28 @@ def _hold_forces(gp, kept: list, mu: float) -> None:
         mass_kg = estimate_mass_kg(gp)
     except ValueError:  # a GP surface that encloses nothing
         mass_kg = PRIOR_MASS_KG
+    mus = (opt.hold_mu,) if opt.mu <= opt.hold_mu else (opt.hold_mu, opt.mu)
     for r in kept:
-        try:
-            f = force_distribution(r["contacts_m"], r["normals"], mass_kg=mass_kg, mu=mu, com_m=gp.center_)
-            r["hold_force_n"] = float(np.max(f.f_d))
-        except ValueError:
-            r["hold_force_n"] = math.inf
+        normals = np.asarray(r["normals"], dtype=np.float64)
+        push = -(normals @ np.asarray(r["hand2obj"], dtype=np.float64)[:3, :3])  # palm frame
+        limits = hand.fingertip_force_limits(r["joints"], r["fingers"], push)
+        r["hold_force_n"], r["hold_mu"] = math.inf, None
+        for mu in mus:
+            try:
+                f = force_distribution(
+                    r["contacts_m"],
+                    normals,
+                    mass_kg=mass_kg,
+                    mu=mu,
+                    com_m=gp.center_,
+                    mass_rel_sigma=ESTIMATED_MASS_REL_SIGMA,
+                    margins=ForceMargins(),
+                ).f_d
+            except ValueError:  # no distribution inside these cones
+                continue
+            if np.all(f <= limits):
+                r["hold_force_n"], r["hold_mu"] = float(np.max(f)), float(mu)
+                break
 
 
 def _with_approaches(hand, kept, sd, table_z_obj) -> list:
@@ -596,6 +618,7 @@ def _record(index: int, r: dict, gp):
     }
     hold = r.get("hold_force_n")
     figures["hold_force_n"] = None if hold is None or not math.isfinite(hold) else hold
+    figures["hold_mu"] = r.get("hold_mu")
     figures["status"] = "passed"
     cfg = HandConfiguration(
         hand=r["hand"],

@@ -267,14 +267,16 @@ def main(argv=None):
     p.add_argument("--workers", type=int, default=None, help="trial worker processes (default all cores)")
     p.add_argument(
         "--set",
-        nargs="*",
+        nargs="+",
+        action="extend",
         default=[],
         metavar="FIELD=VALUE",
         help="other SynthesisOptions fields, e.g. clearance_m=0.008 (values read as Python literals)",
     )
     p.add_argument(
         "--trial-set",
-        nargs="*",
+        nargs="+",
+        action="extend",
         default=[],
         metavar="FIELD=VALUE",
         help="TrialSettings fields for --execute, e.g. guarded=True or "

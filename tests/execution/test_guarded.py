@@ -59,7 +59,7 @@ def test_guarded_closing_reports_a_miss_3cm_beyond_and_lifts_with_the_others(gra
             assert r.finger_status[0] == "finger missed" and went >= limit, (r.finger_status, went, limit)
         assert r.closing_seconds < 2.5  # it stopped on the miss, not on the timeout
         # two fingers touch (index and middle, or one of them and the thumb where they pushed the
-        # object into it): the hand lifts with them (min_lift_fingers = 2)
+        # object into it): the hand lifts with them (min_lift_fingers 1 or 2 alike)
         assert r.lifted and r.finger_status.count("contact") >= 2, r.finger_status
     # with three fingers needed to lift, the miss stops the trial before the lift
     three = TrialSettings(disturbance=False, hold_s=0.5, guarded=True, min_lift_fingers=3)

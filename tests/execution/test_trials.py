@@ -286,9 +286,14 @@ def test_a_hand_the_table_stops_short_of_its_pose_is_blocked_on_approach(allegro
     low_cfg = replace(cfg, hand2obj=cfg.hand2obj.copy())
     low_cfg.hand2obj[:3, 3] += down  # the palm planned 6 cm lower: into the table
     low = replace(grasp, contacts_m=grasp.contacts_m + down)
-    r = run_trial(_cell(low, low_cfg, "position", seed=2))
+    # unguarded, the closing ends where the fingers reach their planned contacts, above the object
+    r = run_trial(_cell(low, low_cfg, "position", seed=2, settings=replace(FAST, guarded=False)))
     assert r.approach_error_m > FAST.blocked_m and not r.success
     assert r.reason in ("hand blocked on approach", "object pushed on approach"), r.reason
+    # guarded, the fingers search on past them: the error is recorded, whatever the outcome
+    g = run_trial(_cell(low, low_cfg, "position", seed=2))
+    assert FAST.guarded and g.approach_error_m > FAST.blocked_m
+    assert g.success or g.reason in ("hand blocked on approach", "object pushed on approach"), g.reason
 
 
 def _held(grasp, cfg, settings, seed):

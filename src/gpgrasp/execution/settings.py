@@ -115,6 +115,13 @@ class TrialSettings:
     "joint limit", else "closing timeout"). With ``guarded=False`` the closing of the earlier
     releases: the controller's own end (:meth:`UncertaintyController.done`,
     :meth:`PositionController.done`), and the lift after the timeout whatever the fingers found.
+    On by default since 2026-12-21 (the re-grasp chains had it already), with
+    ``min_lift_fingers`` 1: on the tuning set (built-in objects, seeds 0, 1, 3 and 4, Allegro, 3
+    grasps x 5 trials per view), with the synthesis's ``held_variance`` ranking, the hand route
+    lifted 163 of 300 trials guarded against 158 unguarded (150 with the variance ranking
+    unguarded, the earlier defaults), "finger missed" 46 against 72, and the paper's route 96 of
+    230 against 85. Guarded with the variance ranking: 125 of 300; with ``min_lift_fingers`` 2,
+    144 (the hand stayed down on grasps that lift, 30 closing timeouts on seed 4).
 
     ``protocol="dexgraspbench"`` (:meth:`dexgraspbench`,
     :meth:`~gpgrasp.execution.trial.Trial.run_dexgraspbench`) runs DexGraspBench's judge on the
@@ -173,8 +180,12 @@ class TrialSettings:
     lifted_fraction: float = 0.5
     table_force_n: float = 1.0
     blocked_m: float = 0.01
-    guarded: bool = False  # opt-in: on the jug demo grasps it lowers the success rate (see the commit)
-    min_lift_fingers: int = 2
+    guarded: bool = True
+    # the touch sensors cover the pads only: a finger pressing with the side of its distal link
+    # reads nothing, and at 2 the hand stayed down on grasps that lift (tuning set, built-in
+    # objects, seeds 0, 1, 3 and 4, guarded, held_variance: 163 of 300 trials lifted at 1
+    # against 144 at 2, 158 unguarded; the jug's seed-4 view 15 of 15 against 0)
+    min_lift_fingers: int = 1
     stall_s: float = 0.3
     stall_m: float = 0.001
     joint_limit_tol_rad: float = 0.01

@@ -23,7 +23,7 @@ The phases (:class:`Trial`), all in simulated time, every duration and threshold
    the planned pose ``obj2world_nominal @ hand2obj``; the object counts as pushed when it moved
    more than ``pushed_shift_m`` or turned more than ``pushed_turn_deg``.
 3. *close*: the chosen controller (:mod:`gpgrasp.execution.controller`) every ``control_dt``,
-   guarded (``guarded``, opt-in): a finger that reached its planned contact along its push
+   guarded (``guarded``, the default): a finger that reached its planned contact along its push
    direction without touching goes on along it (at least ``search_speed``) for up to
    :func:`~gpgrasp.execution.controller.search_distance` (3 sigma of eq. 27's Sigma_cov, at least
    1 cm), then stops the closing with "finger missed"; a finger driven into a joint limit that

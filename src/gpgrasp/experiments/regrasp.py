@@ -10,7 +10,7 @@ perturbed object pose and friction in every round):
 2. the robot judges its own attempt from what it senses (:func:`regrasp_reason`): the closing
    failed (it did not lift), a contact finger touched nothing (a miss), a touch lay more than
    ``far_m`` from its planned contact (the model was wrong there), or after the lift fewer than
-   ``TrialSettings.min_lift_fingers`` pads still press on the object (a slip on lift). None of
+   :data:`HELD_PADS` pads still press on the object (a slip on lift). None of
    these: the attempt is final (whatever the judge then says);
 3. otherwise it opens the hand, adds the touches to its GP (:meth:`GPIS.update`, a block Cholesky
    update; with ``locate_sigma_m`` the model is first moved to where the touches say the object
@@ -55,10 +55,11 @@ class RegraspOptions:
     outside its point and ends this far inside (3 cm each way: three times the largest pose
     error). ``sensing``: the touch sensors' noise; ``noise``: the GP update's noise
     (:class:`~gpgrasp.shape.gpis.TouchNoise`, its defaults). ``guarded``: every attempt closes
-    guarded (``TrialSettings.guarded``, the default here though not of a plain trial): a finger
-    that reaches its planned contact searches on past it, so that a miss is known as one and its
-    free-space path reaches inside the model where the surface is not. ``keep_held``: an attempt
-    after whose hold at least ``TrialSettings.min_lift_fingers`` pads still press is kept, whatever
+    guarded (``TrialSettings.guarded``, a plain trial's default too; False leaves the trial
+    settings' own value): a finger that reaches its planned contact searches on past it, so
+    that a miss is known as one and its free-space path reaches inside the model where the
+    surface is not. ``keep_held``: an attempt
+    after whose hold at least :data:`HELD_PADS` pads still press is kept, whatever
     it sensed while closing (a miss, a touch far from its plan): the robot does not give up a
     grasp that holds; off, those make it re-grasp even then. On by default: chosen on the
     touch benchmark's seed 1 (built-in objects, Allegro, 1 grasp x 5 trials, S_thresh 0.10),
@@ -165,6 +166,13 @@ class RegraspRecord:
         }
 
 
+#: The pads pressing after the hold that make a held grasp for the re-grasp loop's judgement: an
+#: object is held between at least two (the trials lift on one sensing pad,
+#: ``TrialSettings.min_lift_fingers``, since a pad's sensor misses a finger pressing with the
+#: side of its link; one pressing pad after the hold is a slip).
+HELD_PADS = 2
+
+
 def regrasp_reason(
     result, grasp, fingers, settings, far_m: float, keep_held: bool = False, slip_m: float | None = None
 ) -> str | None:
@@ -173,9 +181,9 @@ def regrasp_reason(
     configuration's, in the contacts' order), from what it senses; None: it keeps the grasp.
     In order: the closing failed, (with ``slip_m``) a pad's contact that moved more than
     ``slip_m`` in the hand during the lift and hold (``result.hold_drift_m``), a miss, a touch far
-    from its plan, a slip on lift; with ``keep_held`` a grasp that held (at least
-    ``settings.min_lift_fingers`` pads pressing after the hold) is kept before the miss and the far
-    touch are asked."""
+    from its plan, a slip on lift (fewer than :data:`HELD_PADS` pads pressing after the hold);
+    with ``keep_held`` a grasp that held (at least that many) is kept before the miss and the far
+    touch are asked. ``settings`` gives the force above which a pad presses."""
     if not result.lifted:
         return f"closing failed: {result.reason}"
     drift = np.asarray(result.hold_drift_m, dtype=np.float64)
@@ -183,7 +191,7 @@ def regrasp_reason(
         i = int(np.nanargmax(drift))
         return f"slip in the hand: the {fingers[i]}'s contact moved {1e3 * drift[i]:.0f} mm"
     held = sum(f >= settings.contact_n for f in result.hold_forces_n)
-    if keep_held and held >= settings.min_lift_fingers:
+    if keep_held and held >= HELD_PADS:
         return None
     missed = [t.finger for t in result.touches if t.kind == "free"]
     if missed:
@@ -192,7 +200,7 @@ def regrasp_reason(
         off = float(np.linalg.norm(t.points_m[0] - grasp.contacts_m[list(fingers).index(t.finger)]))
         if off > far_m:
             return f"touch {1e3 * off:.0f} mm from the planned contact ({t.finger})"
-    if held < settings.min_lift_fingers:
+    if held < HELD_PADS:
         return f"slip on lift: {held} pad(s) pressing after the hold"
     return None
 

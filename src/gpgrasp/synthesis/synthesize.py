@@ -141,9 +141,12 @@ class SynthesisOptions:
     solve_closure: bool = True
     self_margin_m: float | None = 0.002
     # the kept configurations' order (RANKINGS): chosen on the tuning set (the built-in objects'
-    # partial views, seeds 0 and 1, Allegro, 10 trials x 3 grasps): 111 of 300 trials lifted
-    # with "variance", 102 "centre", 97 "alignment" (the earlier default)
-    rank: str = "variance"
+    # partial views, seeds 0, 1, 3 and 4, Allegro, 5 trials x 3 grasps, 2026-12-21):
+    # "held_variance" (eq. 28 as the trial asks it, _hold_forces) lifted 158 of 300 trials
+    # against 150 with "variance" unguarded, 163 against 125 with guarded closing (the trials'
+    # default since);
+    # earlier (10 trials x 3 grasps) 111 of 300 with "variance", 102 "centre", 97 "alignment"
+    rank: str = "held_variance"
     hold_mu: float = 0.5
     normal_margin_sigmas: float = 0.0
     closure_mu: float | None = None

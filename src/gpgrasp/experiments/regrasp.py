@@ -58,29 +58,28 @@ class RegraspOptions:
     guarded (``TrialSettings.guarded``, a plain trial's default too; False leaves the trial
     settings' own value): a finger that reaches its planned contact searches on past it, so
     that a miss is known as one and its free-space path reaches inside the model where the
-    surface is not. ``keep_held``: an attempt
-    after whose hold at least :data:`HELD_PADS` pads still press is kept, whatever
-    it sensed while closing (a miss, a touch far from its plan): the robot does not give up a
-    grasp that holds; off, those make it re-grasp even then. On by default: chosen on the
-    touch benchmark's seed 1 (built-in objects, Allegro, 1 grasp x 5 trials, S_thresh 0.10),
-    where both lifted 5 of 20 after re-grasps (4 of 20 single shot) and it spent 67 touches
-    against 100. ``slip_m`` (None: off): a pad whose sensed contact moved more than this in the
-    hand during the lift and hold (``TrialResult.hold_drift_m``) makes the robot re-grasp, even
-    where the grasp held: the object slid or turned in the hand. Off by default: on the touch
-    benchmark's seed 1 (as for ``keep_held``) 1 cm and 5 mm both re-grasped the jug's slipping
-    grasps (4 chains against 1) and lifted the same 5 of 20 after re-grasps, with 85 touches
-    against 67. ``explore_confirmed``: after the exploratory touches, the planned grasp is kept
-    (the GP updated all the same) where every probe touched within ``far_m`` of its point: the
-    touches confirmed the model there; off, the grasp is re-planned after any exploration. Off by
-    default: on the touch benchmark's seed 1 (2 probes per trial) every probe confirmed its point,
-    so it kept the single shot's 4 of 20, where the re-plan after the probes lifted 9 of 20.
-    ``locate_sigma_m`` (None: off): before each update the whole model is moved by the offset its
-    surface touches say (:func:`~gpgrasp.shape.registration.locate`, a prior of this standard
-    deviation on where the object stands, each touch weighed by the sensing noise and the GP's
-    variance at it; recorded in the round's ``update["offset"]``), so that a pose error is not
-    read as shape and folded into the surface. ``warm_start``: the re-plan first solves the last
-    configuration moved onto the updated surface (the same grasp, corrected), and only where that
-    does not pass the ``sampled`` approaches; off, only the sampled approaches (another grasp).
+    surface is not. ``keep_held``: an attempt after whose hold at least :data:`HELD_PADS` pads still
+    press is kept, whatever it sensed while closing (a miss, a touch far from its plan): the robot
+    does not give up a grasp that holds; off, those make it re-grasp even then. On by default:
+    chosen on the touch benchmark's seed 1 (built-in objects, Allegro, 1 grasp x 5 trials, S_thresh
+    0.10), where both lifted 5 of 20 after re-grasps (4 of 20 single shot) and it spent 67 touches
+    against 100. ``slip_m`` (None: off): a pad whose sensed contact moved more than this in the hand
+    during the lift and hold (``TrialResult.hold_drift_m``) makes the robot re-grasp, even where the
+    grasp held: the object slid or turned in the hand. Off by default: on the touch benchmark's seed
+    1 (as for ``keep_held``) 1 cm and 5 mm both re-grasped the jug's slipping grasps (4 chains
+    against 1) and lifted the same 5 of 20 after re-grasps, with 85 touches against 67.
+    ``explore_confirmed``: after the exploratory touches, the planned grasp is kept (the GP updated
+    all the same) where every probe touched within ``far_m`` of its point: the touches confirmed the
+    model there; off, the grasp is re-planned after any exploration. Off by default: on the touch
+    benchmark's seed 1 (2 probes per trial) every probe confirmed its point, so it kept the single
+    shot's 4 of 20, where the re-plan after the probes lifted 9 of 20. ``locate_sigma_m`` (None:
+    off): before each update the whole model is moved by the offset its surface touches say
+    (:func:`~gpgrasp.shape.registration.locate`, a prior of this standard deviation on where the
+    object stands, each touch weighed by the sensing noise and the GP's variance at it; recorded in
+    the round's ``update["offset"]``), so that a pose error is not read as shape and folded into the
+    surface. ``warm_start``: the re-plan first solves the last configuration moved onto the updated
+    surface (the same grasp, corrected), and only where that does not pass the ``sampled``
+    approaches; off, only the sampled approaches (another grasp).
     """
 
     rounds: int = 2

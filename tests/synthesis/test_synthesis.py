@@ -300,8 +300,11 @@ def test_narrowed_cones_and_the_hold_ranking(cylinder_gp):
         cfg = g.configurations[0]
         mu = cfg.synthesis["hold_mu"]
         assert (mu is None) == (cfg.synthesis["hold_force_n"] is None)
-        push = -(g.grasp.normals @ cfg.hand2obj[:3, :3])
+        push = -(g.grasp.normals @ cfg.hand2obj[:3, :3])  # the normals into the palm frame
         limits = hand.fingertip_force_limits(cfg.joints, cfg.fingers, push)
+        assert np.array_equal(
+            limits, hand.contact_force_limits(cfg.joints, cfg.fingers, cfg.hand2obj, g.grasp.normals)
+        )
         dists = []
         for m in (0.5, 0.8):
             try:

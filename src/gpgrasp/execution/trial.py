@@ -602,9 +602,9 @@ class Trial:
         configured joints (:meth:`Hand.fingertip_force_limits`; the robot knows its own hand),
         computed once per trial."""
         if self._limits is None:
-            R_oh = self.cfg.hand2obj[:3, :3].T
-            push = -(np.asarray(self.grasp.normals, dtype=np.float64) @ R_oh.T)
-            self._limits = self.hand.fingertip_force_limits(self.cfg.joints, self.fingers, push)
+            self._limits = self.hand.contact_force_limits(
+                self.cfg.joints, self.fingers, self.cfg.hand2obj, self.grasp.normals
+            )
         return self._limits
 
     def _over_force_limits(self, f_d) -> str | None:

@@ -292,6 +292,12 @@ class Hand:
             out[i] = float(np.min(tau[bear] / moment[bear])) if bear.any() else np.inf
         return out
 
+    def contact_force_limits(self, q, fingers, hand2obj, normals) -> np.ndarray:
+        """(k,) :meth:`fingertip_force_limits` along each contact's inward normal: ``normals``
+        (k, 3) outward, in the object frame of the configuration ``hand2obj`` (4x4)."""
+        R = np.asarray(hand2obj, dtype=np.float64)[:3, :3]
+        return self.fingertip_force_limits(q, fingers, -(np.asarray(normals, dtype=np.float64) @ R))
+
     def normal_jacobian(self, q, finger: str) -> np.ndarray:
         """d(pad normal)/d(actuated joints) (B, 3, dof), palm frame."""
         self.check_finger(finger)

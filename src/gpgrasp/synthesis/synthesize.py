@@ -532,7 +532,7 @@ def _hold_forces(gp, hand, kept: list, opt: SynthesisOptions) -> None:
     weight it assumes (the GP's volume times the density prior, its relative uncertainty, else
     the trials' prior) about the GP's centre, at ``opt.hold_mu`` (the friction the trials assume)
     and, where that finds none within the fingers' force limits at the record's joints
-    (:meth:`~gpgrasp.hands.Hand.fingertip_force_limits`), at the planner's ``opt.mu`` (the
+    (:meth:`~gpgrasp.hands.Hand.contact_force_limits`), at the planner's ``opt.mu`` (the
     trials' ``fallback_forces="planner_mu"``); ``hold_force_n`` is that distribution's largest
     pad force, inf (``hold_mu`` None) where neither holds: the trial then falls back on the
     friction-only equal split, which pushes a one-sided grasp out of the hand."""
@@ -548,8 +548,7 @@ def _hold_forces(gp, hand, kept: list, opt: SynthesisOptions) -> None:
     mus = (opt.hold_mu,) if opt.mu <= opt.hold_mu else (opt.hold_mu, opt.mu)
     for r in kept:
         normals = np.asarray(r["normals"], dtype=np.float64)
-        push = -(normals @ np.asarray(r["hand2obj"], dtype=np.float64)[:3, :3])  # palm frame
-        limits = hand.fingertip_force_limits(r["joints"], r["fingers"], push)
+        limits = hand.contact_force_limits(r["joints"], r["fingers"], r["hand2obj"], normals)
         r["hold_force_n"], r["hold_mu"] = math.inf, None
         for mu in mus:
             try:

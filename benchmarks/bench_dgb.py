@@ -35,7 +35,7 @@ def _configured(source: str, route: str, args):
     from gpgrasp.hands import Hand
     from gpgrasp.objects import load_object
 
-    cfg = Pipeline(hand="allegro", planner=route, quick=True, seed=args.seed)
+    cfg = Pipeline(hand="allegro", planner=route, quick=True, seed=args.seed, mu=args.mu)
     with tempfile.TemporaryDirectory() as tmp:
         st = _Stages(cfg, load_object(source), Hand.load("allegro"), Path(tmp), False)
         st.model()
@@ -83,6 +83,8 @@ def main() -> None:
     p.add_argument("--routes", default="hand,contact")
     p.add_argument("--trials", type=int, default=3, help="trials per grasp of our protocol")
     p.add_argument("--workers", type=int, default=None, help="trial worker processes (default all cores)")
+    p.add_argument("--mu", type=float, default=0.8,
+                   help="the pipeline's planning friction (run --mu; their judge's: 0.6)")  # fmt: skip
     p.add_argument("--squeeze-m", type=lambda v: [float(x) for x in v.split(",")], default=None,
                    help="comma list of their judge's squeeze depths (the export's, m): the first is "
                    "'dgb', each other one 'dgb_squeeze_<value>' (default: the export's own)")  # fmt: skip
@@ -105,6 +107,7 @@ def main() -> None:
     dgb, ours = sum(r.get("dgb", 0) for r in rows), sum(r.get("ours", 0) for r in rows)
     extra = {
         "command": " ".join(sys.argv),
+        "planning_mu": args.mu,
         "grasps": sum(r.get("grasps", 0) for r in rows),
         "dgb": f"{dgb}/{n}",
         "dgb_share": round(dgb / n, 3) if n else None,

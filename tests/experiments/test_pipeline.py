@@ -76,3 +76,14 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys, ar
 def test_an_unwritable_result_folder_is_refused(tmp_path, capsys):
     assert main(["run", "cylinder", "--out", str(tmp_path / "missing" / "out")]) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_the_runs_friction_reaches_the_hand_routes_synthesis():
+    """``gpgrasp run --mu`` plans the contacts and synthesizes the hand route at that friction."""
+    from gpgrasp.experiments.pipeline import synthesis_options
+    from gpgrasp.synthesis import SynthesisOptions
+
+    assert synthesis_options(mu=0.6).mu == 0.6
+    assert synthesis_options(s_thresh=0.05).mu == SynthesisOptions().mu
+    with pytest.raises(ValueError, match="mu"):
+        synthesis_options(mu=-0.1)

@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 
 from .._validation import check_choice, check_nonnegative, check_positive
+from ..formats.dexgraspbench import DGB_FRICTION
 from ..formats.dexgraspbench import OPEN_M as DGB_OPEN_M
 from ..formats.dexgraspbench import SQUEEZE_M as DGB_SQUEEZE_M
 from .controller import ControllerParams
@@ -290,7 +291,7 @@ class TrialSettings:
         d = {
             "protocol": "dexgraspbench",
             "mass_kg": 0.1,
-            "friction": 0.6,
+            "friction": DGB_FRICTION,
             "pose_noise_m": 0.0,
             "yaw_noise_deg": 0.0,
             "friction_rel": 0.0,

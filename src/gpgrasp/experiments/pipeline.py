@@ -71,13 +71,17 @@ SYNTHESIS_SEEDS = 12  # sampled approaches of the hand route, besides stage 3's 
 STAGE3_FALLBACK_TRIED = 64
 
 
-def synthesis_options(sampled: int = SYNTHESIS_SEEDS, keep: int = 3, s_thresh: float | None = None):
+def synthesis_options(
+    sampled: int = SYNTHESIS_SEEDS, keep: int = 3, s_thresh: float | None = None, mu: float | None = None
+):
     """The hand route's :class:`~gpgrasp.synthesis.SynthesisOptions`: ``sampled`` sampled
-    approaches, ``keep`` configurations kept, the planner's variance bound ``s_thresh`` (default
-    the synthesis's own)."""
+    approaches, ``keep`` configurations kept, the planner's variance bound ``s_thresh`` and
+    friction ``mu`` (each default the synthesis's own)."""
     from ..synthesis import SynthesisOptions
 
     extra = {} if s_thresh is None else {"s_thresh": float(s_thresh)}
+    if mu is not None:
+        extra["mu"] = float(mu)
     return SynthesisOptions(seeds=int(sampled), max_configurations=int(keep), **extra)
 
 
@@ -469,7 +473,7 @@ class _Stages:
         )
 
     def _synthesis_options(self):
-        return synthesis_options(keep=self.cfg.grasps, s_thresh=self.s_thresh)
+        return synthesis_options(keep=self.cfg.grasps, s_thresh=self.s_thresh, mu=self.cfg.mu)
 
     def _synthesize(self, seeds, signed_distance) -> tuple[list, dict]:
         """The hand route: synthesis from stage 3's ``seeds`` and sampled approaches;

@@ -37,6 +37,7 @@ from .._io import atomic_write
 
 __all__ = [
     "DGB_FINGER_ORDER",
+    "DGB_FRICTION",
     "DGB_KEYS",
     "PALM2ROOT",
     "grasp_record",
@@ -51,6 +52,10 @@ __all__ = [
 DGB_FINGER_ORDER = ("index", "middle", "ring", "thumb")
 DGB_KEYS = ("obj_path", "obj_scale", "obj_pose", "pregrasp_qpos", "grasp_qpos", "squeeze_qpos")
 QPOS_LEN = 23
+#: Their judge's friction (sliding; the object's and the hand's geoms): grasps exported for it are
+#: best planned at it (``gpgrasp run --mu 0.6``): a grasp in closure only at the planner's default
+#: 0.8 cannot hold against their pushes.
+DGB_FRICTION = 0.6
 OPEN_M = 0.01
 # chosen for their judge (the dexgraspbench protocol: 4 ms, kp 5) on the tuning set (the built-in
 # objects' quick runs, seed 1, both routes, every realizable Allegro grasp, 2026-12-21): 16, 22,

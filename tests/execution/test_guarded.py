@@ -75,3 +75,22 @@ def test_unguarded_closing_lifts_whatever_the_fingers_found(grasp_3cm_beyond):
         _cell(grasp, cfg, "position", 0, TrialSettings(disturbance=False, hold_s=0.5, guarded=False))
     )
     assert r.lifted and not r.success
+
+
+def test_a_finger_off_the_object_is_missed_at_a_limit_or_stopped_short():
+    """The closing's end per finger, and the trial's reason for a finger off the object: a search
+    that ended untouched is a miss, a finger that never came within SHORT_M of its plan stopped
+    short (something stopped it on the way), one that came near and touched nothing a miss."""
+    from gpgrasp.execution.trial import SHORT_M, _contact_failure, _final_status
+
+    status = ["closing", "finger missed", "joint limit", "closing", "closing", "finger missed"]
+    in_contact = [True, False, False, False, False, True]
+    touching = [True, False, False, False, False, True]
+    never_near = [False, False, True, True, False, False]
+    final = _final_status(status, in_contact, touching, never_near)
+    assert final == ("contact", "finger missed", "joint limit", "stopped short", "no contact", "contact")
+    assert _contact_failure(final) == "finger missed"
+    assert _contact_failure(("contact", "joint limit", "stopped short")) == "joint limit"
+    assert _contact_failure(("contact", "stopped short", "no contact")) == "finger stopped short"
+    assert _contact_failure(("contact", "no contact")) == "finger missed"
+    assert SHORT_M > FAST.controller.reach_tol_m  # the baseline's stopped fingers are not short

@@ -98,6 +98,12 @@ __all__ = [
 
 CONTROLLER_NAMES = tuple(CONTROLLERS)
 DISTURBANCE_DIRECTIONS = ("+x", "-x", "+y", "-y", "+z", "-z")
+#: A finger off the object at the end of the closing that never came nearer than this to its
+#: planned contact along its push direction "stopped short" (something stopped it on the way: a
+#: link of it on a true edge that the GP rounds off, the box's index medial link on seed 4 of
+#: the tuning set 11 mm short); one that came nearer and touched nothing "missed". 5 mm: above
+#: the 2 mm within which the position baseline's fingers stop (``reach_tol_m``).
+SHORT_M = 0.005
 _DIR_VEC = {
     "+x": (1, 0, 0),
     "-x": (-1, 0, 0),
@@ -130,8 +136,10 @@ class TrialResult:
     from the GP's volume, or the "prior"; :meth:`TrialSettings.robot_mass`); ``assumed_mu`` the
     friction coefficient they were planned with (``TrialSettings.assumed_mu``). Guarded closing
     (``TrialSettings.guarded``): ``finger_status`` per contact finger ("contact", "no contact",
-    "finger missed", "joint limit"), ``searched_m`` how far each fingertip went past its planned
-    contact along its push direction, ``search_limit_m`` how far it was allowed to search;
+    "finger missed", "joint limit", or "stopped short": off the object and never nearer than
+    :data:`SHORT_M` to its planned contact along its push direction, guarded or not), ``searched_m`` how
+    far each fingertip went past its planned contact along its push direction,
+    ``search_limit_m`` how far it was allowed to search;
     ``lifted`` is False where the closing failed (the reason says why: "finger missed", "joint
     limit", "closing timeout") and the hand did not lift (``shift_m``, ``turn_deg`` and
     ``hold_forces_n`` are then 0, every disturbance direction fails).
@@ -685,7 +693,7 @@ class Trial:
         x_plan, push = self.targets.x_d.copy(), self.targets.push
         t, c = self.targets, s.controller
         limit_m = search_distance(t.sigma_cov, push, c.search_sigmas, c.search_floor_m, t.axes)
-        searched = np.zeros(k)
+        searched = np.full(k, -np.inf)  # the farthest each tip came past its planned contact
         status = ["closing"] * k
         gave_up = np.zeros(k, dtype=bool)  # guarded: a search that ended or a finger at its limits
         done, steps = False, 0
@@ -695,9 +703,9 @@ class Trial:
             searching = None
             if self.touch_rec is not None:
                 self.touch_rec.observe(scene, x_c, f, s.contact_n)
+            past = past_contact(x_plan, x_c, push)
+            searched = np.maximum(searched, past)
             if s.guarded:
-                past = past_contact(x_plan, x_c, push)
-                searched = np.maximum(searched, past)
                 searching = self._guard(x_c, f, past, limit_m, status, gave_up)
                 q, tol = scene.joints(), s.joint_limit_tol_rad
                 lower, upper = q <= scene.joint_lo + tol, q >= scene.joint_hi - tol
@@ -736,24 +744,21 @@ class Trial:
         contact = scene.contact_summary()
         forces = scene.finger_object_forces()
         in_contact = tuple(bool(contact["fingers"][i]) for i in self._finger_idx)
+        never_near = searched < -SHORT_M  # never came near its planned contact
         failure = None
         if s.guarded:
             touching = self.f_filt >= s.contact_n
             if touching.sum() < s.min_lift_fingers:  # nothing to lift with: the robot does not
                 failure = next((st for st in status if st in ("finger missed", "joint limit")), None)
-                failure = failure or "closing timeout"
+                short = (never_near & ~touching).any()  # what the robot knows: its tips, its pads
+                failure = failure or ("finger stopped short" if short else "closing timeout")
             elif not touching.all():  # the touching fingers lift, with eq. (28)'s share if it has one
                 held = self._forces_of(np.flatnonzero(touching))
                 if held is not None:
                     f_d = np.zeros(k)
                     f_d[touching] = held.f_d
                     ctl.targets = replace(ctl.targets, f_d=f_d)
-        final = tuple(
-            st
-            if st in ("finger missed", "joint limit") and f < s.contact_n
-            else ("contact" if c else "no contact")
-            for st, c, f in zip(status, in_contact, self.f_filt, strict=True)
-        )
+        final = _final_status(status, in_contact, self.f_filt >= s.contact_n, never_near)
         return _Closing(
             steps=steps,
             timed_out=not done,
@@ -869,7 +874,7 @@ class Trial:
         if closing.failure is not None:
             return closing.failure
         if not all(closing.in_contact):
-            return "finger missed"
+            return _contact_failure(closing.finger_status)
         if closing.timed_out:
             return "closing timeout"
         return "object slipped" if in_hand else "object dropped"
@@ -1025,6 +1030,35 @@ class Trial:
 
     def _watch_table(self) -> None:
         self.table_force = max(self.table_force, self.scene.contact_summary()["hand_table_force_n"])
+
+
+def _final_status(status, in_contact, touching, never_near) -> tuple:
+    """Each contact finger's state at the end of the closing: its guarded search's end ("finger
+    missed", "joint limit") where its pad does not touch, else "contact" where the finger is on
+    the object, "stopped short" where it never came within :data:`SHORT_M` of its planned
+    contact, "no contact" otherwise."""
+    return tuple(
+        st
+        if st in ("finger missed", "joint limit") and not t
+        else ("contact" if c else "stopped short" if far else "no contact")
+        for st, c, t, far in zip(status, in_contact, touching, never_near, strict=True)
+    )
+
+
+def _contact_failure(finger_status) -> str:
+    """Why a finger ended the closing off the object, from the closing's ``finger_status``: a
+    search that ended without a touch ("finger missed"), a finger at its joint limits, a finger
+    that stopped :data:`SHORT_M` or more before its planned contact ("finger stopped short": a
+    link of it, or another finger, met something on the way, e.g. a true edge the GP rounds
+    off), else "finger missed" (it reached its contact's neighbourhood and touched nothing)."""
+    for st, reason in (
+        ("finger missed", "finger missed"),
+        ("joint limit", "joint limit"),
+        ("stopped short", "finger stopped short"),
+    ):
+        if st in finger_status:
+            return reason
+    return "finger missed"
 
 
 def _fallback_forces(

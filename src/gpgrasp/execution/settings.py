@@ -113,9 +113,11 @@ class TrialSettings:
     then lifts where at least ``min_lift_fingers`` fingers touch (the grip regulator asking them
     for eq. 28's share of the weight where their planned contacts alone hold it in their cones),
     and a trial with fewer does not lift (the reason: the first finger's "finger missed" or
-    "joint limit", else "closing timeout"). With ``guarded=False`` the closing of the earlier
-    releases: the controller's own end (:meth:`UncertaintyController.done`,
-    :meth:`PositionController.done`), and the lift after the timeout whatever the fingers found.
+    "joint limit", else "finger stopped short" where a finger off its pad's touch never came
+    within ``trial.SHORT_M`` of its planned contact, else "closing timeout"). With
+    ``guarded=False`` the closing of the earlier releases: the controller's own end
+    (:meth:`UncertaintyController.done`, :meth:`PositionController.done`), and the lift after
+    the timeout whatever the fingers found.
     On by default since 2026-12-21 (the re-grasp chains had it already), with
     ``min_lift_fingers`` 1: on the tuning set (built-in objects, seeds 0, 1, 3 and 4, Allegro, 3
     grasps x 5 trials per view), with the synthesis's ``held_variance`` ranking, the hand route

@@ -819,7 +819,8 @@ def _print_protocol(p: dict) -> None:
     )
     tps = p["trials_per_second_per_core"]
     print(
-        f"finger missed: {pct(p['finger_missed_percent'])} of {p['trials']} trials; "
+        f"finger missed: {pct(p['finger_missed_percent'])} of {p['trials']} trials "
+        f"(stopped short besides: {pct(p.get('finger_stopped_short_percent'))}); "
         f"{'-' if tps is None else f'{tps:.2f}'} trials/s/core"
     )
     print(

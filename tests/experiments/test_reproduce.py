@@ -1,6 +1,7 @@
 """`reproduce` on a small profile: every table has every row and column, every figure is written."""
 
 import csv
+import json
 
 import pytest
 
@@ -46,3 +47,18 @@ def test_a_rerun_skips_every_finished_cell(reproduced):
     again = reproduce(out, profile=TINY, objects=[("cylinder", "cylinder")], executor=LocalPool(2))
     assert (out / "work" / "cells.jsonl").read_text().splitlines() == lines  # nothing run twice
     assert again["tables"] == summary["tables"]
+
+
+def test_the_summary_counts_misses_and_fingers_stopped_short_apart(reproduced):
+    out, summary = reproduced
+    p = summary["protocol"]
+    n = p["trials"]
+    assert n >= 1
+    causes: dict = {}
+    for rec in map(json.loads, (out / "work" / "cells.jsonl").read_text().splitlines()):
+        if rec["key"].startswith("trial/") and not rec["result"]["success"]:
+            causes[rec["result"]["reason"]] = causes.get(rec["result"]["reason"], 0) + 1
+    assert p["finger_missed_percent"] == pytest.approx(100.0 * causes.get("finger missed", 0) / n)
+    assert p["finger_stopped_short_percent"] == pytest.approx(
+        100.0 * causes.get("finger stopped short", 0) / n
+    )

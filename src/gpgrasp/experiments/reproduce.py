@@ -778,7 +778,9 @@ def failures_table(grid: ExperimentGrid):
 
 def protocol_targets(grid: ExperimentGrid) -> dict:
     """Issue 13's figures on this run: the controllers at the smallest band (per object, both hands
-    pooled), the share of "finger missed" over all trials and the trials per second per core."""
+    pooled), the share of "finger missed" over all trials (and, apart, of "finger stopped
+    short": a finger stopped on its way, e.g. by a link on the object) and the trials per second
+    per core."""
     s = float(min(grid.profile.s_thresholds))
     srows = grid.success_rows()
     per_object = {}
@@ -793,6 +795,7 @@ def protocol_targets(grid: ExperimentGrid) -> dict:
     pos = float(np.mean([v["position"] for v in both])) if both else None
     k, n, _ = _pooled(srows)
     missed = sum(r["failures"].get("finger missed", 0) for r in srows)
+    short = sum(r["failures"].get("finger stopped short", 0) for r in srows)
     wall = sum(r["wall_seconds"] for r in srows)
     return {
         "s_thresh": s,
@@ -804,6 +807,7 @@ def protocol_targets(grid: ExperimentGrid) -> dict:
             o for o, v in per_object.items() if v in both and v["uncertainty"] < v["position"]
         ],
         "finger_missed_percent": None if n == 0 else 100.0 * missed / n,
+        "finger_stopped_short_percent": None if n == 0 else 100.0 * short / n,
         "trials": n,
         "trials_per_second_per_core": None if wall <= 0 else n / wall,
         "targets": {

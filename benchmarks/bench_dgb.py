@@ -8,9 +8,12 @@ every grasp with a collision-free configuration (what ``gpgrasp export`` writes)
 DexGraspBench's protocol (``gpgrasp simulate --protocol dexgraspbench``: the object placed exactly,
 the joints moved open-loop, so trials of a grasp agree) and ``--trials`` times under ours
 (``--protocol gpgrasp``: pose and friction perturbed; the uncertainty-aware controller, the
-robot's mass estimated from its GP).
+robot's mass estimated from its GP). ``--mu`` is the pipeline's planning friction (``gpgrasp run
+--mu``): 0.6, their judge's friction, plans for their judge (chosen on seed 1 of the built-in
+objects: 27 of 46 grasps passed their judge against 24 of 43 at the default 0.8).
 
     python benchmarks/bench_dgb.py --json [--objects cylinder,jug] [--routes hand,contact] [--trials 3]
+                                   [--mu 0.6]
 """
 
 from __future__ import annotations

@@ -1526,7 +1526,9 @@ def _add_export(sub) -> None:
             "DexGraspBench grasp files, OUT/grasps/grasp_<i>.npy, beside the object folder they name, "
             "OUT/object (info/simplified.json and urdf/meshes/*.obj, the convex pieces of OBJECT). "
             "The pre-grasp is the grasp pose with the contact fingers opened 1 cm, the squeeze the "
-            "grasp pose pressed 1 cm further (gpgrasp.formats.dexgraspbench)."
+            "grasp pose pressed 2 cm further (gpgrasp.formats.dexgraspbench). Their judge's friction "
+            "is 0.6: grasps planned at a higher mu (the default 0.8) are noted; plan with "
+            "'gpgrasp run --mu 0.6' for it."
         ),
     )
     p.add_argument("configs", metavar="CONFIGS.json", help="hand configurations written by the IK stage")
@@ -1562,11 +1564,12 @@ def _cmd_export(args) -> int:
             f"{args.configs}: DexGraspBench export supports the Allegro hand only, got {header.get('hand')!r}"
         )
     hand = Hand.load("allegro")
-    chosen = []
+    chosen, planned_mu = [], []
     for r in results:
         cfg = next((c for c in r.configurations if not c.collision), None)
         if cfg is not None:
             chosen.append((r.index, cfg))
+            planned_mu.append(float(r.grasp.mu))
     if not chosen:
         raise ValueError(f"{args.configs} holds no collision-free configuration: nothing to export")
     obj_dir = (out / "object").absolute()
@@ -1596,7 +1599,17 @@ def _cmd_export(args) -> int:
         "grasps": [str(out / "grasps" / p.name) for p in paths],
         "grasp_indices": [i for i, _ in chosen],
         "skipped": len(results) - len(chosen),
+        "planned_mu": planned_mu,
+        "judge_mu": dgb.DGB_FRICTION,
     }
+    above = [i for (i, _), mu in zip(chosen, planned_mu, strict=True) if mu > dgb.DGB_FRICTION + 1e-9]
+    if above:
+        print(
+            f"note: {len(above)} of {len(chosen)} grasps were planned at mu {max(planned_mu):g}, above "
+            f"DexGraspBench's {dgb.DGB_FRICTION:g}: a grasp in closure only above it cannot hold against "
+            "their pushes; 'gpgrasp run --mu 0.6' plans for their judge",
+            file=sys.stderr,
+        )
     if args.json:
         _print_json(summary)
         return 0

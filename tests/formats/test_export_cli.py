@@ -59,8 +59,12 @@ def test_export_writes_grasps_and_object(allegro, tmp_path, capsys):
         "--json",
     ]
     assert main(argv) == 0
-    summary = json.loads(capsys.readouterr().out)
+    printed = capsys.readouterr()
+    summary = json.loads(printed.out)
     assert summary["grasp_indices"] == [0] and summary["skipped"] == 2
+    # planned at the default mu 0.8, above their judge's 0.6: said, and recorded
+    assert summary["planned_mu"] == [0.8] and summary["judge_mu"] == 0.6
+    assert "above DexGraspBench's 0.6" in printed.err and "--mu 0.6" in printed.err
     (npy,) = sorted((out / "grasps").glob("*.npy"))
     rec = load_grasp(npy)
     assert rec["obj_path"] == str((out / "object").absolute())
@@ -72,6 +76,14 @@ def test_export_writes_grasps_and_object(allegro, tmp_path, capsys):
     # a second export into the same folder is refused, the first left as it was
     assert main(argv) == 2
     assert "exists" in capsys.readouterr().err
+    # planned at their judge's friction: nothing to say
+    doc = json.loads(configs.read_text())
+    for e in doc["grasps"]:
+        e["grasp"]["mu"] = 0.6
+    configs.write_text(json.dumps(doc))
+    assert main([*argv[:-2], str(tmp_path / "dgb06"), "--json"]) == 0
+    printed = capsys.readouterr()
+    assert json.loads(printed.out)["planned_mu"] == [0.6] and "note" not in printed.err
 
 
 @pytest.mark.parametrize("case", ["barrett", "no-free", "missing"])

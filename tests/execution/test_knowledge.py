@@ -85,6 +85,45 @@ def test_forces_beyond_what_the_fingers_can_push_give_the_fallback(allegro_grasp
     assert raw.force_fallback is None and raw.forces.f_d.max() > limits.max()
 
 
+def test_the_distribution_asked_at_the_assumed_friction_then_the_planners_within_the_limits():
+    """Three contacts round the equator of a 5 cm ball (the GP's centre at its centre, gravity
+    along -z): held at the assumed mu 0.5 where the limits allow; with limits below that
+    distribution's largest force but above mu 0.8's (whose forces are smaller), at the planner's
+    0.8 with the reason; with limits below both, none; limits off, the first."""
+    from gpgrasp.execution.controller import ForceMargins, force_distribution
+    from gpgrasp.execution.knowledge import held_distribution
+
+    a = np.radians([0.0, 120.0, 240.0])
+    normals = np.column_stack([np.cos(a), np.sin(a), np.zeros(3)])
+    contacts = 0.05 * normals
+    s = TrialSettings(nominal_mass_kg=0.3)
+    kw = dict(planner_mu=0.8, com_m=np.zeros(3), fingers=("thumb", "index", "middle"))
+
+    def direct(mu):
+        return force_distribution(
+            contacts, normals, mass_kg=0.3, mu=mu, com_m=np.zeros(3), mass_rel_sigma=s.mass_rel_sigma,
+            mu_rel_sigma=s.mu_rel_sigma, margins=ForceMargins(safety=s.safety, f_min_n=s.f_min_n),
+        ).f_d  # fmt: skip
+
+    f05, f08 = direct(0.5), direct(0.8)
+    assert f08.max() < f05.max()  # more friction, less squeeze
+    f, why = held_distribution(contacts, normals, s, limits=np.full(3, 50.0), **kw)
+    assert why is None and f.mu == 0.5
+    np.testing.assert_allclose(f.f_d, f05)
+    between = np.full(3, 0.5 * (f05.max() + f08.max()))
+    f, why = held_distribution(contacts, normals, s, limits=between, **kw)
+    assert f.mu == 0.8 and why.startswith("eq. (28) at the planner's mu 0.8: eq. (28) asks")
+    np.testing.assert_allclose(f.f_d, f08)
+    f, why = held_distribution(contacts, normals, s, limits=np.full(3, 0.5 * f08.max()), **kw)
+    assert f is None and "its actuators push" in why
+    off = TrialSettings(nominal_mass_kg=0.3, respect_force_limits=False)
+    f, why = held_distribution(contacts, normals, off, limits=np.full(3, 1e-3), **kw)
+    assert why is None and f.mu == 0.5
+    equal = TrialSettings(nominal_mass_kg=0.3, fallback_forces="equal")  # no second friction
+    f, why = held_distribution(contacts, normals, equal, limits=between, **kw)
+    assert f is None and any(name in why for name in kw["fingers"]), why
+
+
 def test_fingertip_force_limits_saturate_one_servo():
     """At the limit along u, tau = J^T f puts exactly one joint at its torque limit, none beyond."""
     from gpgrasp.hands import Hand

@@ -1,4 +1,5 @@
-"""What the robot knows of the object besides the planned grasp: its mass, from the GP.
+"""What the robot knows of the object besides the planned grasp: its mass, from the GP; and the
+forces of eq. (28) it asks from that knowledge (:func:`held_distribution`).
 
 The desired forces of eq. (28) need the object's mass. The robot does not weigh the object before
 grasping it; it has the shape model. :func:`estimate_mass_kg` takes the volume enclosed by the GP's
@@ -13,6 +14,8 @@ from __future__ import annotations
 
 import os
 
+import numpy as np
+
 from .._validation import check_int, check_positive
 
 __all__ = [
@@ -20,6 +23,7 @@ __all__ = [
     "ESTIMATED_MASS_REL_SIGMA",
     "PRIOR_MASS_KG",
     "estimate_mass_kg",
+    "held_distribution",
     "mass_from_model",
 ]
 
@@ -76,3 +80,70 @@ def mass_from_model(model_path, relative_to=None, density_kg_m3: float = DENSITY
         ), f"GP volume of {path} x {density_kg_m3:g} kg/m^3"
     except ValueError as exc:
         return None, f"no estimate from {path}: {exc}"
+
+
+def held_distribution(
+    contacts_m,
+    normals,
+    settings,
+    *,
+    planner_mu: float,
+    com_m,
+    gravity_dir=(0.0, 0.0, -1.0),
+    limits=None,
+    fingers=None,
+):
+    """The distribution of eq. (28) the robot asks for a grasp, and why it is not the first choice:
+    ``(ForceDistribution or None, reason or None)``.
+
+    With the mass the robot knows (:meth:`TrialSettings.robot_mass`) about ``com_m`` (the GP's
+    centre), gravity along ``gravity_dir`` (the nominal pose's, object frame) and the settings'
+    margins, it takes the distribution at the friction it assumes (``settings.assumed_mu``, None:
+    ``planner_mu``) where one exists and asks no finger more than its limit (``limits`` (k,) N,
+    :meth:`~gpgrasp.hands.Hand.contact_force_limits`; none with ``settings.respect_force_limits``
+    off): reason None. Else, with ``settings.fallback_forces == "planner_mu"`` and ``planner_mu``
+    above the assumed friction, the same at ``planner_mu``: the reason why the first failed.
+    Else None and that reason; a trial then falls back on friction-only forces. ``fingers``
+    names the contacts in the reasons. Trials (:meth:`Trial.plan`) and the synthesis's hold
+    ranking (``SynthesisOptions.rank``) both ask through here.
+    """
+    from .controller import ForceMargins, force_distribution
+
+    mass_kg, mass_rel_sigma, _ = settings.robot_mass()
+    assumed = planner_mu if settings.assumed_mu is None else float(settings.assumed_mu)
+    use_limits = limits is not None and settings.respect_force_limits
+    names = list(fingers) if fingers is not None else [f"contact {i}" for i in range(len(normals))]
+
+    def at(mu):
+        try:
+            f = force_distribution(
+                contacts_m,
+                normals,
+                mass_kg=mass_kg,
+                mu=mu,
+                com_m=com_m,
+                gravity_dir=gravity_dir,
+                mass_rel_sigma=mass_rel_sigma,
+                mu_rel_sigma=settings.mu_rel_sigma,
+                margins=ForceMargins(safety=settings.safety, f_min_n=settings.f_min_n),
+            )
+        except ValueError as exc:
+            return None, str(exc)
+        if use_limits:
+            ratio = f.f_d / np.asarray(limits, dtype=np.float64)
+            worst = int(np.argmax(ratio))
+            if ratio[worst] > 1.0:
+                return None, (
+                    f"eq. (28) asks {f.f_d[worst]:.1f} N of {names[worst]}, over the "
+                    f"{limits[worst]:.1f} N its actuators push at the configured joints"
+                )
+        return f, None
+
+    forces, reason = at(assumed)
+    if forces is not None:
+        return forces, None
+    if settings.fallback_forces == "planner_mu" and planner_mu > assumed:
+        planned, _ = at(planner_mu)
+        if planned is not None:
+            return planned, f"eq. (28) at the planner's mu {planner_mu:g}: {reason}"
+    return None, reason

@@ -72,6 +72,7 @@ from .controller import (
     past_contact,
     search_distance,
 )
+from .knowledge import held_distribution
 from .scene import Scene, prepare_object
 from .settings import TrialSettings
 from .touch import (
@@ -583,27 +584,33 @@ class Trial:
                 self.q_open[cols] = hand.zero_pose[cols]
 
     def _desired_forces(self, centre_m: np.ndarray) -> tuple[ForceDistribution, str | None]:
-        """Eq. (28)'s distribution about the GP's centre with the mass and friction the robot
-        assumes (:meth:`TrialSettings.robot_mass`, ``assumed_mu``; never the simulated object's), or
-        the recorded friction-only fallback."""
+        """Eq. (28)'s distribution about the GP's centre as the robot asks it
+        (:func:`~gpgrasp.execution.knowledge.held_distribution`: the mass and friction it assumes,
+        never the simulated object's, within its fingers' force limits), or the recorded
+        friction-only fallback."""
         s, grasp = self.s, self.grasp
+        self._centre_m = centre_m
+        forces, reason = held_distribution(
+            grasp.contacts_m,
+            grasp.normals,
+            s,
+            planner_mu=grasp.mu,
+            com_m=centre_m,
+            gravity_dir=self._gravity_dir(),
+            limits=self._force_limits(),
+            fingers=self.fingers,
+        )
+        if forces is not None:
+            return forces, reason
         mass_kg, mass_rel_sigma, _ = s.robot_mass()
         mu = grasp.mu if s.assumed_mu is None else s.assumed_mu
-        self._centre_m = centre_m
-        try:
-            forces = self._forces_of(np.arange(grasp.k), raise_=True)
-            over = self._over_force_limits(forces.f_d)
-            if over is None:
-                return forces, None
-            reason = over
-        except ValueError as exc:  # recorded: the trial says its forces are the fallback's
-            reason = str(exc)
-        if s.fallback_forces == "planner_mu" and grasp.mu > mu:
-            planned = self._forces_of(np.arange(grasp.k), mu=grasp.mu)
-            if planned is not None and self._over_force_limits(planned.f_d) is None:
-                return planned, f"eq. (28) at the planner's mu {grasp.mu:g}: {reason}"
-        forces = _fallback_forces(grasp.normals, mass_kg, mass_rel_sigma, mu, s)
-        return forces, f"friction-only desired forces: {reason}"
+        return _fallback_forces(grasp.normals, mass_kg, mass_rel_sigma, mu, s), (
+            f"friction-only desired forces: {reason}"
+        )
+
+    def _gravity_dir(self) -> np.ndarray:
+        """Gravity in the robot's object frame (the nominal pose's)."""
+        return self.obj2world_nom[:3, :3].T @ np.array([0.0, 0.0, -1.0])
 
     def _force_limits(self) -> np.ndarray:
         """(k,) N the contact fingers' actuators push along their contacts' inward normals at the
@@ -615,45 +622,28 @@ class Trial:
             )
         return self._limits
 
-    def _over_force_limits(self, f_d) -> str | None:
-        """Where eq. (28) asks a finger for more than its actuators can push along its contact's
-        inward normal at the configured joints (:meth:`Hand.fingertip_force_limits`; the robot
-        knows its own hand), why; else None (and None with ``respect_force_limits`` off)."""
-        if not self.s.respect_force_limits:
-            return None
-        limits = self._force_limits()
-        worst = int(np.argmax(np.asarray(f_d) / limits))
-        if f_d[worst] <= limits[worst]:
-            return None
-        return (
-            f"eq. (28) asks {f_d[worst]:.1f} N of {self.fingers[worst]}, over the "
-            f"{limits[worst]:.1f} N its actuators push at the configured joints"
-        )
-
-    def _forces_of(self, fingers, raise_: bool = False, mu: float | None = None) -> ForceDistribution | None:
-        """Eq. (28)'s distribution on the planned contacts of ``fingers`` (indices) alone, or None
-        (``raise_``: the ValueError) where they cannot hold the assumed weight in their cones
-        (``mu``: that friction instead of the assumed one)."""
+    def _forces_of(self, fingers) -> ForceDistribution | None:
+        """Eq. (28)'s distribution on the planned contacts of ``fingers`` (indices, at least two)
+        alone at the assumed friction, or None where they cannot hold the assumed weight in their
+        cones (the touching fingers' share when the others found nothing)."""
         s, grasp = self.s, self.grasp
         mass_kg, mass_rel_sigma, _ = s.robot_mass()
         idx = np.asarray(fingers, dtype=int)
-        if len(idx) < 2 and not raise_:
+        if len(idx) < 2:
             return None
         try:
             return force_distribution(
                 grasp.contacts_m[idx],
                 grasp.normals[idx],
                 mass_kg=mass_kg,
-                mu=mu if mu is not None else grasp.mu if s.assumed_mu is None else s.assumed_mu,
+                mu=grasp.mu if s.assumed_mu is None else s.assumed_mu,
                 com_m=self._centre_m,
-                gravity_dir=self.obj2world_nom[:3, :3].T @ np.array([0.0, 0.0, -1.0]),
+                gravity_dir=self._gravity_dir(),
                 mass_rel_sigma=mass_rel_sigma,
                 mu_rel_sigma=s.mu_rel_sigma,
                 margins=ForceMargins(safety=s.safety, f_min_n=s.f_min_n),
             )
         except ValueError:
-            if raise_:
-                raise
             return None
 
     def settle(self, perturbation: dict) -> None:

@@ -528,44 +528,31 @@ def _ranked(gp, hand, kept: list, opt: SynthesisOptions) -> list:
 
 def _hold_forces(gp, hand, kept: list, opt: SynthesisOptions) -> None:
     """Each record's ``hold_force_n`` and ``hold_mu``: the distribution of eq. (28) that a trial's
-    robot would ask (:meth:`~gpgrasp.execution.trial.Trial._desired_forces`, its defaults), the
-    weight it assumes (the GP's volume times the density prior, its relative uncertainty, else
-    the trials' prior) about the GP's centre, at ``opt.hold_mu`` (the friction the trials assume)
-    and, where that finds none within the fingers' force limits at the record's joints
-    (:meth:`~gpgrasp.hands.Hand.contact_force_limits`), at the planner's ``opt.mu`` (the
-    trials' ``fallback_forces="planner_mu"``); ``hold_force_n`` is that distribution's largest
-    pad force, inf (``hold_mu`` None) where neither holds: the trial then falls back on the
-    friction-only equal split, which pushes a one-sided grasp out of the hand."""
-    from ..execution.controller import ForceMargins, force_distribution
-    from ..execution.knowledge import ESTIMATED_MASS_REL_SIGMA, PRIOR_MASS_KG, estimate_mass_kg
+    robot would ask (:func:`~gpgrasp.execution.knowledge.held_distribution`, the trials'
+    defaults): the weight it assumes (the GP's volume times the density prior, its relative
+    uncertainty, else the trials' prior) about the GP's centre, at ``opt.hold_mu`` (the friction
+    the trials assume) and, where that finds none within the fingers' force limits at the
+    record's joints (:meth:`~gpgrasp.hands.Hand.contact_force_limits`), at the planner's
+    ``opt.mu`` (the trials' ``fallback_forces="planner_mu"``); ``hold_force_n`` is that
+    distribution's largest pad force, inf (``hold_mu`` None) where neither holds: the trial then
+    falls back on the friction-only equal split, which pushes a one-sided grasp out of the hand."""
+    from ..execution.knowledge import held_distribution
+    from ..execution.settings import TrialSettings
 
     if not kept:
         return
+    settings = TrialSettings(assumed_mu=opt.hold_mu)
     try:
-        mass_kg = estimate_mass_kg(gp)
-    except ValueError:  # a GP surface that encloses nothing
-        mass_kg = PRIOR_MASS_KG
-    mus = (opt.hold_mu,) if opt.mu <= opt.hold_mu else (opt.hold_mu, opt.mu)
+        settings = settings.knowing(gp=gp)
+    except ValueError:  # a GP surface that encloses nothing: the trials' prior mass
+        pass
     for r in kept:
         normals = np.asarray(r["normals"], dtype=np.float64)
         limits = hand.contact_force_limits(r["joints"], r["fingers"], r["hand2obj"], normals)
-        r["hold_force_n"], r["hold_mu"] = math.inf, None
-        for mu in mus:
-            try:
-                f = force_distribution(
-                    r["contacts_m"],
-                    normals,
-                    mass_kg=mass_kg,
-                    mu=mu,
-                    com_m=gp.center_,
-                    mass_rel_sigma=ESTIMATED_MASS_REL_SIGMA,
-                    margins=ForceMargins(),
-                ).f_d
-            except ValueError:  # no distribution inside these cones
-                continue
-            if np.all(f <= limits):
-                r["hold_force_n"], r["hold_mu"] = float(np.max(f)), float(mu)
-                break
+        f, _ = held_distribution(
+            r["contacts_m"], normals, settings, planner_mu=opt.mu, com_m=gp.center_, limits=limits
+        )
+        r["hold_force_n"], r["hold_mu"] = (math.inf, None) if f is None else (float(np.max(f.f_d)), f.mu)
 
 
 def _with_approaches(hand, kept, sd, table_z_obj) -> list:

@@ -142,8 +142,8 @@ class TrialResult:
     far each fingertip went past its planned contact along its push direction,
     ``search_limit_m`` how far it was allowed to search;
     ``lifted`` is False where the closing failed (the reason says why: "finger missed", "joint
-    limit", "closing timeout") and the hand did not lift (``shift_m``, ``turn_deg`` and
-    ``hold_forces_n`` are then 0, every disturbance direction fails).
+    limit", "finger stopped short", "closing timeout") and the hand did not lift (``shift_m``,
+    ``turn_deg`` and ``hold_forces_n`` are then 0, every disturbance direction fails).
     ``touches``: with touch sensing on (the cell's ``"touch"``, :mod:`gpgrasp.execution.touch`),
     each contact finger's first touch and the free-space path of each finger that touched nothing,
     in the robot's object frame (the nominal pose); empty otherwise. ``grip_force_scale``: the

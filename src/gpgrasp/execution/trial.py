@@ -138,9 +138,9 @@ class TrialResult:
     friction coefficient they were planned with (``TrialSettings.assumed_mu``). Guarded closing
     (``TrialSettings.guarded``): ``finger_status`` per contact finger ("contact", "no contact",
     "finger missed", "joint limit", or "stopped short": off the object and never nearer than
-    :data:`SHORT_M` to its planned contact along its push direction, guarded or not), ``searched_m`` how
-    far each fingertip went past its planned contact along its push direction,
-    ``search_limit_m`` how far it was allowed to search;
+    :data:`SHORT_M` to its planned contact along its push direction, guarded or not),
+    ``searched_m`` how far each fingertip went past its planned contact along its push
+    direction, ``search_limit_m`` how far it was allowed to search;
     ``lifted`` is False where the closing failed (the reason says why: "finger missed", "joint
     limit", "finger stopped short", "closing timeout") and the hand did not lift (``shift_m``,
     ``turn_deg`` and ``hold_forces_n`` are then 0, every disturbance direction fails).

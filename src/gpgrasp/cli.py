@@ -1607,7 +1607,7 @@ def _cmd_export(args) -> int:
         print(
             f"note: {len(above)} of {len(chosen)} grasps were planned at mu {max(planned_mu):g}, above "
             f"DexGraspBench's {dgb.DGB_FRICTION:g}: a grasp in closure only above it cannot hold against "
-            "their pushes; 'gpgrasp run --mu 0.6' plans for their judge",
+            f"their pushes; 'gpgrasp run --mu {dgb.DGB_FRICTION:g}' plans for their judge",
             file=sys.stderr,
         )
     if args.json:

@@ -735,9 +735,9 @@ class Trial:
         forces = scene.finger_object_forces()
         in_contact = tuple(bool(contact["fingers"][i]) for i in self._finger_idx)
         never_near = searched < -SHORT_M  # never came near its planned contact
+        touching = self.f_filt >= s.contact_n  # what the pads sense
         failure = None
         if s.guarded:
-            touching = self.f_filt >= s.contact_n
             if touching.sum() < s.min_lift_fingers:  # nothing to lift with: the robot does not
                 failure = next((st for st in status if st in ("finger missed", "joint limit")), None)
                 short = (never_near & ~touching).any()  # what the robot knows: its tips, its pads
@@ -748,7 +748,7 @@ class Trial:
                     f_d = np.zeros(k)
                     f_d[touching] = held.f_d
                     ctl.targets = replace(ctl.targets, f_d=f_d)
-        final = _final_status(status, in_contact, self.f_filt >= s.contact_n, never_near)
+        final = _final_status(status, in_contact, touching, never_near)
         return _Closing(
             steps=steps,
             timed_out=not done,

@@ -7,6 +7,10 @@ poses. Figures per row:
 * ``pass``: the fraction of started syntheses that end collision-free (the stage-3 test on the
   GP's grid and the table, and no self-collision) with every contact pad within 2 mm of the GP
   surface and in form closure on the GP's normals;
+* ``realizable``: of the started syntheses, the fraction that end in a collision-free
+  configuration (the hand's links, itself and the table) with every contact pad within
+  ``REALIZABLE_PAD_M`` (2 mm) of the GP surface, whatever their closure, variance and normals:
+  issue 12's criterion, below the acceptance test's ``pass``, which adds those;
 * ``closure_true``: of those, the fraction in frictional form closure on the TRUE mesh's normals
   at the pads' closest points (mu 0.8, the LP of planning/wrenches.py). Only this judge reads the
   true mesh;
@@ -42,6 +46,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit, machine, parser
 
+REALIZABLE_PAD_M = 0.002  # issue 12: every contact pad within 2 mm of the GP surface
 BUILTIN = ["cylinder", "jug", "spray_bottle", "sphere", "box"]
 _SHARED = ["/work/shared/objects", str(Path(__file__).resolve().parents[2] / "shared" / "objects")]
 SHARED = {
@@ -198,6 +203,7 @@ def run_one(label, source, hand, seeds, seed, starts, stage3=True, overrides=Non
         "started": res.started,
         "passed": len(passed),
         "pass": len(passed) / max(res.started, 1),
+        "realizable": _realizable(at) / max(res.started, 1),
         "pass_stage3_seeds": _frac(kinds["stage3"]),
         "pass_sampled_seeds": _frac(kinds["sampled"]),
         "started_sampled": len(kinds["sampled"]),
@@ -235,6 +241,14 @@ def _settings(pairs) -> dict:
 def _median_ms(rows, key):
     secs = [t for r in rows for t in r[key]]
     return 1e3 * float(np.median(secs)) if secs else None
+
+
+def _realizable(attempts) -> int:
+    """How many ``attempts`` ended collision-free with every pad within ``REALIZABLE_PAD_M``."""
+    return sum(
+        not a["collision"] and not a["self_collision"] and max(a["pad_distance_m"]) <= REALIZABLE_PAD_M
+        for a in attempts
+    )
 
 
 def _frac(attempts):
@@ -319,6 +333,7 @@ def main(argv=None):
         "seeds": a.seeds,
         "starts": a.starts,
         "pass_overall": passed / max(started, 1),
+        "realizable_overall": sum(r["realizable"] * r["started"] for r in rows) / max(started, 1),
         "closure_true_overall": (true_n / passed) if passed else None,
         "ms_median_of_rows": float(np.median(ms)) if ms else None,
         "cpu_ms_median_of_rows": float(np.median(cpu)) if cpu else None,
@@ -356,6 +371,7 @@ def main(argv=None):
         "started",
         "passed",
         "pass",
+        "realizable",
         "closure_true",
         "ms_median",
         "cpu_ms_median",

@@ -271,7 +271,7 @@ def test_narrowed_cones_and_the_hold_ranking(cylinder_gp):
     """Cones narrowed by the normals' uncertainty keep a subset of the passing solves (the same
     solves, a stricter test); the hold ranking orders the kept ones by eq. (28)'s largest force."""
     gp, table = cylinder_gp
-    base = dict(seeds=3, max_configurations=10, plan_approach=False)
+    base = dict(seeds=3, max_configurations=10, plan_approach=False, max_normal_spread_deg=None)
     plain = synthesize_grasps(gp, "allegro", table_z_obj=table, options=SynthesisOptions(**base))
     robust = synthesize_grasps(
         gp, "allegro", table_z_obj=table, options=SynthesisOptions(normal_margin_sigmas=3.0, **base)
@@ -283,7 +283,10 @@ def test_narrowed_cones_and_the_hold_ranking(cylinder_gp):
     # a cap on the normal's turn within 5 mm of each pad: a subset again, the turn recorded
     for cap in (30.0, 5.0):
         spread = synthesize_grasps(
-            gp, "allegro", table_z_obj=table, options=SynthesisOptions(max_normal_spread_deg=cap, **base)
+            gp,
+            "allegro",
+            table_z_obj=table,
+            options=SynthesisOptions(**{**base, "max_normal_spread_deg": cap}),
         )
         assert [a["closure"] for a in plain.attempts] == [a["closure"] for a in spread.attempts]
         for a, b in zip(spread.attempts, plain.attempts, strict=True):

@@ -94,7 +94,7 @@ class SynthesisOptions:
     tilt is checked against the cap plus the tangency's tolerance (off: the pad's nominal
     point on the surface, the sphere entering it by ``r (1 - cos tilt)`` and the controllers' x_c
     ``2 r sin(tilt / 2)`` beside it).
-    ``max_normal_spread_deg`` (None, the default: off) rejects a solve where the GP's normal
+    ``max_normal_spread_deg`` (40, the default; None: off) rejects a solve where the GP's normal
     turns by more than that within ``normal_spread_m`` of a pad
     (:meth:`~gpgrasp.shape.gpis.GPIS.normal_spread`; 5 mm, the object-pose error of the trials):
     the finger lands within that error of its planned point, and near an edge the GP rounds off
@@ -160,7 +160,13 @@ class SynthesisOptions:
     # 36 against 41 with the fingers' force limits, 57 against 59 with the Allegro's servos at
     # kp 24; the Barrett passed 1 of 21 against 3
     rolling_pads: bool = False
-    max_normal_spread_deg: float | None = None
+    # chosen on the tuning set (built-in objects' partial views, seeds 0, 1, 3 and 4, Allegro, 3
+    # grasps x 5 trials, 2026-12-21): lifted 175 of 295 trials at 40 degrees, 170 of 295 at 30,
+    # 163 of 300 off; the box 35 of 55 at 30 against 22 of 60 (its pads on the edges the GP rounds
+    # off, where the GP's normal is 50-70 degrees off the true one, held in closure on the GP and
+    # dropped). Of the 308 started syntheses 59.7 %, 56.2 % and 70.1 % passed, 98.9 %, 100 % and
+    # 96.3 % of those in closure on the true mesh's normals
+    max_normal_spread_deg: float | None = 40.0
     normal_spread_m: float = 0.005
     ipopt: dict | None = None
 

@@ -1028,6 +1028,7 @@ def flag_cases(v: dict, out: str):
     for base in (run, demo):
         cases += [
             (base, "--s-thresh", POSITIVE),
+            (base, "--mu", POSITIVE),
             (base, "--starts", _ints_below(1)),
             (base, "--grasps", _ints_below(1)),
             (base, "--trials", _ints_below(1)),

@@ -455,6 +455,8 @@ def _pipeline_from_args(args):
         s_thresh=args.s_thresh,
         s_thresh_relative=args.s_thresh_relative,
         normal_thresh_deg=_check_normal_thresh(args.normal_thresh),
+        mu=args.mu,
+        normal_turn_deg=args.normal_turn,
         controller=args.controller,
         select=args.select,
         **({} if args.planner is None else {"planner": args.planner}),
@@ -533,6 +535,20 @@ def _add_pipeline_args(p: argparse.ArgumentParser, *, quick_default: bool, azimu
     p.add_argument("--noise", type=float, default=0.0, help="depth noise std, metres (default 0)")
     _add_s_thresh_args(p)
     _add_normal_args(p)
+    p.add_argument(
+        "--mu",
+        type=float,
+        default=0.8,
+        help="friction coefficient the grasps are planned at, both routes (default 0.8)",
+    )
+    p.add_argument(
+        "--normal-turn",
+        type=float,
+        default=None,
+        metavar="DEG",
+        help="hand route: reject a synthesized grasp where the GP's normal turns more than DEG "
+        "within 5 mm of a pad (default 40: SynthesisOptions.max_normal_spread_deg; 180 lifts it)",
+    )
     p.add_argument(
         "--controller",
         choices=("uncertainty", "position", "both"),
@@ -1490,6 +1506,7 @@ _NUMERIC_FLAGS: dict = {
     "fit_samples": ("--fit-samples", _at_least(1)),
     "cv": ("--cv", _cv_folds),
     "pad_angle": ("--pad-angle", _in_range(0.0, 180.0, open_lo=True)),
+    "normal_turn": ("--normal-turn", _in_range(0.0, 180.0, open_lo=True)),
     "max_radius": ("--max-radius", _nonnegative),
     "hold_fraction": ("--hold-fraction", _in_range(0.0, 1.0)),
     "table_z": ("--table-z", _finite),

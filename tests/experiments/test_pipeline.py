@@ -1,6 +1,7 @@
 """`gpgrasp run`: quick defaults lift the cylinder and write every file; a seed is a result; bad input."""
 
 import json
+from types import SimpleNamespace
 
 import pytest
 
@@ -63,6 +64,8 @@ def test_the_same_seed_gives_the_same_summary(runs):
         (["run", "cylinder", "--starts", "0"], "--starts"),
         (["run", "cylinder", "--distance", "-1"], "--distance"),
         (["demo", "--noise", "-0.01"], "--noise"),
+        (["run", "cylinder", "--mu", "0"], "--mu"),
+        (["run", "cylinder", "--normal-turn", "200"], "--normal-turn"),
     ],
 )
 def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys, argv, match):
@@ -80,10 +83,20 @@ def test_an_unwritable_result_folder_is_refused(tmp_path, capsys):
 
 def test_the_runs_friction_reaches_the_hand_routes_synthesis():
     """``gpgrasp run --mu`` plans the contacts and synthesizes the hand route at that friction."""
-    from gpgrasp.experiments.pipeline import synthesis_options
+    from gpgrasp.cli import _pipeline_from_args, build_parser
+    from gpgrasp.experiments.pipeline import _Stages, synthesis_options
     from gpgrasp.synthesis import SynthesisOptions
 
     assert synthesis_options(mu=0.6).mu == 0.6
     assert synthesis_options(s_thresh=0.05).mu == SynthesisOptions().mu
     with pytest.raises(ValueError, match="mu"):
         synthesis_options(mu=-0.1)
+    # from the command line: --mu and --normal-turn reach the hand route's options
+    args = build_parser().parse_args(["run", "cylinder", "--mu", "0.6", "--normal-turn", "25"])
+    cfg = _pipeline_from_args(args)
+    assert (cfg.mu, cfg.normal_turn_deg) == (0.6, 25.0)
+    opts = _Stages._synthesis_options(SimpleNamespace(cfg=cfg, s_thresh=cfg.s_thresh))
+    assert (opts.mu, opts.max_normal_spread_deg) == (0.6, 25.0)
+    plain = _pipeline_from_args(build_parser().parse_args(["run", "cylinder"]))
+    opts = _Stages._synthesis_options(SimpleNamespace(cfg=plain, s_thresh=plain.s_thresh))
+    assert (opts.mu, opts.max_normal_spread_deg) == (0.8, SynthesisOptions().max_normal_spread_deg)

@@ -72,16 +72,23 @@ STAGE3_FALLBACK_TRIED = 64
 
 
 def synthesis_options(
-    sampled: int = SYNTHESIS_SEEDS, keep: int = 3, s_thresh: float | None = None, mu: float | None = None
+    sampled: int = SYNTHESIS_SEEDS,
+    keep: int = 3,
+    s_thresh: float | None = None,
+    mu: float | None = None,
+    normal_turn_deg: float | None = None,
 ):
     """The hand route's :class:`~gpgrasp.synthesis.SynthesisOptions`: ``sampled`` sampled
-    approaches, ``keep`` configurations kept, the planner's variance bound ``s_thresh`` and
-    friction ``mu`` (each default the synthesis's own)."""
+    approaches, ``keep`` configurations kept, the planner's variance bound ``s_thresh``, friction
+    ``mu`` and cap on the GP normal's turn at the pads ``normal_turn_deg``
+    (``max_normal_spread_deg``; each default the synthesis's own)."""
     from ..synthesis import SynthesisOptions
 
     extra = {} if s_thresh is None else {"s_thresh": float(s_thresh)}
     if mu is not None:
         extra["mu"] = float(mu)
+    if normal_turn_deg is not None:
+        extra["max_normal_spread_deg"] = float(normal_turn_deg)
     return SynthesisOptions(seeds=int(sampled), max_configurations=int(keep), **extra)
 
 
@@ -147,6 +154,7 @@ class Pipeline:
     s_thresh_relative: float | None = None
     normal_thresh_deg: float | None = None  # the paper's planner, as PlannerSettings (a test checks)
     mu: float = 0.8
+    normal_turn_deg: float | None = None  # the synthesis's own cap (SynthesisOptions)
     controller: str = "both"
     select: str = "confident"
     planner: str = "hand"
@@ -173,6 +181,11 @@ class Pipeline:
 
             check_normal_thresh_deg(self.normal_thresh_deg)
         check_positive("mu", self.mu)
+        if (
+            self.normal_turn_deg is not None
+            and not 0.0 < check_positive("normal_turn_deg", self.normal_turn_deg) <= 180.0
+        ):
+            raise ValueError(f"normal_turn_deg must be in (0, 180] degrees, got {self.normal_turn_deg!r}")
         if self.mass_kg is not None:
             check_positive("mass_kg", self.mass_kg)
         check_positive("distance_m", self.distance_m)
@@ -473,7 +486,12 @@ class _Stages:
         )
 
     def _synthesis_options(self):
-        return synthesis_options(keep=self.cfg.grasps, s_thresh=self.s_thresh, mu=self.cfg.mu)
+        return synthesis_options(
+            keep=self.cfg.grasps,
+            s_thresh=self.s_thresh,
+            mu=self.cfg.mu,
+            normal_turn_deg=self.cfg.normal_turn_deg,
+        )
 
     def _synthesize(self, seeds, signed_distance) -> tuple[list, dict]:
         """The hand route: synthesis from stage 3's ``seeds`` and sampled approaches;

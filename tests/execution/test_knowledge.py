@@ -91,7 +91,7 @@ def test_the_distribution_asked_at_the_assumed_friction_then_the_planners_within
     distribution's largest force but above mu 0.8's (whose forces are smaller), at the planner's
     0.8 with the reason; with limits below both, none; limits off, the first."""
     from gpgrasp.execution.controller import ForceMargins, force_distribution
-    from gpgrasp.execution.knowledge import held_distribution
+    from gpgrasp.execution.knowledge import held_distribution, robot_distribution
 
     a = np.radians([0.0, 120.0, 240.0])
     normals = np.column_stack([np.cos(a), np.sin(a), np.zeros(3)])
@@ -107,6 +107,10 @@ def test_the_distribution_asked_at_the_assumed_friction_then_the_planners_within
 
     f05, f08 = direct(0.5), direct(0.8)
     assert f08.max() < f05.max()  # more friction, less squeeze
+    # the robot's own distribution (the trials' touching fingers ask it too) is the direct one
+    np.testing.assert_allclose(robot_distribution(contacts, normals, s, mu=0.5, com_m=np.zeros(3)).f_d, f05)
+    with pytest.raises(ValueError):  # two pads 120 degrees apart cannot balance each other
+        robot_distribution(contacts[:2], normals[:2], s, mu=0.5, com_m=np.zeros(3))
     f, why = held_distribution(contacts, normals, s, limits=np.full(3, 50.0), **kw)
     assert why is None and f.mu == 0.5
     np.testing.assert_allclose(f.f_d, f05)

@@ -25,6 +25,7 @@ __all__ = [
     "estimate_mass_kg",
     "held_distribution",
     "mass_from_model",
+    "robot_distribution",
 ]
 
 #: The density assumed for an object the robot only sees (kg/m^3). Graspable household objects are
@@ -82,6 +83,28 @@ def mass_from_model(model_path, relative_to=None, density_kg_m3: float = DENSITY
         return None, f"no estimate from {path}: {exc}"
 
 
+def robot_distribution(contacts_m, normals, settings, *, mu: float, com_m, gravity_dir=(0.0, 0.0, -1.0)):
+    """Eq. (28)'s distribution (:func:`~gpgrasp.execution.controller.force_distribution`) on
+    ``contacts_m`` with the mass the robot knows (:meth:`TrialSettings.robot_mass`) and the
+    settings' uncertainty of friction and margins, at friction ``mu``, about ``com_m``, gravity
+    along ``gravity_dir``; the ValueError where these contacts cannot hold that weight in their
+    cones."""
+    from .controller import ForceMargins, force_distribution
+
+    mass_kg, mass_rel_sigma, _ = settings.robot_mass()
+    return force_distribution(
+        contacts_m,
+        normals,
+        mass_kg=mass_kg,
+        mu=mu,
+        com_m=com_m,
+        gravity_dir=gravity_dir,
+        mass_rel_sigma=mass_rel_sigma,
+        mu_rel_sigma=settings.mu_rel_sigma,
+        margins=ForceMargins(safety=settings.safety, f_min_n=settings.f_min_n),
+    )
+
+
 def held_distribution(
     contacts_m,
     normals,
@@ -107,26 +130,13 @@ def held_distribution(
     names the contacts in the reasons. Trials (:meth:`Trial.plan`) and the synthesis's hold
     ranking (``SynthesisOptions.rank``) both ask through here.
     """
-    from .controller import ForceMargins, force_distribution
-
-    mass_kg, mass_rel_sigma, _ = settings.robot_mass()
     assumed = planner_mu if settings.assumed_mu is None else float(settings.assumed_mu)
     use_limits = limits is not None and settings.respect_force_limits
     names = list(fingers) if fingers is not None else [f"contact {i}" for i in range(len(normals))]
 
     def at(mu):
         try:
-            f = force_distribution(
-                contacts_m,
-                normals,
-                mass_kg=mass_kg,
-                mu=mu,
-                com_m=com_m,
-                gravity_dir=gravity_dir,
-                mass_rel_sigma=mass_rel_sigma,
-                mu_rel_sigma=settings.mu_rel_sigma,
-                margins=ForceMargins(safety=settings.safety, f_min_n=settings.f_min_n),
-            )
+            f = robot_distribution(contacts_m, normals, settings, mu=mu, com_m=com_m, gravity_dir=gravity_dir)
         except ValueError as exc:
             return None, str(exc)
         if use_limits:

@@ -65,14 +65,12 @@ from .controller import (
     GRAVITY_M_S2,
     FingerTargets,
     ForceDistribution,
-    ForceMargins,
     balanced_squeeze,
     finger_targets,
-    force_distribution,
     past_contact,
     search_distance,
 )
-from .knowledge import held_distribution
+from .knowledge import held_distribution, robot_distribution
 from .scene import Scene, prepare_object
 from .settings import TrialSettings
 from .touch import (
@@ -627,21 +625,17 @@ class Trial:
         alone at the assumed friction, or None where they cannot hold the assumed weight in their
         cones (the touching fingers' share when the others found nothing)."""
         s, grasp = self.s, self.grasp
-        mass_kg, mass_rel_sigma, _ = s.robot_mass()
         idx = np.asarray(fingers, dtype=int)
         if len(idx) < 2:
             return None
         try:
-            return force_distribution(
+            return robot_distribution(
                 grasp.contacts_m[idx],
                 grasp.normals[idx],
-                mass_kg=mass_kg,
+                s,
                 mu=grasp.mu if s.assumed_mu is None else s.assumed_mu,
                 com_m=self._centre_m,
                 gravity_dir=self._gravity_dir(),
-                mass_rel_sigma=mass_rel_sigma,
-                mu_rel_sigma=s.mu_rel_sigma,
-                margins=ForceMargins(safety=s.safety, f_min_n=s.f_min_n),
             )
         except ValueError:
             return None

@@ -162,7 +162,7 @@ class SynthesisOptions:
     rolling_pads: bool = False
     # chosen on the tuning set (built-in objects' partial views, seeds 0, 1, 3 and 4, Allegro, 3
     # grasps x 5 trials, 2026-12-21): lifted 175 of 295 trials at 40 degrees, 170 of 295 at 30,
-    # 163 of 300 off; the box 35 of 55 at 30 against 22 of 60 (its pads on the edges the GP rounds
+    # 163 of 300 off; the box 35 of 55 at 30 and 40 against 22 of 60 (its pads on the edges the GP rounds
     # off, where the GP's normal is 50-70 degrees off the true one, held in closure on the GP and
     # dropped). Of the 308 started syntheses 59.7 %, 56.2 % and 70.1 % passed, 98.9 %, 100 % and
     # 96.3 % of those in closure on the true mesh's normals

@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from gpgrasp._pool import THREAD_ENV, Progress, imap, start_method, worker_count
+from gpgrasp._pool import THREAD_ENV, Background, Progress, imap, start_method, worker_count
 
 
 def seeded_draw(seed: int) -> dict:
@@ -23,6 +23,27 @@ def thread_state(_item) -> dict:
         "threads": max((lib["num_threads"] for lib in threadpool_info()), default=1),
         "env": {name: os.environ.get(name) for name in THREAD_ENV},
     }
+
+
+def write_after(path: str, delay_s: float) -> None:
+    """A top-level background function: ``path`` written after ``delay_s`` seconds, with the
+    worker's thread environment in it."""
+    import time
+
+    time.sleep(delay_s)
+    with open(path, "w") as fh:
+        fh.write(repr({name: os.environ.get(name) for name in THREAD_ENV}))
+
+
+def test_background_work_lands_and_a_stopped_one_leaves_nothing(tmp_path):
+    done = tmp_path / "done.txt"
+    with Background(write_after, str(done), 0.0) as job:
+        assert job.wait(timeout=60)
+    assert eval(done.read_text()) == {name: "1" for name in THREAD_ENV}  # one BLAS thread
+    late = tmp_path / "late.txt"
+    job = Background(write_after, str(late), 30.0)
+    job.stop()  # an interrupted run: the process ends now, before it writes
+    assert job.wait(timeout=0) and not late.exists()
 
 
 def test_results_come_in_item_order_and_do_not_depend_on_the_workers():

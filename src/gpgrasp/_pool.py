@@ -25,7 +25,16 @@ from dataclasses import dataclass
 
 from ._validation import check_int
 
-__all__ = ["THREAD_ENV", "Progress", "imap", "limit_threads", "one_thread", "start_method", "worker_count"]
+__all__ = [
+    "THREAD_ENV",
+    "Background",
+    "Progress",
+    "imap",
+    "limit_threads",
+    "one_thread",
+    "start_method",
+    "worker_count",
+]
 
 #: The variables that set the thread count of the BLAS and OpenMP libraries as they load.
 THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
@@ -65,6 +74,41 @@ def limit_threads() -> None:
     except ImportError:
         return
     threadpool_limits(1)
+
+
+class Background:
+    """``fn(*args)`` in one background process (the pool's start method, one BLAS thread), for
+    work whose result lands on disk (a cache): :meth:`wait` joins it, :meth:`stop` ends it
+    early (an interrupted run leaves no process behind). Use it as a context manager."""
+
+    def __init__(self, fn: Callable, *args):
+        import multiprocessing as mp
+
+        ctx = mp.get_context(start_method())
+        with _thread_env():
+            self._proc = ctx.Process(target=_background_start, args=(fn, args), daemon=True)
+            self._proc.start()
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Wait for the work to end (at most ``timeout`` seconds): whether it has."""
+        self._proc.join(timeout)
+        return not self._proc.is_alive()
+
+    def stop(self) -> None:
+        if self._proc.is_alive():
+            self._proc.terminate()
+        self._proc.join()
+
+    def __enter__(self) -> Background:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+def _background_start(fn, args) -> None:
+    limit_threads()
+    fn(*args)
 
 
 def _worker_start(initializer, initargs) -> None:

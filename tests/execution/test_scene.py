@@ -141,3 +141,32 @@ def test_servo_kp_sets_every_joint_servos_stiffness(hand_name, allegro, barrett)
     np.testing.assert_allclose(torque, np.clip(5.0 * 0.05, *m.actuator_forcerange.T * gear), rtol=1e-6)
     with pytest.raises(ValueError, match="servo_kp"):
         SceneOptions(servo_kp=0.0)
+
+
+def test_pieces_warmed_in_the_background_are_the_trials_pieces(tmp_path, monkeypatch):
+    """The pipeline decomposes the simulated object in a background process while it plans
+    (``warm_pieces``): the cache it fills is the one ``prepare_object`` reads, so the trial
+    runs no CoACD; a convex mesh needs no decomposition at all."""
+    from gpgrasp._pool import Background
+    from gpgrasp.execution.scene import pieces_cached, warm_pieces
+
+    monkeypatch.setenv("GPGRASP_CACHE_DIR", str(tmp_path))
+    a = trimesh.creation.box(extents=[0.08, 0.02, 0.02])
+    b = trimesh.creation.box(extents=[0.02, 0.02, 0.08])
+    b.apply_translation([-0.03, 0.0, 0.03])
+    path = tmp_path / "ell.stl"
+    trimesh.boolean.union([a, b], engine="manifold").export(path)
+    obj = load_object(str(path))
+    assert not pieces_cached(obj, SceneOptions())
+    with Background(warm_pieces, str(path), SceneOptions().to_dict()) as job:
+        assert job.wait(timeout=120)
+    assert pieces_cached(obj, SceneOptions())
+    assert not pieces_cached(obj, SceneOptions(coacd_max_hulls=5))  # another decomposition
+    import coacd
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("CoACD ran although the pieces were warmed")
+
+    monkeypatch.setattr(coacd, "run_coacd", refuse)
+    assert len(prepare_object(obj).pieces) >= 2
+    assert pieces_cached(load_object("sphere"), SceneOptions())  # convex: nothing to decompose

@@ -222,6 +222,33 @@ def convex_pieces(mesh: trimesh.Trimesh, mesh_hash: str, threshold: float = 0.05
     return pieces
 
 
+def pieces_cached(obj: GraspObject, options: SceneOptions | None = None) -> bool:
+    """Whether :func:`prepare_object` finds ``obj``'s convex pieces without a decomposition: the
+    mesh is convex, or CoACD's pieces for it are in the cache (an unclosed mesh: False)."""
+    options = options or SceneOptions()
+    mesh = obj.mesh
+    if not (mesh.is_watertight and mesh.is_winding_consistent):
+        return False
+    if mesh.is_convex:
+        return True
+    name = f"{obj.mesh_hash[:32]}-{options.coacd_threshold:g}-{options.coacd_max_hulls}.npz"
+    return (cache_dir() / "coacd" / name).is_file()
+
+
+def warm_pieces(source: str, options: dict | None = None) -> None:
+    """Decompose the object ``source`` (a built-in name or a mesh path) into the cache, as the
+    trials will need it (:func:`prepare_object` with the scene options ``options``, a
+    :meth:`SceneOptions.to_dict`): run in a background process while the pipeline plans, so
+    that the first run on a new mesh does not wait for CoACD after planning. Errors are left to
+    the trial that needs the pieces, which raises them where they belong."""
+    from ..objects import load_object
+
+    try:
+        prepare_object(load_object(source), options=SceneOptions.from_dict(options))
+    except Exception:  # the execution stage repeats it and reports the error
+        pass
+
+
 def prepare_object(
     obj: GraspObject,
     *,

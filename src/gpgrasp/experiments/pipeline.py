@@ -261,11 +261,14 @@ def run_pipeline(cfg: Pipeline, obj_source, out, *, progress: bool = False) -> P
     obj = load_object(obj_source)  # an unknown object fails here, before anything is written
     hand = Hand.load(cfg.hand)
     tmp = _prepare_out(out)
+    warm = _warm_pieces(obj)
     try:
         stages = _Stages(cfg, obj, hand, tmp, progress)
         stages.model()
         stages.plan()
         stages.configure()
+        if warm is not None:  # the true object's convex pieces, decomposed while planning
+            warm.wait()
         stages.execute()
         stages.touch()
         stages.report()
@@ -281,7 +284,25 @@ def run_pipeline(cfg: Pipeline, obj_source, out, *, progress: bool = False) -> P
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    finally:
+        if warm is not None:
+            warm.stop()
     return result
+
+
+def _warm_pieces(obj):
+    """A background process decomposing the simulated object into the cache (CoACD, 10-60 s on
+    a scanned mesh) while the robot's stages run, or None where the pieces are cached already.
+    Only the simulation reads them: the robot's stages never see the true mesh."""
+    from .._pool import Background
+    from ..execution import TrialSettings
+    from ..execution.scene import pieces_cached, warm_pieces
+
+    scene = TrialSettings().scene
+    if pieces_cached(obj, scene):
+        return None
+    source = obj.name if obj.source == "builtin" else obj.source
+    return Background(warm_pieces, source, scene.to_dict())
 
 
 class _Stages:

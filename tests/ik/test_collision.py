@@ -154,6 +154,26 @@ def test_grid_evaluated_in_a_band_equals_the_grid_evaluated_everywhere(name):
             SignedDistanceGrid.from_gp(gp, coarse=bad)
 
 
+def test_the_inside_distance_on_its_box_equals_the_whole_grids_transform():
+    """The grid's inside distance is computed on the inside's bounding box and one cell beyond:
+    the same values as the transform of the whole grid, for blobs inside the grid, touching its
+    border on one side and filling it."""
+    from scipy.ndimage import distance_transform_edt
+
+    from gpgrasp.ik.collision import _inside_distance
+
+    rng = np.random.default_rng(7)
+    g = np.stack(np.meshgrid(*[np.arange(30)] * 3, indexing="ij"), axis=-1)
+    for centre, radius in (((12, 15, 14), 6.0), ((3, 15, 15), 7.5), ((20, 9, 26), 5.0)):
+        inside = np.linalg.norm(g - centre, axis=-1) + rng.uniform(-1, 1, g.shape[:3]) <= radius
+        full = distance_transform_edt(inside, sampling=0.002) - 0.001
+        np.testing.assert_array_equal(_inside_distance(inside, 0.002)[inside], full[inside])
+    every = np.ones((6, 7, 8), dtype=bool)
+    every[0, 0, 0] = False
+    full = distance_transform_edt(every, sampling=0.002) - 0.001
+    np.testing.assert_array_equal(_inside_distance(every, 0.002)[every], full[every])
+
+
 # ----------------------------------------------------------------------------- the clearance
 def test_table_plane(allegro):
     from gpgrasp.ik.collision import HandClearance

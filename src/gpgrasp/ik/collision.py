@@ -176,7 +176,7 @@ class SignedDistanceGrid:
                 inside &= ~dropped
                 first = np.where(dropped, np.abs(first), first)  # a dropped bubble is outside
         far_out = distance_transform_edt(~inside, sampling=h) - 0.5 * h  # outside: to the inside
-        far_in = distance_transform_edt(inside, sampling=h) - 0.5 * h  # inside: to the outside
+        far_in = _inside_distance(inside, h)  # inside: to the outside
         far = np.where(inside, -far_in, far_out)
         # blend: the first-order value within a cell of the surface, the transform beyond two
         t = np.clip(np.abs(far) / h - 1.0, 0.0, 1.0)
@@ -237,6 +237,26 @@ class SignedDistanceGrid:
                 dx = dxy[:, 0] * (1 - fz) + dxy[:, 1] * fz
                 g[on] = np.column_stack([dx, dy, dz]) / self.spacing_m
         return (d, g) if grad else d
+
+
+def _inside_distance(inside: np.ndarray, h: float) -> np.ndarray:
+    """The distance transform of ``inside`` (the distance of each inside point to the nearest
+    outside one, less half a cell; 0 outside it is not read), computed on the inside's bounding
+    box with one cell beyond it on every side: the nearest outside point of an inside point
+    lies within that box (its border is outside), so the values are those of the whole grid's
+    transform at a fraction of its cost (the object fills a small part of the grid)."""
+    from scipy.ndimage import distance_transform_edt
+
+    idx = np.argwhere(inside)
+    lo = np.maximum(idx.min(axis=0) - 1, 0)
+    hi = np.minimum(idx.max(axis=0) + 2, inside.shape)
+    box = tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))
+    sub = inside[box]
+    out = np.zeros(inside.shape)
+    if sub.all():  # the inside reaches the grid's border: no outside point in the box
+        return distance_transform_edt(inside, sampling=h) - 0.5 * h
+    out[box] = distance_transform_edt(sub, sampling=h) - 0.5 * h
+    return out
 
 
 BAND_CELLS = 4.0  # half-width of the GP grid's evaluated band, in coarse cells (see _band_prediction)

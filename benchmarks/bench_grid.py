@@ -9,6 +9,10 @@ grid twice as sparse plus the band around the surface (``coarse=2``, the default
 grid's points, the share of them the band evaluates, the best wall seconds of each and their
 ratio, the largest difference of the two grids (0: the same grid). A re-grasp round rebuilds the
 grid after every GP update (issue 14: a round under 1 s on 2 cores).
+
+Then the default grid built with the inside's distance transform over the whole grid
+(``whole_s``, before 2026-12-21) and over the inside's bounding box (``box_s``, the default),
+alternately, their ratio ``box_speedup`` and whether the grids are the same (``box_same``).
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ import time
 import numpy as np
 
 from _common import emit, parser, shared_objects
+from gpgrasp.ik import collision
 from gpgrasp.ik.collision import SignedDistanceGrid
 from gpgrasp.objects import BUILTIN_OBJECTS, load_object
 from gpgrasp.shape.gpis import GPIS
@@ -38,6 +43,34 @@ def counted(gp, coarse: int) -> tuple[SignedDistanceGrid, int]:
         return SignedDistanceGrid.from_gp(gp, coarse=coarse), n[0]
     finally:
         del gp.predict
+
+
+def _whole_inside_distance(inside, h):
+    from scipy.ndimage import distance_transform_edt
+
+    return distance_transform_edt(inside, sampling=h) - 0.5 * h
+
+
+def box_against_whole(gp, repeats: int) -> dict:
+    """The default grid with the inside's transform over its box against the whole grid."""
+    box_fn = collision._inside_distance
+    best = {"whole": np.inf, "box": np.inf}
+    grids = {}
+    try:
+        for _ in range(repeats):
+            for name, fn in (("whole", _whole_inside_distance), ("box", box_fn)):
+                collision._inside_distance = fn
+                t = time.perf_counter()
+                grids[name] = SignedDistanceGrid.from_gp(gp)
+                best[name] = min(best[name], time.perf_counter() - t)
+    finally:
+        collision._inside_distance = box_fn
+    return {
+        "whole_s": round(best["whole"], 3),
+        "box_s": round(best["box"], 3),
+        "box_speedup": round(best["whole"] / best["box"], 2),
+        "box_same": bool(np.array_equal(grids["whole"].values_m, grids["box"].values_m)),
+    }
 
 
 def main() -> None:
@@ -69,6 +102,7 @@ def main() -> None:
                 "band_s": round(best[2], 3),
                 "speedup": round(best[1] / best[2], 2),
                 "max_diff_m": float(np.abs(band.values_m - every.values_m).max()),
+                **box_against_whole(gp, args.repeats),
             }
         )
     emit(
@@ -79,6 +113,8 @@ def main() -> None:
         {
             "speedup_median": float(np.median([r["speedup"] for r in rows])),
             "max_diff_m": max(r["max_diff_m"] for r in rows),
+            "box_speedup_median": float(np.median([r["box_speedup"] for r in rows])),
+            "box_same_everywhere": all(r["box_same"] for r in rows),
         },
     )
 

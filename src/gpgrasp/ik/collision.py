@@ -161,9 +161,9 @@ class SignedDistanceGrid:
         n = int(np.ceil(2 * r_m / h)) + 1
         origin = gp.center_ - 0.5 * (n - 1) * h
         axis = np.arange(n) * h
-        G = origin + np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), axis=-1).reshape(-1, 3)
-        f_d, first = _band_prediction(gp, G, origin, h, n, float(kappa), _check_coarse(coarse))
-        ball = np.linalg.norm(G - gp.center_, axis=1) <= r_m
+        f_d, first = _band_prediction(gp, origin, axis, h, n, float(kappa), _check_coarse(coarse))
+        sq = [((origin[d] + axis) - gp.center_[d]) ** 2 for d in range(3)]  # |G - centre| per axis
+        ball = (np.sqrt(sq[0][:, None, None] + sq[1][None, :, None] + sq[2][None, None, :]) <= r_m).ravel()
         inside = ((f_d < 0) & ball).reshape(n, n, n)
         first = np.where(ball, first, np.inf).reshape(n, n, n)
         if not inside.any():
@@ -277,10 +277,18 @@ def _first_order(gp, points, kappa: float) -> tuple[np.ndarray, np.ndarray]:
     return f_d, f_d / w * gp.scale_
 
 
-def _band_prediction(gp, G, origin, h: float, n: int, kappa: float, coarse: int):
-    """f_d and its first-order distance (metres) at the grid points ``G`` (n^3, 3), ``origin + h
-    (i, j, k)`` with ``n`` points a side, flattened: the GP evaluated where the surface may be,
-    the sign elsewhere.
+def _grid_points(origin, axis, flat) -> np.ndarray:
+    """The grid points ``origin + (axis[i], axis[j], axis[k])`` (m, 3) at the flat indices
+    ``flat`` of the grid of ``len(axis)`` points a side (C order)."""
+    n = len(axis)
+    i, j, k = np.unravel_index(flat, (n, n, n))
+    return origin + np.column_stack([axis[i], axis[j], axis[k]])
+
+
+def _band_prediction(gp, origin, axis, h: float, n: int, kappa: float, coarse: int):
+    """f_d and its first-order distance (metres) at the grid points ``origin + (axis[i],
+    axis[j], axis[k])`` (``axis`` = h (0, ..., n - 1)), flattened: the GP evaluated where the
+    surface may be, the sign elsewhere.
 
     The GP is evaluated on every ``coarse``-th point (one more row beyond the grid where it does
     not divide). A fine point is in the band unless all 8 corners of its coarse cell have one
@@ -289,7 +297,7 @@ def _band_prediction(gp, G, origin, h: float, n: int, kappa: float, coarse: int)
     transform) and the first-order distance is infinite (the grid does not use it more than two
     fine cells from the surface, well inside the band). ``coarse=1`` evaluates every point."""
     if coarse == 1:
-        return _first_order(gp, G, kappa)
+        return _first_order(gp, _grid_points(origin, axis, np.arange(n**3)), kappa)
     m = -(-(n - 1) // coarse) + 1  # coarse points a side, covering the fine grid
     cidx = np.stack(np.meshgrid(*[np.arange(m) * coarse] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
     cf, cfirst = _first_order(gp, origin + h * cidx, kappa)
@@ -308,7 +316,7 @@ def _band_prediction(gp, G, origin, h: float, n: int, kappa: float, coarse: int)
     first = np.full(n**3, np.inf)
     band = np.flatnonzero(~(out_f | in_f))
     if len(band):
-        f_d[band], first[band] = _first_order(gp, G[band], kappa)
+        f_d[band], first[band] = _first_order(gp, _grid_points(origin, axis, band), kappa)
     return f_d, first
 
 

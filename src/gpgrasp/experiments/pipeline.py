@@ -267,7 +267,8 @@ def run_pipeline(cfg: Pipeline, obj_source, out, *, progress: bool = False) -> P
         stages.model()
         stages.plan()
         stages.configure()
-        if warm is not None:  # the true object's convex pieces, decomposed while planning
+        if warm is not None and not warm.wait(0):  # the true object's pieces, decomposed while planning
+            stages._say("      waiting for the simulated object's convex pieces (CoACD)")
             warm.wait()
         stages.execute()
         stages.touch()

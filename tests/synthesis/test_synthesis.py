@@ -383,3 +383,113 @@ def test_a_reused_nlp_gives_the_same_syntheses(cylinder_gp):
     assert np.array_equal(touched.center_, gp.center_) and touched.scale_ == gp.scale_
     nlp = S._nlp_for(touched, hand, tuple(hand.contact_fingers), opts, table)
     assert nlp.gp is touched and len(S._NLP_CACHE) == 1
+
+
+def test_opposition_axis_is_the_axis_the_hand_closes_across():
+    """The Barrett's finger 3 closes against fingers 1 and 2 along the palm's y; the Allegro's
+    thumb against its index and middle fingers, from below the index towards the middle."""
+    from gpgrasp.synthesis.seeds import (
+        CLOSE_FROM,
+        CLOSE_STEPS,
+        _closing_path,
+        home_preshape,
+        opposition_axis,
+        preshape_joints,
+    )
+
+    for name, expected in (("barrett", [0.0, 1.0]), ("allegro", None)):
+        hand = Hand.load(name)
+        lo, hi = hand.joint_limits.T
+        q = lo + CLOSE_FROM * (hi - lo)
+        pre = preshape_joints(hand)
+        q[pre] = home_preshape(hand)[pre]
+        a = opposition_axis(hand, tuple(hand.contact_fingers), q)
+        assert np.isclose(np.linalg.norm(a), 1.0)
+        if expected is not None:
+            assert abs(abs(a @ expected) - 1.0) < 1e-9
+        else:  # half closed, the thumb's pad to the fingers' lies along the axis within 30 degrees
+            J, _ = _closing_path(hand, tuple(hand.contact_fingers), q)
+            P, _ = hand.fk(J[CLOSE_STEPS // 2], hand.contact_fingers)
+            d = P[0, 1:, :2].mean(axis=0) - P[0, 0, :2]
+            assert abs(a @ d) / np.linalg.norm(d) > np.cos(np.radians(30.0))
+    assert np.all(home_preshape(Hand.load("allegro")) >= Hand.load("allegro").joint_limits[:, 0])
+
+
+def test_aligned_rolls_put_the_opposition_across_the_narrow_side():
+    """A slab 10 cm by 4 cm seen along z: the narrow direction is its 4 cm side, whatever the
+    slab's turn about z, and both aligned rolls put the hand's opposition axis along it."""
+    from gpgrasp.synthesis.seeds import (
+        _approach_rotation,
+        aligned_rolls,
+        home_preshape,
+        narrow_direction,
+        opposition_axis,
+    )
+
+    rng = np.random.default_rng(5)
+    hand = Hand.load("barrett")
+    q = home_preshape(hand)
+    fingers = tuple(hand.contact_fingers)
+    a = opposition_axis(hand, fingers, q)
+    for turn in (0.0, 0.7, 2.0):
+        c, s = np.cos(turn), np.sin(turn)
+        long_ax, short_ax = np.array([c, s, 0.0]), np.array([-s, c, 0.0])
+        uv = rng.uniform(-1, 1, (400, 2)) * [0.05, 0.02]
+        P = uv[:, :1] * long_ax + uv[:, 1:] * short_ax + rng.normal(0, 0.002, (400, 1)) * [0, 0, 1]
+        normal = np.array([0.0, 0.0, 1.0])
+        u = narrow_direction(P, normal)
+        assert abs(abs(u @ short_ax) - 1.0) < 0.01
+        for roll in aligned_rolls(hand, fingers, q, P, normal):
+            R = _approach_rotation(normal, roll)
+            assert abs(abs((R[:, :2] @ a) @ short_ax) - 1.0) < 0.01
+
+
+def test_far_side_point_is_where_the_line_leaves_the_object(cylinder_gp):
+    """Through the cylinder (radius 35 mm) from a side point along its inward normal: the line
+    leaves it on the opposite side, with the outward normal there; a line that misses gives None."""
+    from gpgrasp.synthesis.seeds import far_side_point
+
+    gp, _ = cylinder_gp
+    sd = SignedDistanceGrid.from_gp(gp)
+    p, n = np.array([0.035, 0.0, 0.06]), np.array([1.0, 0.0, 0.0])
+    q, m = far_side_point(sd, p, n)
+    assert abs(q[0] + 0.035) < 0.006 and abs(q[1]) < 0.006 and abs(q[2] - 0.06) < 1e-9
+    assert m @ -n > np.cos(np.radians(20.0))
+    assert far_side_point(sd, np.array([0.3, 0.0, 0.06]), np.array([0.0, 1.0, 0.0])) is None
+
+
+def test_aligned_tries_find_the_barretts_side_grasp_of_the_cylinder():
+    """On the whole cylinder (a full view) the Barrett closes its pads round the side only with
+    fingers 1 and 2 side by side and the palm's y across the axis: the aligned tries find such
+    seeds from more approach points than the random ones alone (seeded; several seeds)."""
+    obj = load_object("cylinder")
+    cloud = sample_surface(obj.mesh, 200, np.random.default_rng(0))
+    gp = GPIS().fit(cloud.points, cloud.normals)
+    sd = SignedDistanceGrid.from_gp(gp)
+    hand = Hand.load("barrett")
+    counts = {}
+    for aligned in (False, True):
+        opt = SynthesisOptions(aligned_tries=aligned)
+        counts[aligned] = sum(
+            len(closing_seeds(gp, hand, 12, np.random.default_rng(s), sd, table_z_obj=0.0, options=opt)[0])
+            for s in range(3)
+        )
+    assert counts[True] >= counts[False] + 2, counts
+
+
+def test_far_side_approaches_come_after_the_seen_ones(cylinder_gp):
+    """``far_side`` 1: every sampled seen point also gives its far side's point, after the seen
+    ones, facing away from it; 0 draws exactly the seen points (and the same random stream)."""
+    from gpgrasp.synthesis.seeds import _approach_points
+
+    gp, table = cylinder_gp
+    sd = SignedDistanceGrid.from_gp(gp)
+    P0, N0 = _approach_points(gp, 10, np.random.default_rng(3), table, sd, 0.0)
+    P1, N1 = _approach_points(gp, 10, np.random.default_rng(3), table, sd, 1.0)
+    assert len(P0) == 10 and np.array_equal(P1[:10], P0) and np.array_equal(N1[:10], N0)
+    assert len(P1) > 10 and np.all(N1[10:, 2] > -0.3)  # none facing under the table
+    side = np.abs(N0[:, 2]) < 0.5  # the cylinder's side: its far point lies across the axis
+    assert side.any()
+    for p, n in zip(P0[side], N0[side], strict=True):
+        d = np.linalg.norm(P1[10:] - (p - 0.07 * n), axis=1).min()
+        assert d < 0.01  # across the 7 cm cylinder along the inward normal

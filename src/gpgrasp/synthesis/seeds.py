@@ -47,15 +47,47 @@ def preshape_joints(hand) -> np.ndarray:
     return np.array(sorted(set(np.flatnonzero(count > 1).tolist()) | first), dtype=np.int64)
 
 
-def _approach_points(gp, n, rng, table_z_obj):
+def _approach_points(gp, n, rng, table_z_obj, sd=None, far_side=0.0):
     """``n`` seen surface points and their outward normals to approach; points whose normal
-    points under the table are not taken."""
+    points under the table are not taken. With ``far_side`` > 0 (and the grid ``sd``), that
+    share of them also gives the far side's point of the line through the object along the
+    point's inward normal, with the grid's outward normal there (:func:`far_side_point`),
+    after the ``n``: the palm then comes from behind the seen side and the fingers close round
+    onto it."""
     P, N = gp.surface_points_m, gp.normals_
     ok = N[:, 2] > -0.3 if table_z_obj is not None else np.ones(len(P), dtype=bool)
     if n == 0 or not ok.any():
         return np.zeros((0, 3)), np.zeros((0, 3))
     idx = np.flatnonzero(ok)[rng.integers(ok.sum(), size=n)]
-    return P[idx], N[idx]
+    P, N = P[idx], N[idx]
+    if far_side > 0 and sd is not None:
+        far = [far_side_point(sd, P[i], N[i]) for i in np.flatnonzero(rng.random(n) < far_side)]
+        far = [f for f in far if f is not None and (table_z_obj is None or f[1][2] > -0.3)]
+        if far:
+            P = np.concatenate([P, [f[0] for f in far]])
+            N = np.concatenate([N, [f[1] for f in far]])
+    return P, N
+
+
+def far_side_point(sd, point, normal, reach_m: float = 0.3, step_m: float = 0.002):
+    """Where the line from the surface ``point`` along its inward ``-normal`` leaves the grid's
+    object again: ``(point, outward unit normal)`` there, or None where it does not within
+    ``reach_m``."""
+    t = np.arange(step_m, reach_m, step_m)
+    line = np.asarray(point)[None] - t[:, None] * np.asarray(normal)[None]
+    inside = sd(line) <= 0.0
+    if not inside.any():
+        return None
+    k0 = int(np.argmax(inside))
+    out = np.flatnonzero(~inside[k0:])
+    if not len(out):
+        return None
+    q = line[k0 + int(out[0])]
+    _, g = sd(q[None], grad=True)
+    length = float(np.linalg.norm(g[0]))
+    if length <= 0:
+        return None
+    return q, g[0] / length
 
 
 def _approach_rotation(normal, roll):
@@ -67,6 +99,48 @@ def _approach_rotation(normal, roll):
     y = np.cross(z, x)
     xr = np.cos(roll) * x + np.sin(roll) * y
     return np.column_stack([xr, np.cross(z, xr), z])
+
+
+def home_preshape(hand) -> np.ndarray:
+    """The hand's home pose (every joint at 0, the model's zero) clipped into the joint limits:
+    the Barrett's fingers 1 and 2 side by side opposite finger 3, the Allegro's fingers straight
+    and its thumb at its least rotation."""
+    lo, hi = hand.joint_limits[:, 0], hand.joint_limits[:, 1]
+    return np.clip(np.zeros(hand.dof), lo, hi)
+
+
+def opposition_axis(hand, fingers, q_pre) -> np.ndarray:
+    """The unit direction (2,) in the palm's xy plane along which the contact pads of ``fingers``
+    spread most, half-closed from the preshape ``q_pre``: the axis the hand closes across (the
+    Barrett's finger 3 against fingers 1 and 2, the Allegro's thumb against its fingers)."""
+    J, _ = _closing_path(hand, fingers, q_pre)
+    pads, _ = hand.fk(J[CLOSE_STEPS // 2][None], fingers)
+    xy = pads[0, :, :2] - pads[0, :, :2].mean(axis=0)
+    _, vec = np.linalg.eigh(xy.T @ xy)
+    return vec[:, -1]
+
+
+def narrow_direction(points, normal) -> np.ndarray:
+    """The unit direction (3,) across the plane normal to ``normal`` along which ``points``
+    (n, 3) are narrowest (the smallest principal axis of their projection): where a hand
+    approaching along ``-normal`` can close across the object."""
+    x0, y0 = _approach_rotation(normal, 0.0)[:, :2].T
+    P = np.asarray(points, dtype=np.float64)
+    uv = np.column_stack([P @ x0, P @ y0])
+    uv -= uv.mean(axis=0)
+    _, vec = np.linalg.eigh(uv.T @ uv)
+    return vec[0, 0] * x0 + vec[1, 0] * y0
+
+
+def aligned_rolls(hand, fingers, q_pre, points, normal) -> np.ndarray:
+    """The two rolls about the approach along ``-normal`` (:func:`_approach_rotation`) that put
+    the hand's :func:`opposition_axis` (from ``q_pre``) along the :func:`narrow_direction` of
+    ``points``, in either sense."""
+    a = opposition_axis(hand, fingers, q_pre)
+    x0, y0 = _approach_rotation(normal, 0.0)[:, :2].T
+    u = narrow_direction(points, normal)
+    r = float(np.arctan2(u @ y0, u @ x0) - np.arctan2(a[1], a[0]))
+    return np.array([r, r + np.pi])
 
 
 def _closing_path(hand, fingers, q_pre):
@@ -179,13 +253,20 @@ def closing_seeds(
 
     opt = options or SynthesisOptions()
     fingers = tuple(fingers or hand.contact_fingers)
-    ps, ns = _approach_points(gp, int(n), rng, table_z_obj)
+    ps, ns = _approach_points(gp, int(n), rng, table_z_obj, sd, opt.far_side)
     lo, hi = hand.joint_limits[:, 0], hand.joint_limits[:, 1]
     pre = preshape_joints(hand)
     centre = np.asarray(gp.center_, dtype=np.float64)
+    home = lo + CLOSE_FROM * (hi - lo)
+    home[pre] = home_preshape(hand)[pre]
     out = []
     for p, nrm in zip(ps, ns, strict=True):
         parts = []
+        if opt.aligned_tries:  # the home preshape, closing across the object's narrow side
+            for roll in aligned_rolls(hand, fingers, home, gp.surface_points_m, nrm):
+                r = _close_one(hand, fingers, sd, _approach_rotation(nrm, roll), p, home, centre)
+                if r is not None:
+                    parts.append(r)
         for _ in range(opt.closing_tries):
             R = _approach_rotation(nrm, rng.uniform(0.0, 2.0 * np.pi))
             q = lo + CLOSE_FROM * (hi - lo)

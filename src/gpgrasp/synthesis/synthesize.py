@@ -28,7 +28,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from .._validation import check_int, check_positive
+from .._validation import check_int, check_nonnegative, check_positive
 
 __all__ = ["RANKINGS", "SynthesisOptions", "SynthesisResult", "synthesize_grasps"]
 
@@ -65,7 +65,24 @@ class SynthesisOptions:
     closed hand still enters the object or the table deeper than this, a pad is more than
     ``screen_angle_deg`` off the surface normal or its variance is above ``screen_variance``
     (the screen of :mod:`~gpgrasp.synthesis.seeds`, each approach closed with ``closing_tries``
-    rolls and preshapes) before it is solved; ``plan_approach`` plans each kept configuration's
+    random rolls and preshapes) before it is solved; ``aligned_tries`` (on by default since
+    2026-12-21) adds two closings per approach, from the hand's home preshape with the axis
+    its pads close across along the seen surface's narrowest extent
+    (:func:`~gpgrasp.synthesis.seeds.aligned_rolls`): the Barrett closes round a cylinder only
+    with fingers 1 and 2 side by side (spread 0, never drawn from the central 60 % of its range)
+    and its palm's y within about 20 degrees of across the axis. ``far_side`` (0.5 by default
+    since 2026-12-21) adds, for that share of the sampled approach points, the far side's point
+    of the line through the object along the point's inward normal
+    (:func:`~gpgrasp.synthesis.seeds.far_side_point`): the palm behind the seen side, the
+    Barrett's pads closing round onto it, where its variance is low. Both chosen on the tuning
+    set (the built-in objects' partial views, ``bench_synthesis.py --seeds 12 --starts 64
+    --execute 5 --grasps 3``, seeds 0 and 1 for the Barrett, 0, 1, 3 and 4 for the Allegro): the
+    Barrett's syntheses started 20, 29 with the aligned tries and 45 with both, realizable 3, 7
+    and 13, passed 2, 3 and 8, lifted 6 of 10, 11 of 15 and 31 of 35 trials (0.5 of the points
+    moved to the far side instead of added: 31 started, 9 realizable, 20 of 20 lifted); the
+    Allegro lifted 175 of 295 trials with the aligned tries (as without) and 171 with both,
+    passed 184 and 211 of 310 and 329, in closure on the true mesh 98.9 % and 96.7 %.
+    ``plan_approach`` plans each kept configuration's
     pre-grasp on the GP (as stage 3 does; the execution approaches along it); ``solve_closure``
     carries eq. (13) with its cone weights phi into the solve (off: the solve reaches the
     surface, the cones and the clearances, and the closure LP judges the result);
@@ -136,6 +153,8 @@ class SynthesisOptions:
     screen_angle_deg: float = 60.0
     screen_variance: float | None = 0.06
     closing_tries: int = 8
+    aligned_tries: bool = True
+    far_side: float = 0.5
     plan_approach: bool = True
     quality_nfev: int = 0
     solve_closure: bool = True
@@ -193,6 +212,10 @@ class SynthesisOptions:
             check_positive(name, getattr(self, name))
         check_positive("hold_mu", self.hold_mu)
         check_positive("normal_spread_m", self.normal_spread_m)
+        if not 0.0 <= check_nonnegative("far_side", self.far_side) <= 1.0:
+            raise ValueError(f"far_side must be in [0, 1], got {self.far_side}")
+        if not isinstance(self.aligned_tries, bool):
+            raise ValueError(f"aligned_tries must be True or False, got {self.aligned_tries!r}")
         if self.max_normal_spread_deg is not None and not 0.0 < self.max_normal_spread_deg <= 180.0:
             raise ValueError(f"max_normal_spread_deg must be in (0, 180], got {self.max_normal_spread_deg}")
         if self.closure_mu is not None:
@@ -371,6 +394,8 @@ _NOT_IN_NLP = frozenset(
         "screen_angle_deg",
         "screen_variance",
         "closing_tries",
+        "aligned_tries",
+        "far_side",
         "max_nfev",
         "quality_nfev",
     }

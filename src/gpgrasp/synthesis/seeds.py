@@ -8,7 +8,10 @@
   approach-and-close, on the GP's signed-distance grid), at the palm standoff where the hand
   ends clearest; seeds whose hand still enters the object or the table deeper than
   ``screen_depth_m`` (the stage-3 coarse screen, ``SCREEN_SPACING_M`` points) are dropped
-  before any solve.
+  before any solve. Besides random rolls and preshapes, two closings from the hand's home
+  preshape with its opposition axis across the seen surface's narrowest extent
+  (:func:`aligned_rolls`), and approaches from the far side of the object
+  (:func:`far_side_point`) for a share of the points.
 
 The robot knows only the GP: both read the GP (and its grid), never a true mesh.
 """
@@ -132,11 +135,11 @@ def narrow_direction(points, normal) -> np.ndarray:
     return vec[0, 0] * x0 + vec[1, 0] * y0
 
 
-def aligned_rolls(hand, fingers, q_pre, points, normal) -> np.ndarray:
+def aligned_rolls(hand, fingers, q_pre, points, normal, axis=None) -> np.ndarray:
     """The two rolls about the approach along ``-normal`` (:func:`_approach_rotation`) that put
-    the hand's :func:`opposition_axis` (from ``q_pre``) along the :func:`narrow_direction` of
-    ``points``, in either sense."""
-    a = opposition_axis(hand, fingers, q_pre)
+    the hand's :func:`opposition_axis` (from ``q_pre``; ``axis`` if given) along the
+    :func:`narrow_direction` of ``points``, in either sense."""
+    a = opposition_axis(hand, fingers, q_pre) if axis is None else np.asarray(axis)
     x0, y0 = _approach_rotation(normal, 0.0)[:, :2].T
     u = narrow_direction(points, normal)
     r = float(np.arctan2(u @ y0, u @ x0) - np.arctan2(a[1], a[0]))
@@ -239,10 +242,12 @@ def closing_seeds(
     gp, hand, n: int, rng: np.random.Generator, sd, *, fingers=None, table_z_obj=None, options=None
 ):
     """Up to ``n`` seeds ``(hand2obj (b, 4, 4), joints (b, dof), score (b,))`` from ``n``
-    sampled approach points (see the module), the best first; ``sd`` the GP's grid.
+    sampled approach points (see the module), and one more from each far-side point
+    ``options.far_side`` adds, the best first; ``sd`` the GP's grid.
 
-    Per point, ``options.closing_tries`` rolls about the approach and preshapes are closed and
-    the best kept. Preshape joints are drawn uniform in the central 60 % of their ranges; the
+    Per point, ``options.closing_tries`` rolls about the approach and preshapes are closed
+    (with ``options.aligned_tries`` two more: the home preshape at the :func:`aligned_rolls`)
+    and the best kept. Preshape joints are drawn uniform in the central 60 % of their ranges; the
     flexion joints of the contact fingers close; the other fingers stay at the path's start. A
     closed seed is kept when the screen's depth is at most ``options.screen_depth_m``, every pad
     within ``options.screen_angle_deg`` of the grid's normal and the GP's variance at every pad
@@ -259,11 +264,12 @@ def closing_seeds(
     centre = np.asarray(gp.center_, dtype=np.float64)
     home = lo + CLOSE_FROM * (hi - lo)
     home[pre] = home_preshape(hand)[pre]
+    axis = opposition_axis(hand, fingers, home) if opt.aligned_tries else None
     out = []
     for p, nrm in zip(ps, ns, strict=True):
         parts = []
         if opt.aligned_tries:  # the home preshape, closing across the object's narrow side
-            for roll in aligned_rolls(hand, fingers, home, gp.surface_points_m, nrm):
+            for roll in aligned_rolls(hand, fingers, home, gp.surface_points_m, nrm, axis):
                 r = _close_one(hand, fingers, sd, _approach_rotation(nrm, roll), p, home, centre)
                 if r is not None:
                     parts.append(r)

@@ -240,13 +240,16 @@ def warm_pieces(source: str, options: dict | None = None) -> None:
     trials will need it (:func:`prepare_object` with the scene options ``options``, a
     :meth:`SceneOptions.to_dict`): run in a background process while the pipeline plans, so
     that the first run on a new mesh does not wait for CoACD after planning. Errors are left to
-    the trial that needs the pieces, which raises them where they belong."""
+    the trial that needs the pieces, which raises them where they belong, and so are warnings
+    (a repaired mesh)."""
     from ..objects import load_object
 
-    try:
-        prepare_object(load_object(source), options=SceneOptions.from_dict(options))
-    except Exception:  # the execution stage repeats it and reports the error
-        pass
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            prepare_object(load_object(source), options=SceneOptions.from_dict(options))
+        except Exception:  # the execution stage repeats it and reports the error
+            pass
 
 
 def prepare_object(

@@ -252,9 +252,9 @@ def _inside_distance(inside: np.ndarray, h: float) -> np.ndarray:
     hi = np.minimum(idx.max(axis=0) + 2, inside.shape)
     box = tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))
     sub = inside[box]
-    out = np.zeros(inside.shape)
-    if sub.all():  # the inside reaches the grid's border: no outside point in the box
+    if sub.all():  # the inside fills its box to the grid's border: no outside point in it
         return distance_transform_edt(inside, sampling=h) - 0.5 * h
+    out = np.zeros(inside.shape)
     out[box] = distance_transform_edt(sub, sampling=h) - 0.5 * h
     return out
 

@@ -72,7 +72,7 @@ def test_spec_contradicting_the_model(tmp_path):
         Hand.load(spec_with(tmp_path, "", "", text))
 
 
-EXTENT = "pad_extent_m = [-0.029, 0.009, -0.0085, 0.0085]"
+EXTENT = "pad_extent_m = [-0.037, 0.001, -0.0085, 0.0085]"
 
 
 def test_malformed_specs(tmp_path):
@@ -81,7 +81,7 @@ def test_malformed_specs(tmp_path):
         ('name = "barrett"', 'name = "barrett"\ncolour = "red"', "unknown keys \\['colour'\\]"),
         ("spread = [0.0, 3.14159265]", "spread = [3.0, 1.0]", "lower limit 3.0 must be below"),
         ("spread = [0.0, 3.14159265]", "spread = [0.0]", "limits must be \\[lower, upper\\]"),
-        ("tip_m = [0.040, 0.0, 0.0095]", "tip_m = [0.04, 0.0]", "'tip_m' must be three numbers"),
+        ("tip_m = [0.048, 0.0, 0.0095]", "tip_m = [0.048, 0.0]", "'tip_m' must be three numbers"),
         ("pad_normal = [0.0, 0.0, 1.0]", "pad_normal = [0.0, 0.0, 0.0]", "non-zero length"),
         ('contact_fingers = ["f1", "f2", "f3"]', 'contact_fingers = ["f1", "f4"]', "'f4' is not"),
         ('follows = "f1_prox"', 'follows = "f1_dist"', "not an actuated joint"),
@@ -89,11 +89,11 @@ def test_malformed_specs(tmp_path):
         ("pad_axis = [1.0, 0.0, 0.0]", "pad_axis = [0.0, 0.0, 2.0]", "not be parallel to 'pad_normal'"),
         ("pad_axis = [1.0, 0.0, 0.0]", "pad_axis = [1.0, 0.0]", "'pad_axis' must be three numbers"),
         (
-            "pad_extent_m = [-0.029, 0.009, -0.0085, 0.0085]",
+            "pad_extent_m = [-0.037, 0.001, -0.0085, 0.0085]",
             "pad_extent_m = [0.01, 0.02, -0.01, 0.01]",
             "lo <= 0",
         ),
-        ("pad_extent_m = [-0.029, 0.009, -0.0085, 0.0085]", "pad_extent_m = [-0.01, 0.01]", "lo <= 0"),
+        ("pad_extent_m = [-0.037, 0.001, -0.0085, 0.0085]", "pad_extent_m = [-0.01, 0.01]", "lo <= 0"),
         ('pad_shape = "flat"', 'pad_shape = "sphere"', "belong to a flat pad"),
     ]
     for old, new, msg in cases:

@@ -70,18 +70,19 @@ class SynthesisOptions:
     its pads close across along the seen surface's narrowest extent
     (:func:`~gpgrasp.synthesis.seeds.aligned_rolls`): the Barrett closes round a cylinder only
     with fingers 1 and 2 side by side (spread 0, never drawn from the central 60 % of its range)
-    and its palm's y within about 20 degrees of across the axis. ``far_side`` (0.5 by default
-    since 2026-12-21) adds, for that share of the sampled approach points, the far side's point
-    of the line through the object along the point's inward normal
+    and its palm's y within about 20 degrees of across the axis. ``far_side`` (0, the default)
+    adds, for that share of the sampled approach points, the far side's point of the line
+    through the object along the point's inward normal
     (:func:`~gpgrasp.synthesis.seeds.far_side_point`): the palm behind the seen side, the
-    Barrett's pads closing round onto it, where its variance is low. Both chosen on the tuning
-    set (the built-in objects' partial views, ``bench_synthesis.py --seeds 12 --starts 64
-    --execute 5 --grasps 3``, seeds 0 and 1 for the Barrett, 0, 1, 3 and 4 for the Allegro): the
-    Barrett's syntheses started 20, 29 with the aligned tries and 45 with both, realizable 3, 7
-    and 13, passed 2, 3 and 8, lifted 6 of 10, 11 of 15 and 31 of 35 trials (0.5 of the points
-    moved to the far side instead of added: 31 started, 9 realizable, 20 of 20 lifted); the
-    Allegro lifted 175 of 295 trials with the aligned tries (as without) and 171 with both,
-    passed 184 and 211 of 310 and 329, in closure on the true mesh 98.9 % and 96.7 %.
+    pads closing round onto it. Both measured on the tuning set (the built-in objects' partial
+    views, ``bench_synthesis.py --seeds 12 --starts 64 --execute 5 --grasps 3``, seeds 0 and 1
+    for the Barrett, 0, 1, 3 and 4 for the Allegro; the Barrett's contact point then 40 mm along
+    its distal link): the Barrett's syntheses started 20, 29 with the aligned tries and 45 with
+    far side 0.5 too, realizable 3, 7 and 13, passed 2, 3 and 8, lifted 6 of 10, 11 of 15 and
+    31 of 35 trials; the Allegro lifted 175 of 295 trials with the aligned tries (as without)
+    and 171 with far side 0.5. far side 0.5 is not the default: with it the re-grasp after a
+    deliberate miss (``tests/experiments/test_regrasp.py``) lifted in 1 of 3 seeds against 2
+    of 3, a re-plan from the far side missing again.
     ``plan_approach`` plans each kept configuration's
     pre-grasp on the GP (as stage 3 does; the execution approaches along it); ``solve_closure``
     carries eq. (13) with its cone weights phi into the solve (off: the solve reaches the
@@ -154,7 +155,7 @@ class SynthesisOptions:
     screen_variance: float | None = 0.06
     closing_tries: int = 8
     aligned_tries: bool = True
-    far_side: float = 0.5
+    far_side: float = 0.0
     plan_approach: bool = True
     quality_nfev: int = 0
     solve_closure: bool = True

@@ -65,7 +65,7 @@
             <joint name="f1_dist" class="distal"/>
             <geom name="f1_distal_link" size="0.022 0.0115 0.00825" pos="0.030 0 0.00125"
                   mass="0.045" material="bh_distal"/>
-            <site name="f1_tip" pos="0.040 0 0.0095" size="0.002" type="sphere"/>
+            <site name="f1_tip" pos="0.048 0 0.0095" size="0.002" type="sphere"/>
             <site name="f1_pad" pos="0.030 0 0.0095" size="0.026 0.0135 0.004" type="box"/>
           </body>
         </body>
@@ -84,7 +84,7 @@
             <joint name="f2_dist" class="distal"/>
             <geom name="f2_distal_link" size="0.022 0.0115 0.00825" pos="0.030 0 0.00125"
                   mass="0.045" material="bh_distal"/>
-            <site name="f2_tip" pos="0.040 0 0.0095" size="0.002" type="sphere"/>
+            <site name="f2_tip" pos="0.048 0 0.0095" size="0.002" type="sphere"/>
             <site name="f2_pad" pos="0.030 0 0.0095" size="0.026 0.0135 0.004" type="box"/>
           </body>
         </body>
@@ -99,7 +99,7 @@
           <joint name="f3_dist" class="distal"/>
           <geom name="f3_distal_link" size="0.022 0.0115 0.00825" pos="0.030 0 0.00125"
                 mass="0.045" material="bh_distal"/>
-          <site name="f3_tip" pos="0.040 0 0.0095" size="0.002" type="sphere"/>
+          <site name="f3_tip" pos="0.048 0 0.0095" size="0.002" type="sphere"/>
           <site name="f3_pad" pos="0.030 0 0.0095" size="0.026 0.0135 0.004" type="box"/>
         </body>
       </body>

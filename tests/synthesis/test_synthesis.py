@@ -240,6 +240,11 @@ def test_bad_options_are_value_errors():
     for bad in (-1.0, float("nan"), 40.0):  # 40 degrees: beyond the cone of mu 0.8 itself
         with pytest.raises(ValueError, match="normal_margin_deg"):
             SynthesisOptions(normal_margin_deg=bad)
+    for bad in (-0.1, 1.5, float("nan")):
+        with pytest.raises(ValueError, match="far_side"):
+            SynthesisOptions(far_side=bad)
+    with pytest.raises(ValueError, match="aligned_tries"):
+        SynthesisOptions(aligned_tries=1)
 
 
 def test_normal_margin_narrows_the_solve_cones_robustly():

@@ -191,7 +191,7 @@ def convex_pieces(mesh: trimesh.Trimesh, mesh_hash: str, threshold: float = 0.05
     """
     if mesh.is_convex:
         return ((np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)),)
-    path = cache_dir() / "coacd" / f"{mesh_hash[:32]}-{threshold:g}-{max_hulls}.npz"
+    path = _pieces_path(mesh_hash, threshold, max_hulls)
     if path.is_file():
         try:
             arrays, meta = load_versioned_npz(path, COACD_KIND, COACD_SCHEMA)
@@ -222,6 +222,11 @@ def convex_pieces(mesh: trimesh.Trimesh, mesh_hash: str, threshold: float = 0.05
     return pieces
 
 
+def _pieces_path(mesh_hash: str, threshold: float, max_hulls: int) -> Path:
+    """The cache file of a mesh's CoACD pieces (:func:`convex_pieces`)."""
+    return cache_dir() / "coacd" / f"{mesh_hash[:32]}-{threshold:g}-{max_hulls}.npz"
+
+
 def pieces_cached(obj: GraspObject, options: SceneOptions | None = None) -> bool:
     """Whether :func:`prepare_object` finds ``obj``'s convex pieces without a decomposition: the
     mesh is convex, or CoACD's pieces for it are in the cache (an unclosed mesh: False)."""
@@ -231,8 +236,7 @@ def pieces_cached(obj: GraspObject, options: SceneOptions | None = None) -> bool
         return False
     if mesh.is_convex:
         return True
-    name = f"{obj.mesh_hash[:32]}-{options.coacd_threshold:g}-{options.coacd_max_hulls}.npz"
-    return (cache_dir() / "coacd" / name).is_file()
+    return _pieces_path(obj.mesh_hash, options.coacd_threshold, options.coacd_max_hulls).is_file()
 
 
 def warm_pieces(source: str, options: dict | None = None) -> None:

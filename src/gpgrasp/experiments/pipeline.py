@@ -302,8 +302,12 @@ def _warm_pieces(obj):
     scene = TrialSettings().scene
     if pieces_cached(obj, scene):
         return None
-    source = obj.name if obj.source == "builtin" else obj.source
-    return Background(warm_pieces, source, scene.to_dict())
+    return Background(warm_pieces, _object_source(obj), scene.to_dict())
+
+
+def _object_source(obj) -> str:
+    """What the simulation loads the object from: a built-in's name, else its mesh path."""
+    return obj.name if obj.source == "builtin" else obj.source
 
 
 class _Stages:
@@ -686,7 +690,7 @@ class _Stages:
         return traces, [("Touch and re-grasp", table_html(rows))]
 
     def _object_source(self) -> str:
-        return self.obj.name if self.obj.source == "builtin" else self.obj.source
+        return _object_source(self.obj)
 
     def report(self) -> None:
         from ..hands.geometry import hand_link_meshes

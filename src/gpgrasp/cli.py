@@ -547,7 +547,8 @@ def _add_pipeline_args(p: argparse.ArgumentParser, *, quick_default: bool, azimu
         default=None,
         metavar="DEG",
         help="hand route: reject a synthesized grasp where the GP's normal turns more than DEG "
-        "within 5 mm of a pad (default 40: SynthesisOptions.max_normal_spread_deg; 180 lifts it)",
+        "within 5 mm of a rounded pad (default 40: SynthesisOptions.max_normal_spread_deg; 180 lifts "
+        "it; flat pads, the Barrett's, are not capped)",
     )
     p.add_argument(
         "--controller",

@@ -16,6 +16,7 @@ from gpgrasp.ik.collision import HandClearance, SignedDistanceGrid
 from gpgrasp.objects import load_object
 from gpgrasp.sensing import sample_surface
 from gpgrasp.shape.gpis import GPIS
+from gpgrasp.shape.modeling import ViewSpec, model_from_mesh
 from gpgrasp.synthesis import SynthesisOptions, closing_seeds, synthesize_grasps
 from gpgrasp.synthesis.gp_terms import clearance_terms, normal_uncertainty_terms, pad_terms
 from gpgrasp.synthesis.kinematics import HandExpressions, rotation_from_omega
@@ -342,6 +343,29 @@ def test_narrowed_cones_and_the_hold_ranking(cylinder_gp):
         for g in hv.grasps
     ]
     assert key == sorted(key) and len(hv.grasps) == len(held.grasps)
+
+
+def test_the_normal_turn_cap_spares_flat_pads():
+    """A flat pad meets a convex surface with its own face's normal, so the cap on the GP normal's
+    turn near a pad leaves the Barrett's (flat pads) passing solves as they are, turn recorded;
+    the Allegro's pads are rounded and capped."""
+    from gpgrasp.synthesis.synthesize import _rounded_pads
+
+    assert not _rounded_pads(Hand.load("barrett"), Hand.load("barrett").contact_fingers).any()
+    assert _rounded_pads(Hand.load("allegro"), Hand.load("allegro").contact_fingers).all()
+    obj = load_object("sphere")
+    gp = model_from_mesh(obj.mesh, ViewSpec(view="partial"), rng=np.random.default_rng(0), evaluate=False).gp
+    base = dict(seeds=6, max_configurations=10, plan_approach=False)
+    plain = synthesize_grasps(
+        gp, "barrett", table_z_obj=0.0, options=SynthesisOptions(**base, max_normal_spread_deg=None)
+    )
+    capped = synthesize_grasps(
+        gp, "barrett", table_z_obj=0.0, options=SynthesisOptions(**base, max_normal_spread_deg=5.0)
+    )
+    assert any(a["passed"] for a in plain.attempts)
+    assert [a["passed"] for a in capped.attempts] == [a["passed"] for a in plain.attempts]
+    turns = [max(a["normal_spread_deg"]) for a in capped.attempts if a["passed"]]
+    assert turns and max(turns) > 5.0  # passing although the surface turns beyond the cap
 
 
 def test_cone_weights_of_the_projection_balance_a_balanced_set(cylinder_gp):

@@ -119,7 +119,14 @@ class SynthesisOptions:
     (or a spurious fold of the GP) the normal it meets there is not the one planned. Narrowing
     each pad's cone by that turn instead left 10 % and 4.5 % of the syntheses passing on the
     tuning set's seeds 0 and 1 (the GP's normal turns 8-10 degrees within 5 mm even on the
-    cylinder's sides, and three pads seldom stay in closure at the mu 0.5 that leaves).
+    cylinder's sides, and three pads seldom stay in closure at the mu 0.5 that leaves). The cap
+    applies to rounded pads only (``FingerSpec.pad_shape`` ``"sphere"``, the Allegro's): a flat
+    pad (the Barrett's) meets a convex surface with its own face's normal wherever on the face it
+    lands, so the surface's turn under it moves the contact point, not the normal. Measured on
+    the Barrett's tuning seeds 0 and 1 (``--hands barrett --workers 1``, copy of ``src`` at
+    e302884 with the cap off): passing syntheses 10 -> 20 of 58 started, trials lifted 23 of 40
+    -> 49 of 80 (the sphere 30 of 30); on evaluation seed 2 (the shared meshes too) the same 10
+    grasps passed and lifted the same 75 of 100.
     """
 
     seeds: int = 16
@@ -488,9 +495,10 @@ def _judge(gp, hand, nlp, checker, fingers, x, par, opt) -> dict:
         )
         mu_eff = narrowed_mu(opt.mu, margin, opt.cone_edges)
         robust = form_closure(primitive_wrenches(pads_n, normals, mu_eff, opt.cone_edges)).closure
-    spread = None
+    spread, turned = None, False
     if opt.max_normal_spread_deg is not None:  # the normal may turn this much where the pad lands
         spread = np.degrees(gp.normal_spread(pads_m, opt.normal_spread_m))
+        turned = bool(np.any(spread[_rounded_pads(hand, fingers)] > opt.max_normal_spread_deg))
     _, U = hand.fk(joints, fingers)
     cos = -np.einsum("ij,kj,ki->k", hand2obj[:3, :3], U[0], normals)
     ang = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
@@ -501,7 +509,7 @@ def _judge(gp, hand, nlp, checker, fingers, x, par, opt) -> dict:
         and ct.closure
         and robust
         and pr.cov.max() <= opt.s_thresh * 1.05
-        and (spread is None or spread.max() <= opt.max_normal_spread_deg)
+        and not turned
         and (not opt.rolling_pads or ang.max() <= opt.pad_angle_deg + ROLLING_TANGENCY_DEG)
     )
     return {
@@ -533,6 +541,13 @@ def _judge(gp, hand, nlp, checker, fingers, x, par, opt) -> dict:
         "mu": opt.mu,
         "s_thresh": opt.s_thresh,
     }
+
+
+def _rounded_pads(hand, fingers) -> np.ndarray:
+    """(k,) bool: which of ``fingers`` touch with a rounded pad (``FingerSpec.pad_shape``
+    ``"sphere"``), whose contact normal is the surface's where the pad lands; a flat pad meets a
+    convex surface with its face's normal wherever on the face it lands."""
+    return np.array([hand.spec.finger(f).pad_shape == "sphere" for f in fingers], dtype=bool)
 
 
 def _ranked(gp, hand, kept: list, opt: SynthesisOptions) -> list:

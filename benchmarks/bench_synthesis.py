@@ -28,6 +28,9 @@ poses. Figures per row:
   executed TRIALS times with the uncertainty-aware controller, the robot knowing the GP's mass
   estimate: the fraction of trials that lift and hold (the paper's stable grasp). A row with no
   grasp to execute counts as 0 % in ``lift_*_min_of_rows``; ``failures_*`` count the causes.
+  With ``--rehearse R`` each route's first ``--rehearse-max`` grasps are rehearsed R times on the
+  GP's own shape (:mod:`gpgrasp.execution.rehearsal`) and the executed ones are the best
+  rehearsed (``rehearsal_s`` the seconds it took, per row and route).
   ``--set FIELD=VALUE`` overrides any SynthesisOptions field (e.g. ``clearance_m=0.008``).
 
     python benchmarks/bench_synthesis.py --json [--seeds 8] [--starts 60] [--objects jug] [--hands barrett]
@@ -119,6 +122,23 @@ def execute(hand, source, gp, grasps, trials, seed, workers, trial_settings=None
     return sum(r["successes"] for r in rows), sum(r["trials"] for r in rows), causes
 
 
+def rehearsed(hand, gp, table, grasps, trials, seed, workers, trial_settings, mu):
+    """``grasps`` (GraspConfigurations) in the order of their rehearsals on the GP's own shape
+    (:func:`gpgrasp.execution.rehearsal.rehearse`: the robot's knowledge only), ties as given."""
+    from gpgrasp.execution import TrialSettings
+    from gpgrasp.execution.rehearsal import rehearsal_order, rehearse
+
+    settings = (
+        TrialSettings()
+        .with_overrides(f"{k}={json.dumps(v)}" for k, v in (trial_settings or {}).items())
+        .knowing(gp=gp)
+    )
+    items = [(i, g.grasp, list(g.configurations)) for i, g in enumerate(grasps)]
+    out = rehearse(hand.name, gp, items, table_z_obj=table, trials=trials, seed=seed, settings=settings,
+                   mu=mu, workers=workers)  # fmt: skip
+    return [grasps[i] for i in rehearsal_order(out)]
+
+
 def paper_route(gp, hand, table, starts, sd, seed, opts):
     """The hand route's seeds as the pipeline's (:func:`~gpgrasp.synthesis.stage3_seeds`: the
     first ``STAGE3_MAX_TRIED`` grasps configured, placements of the rest), and the paper's route:
@@ -194,9 +214,17 @@ def run_one(label, source, hand, seeds, seed, starts, stage3=True, overrides=Non
         from gpgrasp.execution.runner import realizable_grasps
 
         k, w = int(run.get("grasps", 3)), run.get("workers")
-        for route, chosen in (("hand", passed[:k]), ("paper", realizable_grasps(results, k))):
+        n_reh, max_reh = int(run.get("rehearse", 0)), int(run.get("rehearse_max", 12))
+        for route, pool in (("hand", passed), ("paper", realizable_grasps(results))):
+            chosen, reh_s = pool[:k], None
+            if n_reh and len(pool) > k:  # rank the first max_reh by the robot's own rehearsals
+                t0 = time.perf_counter()
+                ts = run.get("trial_settings")
+                chosen = rehearsed(hand, gp, table, pool[:max_reh], n_reh, seed, w, ts, opts.mu)[:k]
+                reh_s = round(time.perf_counter() - t0, 2)
             ok, n, causes = execute(hand.name, source, gp, chosen, n_exec, seed, w, run.get("trial_settings"))
-            lifted[route] = {"grasps": len(chosen), "successes": ok, "trials": n, "failures": causes}
+            lifted[route] = {"grasps": len(chosen), "successes": ok, "trials": n, "failures": causes,
+                             "rehearsal_s": reh_s}  # fmt: skip
     return {
         "object": label,
         "hand": hand.name,
@@ -278,6 +306,15 @@ def main(argv=None):
         help="also execute each route's first --grasps grasps TRIALS times (uncertainty-aware controller)",
     )
     p.add_argument("--grasps", type=int, default=3, help="grasps executed per route (with --execute)")
+    p.add_argument(
+        "--rehearse",
+        type=int,
+        default=0,
+        metavar="TRIALS",
+        help="with --execute, choose each route's --grasps by TRIALS rehearsals of each of its first "
+        "--rehearse-max grasps on the GP's own shape (gpgrasp.execution.rehearsal; 0: the given order)",
+    )
+    p.add_argument("--rehearse-max", type=int, default=12, help="grasps rehearsed per route")
     p.add_argument("--workers", type=int, default=None, help="trial worker processes (default all cores)")
     p.add_argument(
         "--set",
@@ -316,6 +353,8 @@ def main(argv=None):
                 "grasps": a.grasps,
                 "workers": a.workers,
                 "trial_settings": _settings(a.trial_set),
+                "rehearse": a.rehearse,
+                "rehearse_max": a.rehearse_max,
             }
             rows.append(
                 run_one(name, source, hand, a.seeds, a.seed, a.starts, not a.no_stage3, overrides, run)
@@ -346,6 +385,8 @@ def main(argv=None):
             **_settings(a.set),
         },
         "trial_settings": _settings(a.trial_set),
+        "rehearse": a.rehearse,
+        "rehearse_max": a.rehearse_max,
         "paper_realizable_overall": (sum(r["paper_realizable"] for r in rows) / tried) if tried else None,
         "rows_with_a_synthesis": sum(r["passed"] > 0 for r in rows),
         "rows_with_a_paper_grasp": sum(r["paper_realizable"] > 0 for r in rows),

@@ -469,6 +469,7 @@ def _pipeline_from_args(args):
         mass_kg=_check_mass(args.mass_kg),
         touch=args.touch,
         explore=args.explore,
+        rehearse=args.rehearse,
     )
 
 
@@ -599,6 +600,15 @@ def _add_pipeline_args(p: argparse.ArgumentParser, *, quick_default: bool, azimu
         metavar="K",
         help="exploratory single-finger touches before the first grasp, at the planned contacts of "
         "highest variance (default 0)",
+    )
+    p.add_argument(
+        "--rehearse",
+        type=int,
+        default=0,
+        metavar="N",
+        help="before execution, try each of the first 12 realizable grasps N times on the object as "
+        "the robot believes it (the GP's shape, its assumed mass) and execute the best rehearsed "
+        "(default 0: the synthesis's ranking)",
     )
     p.add_argument("--json", action="store_true", help="print one JSON summary")
 
@@ -1514,6 +1524,7 @@ _NUMERIC_FLAGS: dict = {
     "candidates": ("--candidates", _at_least(1)),
     "touch": ("--touch", _at_least(0)),
     "explore": ("--explore", _at_least(0)),
+    "rehearse": ("--rehearse", _at_least(0)),
 }
 # the same name means another thing (or another lower bound) in some commands
 _NUMERIC_FLAGS_BY_COMMAND: dict = {

@@ -66,6 +66,7 @@ def test_the_same_seed_gives_the_same_summary(runs):
         (["demo", "--noise", "-0.01"], "--noise"),
         (["run", "cylinder", "--mu", "0"], "--mu"),
         (["run", "cylinder", "--normal-turn", "200"], "--normal-turn"),
+        (["run", "cylinder", "--rehearse", "-1"], "--rehearse"),
     ],
 )
 def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys, argv, match):
@@ -100,3 +101,20 @@ def test_the_runs_friction_reaches_the_hand_routes_synthesis():
     plain = _pipeline_from_args(build_parser().parse_args(["run", "cylinder"]))
     opts = _Stages._synthesis_options(SimpleNamespace(cfg=plain, s_thresh=plain.s_thresh))
     assert (opts.mu, opts.max_normal_spread_deg) == (0.8, SynthesisOptions().max_normal_spread_deg)
+
+
+def test_a_rehearsed_run_executes_its_best_rehearsed_grasps(tmp_path, monkeypatch):
+    """``--rehearse N``: the first realizable grasps (more than --grasps kept) are rehearsed N times
+    on the believed object, and the executed ones are the best rehearsed, in that order."""
+    monkeypatch.setenv("GPGRASP_CACHE_DIR", str(tmp_path / "cache"))
+    folder = tmp_path / "reh"
+    argv = ["run", "cylinder", "--quick", "--rehearse", "1", "--grasps", "2", "--controller", "uncertainty"]
+    assert main([*argv, "--out", str(folder), "--json"]) == 0
+    summary = json.loads((folder / "summary.json").read_text())
+    reh = summary["stages"]["rehearse"]
+    assert reh["seconds"] > 0 and reh["trials"] == 1 and 2 < reh["grasps"] <= 12
+    rates = {o["grasp"]: o["successes"] / o["trials"] for o in reh["outcomes"]}
+    assert sorted(rates) == sorted(reh["order"])
+    assert [rates[g] for g in reh["order"]] == sorted(rates.values(), reverse=True)
+    trials = json.loads((folder / "trials.json").read_text())
+    assert sorted({r["grasp"] for r in trials["results"]}) == sorted(reh["order"][:2])

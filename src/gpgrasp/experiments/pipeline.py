@@ -65,6 +65,7 @@ PROFILES = {
 
 PLANNERS = ("contact", "hand")
 SYNTHESIS_SEEDS = 12  # sampled approaches of the hand route, besides stage 3's configurations
+REHEARSE_MAX = 12  # realizable grasps rehearsed at most (``Pipeline.rehearse``)
 #: Where the hand route synthesizes nothing and stage 3's first grasps are none realizable, stage 3
 #: goes on to this many planned grasps in all (about 0.6 s each where none is realizable: the
 #: cracker box's 203 took 145 s of its run and found none).
@@ -141,6 +142,12 @@ class Pipeline:
     as touch-learn-re-grasp chains (:func:`~gpgrasp.experiments.regrasp.regrasp`, guarded closing,
     the same trial seeds), recorded in ``trials.json`` under ``"touch"`` and drawn in the report;
     the trials above them are those of the run without touch.
+
+    ``rehearse`` (trials per grasp, 0 by default): before execution the first
+    :data:`REHEARSE_MAX` realizable grasps are tried that many times each on the object as the
+    robot believes it (:mod:`gpgrasp.execution.rehearsal`: the GP's shape on the table, the mass
+    the trials assume, the planner's friction) and the ``grasps`` executed are the best
+    rehearsed; the hand route then keeps up to :data:`REHEARSE_MAX` syntheses.
     """
 
     hand: str = "allegro"
@@ -167,6 +174,7 @@ class Pipeline:
     mass_kg: float | None = None
     touch: int = 0
     explore: int = 0
+    rehearse: int = 0
 
     def __post_init__(self):
         check_choice("view", self.view, ("full", "partial"))
@@ -196,6 +204,7 @@ class Pipeline:
         check_int("points", self.points, minimum=3)
         check_int("touch", self.touch, minimum=0)
         check_int("explore", self.explore, minimum=0)
+        check_int("rehearse", self.rehearse, minimum=0)
         prof = PROFILES["quick" if self.quick else "full"]
         for name in ("starts", "grasps", "trials"):
             if getattr(self, name) is None:
@@ -488,6 +497,34 @@ class _Stages:
                 f"({len(results)} grasps tried); try more starts (--starts) or another view"
             )
         self.selected = realizable_grasps(results, cfg.grasps)  # already in the chosen order
+        if cfg.rehearse and len(realizable) > cfg.grasps:
+            self.selected = self._rehearsed(realizable[:REHEARSE_MAX])[: cfg.grasps]
+
+    def _rehearsed(self, realizable) -> list:
+        """``realizable`` (GraspConfigurations) best rehearsed first (:func:`rehearse` on the
+        believed object, the trials' own settings and seed); the outcomes go to the summary."""
+        from ..execution import TrialSettings
+        from ..execution.rehearsal import rehearsal_order, rehearse
+
+        cfg = self.cfg
+        self._say(f"      rehearsing {len(realizable)} grasps x {cfg.rehearse} on the GP's own shape")
+        t0 = time.perf_counter()
+        out = rehearse(
+            cfg.hand,
+            self.gp,
+            [(r.index, r.grasp, list(r.configurations)) for r in realizable],
+            table_z_obj=self._table_z(),
+            trials=cfg.rehearse,
+            seed=cfg.seed,
+            settings=TrialSettings().knowing(mass_kg=cfg.mass_kg, gp=self.gp),
+            mu=cfg.mu,
+            workers=cfg.workers,
+        )
+        order = rehearsal_order(out)
+        ranked = [int(realizable[i].index) for i in order]
+        figures = {"grasps": len(out), "trials": cfg.rehearse, "order": ranked, "outcomes": out}
+        self._timed("rehearse", figures, t0)
+        return [realizable[i] for i in order]
 
     def _stage3(self, grasps, order, signed_distance=None) -> list:
         """Stage 3 (colliding configurations dropped) on the planned grasps of ``order``, until
@@ -513,7 +550,7 @@ class _Stages:
 
     def _synthesis_options(self):
         return synthesis_options(
-            keep=self.cfg.grasps,
+            keep=max(self.cfg.grasps, REHEARSE_MAX) if self.cfg.rehearse else self.cfg.grasps,
             s_thresh=self.s_thresh,
             mu=self.cfg.mu,
             normal_turn_deg=self.cfg.normal_turn_deg,

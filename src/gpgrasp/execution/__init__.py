@@ -3,7 +3,8 @@
 ``controller`` holds the finger-closing control law of eqs. (25)-(28) and the position baseline
 (pure math), ``scene`` the MuJoCo scene (table, true object, mocap-driven hand), ``settings`` the
 trial's settings, ``trial`` one trial (a method per phase: settle, approach, close, lift and hold,
-disturb), ``runner`` many trials over worker processes and their summaries, ``animation`` an HTML
+disturb), ``runner`` many trials over worker processes and their summaries, ``rehearsal`` the
+robot's own trials of its grasps on the shape it believes (to rank them), ``animation`` an HTML
 replay of one trial.
 """
 
@@ -20,6 +21,7 @@ from .controller import (
     position_covariance,
     position_gain,
 )
+from .rehearsal import believed_mesh, rehearsal_order, rehearse
 from .runner import (
     SimulationResult,
     cells_for,
@@ -48,6 +50,7 @@ __all__ = [
     "TrialResult",
     "TrialSettings",
     "UncertaintyController",
+    "believed_mesh",
     "blend",
     "cells_for",
     "finger_targets",
@@ -58,6 +61,8 @@ __all__ = [
     "position_gain",
     "prepare_object",
     "realizable_grasps",
+    "rehearsal_order",
+    "rehearse",
     "resolve_hand",
     "run_trial",
     "run_trials",

@@ -24,6 +24,7 @@ back on the approach in every rehearsal and none on the true object); the given 
 from __future__ import annotations
 
 import hashlib
+import os
 from dataclasses import replace
 from pathlib import Path
 
@@ -90,7 +91,7 @@ def believed_object_path(gp, table_z_obj: float | None, **kwargs) -> Path:
     path = cache_dir() / "rehearsal" / f"gp-{h.hexdigest()[:24]}.stl"
     if not path.is_file():
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp.stl")
+        tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.stl")  # concurrent runs do not collide
         mesh.export(tmp)
         tmp.replace(path)
     return path

@@ -40,7 +40,7 @@ __all__ = ["FOOT_M", "believed_mesh", "believed_object_path", "rehearsal_order",
 #: tipped over in every rehearsal), its lowest 2 cm ring the centre.
 FOOT_M = 0.02
 #: The marching cubes' resolution per axis of the believed mesh (3-7 thousand faces on the built-in
-#: objects' GPs; the convex decomposition takes 1-13 s on it, once per GP, cached).
+#: objects' GPs; CoACD takes up to 13 s on the spray bottle's, once per GP, cached by its hash).
 RESOLUTION = 48
 #: The rehearsal's seeds are this stream of the execution's seed (numpy's SeedSequence spawn key).
 SEED_STREAM = 7
@@ -66,7 +66,7 @@ def believed_mesh(gp, table_z_obj: float | None, *, resolution: int = RESOLUTION
         try:
             foot = trimesh.convex.convex_hull(np.vstack([low, base]))
             mesh = trimesh.boolean.union([mesh, foot], engine="manifold")
-        except Exception:  # a degenerate foot (a line of points): the surface without one
+        except (ValueError, RuntimeError):  # a degenerate foot (points on a line, Qhull's error)
             pass
     lo, hi = np.asarray(mesh.bounds)
     size = float(np.max(hi - lo)) + 1.0

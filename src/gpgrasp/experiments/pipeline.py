@@ -502,7 +502,8 @@ class _Stages:
 
     def _rehearsed(self, realizable) -> list:
         """``realizable`` (GraspConfigurations) best rehearsed first (:func:`rehearse` on the
-        believed object, the trials' own settings and seed); the outcomes go to the summary."""
+        believed object with the run's first controller, the trials' own settings and seed); the
+        outcomes go to the summary."""
         from ..execution import TrialSettings
         from ..execution.rehearsal import rehearsal_order, rehearse
 
@@ -518,6 +519,7 @@ class _Stages:
             seed=cfg.seed,
             settings=TrialSettings().knowing(mass_kg=cfg.mass_kg, gp=self.gp),
             mu=cfg.mu,
+            controller=cfg.controllers[0],
             workers=cfg.workers,
         )
         order = rehearsal_order(out)

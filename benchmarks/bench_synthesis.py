@@ -95,10 +95,19 @@ def true_closure(obj_mesh, gp, contacts_m, mu=0.8, m=8) -> bool:
     return form_closure(primitive_wrenches(gp.to_normalized(contacts_m), normals, mu, m)).closure
 
 
+def robot_settings(trial_settings, gp):
+    """TrialSettings with the ``--trial-set`` overrides ``trial_settings`` and the robot knowing
+    the GP's mass estimate."""
+    from gpgrasp.execution import TrialSettings
+
+    overrides = (f"{k}={json.dumps(v)}" for k, v in (trial_settings or {}).items())
+    return TrialSettings().with_overrides(overrides).knowing(gp=gp)
+
+
 def execute(hand, source, gp, grasps, trials, seed, workers, trial_settings=None):
     """``trials`` trials of each of ``grasps`` (GraspConfigurations) with the uncertainty-aware
     controller, the robot knowing the GP's mass estimate: ``(successes, trials, failure causes)``."""
-    from gpgrasp.execution import TrialSettings, simulate_grasps
+    from gpgrasp.execution import simulate_grasps
 
     if not grasps or trials <= 0:
         return 0, 0, {}
@@ -109,9 +118,7 @@ def execute(hand, source, gp, grasps, trials, seed, workers, trial_settings=None
         controllers=("uncertainty",),
         trials=trials,
         seed=seed,
-        settings=TrialSettings()
-        .with_overrides(f"{k}={json.dumps(v)}" for k, v in (trial_settings or {}).items())
-        .knowing(gp=gp),
+        settings=robot_settings(trial_settings, gp),
         workers=workers,
     )
     rows = sim.results()
@@ -125,15 +132,10 @@ def execute(hand, source, gp, grasps, trials, seed, workers, trial_settings=None
 def rehearsed(hand, gp, table, grasps, trials, seed, workers, trial_settings, mu):
     """``grasps`` (GraspConfigurations) in the order of their rehearsals on the GP's own shape
     (:func:`gpgrasp.execution.rehearsal.rehearse`: the robot's knowledge only), ties as given."""
-    from gpgrasp.execution import TrialSettings
     from gpgrasp.execution.rehearsal import rehearsal_order, rehearse
 
-    settings = (
-        TrialSettings()
-        .with_overrides(f"{k}={json.dumps(v)}" for k, v in (trial_settings or {}).items())
-        .knowing(gp=gp)
-    )
     items = [(i, g.grasp, list(g.configurations)) for i, g in enumerate(grasps)]
+    settings = robot_settings(trial_settings, gp)
     out = rehearse(hand.name, gp, items, table_z_obj=table, trials=trials, seed=seed, settings=settings,
                    mu=mu, workers=workers)  # fmt: skip
     return [grasps[i] for i in rehearsal_order(out)]

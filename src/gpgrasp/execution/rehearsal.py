@@ -23,7 +23,6 @@ back on the approach in every rehearsal and none on the true object); the given 
 
 from __future__ import annotations
 
-import hashlib
 import os
 from dataclasses import replace
 from pathlib import Path
@@ -82,13 +81,11 @@ def believed_object_path(gp, table_z_obj: float | None, **kwargs) -> Path:
     """:func:`believed_mesh` written as an STL in the cache (``cache_dir()/rehearsal``, named by
     its hash; the simulation's convex pieces are cached by the same hash): a mesh path the trials
     load like any other object."""
+    from ..objects import GraspObject
     from .scene import cache_dir
 
     mesh = believed_mesh(gp, table_z_obj, **kwargs)
-    h = hashlib.sha256()
-    h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
-    h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
-    path = cache_dir() / "rehearsal" / f"gp-{h.hexdigest()[:24]}.stl"
+    path = cache_dir() / "rehearsal" / f"gp-{GraspObject('believed', mesh).mesh_hash[:24]}.stl"
     if not path.is_file():
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.stl")  # concurrent runs do not collide
@@ -136,21 +133,11 @@ def rehearse(
         settings=believed, workers=workers,
     )  # fmt: skip
     found = {r["grasp"]: r for r in sim.results()}
-    out = []
-    for index, _, _ in grasps:
-        r = found.get(int(index))
-        if r is None:  # no configuration: nothing rehearsed
-            out.append({"grasp": int(index), "successes": 0, "trials": 0, "failures": {}})
-            continue
-        out.append(
-            {
-                "grasp": int(index),
-                "successes": int(r["successes"]),
-                "trials": int(r["trials"]),
-                "failures": dict(r["failures"]),
-            }
-        )
-    return out
+    none = {"successes": 0, "trials": 0, "failures": {}}  # a grasp without a configuration
+    return [
+        {"grasp": int(i), **{k: found.get(int(i), none)[k] for k in ("successes", "trials", "failures")}}
+        for i, _, _ in grasps
+    ]
 
 
 def rehearsal_order(outcomes) -> list[int]:

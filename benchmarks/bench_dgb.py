@@ -12,8 +12,16 @@ robot's mass estimated from its GP). ``--mu`` is the pipeline's planning frictio
 --mu``): 0.6, their judge's friction, plans for their judge (chosen on seed 1 of the built-in
 objects: 27 of 46 grasps passed their judge against 24 of 43 at the default 0.8).
 
+``--rehearse``: the export keeps only the grasps that pass their judge on the object the robot
+believes (``gpgrasp export --model MODEL.npz --rehearse``;
+:func:`~gpgrasp.execution.rehearsal.rehearse_dexgraspbench`), out of a pool of the pipeline's
+first ``--pool`` realizable grasps (``gpgrasp run --grasps POOL``). Every grasp of the pool is judged
+on the true object too, so the row holds their judge's figure on the whole pool (``dgb_pool``), on
+the pipeline's first ``--grasps`` of it (``dgb_first``: the export without rehearsal) and on the
+rehearsed export (``dgb``); our protocol runs on the exported grasps.
+
     python benchmarks/bench_dgb.py --json [--objects cylinder,jug] [--routes hand,contact] [--trials 3]
-                                   [--mu 0.6]
+                                   [--mu 0.6] [--rehearse [--pool 12]]
 """
 
 from __future__ import annotations
@@ -38,7 +46,8 @@ def _configured(source: str, route: str, args):
     from gpgrasp.hands import Hand
     from gpgrasp.objects import load_object
 
-    cfg = Pipeline(hand="allegro", planner=route, quick=True, seed=args.seed, mu=args.mu)
+    pool = args.pool if args.rehearse else None
+    cfg = Pipeline(hand="allegro", planner=route, quick=True, seed=args.seed, mu=args.mu, grasps=pool)
     with tempfile.TemporaryDirectory() as tmp:
         st = _Stages(cfg, load_object(source), Hand.load("allegro"), Path(tmp), False)
         st.model()
@@ -51,6 +60,38 @@ def _configured(source: str, route: str, args):
     return grasps, st, None
 
 
+def _rehearsed(pool, obj, gp, args):
+    """The grasps of ``pool`` that pass their judge on the believed object, in the pool's order,
+    and the row's pool figures: their judge on the true object for every grasp of the pool, the
+    pipeline's first ``--grasps`` and the rehearsal's outcomes."""
+    from gpgrasp.execution import TrialSettings, simulate_grasps
+    from gpgrasp.execution.rehearsal import rehearse_dexgraspbench
+
+    sq = args.squeeze_m[0]
+    believed = rehearse_dexgraspbench("allegro", gp, pool, squeeze_m=sq, workers=args.workers)
+    truth = simulate_grasps(
+        "allegro", obj, pool, controllers=("uncertainty",), trials=1, seed=args.seed,
+        settings=TrialSettings.dexgraspbench(dgb_squeeze_m=sq), workers=args.workers,
+    )  # fmt: skip
+    passed_true = {r["grasp"]: r["successes"] for r in truth.results()}
+    passed_believed = [o["successes"] > 0 for o in believed]
+    first = [g for g, _, _ in pool[: args.grasps]]
+    pool_row = {
+        "pool": len(pool),
+        "dgb_pool": int(sum(passed_true.values())),
+        "dgb_first": int(sum(passed_true.get(g, 0) for g in first)),
+        "first": len(first),
+        "rehearsal_passed": int(sum(passed_believed)),
+        "rehearsal_agrees": int(
+            sum(
+                bool(passed_true.get(o["grasp"], 0)) == b
+                for o, b in zip(believed, passed_believed, strict=True)
+            )
+        ),
+    }
+    return [g for g, b in zip(pool, passed_believed, strict=True) if b], pool_row
+
+
 def run_row(label: str, source: str, route: str, args) -> dict:
     from gpgrasp.execution import TrialSettings, simulate_grasps
 
@@ -60,6 +101,12 @@ def run_row(label: str, source: str, route: str, args) -> dict:
     if note is not None:
         return {**row, "grasps": 0, "note": note, "wall_s": round(time.perf_counter() - t0, 1)}
     obj = st._object_source()
+    if args.rehearse:
+        grasps, pool_row = _rehearsed(grasps, obj, st.gp, args)
+        row.update(pool_row)
+        if not grasps:
+            return {**row, "grasps": 0, "note": "none passed the rehearsal",
+                    "wall_s": round(time.perf_counter() - t0, 1)}  # fmt: skip
     # their judge places the object exactly and moves the joints open-loop: one trial per grasp
     protocols = [("ours", TrialSettings(), args.trials)]
     for i, sq in enumerate(args.squeeze_m):
@@ -80,6 +127,24 @@ def run_row(label: str, source: str, route: str, args) -> dict:
     return {**row, "grasps": len(grasps), "wall_s": round(time.perf_counter() - t0, 1)}
 
 
+def _pool_extra(rows, args) -> dict:
+    """With ``--rehearse``: their judge pooled over the rows on the whole pool and on the first
+    ``--grasps`` of each (the export without rehearsal), beside the rehearsed export's."""
+    if not args.rehearse:
+        return {}
+    total = {k: sum(r.get(k, 0) for r in rows) for k in ("pool", "dgb_pool", "first", "dgb_first",
+                                                         "rehearsal_passed", "rehearsal_agrees")}  # fmt: skip
+    return {
+        "dgb_pool": f"{total['dgb_pool']}/{total['pool']}",
+        "dgb_pool_ci": wilson(total["dgb_pool"], total["pool"]),
+        "dgb_first": f"{total['dgb_first']}/{total['first']}",
+        "dgb_first_ci": wilson(total["dgb_first"], total["first"]),
+        "rehearsal_passed": f"{total['rehearsal_passed']}/{total['pool']}",
+        "rehearsal_agrees": f"{total['rehearsal_agrees']}/{total['pool']}",
+        "rows_without_export": sum(1 for r in rows if r.get("pool") and not r.get("grasps")),
+    }
+
+
 def main() -> None:
     p = parser(__doc__.splitlines()[0])
     p.add_argument("--objects", default=",".join(BUILTIN) + ",shared", help="comma list; 'shared' adds them")
@@ -91,6 +156,14 @@ def main() -> None:
     p.add_argument("--squeeze-m", type=lambda v: [float(x) for x in v.split(",")], default=None,
                    help="comma list of their judge's squeeze depths (the export's, m): the first is "
                    "'dgb', each other one 'dgb_squeeze_<value>' (default: the export's own)")  # fmt: skip
+    p.add_argument("--rehearse", action="store_true",
+                   help="export only the grasps passing their judge on the believed object")  # fmt: skip
+    p.add_argument(
+        "--pool", type=int, default=12, help="with --rehearse: the run's realizable grasps (--grasps)"
+    )
+    p.add_argument(
+        "--grasps", type=int, default=3, help="with --rehearse: the export without it (the quick run's)"
+    )
     args = p.parse_args()
     if args.squeeze_m is None:
         from gpgrasp.formats.dexgraspbench import SQUEEZE_M
@@ -120,10 +193,12 @@ def main() -> None:
         "ours_ci": wilson(ours, m),
         "dgb_by_squeeze_m": by_squeeze,
         "target_dgb_share": TARGET,
+        **_pool_extra(rows, args),
         "wall_s": round(time.perf_counter() - t0, 1),
     }
-    columns = ["object", "route", "grasps", "dgb", "dgb_ci", "ours", "ours_trials", "ours_ci", "dgb_failures",
-               "ours_failures", "wall_s", "note"]  # fmt: skip
+    columns = ["object", "route", "pool", "dgb_pool", "first", "dgb_first", "rehearsal_passed", "grasps",
+               "dgb", "dgb_ci", "ours", "ours_trials", "ours_ci", "dgb_failures", "ours_failures", "wall_s",
+               "note"]  # fmt: skip
     emit("bench_dgb", columns, rows, args.json, extra)
 
 

@@ -1557,7 +1557,9 @@ def _add_export(sub) -> None:
             "The pre-grasp is the grasp pose with the contact fingers opened 1 cm, the squeeze the "
             "grasp pose pressed 2 cm further (gpgrasp.formats.dexgraspbench). Their judge's friction "
             "is 0.6: grasps planned at a higher mu (the default 0.8) are noted; plan with "
-            "'gpgrasp run --mu 0.6' for it."
+            "'gpgrasp run --mu 0.6' for it. --rehearse first runs their judge on the object the "
+            "robot believes (the GP of --model, or the model CONFIGS.json names) and exports only "
+            "the grasps that pass there (gpgrasp.execution.rehearsal.rehearse_dexgraspbench)."
         ),
     )
     p.add_argument("configs", metavar="CONFIGS.json", help="hand configurations written by the IK stage")
@@ -1567,8 +1569,55 @@ def _add_export(sub) -> None:
     p.add_argument(
         "--mass-kg", type=float, default=0.1, help="the object's mass in the benchmark (default 0.1)"
     )
+    p.add_argument(
+        "--rehearse",
+        action="store_true",
+        help="export only the grasps that pass their judge on the GP's shape (the robot's belief)",
+    )
+    p.add_argument(
+        "--model",
+        metavar="MODEL.npz",
+        help="with --rehearse: the GP the grasps were planned on (default: the one CONFIGS.json names)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_export)
+
+
+def _export_rehearsal(args, header, results, chosen, hand, mass_kg):
+    """``chosen`` (``(index, configuration)``) that pass DexGraspBench's judge on the believed
+    object, and the rehearsal's figures; ``(chosen, None)`` without ``--rehearse``."""
+    if not args.rehearse:
+        if args.model is not None:
+            raise ValueError("--model is read only with --rehearse")
+        return chosen, None
+    from .execution.rehearsal import rehearse_dexgraspbench
+    from .shape.gpis import GPIS
+
+    model = args.model or header.get("model")
+    if model is None:
+        raise ValueError(f"--rehearse needs the GP model: {args.configs} names none (give --model)")
+    path = Path(model)
+    if args.model is None and not path.is_absolute():
+        path = Path(args.configs).parent / path
+    if not path.is_file():
+        raise ValueError(f"--rehearse: the GP model {path} does not exist (give --model)")
+    gp = GPIS.load(path)
+    by_index = {r.index: r.grasp for r in results}
+    grasps = [(i, by_index[i], [cfg]) for i, cfg in chosen]
+    outcomes = rehearse_dexgraspbench(hand, gp, grasps, mass_kg=mass_kg)
+    passed = [c for c, o in zip(chosen, outcomes, strict=True) if o["successes"] > 0]
+    figures = {
+        "model": str(path),
+        "grasps": len(chosen),
+        "passed": [i for i, _ in passed],
+        "outcomes": outcomes,
+    }
+    if not passed:
+        raise ValueError(
+            f"none of the {len(chosen)} collision-free grasps of {args.configs} passed DexGraspBench's judge "
+            "on the GP's shape: nothing exported (without --rehearse every one is)"
+        )
+    return passed, figures
 
 
 def _cmd_export(args) -> int:
@@ -1601,6 +1650,10 @@ def _cmd_export(args) -> int:
             planned_mu.append(float(r.grasp.mu))
     if not chosen:
         raise ValueError(f"{args.configs} holds no collision-free configuration: nothing to export")
+    mu_of = dict(zip((i for i, _ in chosen), planned_mu, strict=True))
+    n_free = len(chosen)
+    chosen, rehearsal = _export_rehearsal(args, header, results, chosen, hand, mass_kg)
+    planned_mu = [mu_of[i] for i, _ in chosen]
     obj_dir = (out / "object").absolute()
     records = []
     for index, cfg in chosen:
@@ -1627,10 +1680,12 @@ def _cmd_export(args) -> int:
         "mass_kg": mass_kg,
         "grasps": [str(out / "grasps" / p.name) for p in paths],
         "grasp_indices": [i for i, _ in chosen],
-        "skipped": len(results) - len(chosen),
+        "skipped": len(results) - n_free,
         "planned_mu": planned_mu,
         "judge_mu": dgb.DGB_FRICTION,
     }
+    if rehearsal is not None:
+        summary["rehearsal"] = rehearsal
     above = [i for (i, _), mu in zip(chosen, planned_mu, strict=True) if mu > dgb.DGB_FRICTION + 1e-9]
     if above:
         print(
@@ -1646,6 +1701,7 @@ def _cmd_export(args) -> int:
         f"wrote {len(paths)} DexGraspBench grasps to {out / 'grasps'} (object: {obj_dir}, "
         f"{len(sim.pieces)} convex pieces, {mass_kg:g} kg); {summary['skipped']} grasps without a "
         "collision-free configuration skipped"
+        + ("" if rehearsal is None else f"; {n_free - len(chosen)} failing the rehearsal left out")
     )
     return 0
 

@@ -19,6 +19,18 @@ def sphere_gp():
     return gp, float(obj.mesh.bounds[0, 2])
 
 
+@pytest.fixture(scope="module")
+def sphere_synthesis(sphere_gp):
+    from gpgrasp.synthesis import SynthesisOptions, synthesize_grasps
+
+    gp, table = sphere_gp
+    res = synthesize_grasps(
+        gp, "allegro", table_z_obj=table, options=SynthesisOptions(seeds=6, max_configurations=3), seed=2
+    )
+    assert res.grasps
+    return res
+
+
 def test_the_believed_mesh_stands_on_the_table(sphere_gp):
     """The GP's bottom is unseen: the believed mesh gets a foot down to the table, nothing below
     it, closed; without a table the GP's surface as it is."""
@@ -77,18 +89,13 @@ def test_bad_rehearsal_input_is_a_value_error(sphere_gp):
 
 
 @pytest.mark.slow
-def test_a_rehearsal_reads_only_what_the_robot_knows(sphere_gp, tmp_path, monkeypatch):
+def test_a_rehearsal_reads_only_what_the_robot_knows(sphere_gp, sphere_synthesis, tmp_path, monkeypatch):
     """The true object's mass, density and friction in the settings do not reach a rehearsal: it
     runs on the GP's shape with the mass the robot assumes and the planner's friction; the same
     seed gives the same rehearsal, and a synthesized grasp holds the believed ball in some."""
-    from gpgrasp.synthesis import SynthesisOptions, synthesize_grasps
-
     monkeypatch.setenv("GPGRASP_CACHE_DIR", str(tmp_path))
     gp, table = sphere_gp
-    res = synthesize_grasps(
-        gp, "allegro", table_z_obj=table, options=SynthesisOptions(seeds=6, max_configurations=3), seed=2
-    )
-    assert res.grasps
+    res = sphere_synthesis
     items = [(i, g.grasp, list(g.configurations)) for i, g in enumerate(res.grasps)]
     robot = TrialSettings().knowing(gp=gp)
     truth = robot.with_overrides(["mass_kg=2.5", "friction=0.2", "density_kg_m3=3000"])
@@ -97,3 +104,28 @@ def test_a_rehearsal_reads_only_what_the_robot_knows(sphere_gp, tmp_path, monkey
     assert a == b
     assert [o["grasp"] for o in a] == list(range(len(items))) and all(o["trials"] == 2 for o in a)
     assert sum(o["successes"] for o in a) >= 1
+
+
+@pytest.mark.slow
+def test_dexgraspbench_rehearsal_is_their_judge_on_the_gp_shape(
+    sphere_gp, sphere_synthesis, tmp_path, monkeypatch
+):
+    """DexGraspBench's rehearsal is their judge (placed exactly, 0.1 kg, friction 0.6, no table)
+    on the GP's own surface, once per grasp: the same outcomes as that judge run by hand on the
+    believed file, and deterministic."""
+    from gpgrasp.execution import simulate_grasps
+    from gpgrasp.execution.rehearsal import rehearse_dexgraspbench
+
+    monkeypatch.setenv("GPGRASP_CACHE_DIR", str(tmp_path))
+    gp, _ = sphere_gp
+    items = [(i, g.grasp, list(g.configurations)) for i, g in enumerate(sphere_synthesis.grasps)]
+    a = rehearse_dexgraspbench("allegro", gp, items, workers=1)
+    assert a == rehearse_dexgraspbench("allegro", gp, items, workers=1)
+    assert [o["trials"] for o in a] == [1] * len(items)
+    path = believed_object_path(gp, None)  # no table in their judge
+    judge = TrialSettings.dexgraspbench().knowing(mass_kg=0.1)
+    by_hand = simulate_grasps("allegro", str(path), items, controllers=("uncertainty",), trials=1,
+                              settings=judge, workers=1)  # fmt: skip
+    assert [o["successes"] for o in a] == [r["successes"] for r in by_hand.results()]
+    with pytest.raises(ValueError, match="squeeze_m"):
+        rehearse_dexgraspbench("allegro", gp, items, squeeze_m=0.0)

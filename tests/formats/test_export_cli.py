@@ -112,3 +112,63 @@ def test_export_refusals_write_nothing(allegro, tmp_path, capsys, case):
     assert len(err.splitlines()) == 1 and err.startswith("gpgrasp: error:")
     assert {"barrett": "Allegro", "no-free": "collision-free", "missing": "configs.json"}[case] in err
     assert sorted(tmp_path.rglob("*")) == before
+
+
+@pytest.mark.parametrize("case", ["model-alone", "no-model", "missing-model"])
+def test_export_rehearsal_refusals_write_nothing(allegro, tmp_path, capsys, case):
+    """``--model`` only with ``--rehearse``; ``--rehearse`` needs a GP model that exists."""
+    configs = tmp_path / "configs.json"
+    _configs(configs, allegro)  # names no model
+    out = tmp_path / "dgb"
+    argv = ["export", str(configs), "--format", "dexgraspbench", "--object", "cylinder", "--out", str(out)]
+    argv += {
+        "model-alone": ["--model", str(tmp_path / "model.npz")],
+        "no-model": ["--rehearse"],
+        "missing-model": ["--rehearse", "--model", str(tmp_path / "absent.npz")],
+    }[case]
+    before = sorted(tmp_path.rglob("*"))
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("gpgrasp: error:")
+    assert {
+        "model-alone": "only with --rehearse",
+        "no-model": "names none",
+        "missing-model": "does not exist",
+    }[case] in err
+    assert sorted(tmp_path.rglob("*")) == before
+
+
+@pytest.mark.slow
+def test_export_with_rehearsal_keeps_the_grasps_passing_on_the_gp(allegro, tmp_path, capsys, monkeypatch):
+    """``--rehearse`` exports exactly the grasps that pass their judge on the believed object (the
+    model CONFIGS.json names, relative to it), in their order, and records every outcome."""
+    from gpgrasp.execution.rehearsal import rehearse_dexgraspbench
+    from gpgrasp.formats.configurations import save_configurations
+    from gpgrasp.objects import load_object
+    from gpgrasp.shape.modeling import ViewSpec, model_from_mesh
+    from gpgrasp.synthesis import SynthesisOptions, synthesize_grasps
+
+    monkeypatch.setenv("GPGRASP_CACHE_DIR", str(tmp_path / "cache"))
+    obj = load_object("sphere")
+    gp = model_from_mesh(obj.mesh, ViewSpec(view="partial"), rng=np.random.default_rng(2), evaluate=False).gp
+    res = synthesize_grasps(
+        gp,
+        "allegro",
+        table_z_obj=float(obj.mesh.bounds[0, 2]),
+        options=SynthesisOptions(seeds=6, max_configurations=3),
+        seed=2,
+    )
+    run = tmp_path / "run"
+    run.mkdir()
+    gp.save(run / "model.npz")
+    save_configurations(run / "configs.json", res.grasps, allegro, model_path="model.npz")
+    items = [(g.index, g.grasp, [next(c for c in g.configurations if not c.collision)]) for g in res.grasps]
+    expected = [o["grasp"] for o in rehearse_dexgraspbench("allegro", gp, items, workers=1) if o["successes"]]
+    assert expected, "no synthesized grasp passes on the believed sphere: the test says nothing"
+    out = tmp_path / "dgb"
+    argv = ["export", str(run / "configs.json"), "--format", "dexgraspbench", "--object", "sphere"]
+    assert main([*argv, "--out", str(out), "--rehearse", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["grasp_indices"] == expected
+    assert summary["rehearsal"]["passed"] == expected and summary["rehearsal"]["grasps"] == len(items)
+    assert len(list((out / "grasps").glob("*.npy"))) == len(expected)

@@ -32,7 +32,14 @@ import trimesh
 
 from .._validation import check_int, check_nonnegative, check_positive
 
-__all__ = ["FOOT_M", "believed_mesh", "believed_object_path", "rehearsal_order", "rehearse"]
+__all__ = [
+    "FOOT_M",
+    "believed_mesh",
+    "believed_object_path",
+    "rehearsal_order",
+    "rehearse",
+    "rehearse_dexgraspbench",
+]
 
 #: The believed object's foot: its lowest ``FOOT_M`` of surface projected onto the table. 2 cm: on
 #: the sphere's partial views the GP's lowest 5 mm lie off the centre of mass (the believed ball
@@ -138,6 +145,24 @@ def rehearse(
         {"grasp": int(i), **{k: found.get(int(i), none)[k] for k in ("successes", "trials", "failures")}}
         for i, _, _ in grasps
     ]
+
+
+def rehearse_dexgraspbench(
+    hand, gp, grasps, *, mass_kg: float = 0.1, squeeze_m: float | None = None, workers: int | None = None
+) -> list[dict]:
+    """DexGraspBench's judge (``TrialSettings.dexgraspbench``) once per grasp on the believed
+    object: :func:`rehearse`'s outcomes. What that judge's object is, the robot is told by the
+    benchmark (its mass ``mass_kg``, friction 0.6, no table, placed exactly at the nominal pose);
+    only its shape is the GP's. Their judge is deterministic, so one trial a grasp says all a
+    rehearsal can."""
+    from ..formats.dexgraspbench import DGB_FRICTION
+    from .settings import TrialSettings
+
+    extra = {} if squeeze_m is None else {"dgb_squeeze_m": check_positive("squeeze_m", squeeze_m)}
+    settings = TrialSettings.dexgraspbench(**extra).knowing(mass_kg=mass_kg)
+    return rehearse(
+        hand, gp, grasps, table_z_obj=None, trials=1, settings=settings, mu=DGB_FRICTION, workers=workers
+    )
 
 
 def rehearsal_order(outcomes) -> list[int]:

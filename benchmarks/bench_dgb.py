@@ -12,13 +12,14 @@ robot's mass estimated from its GP). ``--mu`` is the pipeline's planning frictio
 --mu``): 0.6, their judge's friction, plans for their judge (chosen on seed 1 of the built-in
 objects: 27 of 46 grasps passed their judge against 24 of 43 at the default 0.8).
 
-``--rehearse``: the export keeps only the grasps that pass their judge on the object the robot
-believes (``gpgrasp export --model MODEL.npz --rehearse``;
-:func:`~gpgrasp.execution.rehearsal.rehearse_dexgraspbench`), out of a pool of the pipeline's
-first ``--pool`` realizable grasps (``gpgrasp run --grasps POOL``). Every grasp of the pool is judged
-on the true object too, so the row holds their judge's figure on the whole pool (``dgb_pool``), on
-the pipeline's first ``--grasps`` of it (``dgb_first``: the export without rehearsal) and on the
-rehearsed export (``dgb``); our protocol runs on the exported grasps.
+``--rehearse``: the export is the first ``--grasps`` of a pool (the pipeline's realizable grasps
+of ``gpgrasp run --grasps POOL``) ranked by their judge on the object the robot believes
+(``gpgrasp export --rehearse --grasps 3``;
+:func:`~gpgrasp.execution.rehearsal.rehearse_dexgraspbench`), the pool's order breaking ties.
+Every grasp of the pool is judged on the true object too, so the row holds their judge's figure
+on the whole pool (``dgb_pool``), on the pipeline's first ``--grasps`` (``dgb_first``: the export
+without rehearsal), on the grasps that passed the rehearsal (``dgb_passing``) and on the rehearsed
+export (``dgb``); our protocol runs on the exported grasps.
 
     python benchmarks/bench_dgb.py --json [--objects cylinder,jug] [--routes hand,contact] [--trials 3]
                                    [--mu 0.6] [--rehearse [--pool 12]]
@@ -61,11 +62,13 @@ def _configured(source: str, route: str, args):
 
 
 def _rehearsed(pool, obj, gp, args):
-    """The grasps of ``pool`` that pass their judge on the believed object, in the pool's order,
-    and the row's pool figures: their judge on the true object for every grasp of the pool, the
-    pipeline's first ``--grasps`` and the rehearsal's outcomes."""
+    """The export of ``pool``: its first ``--grasps`` in the rehearsal's order (their judge on the
+    believed object, :func:`~gpgrasp.execution.rehearsal.rehearsal_order`; ties in the pool's
+    order), and the row's pool figures: their judge on the true object for every grasp of the
+    pool (``pool_true``, 1 = passed, beside the rehearsal's ``pool_believed``), on the pipeline's
+    first ``--grasps`` and on the grasps that passed the rehearsal."""
     from gpgrasp.execution import TrialSettings, simulate_grasps
-    from gpgrasp.execution.rehearsal import rehearse_dexgraspbench
+    from gpgrasp.execution.rehearsal import rehearsal_order, rehearse_dexgraspbench
 
     sq = args.squeeze_m[0]
     believed = rehearse_dexgraspbench("allegro", gp, pool, squeeze_m=sq, workers=args.workers)
@@ -73,23 +76,22 @@ def _rehearsed(pool, obj, gp, args):
         "allegro", obj, pool, controllers=("uncertainty",), trials=1, seed=args.seed,
         settings=TrialSettings.dexgraspbench(dgb_squeeze_m=sq), workers=args.workers,
     )  # fmt: skip
-    passed_true = {r["grasp"]: r["successes"] for r in truth.results()}
-    passed_believed = [o["successes"] > 0 for o in believed]
-    first = [g for g, _, _ in pool[: args.grasps]]
+    by_grasp = {r["grasp"]: r["successes"] for r in truth.results()}
+    true = [int(by_grasp.get(g, 0)) for g, _, _ in pool]
+    thinks = [int(o["successes"]) for o in believed]
+    k = args.grasps
     pool_row = {
         "pool": len(pool),
-        "dgb_pool": int(sum(passed_true.values())),
-        "dgb_first": int(sum(passed_true.get(g, 0) for g in first)),
-        "first": len(first),
-        "rehearsal_passed": int(sum(passed_believed)),
-        "rehearsal_agrees": int(
-            sum(
-                bool(passed_true.get(o["grasp"], 0)) == b
-                for o, b in zip(believed, passed_believed, strict=True)
-            )
-        ),
+        "pool_true": true,
+        "pool_believed": thinks,
+        "dgb_pool": sum(true),
+        "first": len(true[:k]),
+        "dgb_first": sum(true[:k]),
+        "rehearsal_passed": sum(thinks),
+        "dgb_passing": sum(t for t, b in zip(true, thinks, strict=True) if b),
+        "rehearsal_agrees": sum(t == b for t, b in zip(true, thinks, strict=True)),
     }
-    return [g for g, b in zip(pool, passed_believed, strict=True) if b], pool_row
+    return [pool[i] for i in rehearsal_order(believed)][:k], pool_row
 
 
 def run_row(label: str, source: str, route: str, args) -> dict:
@@ -104,9 +106,6 @@ def run_row(label: str, source: str, route: str, args) -> dict:
     if args.rehearse:
         grasps, pool_row = _rehearsed(grasps, obj, st.gp, args)
         row.update(pool_row)
-        if not grasps:
-            return {**row, "grasps": 0, "note": "none passed the rehearsal",
-                    "wall_s": round(time.perf_counter() - t0, 1)}  # fmt: skip
     # their judge places the object exactly and moves the joints open-loop: one trial per grasp
     protocols = [("ours", TrialSettings(), args.trials)]
     for i, sq in enumerate(args.squeeze_m):
@@ -132,8 +131,8 @@ def _pool_extra(rows, args) -> dict:
     ``--grasps`` of each (the export without rehearsal), beside the rehearsed export's."""
     if not args.rehearse:
         return {}
-    total = {k: sum(r.get(k, 0) for r in rows) for k in ("pool", "dgb_pool", "first", "dgb_first",
-                                                         "rehearsal_passed", "rehearsal_agrees")}  # fmt: skip
+    keys = ("pool", "dgb_pool", "first", "dgb_first", "rehearsal_passed", "dgb_passing", "rehearsal_agrees")
+    total = {k: sum(r.get(k, 0) for r in rows) for k in keys}
     return {
         "dgb_pool": f"{total['dgb_pool']}/{total['pool']}",
         "dgb_pool_ci": wilson(total["dgb_pool"], total["pool"]),
@@ -141,7 +140,10 @@ def _pool_extra(rows, args) -> dict:
         "dgb_first_ci": wilson(total["dgb_first"], total["first"]),
         "rehearsal_passed": f"{total['rehearsal_passed']}/{total['pool']}",
         "rehearsal_agrees": f"{total['rehearsal_agrees']}/{total['pool']}",
-        "rows_without_export": sum(1 for r in rows if r.get("pool") and not r.get("grasps")),
+        # the export of only the grasps that passed the rehearsal (none where none did)
+        "dgb_passing": f"{total['dgb_passing']}/{total['rehearsal_passed']}",
+        "dgb_passing_ci": wilson(total["dgb_passing"], total["rehearsal_passed"]),
+        "rows_none_passing": sum(1 for r in rows if r.get("pool") and not r.get("rehearsal_passed")),
     }
 
 

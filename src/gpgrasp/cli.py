@@ -1558,8 +1558,9 @@ def _add_export(sub) -> None:
             "grasp pose pressed 2 cm further (gpgrasp.formats.dexgraspbench). Their judge's friction "
             "is 0.6: grasps planned at a higher mu (the default 0.8) are noted; plan with "
             "'gpgrasp run --mu 0.6' for it. --rehearse first runs their judge on the object the "
-            "robot believes (the GP of --model, or the model CONFIGS.json names) and exports only "
-            "the grasps that pass there (gpgrasp.execution.rehearsal.rehearse_dexgraspbench)."
+            "robot believes (the GP of --model, or the model CONFIGS.json names) and orders the "
+            "grasps by it, those that pass there first (gpgrasp.execution.rehearsal."
+            "rehearse_dexgraspbench); --grasps K exports the first K."
         ),
     )
     p.add_argument("configs", metavar="CONFIGS.json", help="hand configurations written by the IK stage")
@@ -1572,7 +1573,10 @@ def _add_export(sub) -> None:
     p.add_argument(
         "--rehearse",
         action="store_true",
-        help="export only the grasps that pass their judge on the GP's shape (the robot's belief)",
+        help="first the grasps that pass their judge on the GP's shape (the robot's belief)",
+    )
+    p.add_argument(
+        "--grasps", type=int, default=None, metavar="K", help="export the first K grasps (default: all)"
     )
     p.add_argument(
         "--model",
@@ -1584,13 +1588,14 @@ def _add_export(sub) -> None:
 
 
 def _export_rehearsal(args, header, results, chosen, hand, mass_kg):
-    """``chosen`` (``(index, configuration)``) that pass DexGraspBench's judge on the believed
-    object, and the rehearsal's figures; ``(chosen, None)`` without ``--rehearse``."""
+    """``chosen`` (``(index, configuration)``) in the order of DexGraspBench's judge on the
+    believed object (those that pass first, ties as given), and the rehearsal's figures;
+    ``(chosen, None)`` without ``--rehearse``."""
     if not args.rehearse:
         if args.model is not None:
             raise ValueError("--model is read only with --rehearse")
         return chosen, None
-    from .execution.rehearsal import rehearse_dexgraspbench
+    from .execution.rehearsal import rehearsal_order, rehearse_dexgraspbench
     from .shape.gpis import GPIS
 
     model = args.model or header.get("model")
@@ -1603,21 +1608,14 @@ def _export_rehearsal(args, header, results, chosen, hand, mass_kg):
         raise ValueError(f"--rehearse: the GP model {path} does not exist (give --model)")
     gp = GPIS.load(path)
     by_index = {r.index: r.grasp for r in results}
-    grasps = [(i, by_index[i], [cfg]) for i, cfg in chosen]
-    outcomes = rehearse_dexgraspbench(hand, gp, grasps, mass_kg=mass_kg)
-    passed = [c for c, o in zip(chosen, outcomes, strict=True) if o["successes"] > 0]
+    outcomes = rehearse_dexgraspbench(hand, gp, [(i, by_index[i], [c]) for i, c in chosen], mass_kg=mass_kg)
     figures = {
         "model": str(path),
         "grasps": len(chosen),
-        "passed": [i for i, _ in passed],
+        "passed": [o["grasp"] for o in outcomes if o["successes"]],
         "outcomes": outcomes,
     }
-    if not passed:
-        raise ValueError(
-            f"none of the {len(chosen)} collision-free grasps of {args.configs} passed DexGraspBench's judge "
-            "on the GP's shape: nothing exported (without --rehearse every one is)"
-        )
-    return passed, figures
+    return [chosen[i] for i in rehearsal_order(outcomes)], figures
 
 
 def _cmd_export(args) -> int:
@@ -1653,6 +1651,7 @@ def _cmd_export(args) -> int:
     mu_of = dict(zip((i for i, _ in chosen), planned_mu, strict=True))
     n_free = len(chosen)
     chosen, rehearsal = _export_rehearsal(args, header, results, chosen, hand, mass_kg)
+    chosen = chosen[: args.grasps]
     planned_mu = [mu_of[i] for i, _ in chosen]
     obj_dir = (out / "object").absolute()
     records = []
@@ -1701,7 +1700,12 @@ def _cmd_export(args) -> int:
         f"wrote {len(paths)} DexGraspBench grasps to {out / 'grasps'} (object: {obj_dir}, "
         f"{len(sim.pieces)} convex pieces, {mass_kg:g} kg); {summary['skipped']} grasps without a "
         "collision-free configuration skipped"
-        + ("" if rehearsal is None else f"; {n_free - len(chosen)} failing the rehearsal left out")
+        + ("" if args.grasps is None else f"; the first {len(chosen)} of {n_free}")
+        + (
+            ""
+            if rehearsal is None
+            else f", by their judge on the GP's shape ({len(rehearsal['passed'])} passed)"
+        )
     )
     return 0
 

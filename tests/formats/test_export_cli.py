@@ -139,9 +139,10 @@ def test_export_rehearsal_refusals_write_nothing(allegro, tmp_path, capsys, case
 
 
 @pytest.mark.slow
-def test_export_with_rehearsal_keeps_the_grasps_passing_on_the_gp(allegro, tmp_path, capsys, monkeypatch):
-    """``--rehearse`` exports exactly the grasps that pass their judge on the believed object (the
-    model CONFIGS.json names, relative to it), in their order, and records every outcome."""
+def test_export_with_rehearsal_ranks_by_their_judge_on_the_gp(allegro, tmp_path, capsys, monkeypatch):
+    """``--rehearse`` orders the grasps by their judge on the believed object (the model CONFIGS.json
+    names, relative to it): those that pass first, ties as given; ``--grasps K`` exports the first
+    K; every outcome is recorded."""
     from gpgrasp.execution.rehearsal import rehearse_dexgraspbench
     from gpgrasp.formats.configurations import save_configurations
     from gpgrasp.objects import load_object
@@ -163,12 +164,18 @@ def test_export_with_rehearsal_keeps_the_grasps_passing_on_the_gp(allegro, tmp_p
     gp.save(run / "model.npz")
     save_configurations(run / "configs.json", res.grasps, allegro, model_path="model.npz")
     items = [(g.index, g.grasp, [next(c for c in g.configurations if not c.collision)]) for g in res.grasps]
-    expected = [o["grasp"] for o in rehearse_dexgraspbench("allegro", gp, items, workers=1) if o["successes"]]
-    assert expected, "no synthesized grasp passes on the believed sphere: the test says nothing"
-    out = tmp_path / "dgb"
-    argv = ["export", str(run / "configs.json"), "--format", "dexgraspbench", "--object", "sphere"]
-    assert main([*argv, "--out", str(out), "--rehearse", "--json"]) == 0
+    outcomes = rehearse_dexgraspbench("allegro", gp, items, workers=1)
+    passed = [o["grasp"] for o in outcomes if o["successes"]]
+    failed = [o["grasp"] for o in outcomes if not o["successes"]]
+    assert passed, "no synthesized grasp passes on the believed sphere: the test says nothing"
+    argv = ["export", str(run / "configs.json"), "--format", "dexgraspbench", "--object", "sphere", "--json"]
+    assert main([*argv, "--out", str(tmp_path / "all"), "--rehearse"]) == 0
     summary = json.loads(capsys.readouterr().out)
-    assert summary["grasp_indices"] == expected
-    assert summary["rehearsal"]["passed"] == expected and summary["rehearsal"]["grasps"] == len(items)
-    assert len(list((out / "grasps").glob("*.npy"))) == len(expected)
+    assert summary["grasp_indices"] == passed + failed
+    assert summary["rehearsal"]["passed"] == passed and summary["rehearsal"]["outcomes"] == outcomes
+    assert main([*argv, "--out", str(tmp_path / "one"), "--rehearse", "--grasps", "1"]) == 0
+    assert json.loads(capsys.readouterr().out)["grasp_indices"] == passed[:1]
+    assert len(list((tmp_path / "one" / "grasps").glob("*.npy"))) == 1
+    # without the rehearsal: the file's order
+    assert main([*argv, "--out", str(tmp_path / "plain"), "--grasps", "1"]) == 0
+    assert json.loads(capsys.readouterr().out)["grasp_indices"] == [g.index for g in res.grasps][:1]

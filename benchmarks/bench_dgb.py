@@ -158,13 +158,16 @@ def main() -> None:
     p.add_argument("--squeeze-m", type=lambda v: [float(x) for x in v.split(",")], default=None,
                    help="comma list of their judge's squeeze depths (the export's, m): the first is "
                    "'dgb', each other one 'dgb_squeeze_<value>' (default: the export's own)")  # fmt: skip
-    p.add_argument("--rehearse", action="store_true",
-                   help="export only the grasps passing their judge on the believed object")  # fmt: skip
+    p.add_argument(
+        "--rehearse",
+        action="store_true",
+        help="export the pool's first --grasps by their judge on the GP's shape",
+    )
     p.add_argument(
         "--pool", type=int, default=12, help="with --rehearse: the run's realizable grasps (--grasps)"
     )
     p.add_argument(
-        "--grasps", type=int, default=3, help="with --rehearse: the export without it (the quick run's)"
+        "--grasps", type=int, default=3, help="with --rehearse: the grasps exported (the quick run's)"
     )
     args = p.parse_args()
     if args.squeeze_m is None:

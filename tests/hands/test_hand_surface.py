@@ -74,10 +74,42 @@ def test_labels(barrett, allegro):
         for k, f in enumerate(hand.fingers):
             pad = surf.on_pad & (surf.finger == k)
             assert pad.sum() >= 4, f
+            if hand.spec.finger(f).pad_shape == "flat":
+                continue  # test_flat_pads_are_their_touch_sensors_face
             radius = hand.spec.finger(f).pad_radius_m
             assert np.all(np.linalg.norm(surf.points[0, pad] - tips[0, k], axis=1) <= radius + 1e-12)
             assert np.all(surf.normals[0, pad] @ normals[0, k] > 0.5)
         assert not surf.on_pad[surf.finger == -1].any()
+
+
+def test_flat_pads_are_their_touch_sensors_face(barrett):
+    """The Barrett's flat pads: every point of the distal link's face is on the pad, with the rim
+    within one spacing under it, and nothing the touch sensor's site does not cover; the disc about
+    the contact point is part of it."""
+    from gpgrasp.hands.surface import SurfaceTemplate
+
+    spacing = 0.004
+    t = SurfaceTemplate(barrett, barrett._kin, spacing)
+    m = barrett.model
+    for k, name in enumerate(barrett.fingers):
+        f = barrett.spec.finger(name)
+        assert f.pad_shape == "flat"
+        site = m.site(f.touch_sensor.replace("touch", "pad"))
+        assert site.type[0] == mujoco.mjtGeom.mjGEOM_BOX
+        body = m.body(f.body).id
+        link = (t.finger == k) & (np.asarray(t.bodies)[t.body] == body)
+        p, n = t.points[link], t.normals[link]
+        pad = t.on_pad[link]
+        local = np.abs(p - site.pos) <= site.size + 1e-9
+        assert local[pad].all(axis=1).all(), name  # inside the sensor's box
+        face = np.abs(p[:, 2] - f.tip_m[2]) < 1e-9
+        assert face.sum() >= 20 and pad[face].all(), name  # the whole face
+        rim = (p[:, 2] < f.tip_m[2] - 1e-9) & (p[:, 2] >= f.tip_m[2] - spacing)
+        assert rim.any() and pad[rim].all(), name
+        below = p[:, 2] < f.tip_m[2] - spacing - 1e-9
+        assert not pad[below].any(), name
+        disc = (np.linalg.norm(p - f.tip_m, axis=1) <= f.pad_radius_m) & (n @ f.pad_normal > 0.5)
+        assert pad[disc].all(), name
 
 
 def test_density_follows_spacing(allegro):

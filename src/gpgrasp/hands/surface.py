@@ -177,7 +177,9 @@ class HandSurface:
     ``points`` and ``normals`` (outward, unit) are (B, P, 3). Per point: ``geom`` is the model's
     geom id, ``body`` indexes ``body_names``, ``finger`` indexes ``finger_names`` (-1 for the palm
     and links that carry no fingertip), ``on_pad`` is True within ``pad_radius_m`` of a fingertip
-    contact point, on the side its pad normal faces.
+    contact point, on the side its pad normal faces, and for a flat pad also on its face's usable
+    extent grown by one spacing and the link's rim within one spacing under it
+    (:func:`_on_flat_pad`).
     """
 
     points: np.ndarray
@@ -232,6 +234,8 @@ class SurfaceTemplate:
                 f = hand.spec.fingers[fi]
                 near = np.linalg.norm(p - kin.finger_tip[f.name], axis=1) <= f.pad_radius_m
                 on = near & (nv @ kin.finger_normal[f.name] > 0.5)
+                if f.pad_shape == "flat":
+                    on |= _on_flat_pad(p, f, kin.finger_normal[f.name], spacing)
             pts.append(p)
             nrm.append(nv)
             gidx.append(np.full(len(p), int(g)))
@@ -292,3 +296,31 @@ def _moved(local: np.ndarray, body: np.ndarray, R: np.ndarray, p: np.ndarray | N
         if p is not None:
             out[:, sel] += p[:, k, None, :]
     return out
+
+
+def _on_flat_pad(p: np.ndarray, f, normal: np.ndarray, spacing: float) -> np.ndarray:
+    """Whether the points ``p`` (body frame) lie on a flat pad: its face's usable extent
+    (``pad_extent_m``) grown by one ``spacing``, and the link's rim within ``spacing`` under that
+    face.
+
+    A flat face pressed on a surface sinks into it, its edges with it; the disc of
+    ``pad_radius_m`` about the contact point alone left the rest of the face (the Barrett's pad
+    is 38 mm long, its disc 15 mm in radius) as links that must clear the surface by the collision
+    tolerance, and 15 of the 25 Barrett syntheses started on a tuning view (built-in objects,
+    seed 0) failed with such face points 1-4 mm inside the GP. For the Barrett the region is the
+    face and the top 4 mm of the link's sides, what its touch sensor's site covers. Tuning set
+    (``benchmarks/bench_synthesis.py --hands barrett``, built-in objects, seeds 0 and 1):
+    realizable 34 of 62 started syntheses -> 46 of 67; see the README.
+    """
+    a = np.asarray(f.pad_axis, dtype=np.float64)
+    side = np.cross(normal, a)
+    d = p - np.asarray(f.tip_m, dtype=np.float64)
+    u, v, h = d @ a, d @ side, d @ normal
+    e = f.pad_extent_m
+    return (
+        (u >= e[0] - spacing)
+        & (u <= e[1] + spacing)
+        & (v >= e[2] - spacing)
+        & (v <= e[3] + spacing)
+        & (h >= -spacing)
+    )

@@ -82,14 +82,15 @@ def test_labels(barrett, allegro):
         assert not surf.on_pad[surf.finger == -1].any()
 
 
-def test_flat_pads_are_their_touch_sensors_face(barrett):
-    """The Barrett's flat pads: every point of the distal link's face is on the pad, with the rim
-    within one spacing under it, and nothing the touch sensor's site does not cover; the disc about
-    the contact point is part of it."""
+def test_flat_pads_are_their_touch_sensors_face(barrett, allegro):
+    """The Barrett's flat pads: the disc about the contact point is the pad, the rest of the
+    distal link's face, with the rim within one spacing under it, is its face, and nothing the
+    touch sensor's site does not cover; round pads have no face."""
     from gpgrasp.hands.surface import SurfaceTemplate
 
     spacing = 0.004
     t = SurfaceTemplate(barrett, barrett._kin, spacing)
+    assert not (t.on_pad & t.on_face).any()
     m = barrett.model
     for k, name in enumerate(barrett.fingers):
         f = barrett.spec.finger(name)
@@ -99,17 +100,19 @@ def test_flat_pads_are_their_touch_sensors_face(barrett):
         body = m.body(f.body).id
         link = (t.finger == k) & (np.asarray(t.bodies)[t.body] == body)
         p, n = t.points[link], t.normals[link]
-        pad = t.on_pad[link]
+        pad, face = t.on_pad[link], t.on_face[link]
+        both = pad | face
         local = np.abs(p - site.pos) <= site.size + 1e-9
-        assert local[pad].all(axis=1).all(), name  # inside the sensor's box
-        face = np.abs(p[:, 2] - f.tip_m[2]) < 1e-9
-        assert face.sum() >= 20 and pad[face].all(), name  # the whole face
+        assert local[both].all(axis=1).all(), name  # inside the sensor's box
+        top = np.abs(p[:, 2] - f.tip_m[2]) < 1e-9
+        assert top.sum() >= 20 and both[top].all() and face[top].any(), name  # the whole face
         rim = (p[:, 2] < f.tip_m[2] - 1e-9) & (p[:, 2] >= f.tip_m[2] - spacing)
-        assert rim.any() and pad[rim].all(), name
+        assert rim.any() and face[rim].all(), name
         below = p[:, 2] < f.tip_m[2] - spacing - 1e-9
-        assert not pad[below].any(), name
+        assert not both[below].any(), name
         disc = (np.linalg.norm(p - f.tip_m, axis=1) <= f.pad_radius_m) & (n @ f.pad_normal > 0.5)
-        assert pad[disc].all(), name
+        assert np.array_equal(pad, disc), name
+    assert not SurfaceTemplate(allegro, allegro._kin, spacing).on_face.any()
 
 
 def test_density_follows_spacing(allegro):

@@ -45,6 +45,38 @@ def test_contact_pads_may_touch(barrett, ball):
         assert chk.collides(q, T, contact_fingers=[])
 
 
+def test_a_flat_pads_face_may_meet_the_surface_but_not_sink(barrett):
+    """The rest of a contact finger's flat face (``on_face``) may reach CLEARANCE_FACE_DEPTH_M
+    inside, the disc about its contact point the pad depth: a half-space pressed onto the
+    Barrett's f3 face that only f3's distal link meets (the test's points come in the order of
+    ``surface_points``, which the signed distance below relies on)."""
+    from gpgrasp.ik.collision import CLEARANCE_FACE_DEPTH_M, HandClearance
+
+    q = np.array([1.0, 1.2, 1.2, 1.2])
+    tips, normals = barrett.fk(q, ["f3"])
+    t, n = tips[0, 0], normals[0, 0]
+    surf = barrett.surface_points(q, 0.004)
+    distal = surf.body == surf.body_names.index("f3_distal")
+
+    def half_space(sink):
+        def sd(x):  # the object beyond the face's plane moved ``sink`` towards the link
+            assert len(x) == len(distal)
+            return np.where(distal, -((x - t) @ n) - sink, 1.0)
+
+        return sd
+
+    T = np.eye(4)
+    for sink, face_ok in ((0.75 * CLEARANCE_FACE_DEPTH_M, True), (1.5 * CLEARANCE_FACE_DEPTH_M, False)):
+        chk = HandClearance(barrett, half_space(sink))
+        other, pad, _ = chk.depth(q, T, ["f3"])
+        assert pad == pytest.approx(sink, abs=1e-9)  # the disc sinks as a pad
+        assert other == pytest.approx(max(0.0, sink - (CLEARANCE_FACE_DEPTH_M - chk.tolerance_m)), abs=1e-9)
+        assert chk.collides(q, T, ["f3"]) == (not face_ok)
+        assert chk.collides(q, T, [])  # not a contact finger: its face is a link
+        strict = HandClearance(barrett, half_space(sink), face_depth_m=chk.tolerance_m)
+        assert strict.collides(q, T, ["f3"])  # with no allowance the face is a link
+
+
 def test_bad_arguments(barrett, ball):
     with pytest.raises(ValueError, match="spacing_m must be > 0"):
         SurfaceCollision(barrett, ball, spacing_m=0)

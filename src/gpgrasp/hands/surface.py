@@ -177,9 +177,10 @@ class HandSurface:
     ``points`` and ``normals`` (outward, unit) are (B, P, 3). Per point: ``geom`` is the model's
     geom id, ``body`` indexes ``body_names``, ``finger`` indexes ``finger_names`` (-1 for the palm
     and links that carry no fingertip), ``on_pad`` is True within ``pad_radius_m`` of a fingertip
-    contact point, on the side its pad normal faces, and for a flat pad also on its face's usable
-    extent grown by one spacing and the link's rim within one spacing under it
-    (:func:`_on_flat_pad`).
+    contact point, on the side its pad normal faces; ``on_face`` is True on the rest of a flat
+    pad's face (:func:`_on_flat_pad`: its usable extent grown by one spacing and the link's rim
+    within one spacing under it), which may meet the surface but not sink into it as a pad does
+    (:data:`gpgrasp.ik.collision.CLEARANCE_FACE_DEPTH_M`).
     """
 
     points: np.ndarray
@@ -188,6 +189,7 @@ class HandSurface:
     body: np.ndarray
     finger: np.ndarray
     on_pad: np.ndarray
+    on_face: np.ndarray
     body_names: tuple[str, ...]
     finger_names: tuple[str, ...]
 
@@ -197,7 +199,7 @@ class SurfaceTemplate:
 
     ``bodies`` (model ids of the bodies that carry collision geoms), ``points`` / ``normals``
     (P, 3) in those bodies' frames, and per point ``geom``, ``body`` (index into ``bodies``),
-    ``finger`` and ``on_pad`` (see :class:`HandSurface`).
+    ``finger``, ``on_pad`` and ``on_face`` (see :class:`HandSurface`).
     """
 
     def __init__(self, hand, kin, spacing: float):
@@ -221,7 +223,7 @@ class SurfaceTemplate:
                 if b in chain(kin.finger_body[f]) or kin.finger_body[f] in chain(b)
             ]
             owner[b] = hits[0] if len(hits) == 1 else -1
-        pts, nrm, gidx, bidx, fidx, pad = [], [], [], [], [], []
+        pts, nrm, gidx, bidx, fidx, pad, face = [], [], [], [], [], [], []
         for g in hand.collision_geoms:
             p, nv = geom_surface(m, int(g), spacing)
             Rg = quat_to_mat(m.geom_quat[g])
@@ -230,22 +232,25 @@ class SurfaceTemplate:
             b = int(m.geom_bodyid[g])
             fi = owner[b]
             on = np.zeros(len(p), dtype=bool)
+            on_face = np.zeros(len(p), dtype=bool)
             if fi >= 0 and b == kin.finger_body[hand.fingers[fi]]:
                 f = hand.spec.fingers[fi]
                 near = np.linalg.norm(p - kin.finger_tip[f.name], axis=1) <= f.pad_radius_m
                 on = near & (nv @ kin.finger_normal[f.name] > 0.5)
                 if f.pad_shape == "flat":
-                    on |= _on_flat_pad(p, f, kin.finger_normal[f.name], spacing)
+                    on_face = _on_flat_pad(p, f, kin.finger_normal[f.name], spacing) & ~on
             pts.append(p)
             nrm.append(nv)
             gidx.append(np.full(len(p), int(g)))
             bidx.append(np.full(len(p), bodies.index(b)))
             fidx.append(np.full(len(p), fi))
             pad.append(on)
+            face.append(on_face)
         self.bodies = bodies
         self.points, self.normals = np.vstack(pts), np.vstack(nrm)
         self.geom, self.body = np.concatenate(gidx), np.concatenate(bidx)
         self.finger, self.on_pad = np.concatenate(fidx), np.concatenate(pad)
+        self.on_face = np.concatenate(face)
         self.body_names = tuple(m.body(b).name for b in bodies)
         self.finger_names = tuple(hand.fingers)
 
@@ -259,6 +264,7 @@ class SurfaceTemplate:
             bidx.copy(),
             self.finger.copy(),
             self.on_pad.copy(),
+            self.on_face.copy(),
             self.body_names,
             self.finger_names,
         )
@@ -299,18 +305,21 @@ def _moved(local: np.ndarray, body: np.ndarray, R: np.ndarray, p: np.ndarray | N
 
 
 def _on_flat_pad(p: np.ndarray, f, normal: np.ndarray, spacing: float) -> np.ndarray:
-    """Whether the points ``p`` (body frame) lie on a flat pad: its face's usable extent
-    (``pad_extent_m``) grown by one ``spacing``, and the link's rim within ``spacing`` under that
-    face.
+    """Whether the points ``p`` (body frame) lie on a flat pad's face: its usable extent
+    (``pad_extent_m``) grown by one ``spacing``, and the link's rim within ``spacing`` under it.
 
-    A flat face pressed on a surface sinks into it, its edges with it; the disc of
-    ``pad_radius_m`` about the contact point alone left the rest of the face (the Barrett's pad
-    is 38 mm long, its disc 15 mm in radius) as links that must clear the surface by the collision
-    tolerance, and 15 of the 25 Barrett syntheses started on a tuning view (built-in objects,
-    seed 0) failed with such face points 1-4 mm inside the GP. For the Barrett the region is the
-    face and the top 4 mm of the link's sides, what its touch sensor's site covers. Tuning set
-    (``benchmarks/bench_synthesis.py --hands barrett``, built-in objects, seeds 0 and 1):
-    realizable 34 of 62 started syntheses -> 46 of 67; see the README.
+    The disc of ``pad_radius_m`` about the contact point is the pad; the rest of the face (the
+    Barrett's is 38 mm long, its disc 15 mm in radius) was a link that must clear the surface
+    by the collision tolerance, and 15 of the 25 Barrett syntheses started on a tuning view
+    (built-in objects, seed 0) failed with face points 1-4 mm inside the GP. The face may come
+    as close as the pad's own distance to the surface allows
+    (:data:`gpgrasp.ik.collision.CLEARANCE_FACE_DEPTH_M`); let it sink as a pad does (up to 1 cm)
+    and the finger meets the surface with the face's far end, centimetres from the planned
+    contact. Tuning set (built-in objects, seeds 0 and 1): realizable 34 of 62 started syntheses
+    before, 38 of 60 with the face to 2 mm, 46 of 67 with it sinking as a pad; on the evaluation
+    the last lifted 41.2 % of the trials against 55.4 % before and 50.8 % to 2 mm (see the
+    README). For the Barrett the region is the face and the top 4 mm of the link's sides, what
+    its touch sensor's site covers.
     """
     a = np.asarray(f.pad_axis, dtype=np.float64)
     side = np.cross(normal, a)

@@ -5,7 +5,8 @@ object frame by ``hand2obj`` and tested against the closed GP surface mesh
 (:func:`gpgrasp.shape.meshing.surface_mesh`, not the true mesh): a configuration collides when some
 point of the hand lies inside that surface deeper than ``tolerance_m``. The pads of the fingers
 placed on contacts are meant to touch the surface and are left out of the test (up to
-``pad_depth_m`` inside is allowed there, what the compliant controller of Sec. 5 absorbs).
+``pad_depth_m`` inside is allowed there, what the compliant controller of Sec. 5 absorbs); the
+rest of a flat pad's face (``HandSurface.on_face``) may come ``face_depth_m`` inside.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import numpy as np
 from .._validation import check_nonnegative, check_positive
 
 __all__ = [
+    "CLEARANCE_FACE_DEPTH_M",
     "CLEARANCE_PAD_DEPTH_M",
     "CLEARANCE_SPACING_M",
     "CLEARANCE_TOLERANCE_M",
@@ -28,6 +30,10 @@ GRID_SPACING_M = 0.003  # spacing of the GP's signed-distance grid
 CLEARANCE_SPACING_M = 0.004  # spacing of the hand's surface points in the clearance test
 CLEARANCE_TOLERANCE_M = 0.001  # depth inside the object that still counts as touching
 CLEARANCE_PAD_DEPTH_M = 0.01  # depth the contact pads may sink (what the compliant controller absorbs)
+# depth the rest of a contact finger's flat face may reach: as far inside as the pad's own point may
+# lie from the GP surface (SynthesisOptions.max_pad_distance_m); deeper, the face's far end, not the
+# planned contact, meets the surface first (see hands.surface._on_flat_pad)
+CLEARANCE_FACE_DEPTH_M = 0.002
 CLEARANCE_TABLE_MARGIN_M = 0.0  # height above the table under which a hand point collides with it
 # (0: 5 mm on the tuning set lost the paper's route 20 -> 5 of 75 trials on seed 0, see the README)
 
@@ -47,27 +53,39 @@ class SurfaceCollision:
         Depth inside the surface that still counts as touching (for every point but the pads).
     pad_depth_m : float
         Depth allowed for the pad points of the fingers placed on contacts.
+    face_depth_m : float
+        Depth allowed for the rest of their flat faces (``HandSurface.on_face``).
     """
 
     def __init__(
-        self, hand, mesh, *, spacing_m: float = 0.004, tolerance_m: float = 0.001, pad_depth_m: float = 0.01
+        self,
+        hand,
+        mesh,
+        *,
+        spacing_m: float = 0.004,
+        tolerance_m: float = 0.001,
+        pad_depth_m: float = 0.01,
+        face_depth_m: float = CLEARANCE_FACE_DEPTH_M,
     ):
         self.hand = hand
         self.mesh = mesh
         self.spacing_m = check_positive("spacing_m", spacing_m)
         self.tolerance_m = check_nonnegative("tolerance_m", tolerance_m)
         self.pad_depth_m = check_nonnegative("pad_depth_m", pad_depth_m)
+        self.face_depth_m = check_nonnegative("face_depth_m", face_depth_m)
         if len(mesh.faces) == 0:
             raise ValueError("the surface mesh has no faces")
         self._lo, self._hi = mesh.bounds
 
     def depth(self, joints, hand2obj, contact_fingers=()) -> tuple[float, float]:
         """Deepest penetration (metres, 0 if none) of the hand's points other than the contact
-        pads, and of the contact pads, for one configuration."""
+        pads, and of the contact pads, for one configuration; the contact fingers' flat faces
+        count among the others by how far they pass ``face_depth_m - tolerance_m``."""
         surf = self.hand.surface_points(joints, self.spacing_m)
         pts = surf.points[0] @ hand2obj[:3, :3].T + hand2obj[:3, 3]
         fidx = [self.hand.fingers.index(f) for f in contact_fingers]
         pad = surf.on_pad & np.isin(surf.finger, fidx)
+        face = surf.on_face & np.isin(surf.finger, fidx)
         near = np.all((pts >= self._lo - 1e-9) & (pts <= self._hi + 1e-9), axis=1)
         depth_other, depth_pad = 0.0, 0.0
         if not near.any():
@@ -78,8 +96,9 @@ class SurfaceCollision:
             return depth_other, depth_pad
         _, dist, _ = self.mesh.nearest.on_surface(pts[inside])
         on_pad = pad[inside]
+        dist = np.where(face[inside], dist - (self.face_depth_m - self.tolerance_m), dist)
         if (~on_pad).any():
-            depth_other = float(dist[~on_pad].max())
+            depth_other = max(0.0, float(dist[~on_pad].max()))
         if on_pad.any():
             depth_pad = float(dist[on_pad].max())
         return depth_other, depth_pad
@@ -328,7 +347,8 @@ class HandClearance:
     hand's lowest point (``Hand.lowest_points``, exact for its boxes and capsules) lies below the
     table plane ``z = table_z_obj`` (object frame) by more than ``tolerance_m``, or, with a
     ``table_margin_m``, lower than that above the plane. The pads of the fingers on contacts may
-    sink up to ``pad_depth_m`` into the object (not into the table).
+    sink up to ``pad_depth_m`` into the object (not into the table), the rest of their flat faces
+    up to ``face_depth_m``.
 
     Parameters
     ----------
@@ -338,7 +358,7 @@ class HandClearance:
         None leaves only the table.
     table_z_obj : float or None
         The table's height in the object frame (the built-in objects stand on z = 0).
-    spacing_m, tolerance_m, pad_depth_m : float
+    spacing_m, tolerance_m, pad_depth_m, face_depth_m : float
         As for :class:`SurfaceCollision`.
     table_margin_m : float
         The clearance every hand point keeps above the table (0: touching it is allowed).
@@ -354,6 +374,7 @@ class HandClearance:
         tolerance_m: float = CLEARANCE_TOLERANCE_M,
         pad_depth_m: float = CLEARANCE_PAD_DEPTH_M,
         table_margin_m: float = CLEARANCE_TABLE_MARGIN_M,
+        face_depth_m: float = CLEARANCE_FACE_DEPTH_M,
     ):
         if signed_distance is None and table_z_obj is None:
             raise ValueError("the clearance needs a signed distance, a table height or both")
@@ -366,19 +387,23 @@ class HandClearance:
         self.tolerance_m = check_nonnegative("tolerance_m", tolerance_m)
         self.pad_depth_m = check_nonnegative("pad_depth_m", pad_depth_m)
         self.table_margin_m = check_nonnegative("table_margin_m", table_margin_m)
+        self.face_depth_m = check_nonnegative("face_depth_m", face_depth_m)
 
     def depth(self, joints, hand2obj, contact_fingers=()) -> tuple[float, float, float]:
         """``(other, pad, table)`` deepest penetrations (metres, 0 if none) of one configuration:
         of the points other than the contact pads into the object, of the contact pads into it,
-        and of any point below the table (its margin counted as table)."""
+        and of any point below the table (its margin counted as table). The contact fingers'
+        flat faces count among the others by how far they pass ``face_depth_m - tolerance_m``."""
         surf = self.hand.surface_points(joints, self.spacing_m)
         T = np.asarray(hand2obj, dtype=np.float64)
         pts = surf.points[0] @ T[:3, :3].T + T[:3, 3]
         fidx = [self.hand.fingers.index(f) for f in contact_fingers]
         pad = surf.on_pad & np.isin(surf.finger, fidx)
+        face = surf.on_face & np.isin(surf.finger, fidx)
         other = pad_d = table = 0.0
         if self.signed_distance is not None:
             s = np.asarray(self.signed_distance(pts), dtype=np.float64)
+            s = np.where(face, s + (self.face_depth_m - self.tolerance_m), s)
             if (~pad).any():
                 other = max(0.0, float(-s[~pad].min()))
             if pad.any():

@@ -324,6 +324,7 @@ class _Stage:
                 tolerance_m=col.tolerance_m,
                 pad_depth_m=col.pad_depth_m,
                 table_margin_m=col.table_margin_m,
+                face_depth_m=col.face_depth_m,
             )
         rest = self.screen.rest
         self.base = hand.zero_pose if rest is None else hand.check_joints(rest, "rest")[0]

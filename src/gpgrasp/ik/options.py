@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from .._validation import check_int, check_nonnegative, check_positive
 from .approach import ApproachOptions
 from .collision import (
+    CLEARANCE_FACE_DEPTH_M,
     CLEARANCE_PAD_DEPTH_M,
     CLEARANCE_SPACING_M,
     CLEARANCE_TABLE_MARGIN_M,
@@ -121,10 +122,10 @@ class CollisionOptions:
     kappa : float
         Shift of f_d by ``kappa`` GP standard deviations (0: the mean surface; see
         :meth:`~gpgrasp.ik.collision.SignedDistanceGrid.from_gp`).
-    spacing_m, tolerance_m, pad_depth_m : float
+    spacing_m, tolerance_m, pad_depth_m, face_depth_m : float
         Of the test (:class:`~gpgrasp.ik.collision.HandClearance`): the hand's surface points'
         spacing (4 mm), the depth that still counts as touching (1 mm), the depth the contact
-        pads may sink (10 mm).
+        pads may sink (10 mm), the depth the rest of their flat faces may reach (2 mm).
     table_margin_m : float
         The clearance every hand point keeps above the table in the test (0: touching it is
         allowed).
@@ -143,6 +144,7 @@ class CollisionOptions:
     spacing_m: float = CLEARANCE_SPACING_M
     tolerance_m: float = CLEARANCE_TOLERANCE_M
     pad_depth_m: float = CLEARANCE_PAD_DEPTH_M
+    face_depth_m: float = CLEARANCE_FACE_DEPTH_M
     table_margin_m: float = CLEARANCE_TABLE_MARGIN_M
     keep_colliding: bool = False
     move_other_fingers: bool = True

@@ -27,7 +27,7 @@ __all__ = ["HandExpressions", "palm_to_object", "rotation_from_omega", "surface_
 def surface_template(hand, spacing_m: float):
     """The hand's surface-point template (:class:`gpgrasp.hands.surface.SurfaceTemplate`) at
     ``spacing_m``, shared with ``Hand.surface_points``: ``(bodies, points, normals, geom, body,
-    finger, on_pad)``."""
+    finger, on_pad, on_face)``."""
     from ..hands.surface import SurfaceTemplate
 
     spacing_m = float(spacing_m)
@@ -35,7 +35,7 @@ def surface_template(hand, spacing_m: float):
     if spacing_m not in cache:
         cache[spacing_m] = SurfaceTemplate(hand, hand._kin, spacing_m)
     t = cache[spacing_m]
-    return t.bodies, t.points, t.normals, t.geom, t.body, t.finger, t.on_pad
+    return t.bodies, t.points, t.normals, t.geom, t.body, t.finger, t.on_pad, t.on_face
 
 
 def rotation_from_omega(omega, R0=None):
@@ -164,7 +164,7 @@ class HandExpressions:
 
     def link_points(self, q, spacing_m: float, keep=None, frames=None):
         """Points (P, 3) of the hand's collision surface (``keep``: a boolean mask of them)."""
-        bodies, lp, _, _, bidx, _, _ = surface_template(self.hand, spacing_m)
+        bodies, lp, _, _, bidx, _, _, _ = surface_template(self.hand, spacing_m)
         return self._on_bodies(q, bodies, lp, bidx, keep, frames)
 
     def _on_bodies(self, q, bodies, lp, bidx, keep, frames):

@@ -19,6 +19,7 @@ pad normal, ``n_i = f_w / |f_w|`` the GP's normal there (eq. 11):
                 phi_ij >= phi_min                                      eq. (13)
                 ||p_i - p_j||^2 >= d_min^2                             distinct contacts
                 softmin_b(sd(x_b)) >= clearance_m   for each link b    the hand outside the object
+                softmin(sd(x_face)) >= face_clearance_m                a flat pad's face
                 softmin(z(c) - r_c) >= table_z + table_margin_m        the hand above the table
                 q_lo <= q <= q_hi                                      joint limits
                 [normal_std(p_i)^2 <= cap^2                            the normal's uncertainty]
@@ -181,17 +182,23 @@ class HandGraspNLP:
         else:
             pads_h, nrm_h = hx.pads(q, self.fingers, frames)
         # link points: coarse on every link, fine (the stage-3 test's spacing) on the contact
-        # fingers' pad links, where a tilted pad's rim meets the surface first; the pads left out
+        # fingers' pad links, where a tilted pad's rim meets the surface first; the pads left out,
+        # the rest of a flat pad's face apart (its rows' link index -1 - b, for its own bound)
         cidx = [hand.fingers.index(f) for f in self.fingers]
         pad_bodies = {hand._kin.finger_body[f] for f in self.fingers}
         parts, body_parts = [], []
         for spacing, fine in ((options.link_spacing_m, False), (options.pad_link_spacing_m, True)):
-            bodies, _, _, _, bidx, fidx, on_pad = surface_template(hand, spacing)
+            bodies, _, _, _, bidx, fidx, on_pad, on_face = surface_template(hand, spacing)
             on_pad_body = np.isin(np.asarray(bodies)[bidx], list(pad_bodies))
-            keep = ~(on_pad & np.isin(fidx, cidx)) & (on_pad_body if fine else ~on_pad_body)
+            contact = np.isin(fidx, cidx)
+            keep = ~((on_pad | on_face) & contact) & (on_pad_body if fine else ~on_pad_body)
             pts, order = hx.link_points(q, spacing, keep=keep, frames=frames)
             parts.append(pts)
             body_parts.append(bidx[order])
+            if fine and (on_face & contact).any():
+                pts, order = hx.link_points(q, spacing, keep=on_face & contact, frames=frames)
+                parts.append(pts)
+                body_parts.append(-1 - bidx[order])
         links_h = ca.vertcat(*parts)
         body_of = np.concatenate(body_parts)
         self.bodies = np.unique(body_of)
@@ -291,7 +298,10 @@ class HandGraspNLP:
         metric0 = len(lbg)
         for b in self.bodies:
             rows = np.flatnonzero(body_of == b).tolist()
-            if int(b) in pad_body_idx:  # a pad's own link: its rim may come as close as the test allows
+            if b < 0:  # the rest of a flat pad's face: as deep as the pad's point may lie
+                bp = 1.0 / float(options.pad_softmin_m)
+                add(-ca.logsumexp(-bp * sdm[rows]) / bp, float(options.face_clearance_m), np.inf)
+            elif int(b) in pad_body_idx:  # a pad's own link: its rim may come as close as the test allows
                 bp = 1.0 / float(options.pad_softmin_m)
                 add(-ca.logsumexp(-bp * sdm[rows]) / bp, float(options.pad_link_clearance_m), np.inf)
             else:

@@ -57,7 +57,9 @@ class SynthesisOptions:
     cone, atan(0.8)); ``d_min_m`` the least distance between two contacts; ``link_spacing_m`` /
     ``pad_link_spacing_m`` the points on the links / on the contact fingers' pad links;
     ``clearance_m`` / ``pad_link_clearance_m`` their least signed distance, each link's points
-    through a soft minimum of temperature ``softmin_m`` / ``pad_softmin_m``; ``table_margin_m``
+    through a soft minimum of temperature ``softmin_m`` / ``pad_softmin_m``
+    (``face_clearance_m`` the rest of a contact finger's flat face, ``HandSurface.on_face``, with
+    the pads' temperature); ``table_margin_m``
     above the table; ``max_normal_std_deg`` the cap on the normal's angular uncertainty (branch
     ``normals``; used once the GPIS provides it); ``pose_bound_n`` bounds the palm position in
     the GP's normalized frame; ``max_pad_distance_m`` the acceptance test of a pad;
@@ -150,6 +152,10 @@ class SynthesisOptions:
     pad_link_spacing_m: float = 0.004
     clearance_m: float = 0.003
     pad_link_clearance_m: float = -0.0005
+    # the rest of a contact finger's flat face (HandSurface.on_face): 0.5 mm inside the 2 mm the
+    # stage-3 test allows it (ik.collision.CLEARANCE_FACE_DEPTH_M), as pad_link_clearance_m is
+    # inside its 1 mm tolerance
+    face_clearance_m: float = -0.0015
     softmin_m: float = 0.002
     pad_softmin_m: float = 0.0005
     table_margin_m: float = 0.003

@@ -76,6 +76,8 @@ def _options(args):
         kept["warm_start"] = bool(args.warm_start)
     if args.sampled is not None:
         kept["sampled"] = args.sampled
+    if args.felt_weight is not None:
+        kept["felt_weight"] = args.felt_weight or None
     return RegraspOptions(rounds=args.rounds, **kept)
 
 
@@ -162,6 +164,8 @@ def main() -> None:
     p.add_argument("--warm-start", type=int, choices=(0, 1), default=None,
                    help="RegraspOptions.warm_start (default its own)")  # fmt: skip
     p.add_argument("--sampled", type=int, default=None, help="RegraspOptions.sampled (default its own)")
+    p.add_argument("--felt-weight", type=float, default=None,
+                   help="RegraspOptions.felt_weight (default its own; 0: off)")  # fmt: skip
     p.add_argument("--starts", type=int, default=60)
     p.add_argument("--controller", default="uncertainty", choices=("uncertainty", "position"))
     args = p.parse_args()

@@ -166,6 +166,47 @@ def test_the_robots_own_judgement_of_an_attempt_and_keep_held():
         RegraspOptions(slip_m=0.0)
 
 
+def test_the_wrist_judges_a_lifted_grasp_with_felt_weight():
+    """With felt_weight a lifted grasp is kept where the wrist carries that fraction of the
+    weight the robot believes (and the floor), whatever the pads sensed, and is a slip on lift
+    below it; a closing that failed is still that; off, the pads' count as before."""
+    from types import SimpleNamespace as NS
+
+    from gpgrasp.experiments.regrasp import WRIST_FLOOR_N, regrasp_reason
+
+    grasp = NS(contacts_m=np.array([[0.05, 0.0, 0.05], [-0.05, 0.02, 0.05], [-0.05, -0.02, 0.05]]))
+    fingers = ("thumb", "index", "middle")
+    s = TrialSettings(nominal_mass_kg=0.4)  # the robot believes 0.4 kg: 3.92 N
+    touch = lambda f, p, kind="surface": NS(finger=f, kind=kind, points_m=np.array([p]))  # noqa: E731
+    miss = [
+        touch("thumb", grasp.contacts_m[0]),
+        touch("index", grasp.contacts_m[1]),
+        touch("middle", grasp.contacts_m[2], "free"),
+    ]
+    one = [1.0, 0.0, 0.0]
+
+    def why(lifted, load, felt=0.25, hold=one):
+        res = NS(
+            lifted=lifted, reason="x", touches=miss, hold_forces_n=hold, hold_drift_m=(), hold_load_n=load
+        )
+        return regrasp_reason(res, grasp, fingers, s, 0.015, True, None, felt)
+
+    need = 0.25 * 0.4 * 9.81
+    assert why(True, need + 0.01) is None  # one pad pressing and a miss, but the wrist carries it
+    assert why(True, need - 0.01) == f"slip on lift: the wrist carries {need - 0.01:.2f} N of {need:.2f} N"
+    assert why(False, None).startswith("closing failed")
+    assert why(True, need + 0.01, felt=None).startswith("finger missed")  # off: the pads decide
+    light = TrialSettings(nominal_mass_kg=0.05)  # a light belief: the floor decides
+    res = NS(lifted=True, reason="x", touches=miss, hold_forces_n=one, hold_drift_m=(), hold_load_n=0.4)
+    assert regrasp_reason(res, grasp, fingers, light, 0.015, True, None, 0.25).endswith(
+        f"of {WRIST_FLOOR_N:.2f} N"
+    )
+    for bad in (0.0, 1.5, -0.1):
+        with pytest.raises(ValueError, match="felt_weight"):
+            RegraspOptions(felt_weight=bad)
+    assert RegraspOptions(felt_weight=0.25).to_dict()["felt_weight"] == 0.25
+
+
 def test_exploratory_touches_that_confirm_the_plan():
     """An exploration surprises the robot where a probe met nothing or touched farther than
     far_m from its point; with explore_confirmed the planned grasp is kept otherwise."""

@@ -651,6 +651,28 @@ class Scene:
             out[fi] += f6[0]
         return out
 
+    def wrist_load_n(self) -> float:
+        """The weight the hand carries (N): the upward (world +z) component of the total contact
+        force every hand link exerts on the object, what a wrist force sensor reads of the object
+        while it hangs in the hand (the hand's own weight is compensated); 0 without a contact.
+        MuJoCo's contact force acts on the contact's second geom along its frame."""
+        m, d = self.model, self.data
+        f6 = np.zeros(6)
+        total = 0.0
+        for c in range(d.ncon):
+            con = d.contact[c]
+            b1, b2 = m.geom_bodyid[con.geom1], m.geom_bodyid[con.geom2]
+            if b1 == self.object_body and self._hand_body_set[b2]:
+                sign = -1.0  # the force on geom 2 (the hand's) is the object's on the hand
+            elif b2 == self.object_body and self._hand_body_set[b1]:
+                sign = 1.0
+            else:
+                continue
+            mujoco.mj_contactForce(m, d, c, f6)
+            frame = np.asarray(con.frame, dtype=np.float64).reshape(3, 3)
+            total += sign * float(f6[:3] @ frame[:, 2])
+        return total
+
     def finger_tangential_forces(self, fingers) -> np.ndarray:
         """(k,) N: the magnitude of the tangential (friction) force between each of ``fingers``'
         distal link and the object, summed as vectors over its contacts (the pad's 3-axis force

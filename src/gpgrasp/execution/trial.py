@@ -103,6 +103,8 @@ DISTURBANCE_DIRECTIONS = ("+x", "-x", "+y", "-y", "+z", "-z")
 #: the tuning set 11 mm short); one that came nearer and touched nothing "missed". 5 mm: above
 #: the 2 mm within which the position baseline's fingers stop (``reach_tol_m``).
 SHORT_M = 0.005
+#: the seed stream of the wrist force sensor's noise (``TrialResult.hold_load_n``)
+WRIST_STREAM = 0x57
 _DIR_VEC = {
     "+x": (1, 0, 0),
     "-x": (-1, 0, 0),
@@ -151,6 +153,9 @@ class TrialResult:
     sensed contact (its pad's reading, with the touch noise) moved in the palm frame from
     lift-off to the end of the hold (None where the pad touched nothing at one of the two; empty
     otherwise): the object sliding or turning in the hand, as the robot feels it.
+    ``hold_load_n``: where the hand lifted, the weight it carries at the end of the hold as its
+    wrist's force sensor reads it (:meth:`Scene.wrist_load_n`, with ``sensor_noise_n``); None
+    where it did not lift.
     """
 
     grasp: int
@@ -183,6 +188,7 @@ class TrialResult:
     touches: tuple = ()
     grip_force_scale: float = 1.0
     hold_drift_m: tuple = ()
+    hold_load_n: float | None = None
     frames: dict | None = field(default=None, repr=False, compare=False)
 
     def to_dict(self) -> dict:
@@ -376,6 +382,7 @@ class Trial:
         self.touch = touch
         self.touch_rec: TouchRecorder | None = None
         self.hold_drift: tuple = ()
+        self.hold_load: float | None = None
         self._grip_f_d: np.ndarray | None = None  # grip_slip_margin: the grip's f_d, its factor, cap
         self._grip_scale, self._grip_cap = 1.0, np.inf
         self._limits: np.ndarray | None = None  # the contact fingers' force limits (_force_limits)
@@ -521,6 +528,7 @@ class Trial:
             touches=closing.touches,
             grip_force_scale=float(grip_scale),
             hold_drift_m=self.hold_drift,
+            hold_load_n=self.hold_load,
             wall_seconds=time.perf_counter() - t_wall,
             perturbation=perturbation,
             frames=frames,
@@ -826,6 +834,10 @@ class Trial:
         if felt0 is not None:  # None where a pad touched nothing at one of the two
             moved = np.linalg.norm(self._felt_contacts() - felt0, axis=1)
             self.hold_drift = tuple(float(v) if np.isfinite(v) else None for v in moved)
+        # the wrist's force sensor, its noise from a stream of its own (the trial is otherwise the
+        # same): the weight the hand carries after the hold
+        rng = np.random.default_rng((self.seed, WRIST_STREAM))
+        self.hold_load = scene.wrist_load_n() + float(rng.normal(0.0, s.sensor_noise_n))
         end = scene.contact_summary()
         lifted = scene.object_com()[2] - z0 > s.lifted_fraction * s.lift_m
         in_hand = bool(end["hand_object"] and not end["object_table"] and lifted)

@@ -37,6 +37,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .._validation import check_int, check_positive
+from ..execution.controller import GRAVITY_M_S2
 
 __all__ = ["RegraspOptions", "RegraspRecord", "check_rounds", "regrasp", "regrasp_reason", "summarize"]
 
@@ -80,6 +81,14 @@ class RegraspOptions:
     surface. ``warm_start``: the re-plan first solves the last configuration moved onto the updated
     surface (the same grasp, corrected), and only where that does not pass the ``sampled``
     approaches; off, only the sampled approaches (another grasp).
+    ``felt_weight`` (None: off): the robot judges a lifted grasp by the weight its wrist's force
+    sensor carries after the hold (``TrialResult.hold_load_n``): at least this fraction of the
+    weight it believes the object has (``TrialSettings.robot_mass``) and above
+    :data:`WRIST_FLOOR_N`, the grasp is kept whatever its pads sensed (a finger pressing with the
+    side of its link reads nothing on its pad, so the pads' count takes held grasps for slips);
+    below, it is a slip on lift. 0.25: half the lower end of the estimated mass's two sigmas
+    (``ESTIMATED_MASS_REL_SIGMA`` 0.5: m / (1 + 2 x 0.5) = m / 2), so that a model whose volume
+    overstates the object's twice still keeps a grasp that carries it.
     """
 
     rounds: int = 2
@@ -93,6 +102,7 @@ class RegraspOptions:
     explore_confirmed: bool = False
     locate_sigma_m: float | None = None
     warm_start: bool = True
+    felt_weight: float | None = None
     sensing: dict = field(default_factory=dict)
     noise: dict = field(default_factory=dict)
 
@@ -106,6 +116,8 @@ class RegraspOptions:
             check_positive("slip_m", self.slip_m)
         if self.locate_sigma_m is not None:
             check_positive("locate_sigma_m", self.locate_sigma_m)
+        if self.felt_weight is not None and not 0.0 < self.felt_weight <= 1.0:
+            raise ValueError(f"felt_weight must be in (0, 1] or None, got {self.felt_weight!r}")
         from ..execution.touch import TouchSensing
         from ..shape.gpis import TouchNoise
 
@@ -125,6 +137,7 @@ class RegraspOptions:
             "explore_confirmed": self.explore_confirmed,
             "locate_sigma_m": self.locate_sigma_m,
             "warm_start": self.warm_start,
+            "felt_weight": self.felt_weight,
             "sensing": dict(self.sensing),
             "noise": dict(self.noise),
         }
@@ -170,10 +183,20 @@ class RegraspRecord:
 #: ``TrialSettings.min_lift_fingers``, since a pad's sensor misses a finger pressing with the
 #: side of its link; one pressing pad after the hold is a slip).
 HELD_PADS = 2
+#: The least weight (N) the wrist must carry for ``RegraspOptions.felt_weight`` to call a grasp
+#: held: five times the force sensors' noise (``TrialSettings.sensor_noise_n``, 0.1 N).
+WRIST_FLOOR_N = 0.5
 
 
 def regrasp_reason(
-    result, grasp, fingers, settings, far_m: float, keep_held: bool = False, slip_m: float | None = None
+    result,
+    grasp,
+    fingers,
+    settings,
+    far_m: float,
+    keep_held: bool = False,
+    slip_m: float | None = None,
+    felt_weight: float | None = None,
 ) -> str | None:
     """Why the robot re-grasps after the attempt ``result`` (a TrialResult with touches) of
     ``grasp`` (its planned contacts, the robot's object frame) with ``fingers`` (the
@@ -182,13 +205,21 @@ def regrasp_reason(
     ``slip_m`` in the hand during the lift and hold (``result.hold_drift_m``), a miss, a touch far
     from its plan, a slip on lift (fewer than :data:`HELD_PADS` pads pressing after the hold);
     with ``keep_held`` a grasp that held (at least that many) is kept before the miss and the far
-    touch are asked. ``settings`` gives the force above which a pad presses."""
+    touch are asked. With ``felt_weight`` the wrist decides instead of the pads' count, after the
+    slip: a grasp whose wrist carries at least that fraction of the believed weight (and
+    :data:`WRIST_FLOOR_N`) is kept, one that carries less is a slip on lift. ``settings`` gives
+    the force above which a pad presses and the mass the robot believes."""
     if not result.lifted:
         return f"closing failed: {result.reason}"
     drift = np.asarray(result.hold_drift_m, dtype=np.float64)
     if slip_m is not None and len(drift) and np.nanmax(drift, initial=0.0) > slip_m:
         i = int(np.nanargmax(drift))
         return f"slip in the hand: the {fingers[i]}'s contact moved {1e3 * drift[i]:.0f} mm"
+    if felt_weight is not None and result.hold_load_n is not None:
+        need = max(WRIST_FLOOR_N, felt_weight * settings.robot_mass()[0] * GRAVITY_M_S2)
+        if result.hold_load_n >= need:
+            return None
+        return f"slip on lift: the wrist carries {result.hold_load_n:.2f} N of {need:.2f} N"
     held = sum(f >= settings.contact_n for f in result.hold_forces_n)
     if keep_held and held >= HELD_PADS:
         return None
@@ -353,7 +384,14 @@ def regrasp(gp, hand, obj, start, *, controller, seed, settings=None, options=No
         if r == 0:
             single = bool(res.success)
         why = regrasp_reason(
-            res, grasp, cfg.fingers, settings, options.far_m, options.keep_held, options.slip_m
+            res,
+            grasp,
+            cfg.fingers,
+            settings,
+            options.far_m,
+            options.keep_held,
+            options.slip_m,
+            options.felt_weight,
         )
         rec = {
             "round": r,
@@ -368,6 +406,7 @@ def regrasp(gp, hand, obj, start, *, controller, seed, settings=None, options=No
             "simulated_seconds": _simulated_seconds(res, settings),
             "trial_wall_seconds": float(res.wall_seconds),
             "hold_drift_m": list(res.hold_drift_m),
+            "hold_load_n": res.hold_load_n,
             "perturbation": dict(res.perturbation),  # the world's draw: for the record, never read
         }
         rounds.append(rec)

@@ -108,7 +108,10 @@ def test_a_rehearsed_run_executes_its_best_rehearsed_grasps(tmp_path, monkeypatc
     on the believed object, and the executed ones are the best rehearsed, in that order."""
     monkeypatch.setenv("GPGRASP_CACHE_DIR", str(tmp_path / "cache"))
     folder = tmp_path / "reh"
-    argv = ["run", "cylinder", "--quick", "--rehearse", "1", "--grasps", "2", "--controller", "uncertainty"]
+    # seed 1: 23 syntheses pass on its view; seed 0's passed 2-3 by the machine's floating point,
+    # too few to leave anything to rehearse beyond --grasps 2
+    argv = ["run", "cylinder", "--quick", "--seed", "1", "--rehearse", "1", "--grasps", "2"]
+    argv += ["--controller", "uncertainty"]
     assert main([*argv, "--out", str(folder), "--json"]) == 0
     summary = json.loads((folder / "summary.json").read_text())
     reh = summary["stages"]["rehearse"]

@@ -41,7 +41,10 @@ def full_sphere():
     cloud = sample_surface(load_object("sphere").mesh, 60, np.random.default_rng(0))
     nlp = GraspNLP(GPIS().fit(cloud.points, cloud.normals))
     X0, PAR = paper_starts(nlp, 6, np.random.default_rng(1))
-    return nlp, X0, PAR, solve_batched(nlp, X0, PAR)
+    # 200 iterations, not the default 100: the claim is where the batch ends, not how soon, and the
+    # count moves with the machine's floating point (one start took 145 on an AMD EPYC, under 100
+    # on the machine the test was written on)
+    return nlp, X0, PAR, solve_batched(nlp, X0, PAR, BatchOptions(max_iter=200))
 
 
 @pytest.fixture(scope="module")

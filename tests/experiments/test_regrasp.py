@@ -54,8 +54,9 @@ def chains(shifted):
     # reaches the surface along its push direction and the first attempts hold
     settings = TrialSettings(disturbance=False).with_overrides(["controller.gain_axes=hand"])
     # the late thumb's touch lies far from its plan: the robot re-grasps on it even where the first
-    # attempt holds (keep_held off; with it, those attempts are kept and nothing is re-grasped)
-    opts = RegraspOptions(keep_held=False)
+    # attempt holds (keep_held and felt_weight off; with either, the wrist or the pads feel those
+    # attempts hold, they are kept and nothing is re-grasped)
+    opts = RegraspOptions(keep_held=False, felt_weight=None)
     return [
         regrasp(
             gp, "allegro", "cylinder", (0, g, cfg), controller="uncertainty", seed=s, settings=settings,

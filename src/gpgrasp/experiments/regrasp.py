@@ -88,7 +88,12 @@ class RegraspOptions:
     side of its link reads nothing on its pad, so the pads' count takes held grasps for slips);
     below, it is a slip on lift. 0.25: half the lower end of the estimated mass's two sigmas
     (``ESTIMATED_MASS_REL_SIGMA`` 0.5: m / (1 + 2 x 0.5) = m / 2), so that a model whose volume
-    overstates the object's twice still keeps a grasp that carries it.
+    overstates the object's twice still keeps a grasp that carries it. On by default since the
+    fourteenth session (2026-12-24): on the touch benchmark's tuning seed 1 (every built-in and
+    shared object, both hands, 10 trials per row, S_thresh 0.10) it lifted 90 of 170 after
+    re-grasps against 83 with the pads' count (74 single shot either way): the pads' count had
+    re-grasped every held cylinder and spray-bottle grasp of the Allegro (a finger on the side
+    of its link), and the spray bottle's re-grasps held 3 of 10 where its first grasps held 9.
     """
 
     rounds: int = 2
@@ -102,7 +107,7 @@ class RegraspOptions:
     explore_confirmed: bool = False
     locate_sigma_m: float | None = None
     warm_start: bool = True
-    felt_weight: float | None = None
+    felt_weight: float | None = 0.25
     sensing: dict = field(default_factory=dict)
     noise: dict = field(default_factory=dict)
 

@@ -303,10 +303,12 @@ def _held(grasp, cfg, settings, seed):
     return trial, trial.run(0.0)
 
 
-def test_the_pads_tangential_forces_carry_the_weight_of_a_held_cylinder(allegro_grasp):
+def test_a_held_cylinders_weight_is_carried_by_friction_and_felt_at_the_wrist(allegro_grasp):
     # the grasp's normals are horizontal: friction alone carries the weight, so the magnitudes of the
     # pads' tangential forces sum to at least the weight (measured 1.02-1.14 times it with eq. 28's
-    # forces; a harder grip adds internal forces, which have tangential parts on these contacts)
+    # forces; a harder grip adds internal forces, which have tangential parts on these contacts);
+    # the wrist's force sensor after the hold (hold_load_n) reads the weight within 10 % (plus its
+    # 0.1 N noise)
     grasp, cfg = allegro_grasp
     plain = replace(FAST, grip_slip_margin=None)
     for seed in SEEDS[:3]:
@@ -316,31 +318,15 @@ def test_the_pads_tangential_forces_carry_the_weight_of_a_held_cylinder(allegro_
         f_t = trial.scene.finger_tangential_forces(trial.fingers)
         assert f_t.shape == (3,) and (f_t >= 0).all()
         assert 0.95 * weight < f_t.sum() < 1.3 * weight, (f_t, weight)
-    # a finger off the object feels no friction
+        assert 0.9 * weight - 0.3 < r.hold_load_n < 1.1 * weight + 0.3, (r.hold_load_n, weight)
+        assert 0.9 * weight < trial.scene.wrist_load_n() < 1.1 * weight
+    # a finger off the object feels no friction, the wrist its noise only
     moved = replace(cfg, hand2obj=cfg.hand2obj.copy())
     moved.hand2obj[:3, 3] += [0.0, 0.2, 0.0]
     trial, r = _held(grasp, moved, plain, 0)
     np.testing.assert_array_equal(trial.scene.finger_tangential_forces(trial.fingers), 0.0)
-
-
-def test_the_wrist_carries_the_weight_of_a_held_cylinder_and_nothing_of_a_missed_one(allegro_grasp):
-    """``hold_load_n``, the wrist force sensor's reading after the hold, is the held object's
-    weight within 10 % (plus its 0.1 N noise), and its noise only with the hand lifted off the
-    object."""
-    grasp, cfg = allegro_grasp
-    plain = replace(FAST, grip_slip_margin=None)
-    for seed in SEEDS[:3]:
-        trial, r = _held(grasp, cfg, plain, seed)
-        assert r.success, r.reason
-        weight = trial.scene.obj.mass_kg * 9.81
-        assert 0.9 * weight - 0.3 < r.hold_load_n < 1.1 * weight + 0.3, (r.hold_load_n, weight)
-        assert 0.9 * weight < trial.scene.wrist_load_n() < 1.1 * weight
-    moved = replace(cfg, hand2obj=cfg.hand2obj.copy())
-    moved.hand2obj[:3, 3] += [0.0, 0.2, 0.0]
-    trial, r = _held(grasp, moved, plain, 0)
     assert trial.scene.wrist_load_n() == 0.0
-    assert r.lifted and abs(r.hold_load_n) < 0.5  # lifted on nothing: the noise only
-    assert "hold_load_n" in r.to_dict()
+    assert r.lifted and abs(r.hold_load_n) < 0.5 and "hold_load_n" in r.to_dict()
 
 
 def test_the_slip_aware_grip_scales_eq_28s_forces_by_one_factor_where_friction_is_lower(allegro_grasp):

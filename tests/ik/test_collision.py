@@ -77,6 +77,35 @@ def test_a_flat_pads_face_may_meet_the_surface_but_not_sink(barrett):
         assert strict.collides(q, T, ["f3"])  # with no allowance the face is a link
 
 
+def test_the_mesh_test_allows_a_flat_face_as_the_grid_test_does(barrett):
+    """SurfaceCollision (mesh containment) and HandClearance (a grid of the same surface) count
+    the Barrett's f3 face alike: a 2 cm slab over the face, pressed ``sink`` into it, collides
+    only where the face passes its 2 mm."""
+    from gpgrasp.ik.collision import CLEARANCE_FACE_DEPTH_M, HandClearance, SignedDistanceGrid
+
+    q = np.array([1.0, 1.2, 1.2, 1.2])
+    _, normals = barrett.fk(q, ["f3"])
+    n = normals[0, 0]
+    surf = barrett.surface_points(q, 0.004)
+    f3 = barrett.fingers.index("f3")
+    top = (surf.on_pad | surf.on_face) & (surf.finger == f3) & (surf.normals[0] @ n > 0.99)
+    c = surf.points[0, top].mean(0)
+    _, _, vt = np.linalg.svd(surf.points[0, top] - c)
+    frame = np.eye(4)
+    frame[:3, 0], frame[:3, 1] = vt[0], np.cross(n, vt[0])
+    frame[:3, 2] = n
+    for sink, collides in ((0.0015, False), (0.003, True)):
+        frame[:3, 3] = c + n * (0.01 - sink)
+        slab = trimesh.creation.box(extents=[0.036, 0.03, 0.02], transform=frame)
+        mesh = SurfaceCollision(barrett, slab)
+        grid = HandClearance(barrett, SignedDistanceGrid.from_mesh(slab, 0.001))
+        a, b = grid.depth(q, np.eye(4), ["f3"]), mesh.depth(q, np.eye(4), ["f3"])
+        assert a[0] == pytest.approx(b[0], abs=5e-4) and a[1] == pytest.approx(b[1], abs=5e-4)
+        assert b[0] == pytest.approx(max(0.0, sink - (CLEARANCE_FACE_DEPTH_M - 0.001)), abs=5e-4)
+        assert mesh.collides(q, np.eye(4), ["f3"]) == grid.collides(q, np.eye(4), ["f3"]) == collides
+        assert mesh.collides(q, np.eye(4), [])  # not a contact finger: its face is a link
+
+
 def test_bad_arguments(barrett, ball):
     with pytest.raises(ValueError, match="spacing_m must be > 0"):
         SurfaceCollision(barrett, ball, spacing_m=0)

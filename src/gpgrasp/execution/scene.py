@@ -628,9 +628,9 @@ class Scene:
         return out
 
     def _finger_contacts(self, index):
-        """Each contact of the object with a body that ``index`` (body id -> finger slot, < 0:
-        none) maps to a finger: ``(slot, contact, object is geom 1, force (6,) in the contact
-        frame)``; the force array is reused, valid until the next item."""
+        """Each contact of the object with a body that ``index`` (body id -> slot, < 0: none; a
+        finger's, or 0 for every hand link) maps to a slot: ``(slot, contact, object is geom 1,
+        force (6,) in the contact frame)``; the force array is reused, valid until the next item."""
         m, d = self.model, self.data
         f6 = np.zeros(6)
         for c in range(d.ncon):
@@ -656,21 +656,10 @@ class Scene:
         force every hand link exerts on the object, what a wrist force sensor reads of the object
         while it hangs in the hand (the hand's own weight is compensated); 0 without a contact.
         MuJoCo's contact force acts on the contact's second geom along its frame."""
-        m, d = self.model, self.data
-        f6 = np.zeros(6)
         total = 0.0
-        for c in range(d.ncon):
-            con = d.contact[c]
-            b1, b2 = m.geom_bodyid[con.geom1], m.geom_bodyid[con.geom2]
-            if b1 == self.object_body and self._hand_body_set[b2]:
-                sign = -1.0  # the force on geom 2 (the hand's) is the object's on the hand
-            elif b2 == self.object_body and self._hand_body_set[b1]:
-                sign = 1.0
-            else:
-                continue
-            mujoco.mj_contactForce(m, d, c, f6)
+        for _, con, first, f6 in self._finger_contacts(np.where(self._hand_body_set, 0, -1)):
             frame = np.asarray(con.frame, dtype=np.float64).reshape(3, 3)
-            total += sign * float(f6[:3] @ frame[:, 2])
+            total += (-1.0 if first else 1.0) * float(f6[:3] @ frame[:, 2])
         return total
 
     def finger_tangential_forces(self, fingers) -> np.ndarray:

@@ -22,6 +22,7 @@ from gpgrasp.execution.controller import (
     grip_velocity,
     position_covariance,
     position_gain,
+    posture_velocity,
     tip_stiffness,
     uncertainty_velocity,
 )
@@ -282,6 +283,52 @@ def test_joint_step_realizes_the_fingertip_velocity():
     dq = ctl.joint_step(v, J, 8, 0.01)
     for i, cols in enumerate(ctl.finger_joints):
         np.testing.assert_allclose(J[i][:, cols] @ dq[cols], v[i] * 0.01, atol=1e-9)
+
+
+def test_the_posture_term_moves_the_joints_toward_the_plan_without_moving_the_tip():
+    rng = np.random.default_rng(2)
+    J = rng.normal(size=(3, 4)) * 0.05
+    q, q_star = rng.normal(size=4), rng.normal(size=4)
+    w = posture_velocity(J, q, q_star, 2.0, 1e-6)
+    np.testing.assert_allclose(J @ w, 0.0, atol=1e-9)  # the tip does not feel it
+    null = np.linalg.svd(J)[2][-1]  # the one joint direction the tip leaves free
+    np.testing.assert_allclose(w, 2.0 * (null @ (q_star - q)) * null, atol=1e-9)
+    np.testing.assert_allclose(posture_velocity(J, q_star, q_star, 2.0, 1e-6), 0.0, atol=1e-15)
+    # integrated, it brings the free direction to the plan's and leaves the tip where it was
+    x = q.copy()
+    for _ in range(2000):
+        x += posture_velocity(J, x, q_star, 2.0, 1e-6) * 0.005
+    assert abs(null @ (q_star - x)) < 1e-6
+    np.testing.assert_allclose(J @ x, J @ q, atol=1e-9)
+
+
+def test_joint_step_with_the_posture_term_keeps_the_fingertip_velocity():
+    t = _targets()
+    J = np.random.default_rng(1).normal(size=(2, 3, 8)) * 0.05
+    params = ControllerParams(damping=1e-6, posture_gain=2.0)
+    ctl = UncertaintyController(t, params, [np.arange(4), np.arange(4, 8)])
+    ctl.q_posture = np.linspace(-0.5, 0.5, 8)
+    v = np.array([[0.01, -0.02, 0.005], [0.0, 0.01, 0.0]])
+    plain = ctl.joint_step(v, J, 8, 0.01)  # no joints given: no posture term
+    dq = ctl.joint_step(v, J, 8, 0.01, q=np.zeros(8))
+    assert np.abs(dq - plain).max() > 1e-4  # it moves the joints ...
+    for i, cols in enumerate(ctl.finger_joints):  # ... and not the tips
+        np.testing.assert_allclose(J[i][:, cols] @ dq[cols], v[i] * 0.01, atol=1e-9)
+    held = ctl.joint_step(v, J, 8, 0.01, q=np.zeros(8), moving=np.array([True, False]))
+    np.testing.assert_allclose(held[4:], plain[4:], atol=1e-15)  # a finger not moving has none
+    # step(): a touching finger keeps still in its null space, the other one moves in it
+    J_step = np.zeros((2, 3, 8))
+    J_step[0, :, :4] = J_step[1, :, 4:] = np.eye(3, 4) * 0.05
+    x_c = t.x_d - 0.01 * t.push
+    free, _ = ctl.step(x_c, [0.0, 0.0], J_step, 8, 0.01, q=np.zeros(8))
+    touch, _ = ctl.step(x_c, [0.0, 0.0], J_step, 8, 0.01, touching=np.array([False, True]), q=np.zeros(8))
+    assert free[3] != 0 and free[7] != 0  # the joints the tips leave free (the fourth of each)
+    assert touch[3] == free[3] and touch[7] == 0
+    off = UncertaintyController(t, ControllerParams(damping=1e-6), ctl.finger_joints)
+    off.q_posture = ctl.q_posture  # posture_gain None, the default: off
+    np.testing.assert_allclose(off.joint_step(v, J, 8, 0.01, q=np.zeros(8)), plain, atol=1e-15)
+    with pytest.raises(ValueError, match="posture_gain"):
+        ControllerParams(posture_gain=0.0)
 
 
 def test_position_baseline_stops_at_the_force_or_at_the_goal():

@@ -86,6 +86,7 @@ __all__ = [
     "pi_velocity",
     "position_covariance",
     "position_gain",
+    "posture_velocity",
     "search_distance",
     "tip_stiffness",
     "uncertainty_velocity",
@@ -180,6 +181,25 @@ class ControllerParams:
     15 against 64, dropped 45 against 9 (with the balanced fallback forces 54). With contacts
     4.5 cm apart: 75 against 70. Measured earlier, before the exact table and the wider contacts:
     52 against 59 on the hand route, 39 against 39 of 110 on the paper's.
+
+    ``posture_gain`` (1/s; None: off) adds a null-space term to each redundant finger's closing
+    (:func:`posture_velocity`, more joints than the tip's three coordinates: the Allegro's
+    fingers, not the Barrett's) until it touches: its joints pulled toward the planned ones at
+    that rate, its tip's velocity unchanged. Eq. (25) fixes the tip; the least-motion J^+ picks
+    the joints, and on a redundant finger that is not the configuration the plan checked for
+    collisions: on the jug's tuning view the Allegro's middle finger, opened mostly by its distal
+    joint, closed with its two distal joints held on their lower limits (the solution drove them
+    further in, :meth:`_Closing.step`) and its medial link on the rim, 28 mm short ("finger
+    stopped short"); at 2 /s it ends 4 mm from its planned point. Off by default: on the tuning
+    set (built-in objects, seeds 0 and 1, Allegro, 3 grasps x 5 trials: ``bench_synthesis.py
+    --seeds 12 --starts 64 --execute 5 --grasps 3 --hands allegro --seed 0|1 --objects cylinder
+    jug spray_bottle sphere box --trial-set controller.posture_gain=2``) "stopped short" fell from
+    14 to 4, but drops and slips rose from 10 to 35, and the hand route lifted 68 of 130 trials
+    against 91, the paper's route 49 of 110 against 59 (acting after the touch as well: 69 and
+    48). The grasps the plan makes hold less often than what the least-motion closing makes of
+    them: the spray bottle's first grasp on seed 0, closed as planned, slipped in 5 of 5 trials
+    (eq. 28 asks 70 N of the thumb there, over its 7.8 N), where the index, stopped short, left
+    a thumb-middle pinch that held 5 of 5.
     """
 
     alpha_p: float = 1.5e-4
@@ -200,6 +220,7 @@ class ControllerParams:
     press_m: float = 0.0
     force_loop_gain: float | None = None
     gain_axes: str = "contact"
+    posture_gain: float | None = None
 
     def __post_init__(self):
         for name in (
@@ -225,6 +246,8 @@ class ControllerParams:
             raise ValueError(f"gain_axes must be one of {GAIN_AXES}, got {self.gain_axes!r}")
         if self.k_iso is not None:
             check_positive("k_iso", self.k_iso)
+        if self.posture_gain is not None:
+            check_positive("posture_gain", self.posture_gain)
 
     @property
     def isotropic_gain(self) -> float:
@@ -464,6 +487,17 @@ def damped_pinv(J: np.ndarray, damping: float) -> np.ndarray:
     JJt = J @ np.swapaxes(J, -1, -2)
     eye = np.eye(J.shape[-2])
     return np.swapaxes(J, -1, -2) @ np.linalg.inv(JJt + damping**2 * eye)
+
+
+def posture_velocity(J, q, q_star, gain: float, damping: float) -> np.ndarray:
+    """The closing's null-space term for one finger (n,): ``(I - J^+ J) gain (q* - q)``, the pull
+    of its joints ``q`` toward the planned ``q*`` projected onto the null space of its tip
+    Jacobian ``J`` (3, n; ``J^+`` the damped pseudo-inverse), so that the tip's velocity is not
+    changed (up to the damping) while the joints the tip's position leaves free move toward the
+    configuration the planner checked (see ``ControllerParams.posture_gain``)."""
+    J = np.asarray(J, dtype=np.float64)
+    N = np.eye(J.shape[1]) - damped_pinv(J, damping) @ J
+    return N @ (gain * (np.asarray(q_star, dtype=np.float64) - np.asarray(q, dtype=np.float64)))
 
 
 def _clip_norm(v: np.ndarray, vmax: float) -> np.ndarray:
@@ -717,16 +751,21 @@ class _Closing:
         if len(self.finger_joints) != len(targets.x_d):
             raise ValueError(f"{len(self.finger_joints)} joint sets for {len(targets.x_d)} contacts")
         self.servo_kp: np.ndarray | None = None  # (dof,) N m/rad, for force_loop_gain (set by the trial)
+        self.q_posture: np.ndarray | None = None  # (dof,) the planned joints, for posture_gain (the trial)
         widths = {len(c) for c in self.finger_joints}
         self._same_width = len(widths) == 1 and 0 not in widths
         if self._same_width:
             self._cols = np.stack(self.finger_joints)
             self._damp_eye = params.damping**2 * np.eye(3)
 
-    def joint_step(self, v: np.ndarray, J: np.ndarray, dof: int, dt: float, blocked=None) -> np.ndarray:
+    def joint_step(
+        self, v: np.ndarray, J: np.ndarray, dof: int, dt: float, blocked=None, q=None, moving=None
+    ) -> np.ndarray:
         """dtheta = J^+ v dt of eq. (25), each finger through its own joints: (dof,). The joints
         ``blocked`` (dof,) bool, at a limit the first solution drives them into, are left out of
-        J and the rest solve for v again (a joint that cannot move gives no velocity)."""
+        J and the rest solve for v again (a joint that cannot move gives no velocity). With the
+        commanded joints ``q`` (dof,), ``q_posture`` set and ``ControllerParams.posture_gain``,
+        the fingers ``moving`` (k,) bool (default all) add :func:`posture_velocity`."""
         p = self.params
         v = _clip_norm(v, p.max_tip_speed)
         if blocked is not None and np.any(blocked):
@@ -742,6 +781,17 @@ class _Closing:
                 if len(cols) == 0:
                     continue
                 dq[cols] += damped_pinv(J[i][:, cols], p.damping) @ v[i] * dt
+        if q is not None and self.q_posture is not None and p.posture_gain is not None:
+            for i, cols in enumerate(self.finger_joints):
+                if len(cols) > 3 and (moving is None or moving[i]):  # a null space to move in
+                    dq[cols] += (
+                        posture_velocity(
+                            J[i][:, cols], q[cols], self.q_posture[cols], p.posture_gain, p.damping
+                        )
+                        * dt
+                    )
+            if blocked is not None:
+                dq = np.where(np.asarray(blocked, dtype=bool), 0.0, dq)
         return np.clip(dq, -p.max_joint_speed * dt, p.max_joint_speed * dt)
 
     def force_scale(self, J, gain_along_u, dt: float, touching) -> np.ndarray | None:
@@ -767,6 +817,7 @@ class _Closing:
         at_upper=None,
         hold=None,
         touching=None,
+        q=None,
     ) -> tuple[np.ndarray, dict]:
         """One control period: joint increments (dof,) and what the law used (``info``); the
         fingers ``searching`` (guarded closing) move along their push directions at least at
@@ -774,17 +825,22 @@ class _Closing:
         limits) stay where they are. ``at_lower`` / ``at_upper`` (dof,) bool: joints at their
         limits; those the solution drives further in are left out and the rest solve again
         (:meth:`joint_step`). ``touching`` (k,) bool: the fingers in contact, whose force terms
-        are bounded by their stiffness (:meth:`force_scale`)."""
+        are bounded by their stiffness (:meth:`force_scale`). ``q`` (dof,): the commanded joints,
+        for the posture term (:meth:`joint_step`; not for the fingers ``hold`` or ``touching``)."""
         v, info = self.velocity(x_c, f_c, dt, J=J, touching=touching)
         if searching is not None and np.any(searching):
             v = guarded_velocity(v, self.targets.push, searching, self.params.search_speed)
+        moving = np.ones(len(v), dtype=bool)
         if hold is not None and np.any(hold):
             v = np.where(np.asarray(hold, dtype=bool)[:, None], 0.0, v)
-        dq = self.joint_step(v, J, dof, dt)
+            moving &= ~np.asarray(hold, dtype=bool)
+        if touching is not None:
+            moving &= ~np.asarray(touching, dtype=bool)
+        dq = self.joint_step(v, J, dof, dt, q=q, moving=moving)
         if at_lower is not None and at_upper is not None:
             blocked = (np.asarray(at_lower) & (dq < 0)) | (np.asarray(at_upper) & (dq > 0))
             if blocked.any():
-                dq = self.joint_step(v, J, dof, dt, blocked)
+                dq = self.joint_step(v, J, dof, dt, blocked, q=q, moving=moving)
                 info["blocked_joints"] = blocked
         return dq, info
 

@@ -579,6 +579,7 @@ class Trial:
             self.targets, s.controller, exclusive_joints(hand, self.fingers)
         )
         self.ctl.servo_kp = hand.servo_stiffness  # the robot knows its own servos
+        self.ctl.q_posture = np.asarray(cfg.joints, dtype=np.float64).copy()  # ... and its plan
         self.push = self.targets.push if s.rolling_contact else None
         if planned:
             self.q_open = cfg.approach.open_joints.copy()
@@ -712,6 +713,7 @@ class Trial:
                     upper,
                     hold=gave_up,
                     touching=f >= s.contact_n,
+                    q=q_target,
                 )
                 tips[(steps - 1) % n_stall] = x_c
                 if steps >= n_stall:
@@ -719,7 +721,9 @@ class Trial:
                         if not gave_up[i]:
                             status[i], gave_up[i] = "joint limit", True
             else:
-                dq, info = ctl.step(x_c, f_c, J, self.hand.dof, s.control_dt, touching=f >= s.contact_n)
+                dq, info = ctl.step(
+                    x_c, f_c, J, self.hand.dof, s.control_dt, touching=f >= s.contact_n, q=q_target
+                )
             if self.trace is not None:
                 self.trace.append((float(scene.data.time), x_c.copy(), f_c.copy(), info))
             q_target = self._target(q_target + dq)

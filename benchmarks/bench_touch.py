@@ -78,6 +78,8 @@ def _options(args):
         kept["sampled"] = args.sampled
     if args.felt_weight is not None:
         kept["felt_weight"] = args.felt_weight or None
+    if args.probe_replanned is not None:
+        kept["probe_replanned"] = args.probe_replanned
     return RegraspOptions(rounds=args.rounds, **kept)
 
 
@@ -166,6 +168,8 @@ def main() -> None:
     p.add_argument("--sampled", type=int, default=None, help="RegraspOptions.sampled (default its own)")
     p.add_argument("--felt-weight", type=float, default=None,
                    help="RegraspOptions.felt_weight (default its own; 0: off)")  # fmt: skip
+    p.add_argument("--probe-replanned", type=int, default=None,
+                   help="RegraspOptions.probe_replanned (default its own; 0: off)")  # fmt: skip
     p.add_argument("--starts", type=int, default=60)
     p.add_argument("--controller", default="uncertainty", choices=("uncertainty", "position"))
     args = p.parse_args()

@@ -80,6 +80,16 @@ def test_a_regrasp_after_a_miss_touches_and_updates_the_model(shifted, chains):
         assert len(first["hold_drift_m"]) in (0, 3)
         assert first["update"]["error"] is None and first["update"]["surface"] >= 1
         assert first["round_seconds"] > 0 and first["replanned_from"]
+        # the re-planned grasp's least-known contact was touched before it ran (probe_replanned)
+        probes = first["probes"]
+        assert len(probes["touches"]) == 1 and probes["update"]["error"] is None, probes
+        spent = sum(len(r["touches"]) for r in c.rounds[:-1]) + sum(
+            len(r["probes"]["touches"]) for r in c.rounds[:-1]
+        )
+        assert c.touches_spent == spent
+        assert max(probes["variance_after"]) < max(probes["variance_before"])  # where it touched
+        final = c.rounds[-1]
+        assert np.mean(final["variance_final_after"]) < np.mean(final["variance_final_prior"])
         # the touched contacts' variance fell; the caller's model is left as it was
         assert np.mean(first["variance_after"]) < np.mean(first["variance_before"])
         assert c.gp.n_train > n0 == gp.n_train
@@ -237,6 +247,8 @@ def test_bad_rounds_are_a_value_error(tmp_path, capsys):
         RegraspOptions(warm_start=False, sampled=0)
     with pytest.raises(ValueError, match="locate_sigma_m"):
         RegraspOptions(locate_sigma_m=0.0)
+    with pytest.raises(ValueError, match="probe_replanned"):
+        RegraspOptions(probe_replanned=-1)
     out = tmp_path / "run"
     for flag in ("--touch", "--explore"):
         assert main(["run", "cylinder", "--quick", flag, "-1", "--out", str(out)]) == 2

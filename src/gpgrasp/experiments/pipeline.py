@@ -715,6 +715,7 @@ class _Stages:
         traces = []
         if shown is not None:
             touches = [t for r in shown.rounds[:-1] for t in r["touches"]]
+            touches += [t for r in shown.rounds for t in (r.get("probes") or {}).get("touches", [])]
             touches += (shown.exploration or {}).get("touches", [])
             for kind, color, label in (
                 ("contact", "orange", "touched points"),

@@ -94,6 +94,15 @@ class RegraspOptions:
     re-grasps against 83 with the pads' count (74 single shot either way): the pads' count had
     re-grasped every held cylinder and spray-bottle grasp of the Allegro (a finger on the side
     of its link), and the spray bottle's re-grasps held 3 of 10 where its first grasps held 9.
+    ``probe_replanned`` (0: off): before executing a re-planned grasp, that many single-finger
+    touches at its contacts of highest variance (as ``explore`` does before the first grasp); where
+    every probe touches within ``far_m`` of its point the grasp is executed as re-planned (the GP
+    updated all the same), else it is re-planned once more on the probed GP. The re-plan after a
+    failure lands where the model was least sure, often away from the touches that prompted it.
+    1 by default since the fifteenth session (2026-12-24): on the touch benchmark's tuning seed 1
+    (every built-in and shared object, both hands, 10 trials per row, S_thresh 0.10) the variance
+    at the final contacts after the touches was 0.20 of its value before any (0.13 with 2
+    probes, 0.58 without), and 90 of 170 chains lifted after re-grasps (91 with 2, 90 without).
     """
 
     rounds: int = 2
@@ -108,12 +117,14 @@ class RegraspOptions:
     locate_sigma_m: float | None = None
     warm_start: bool = True
     felt_weight: float | None = 0.25
+    probe_replanned: int = 1
     sensing: dict = field(default_factory=dict)
     noise: dict = field(default_factory=dict)
 
     def __post_init__(self):
         check_int("rounds", self.rounds, minimum=0)
         check_int("explore", self.explore, minimum=0)
+        check_int("probe_replanned", self.probe_replanned, minimum=0)
         check_positive("far_m", self.far_m)
         check_int("sampled", self.sampled, minimum=0 if self.warm_start else 1)
         check_positive("probe_reach_m", self.probe_reach_m)
@@ -143,6 +154,7 @@ class RegraspOptions:
             "locate_sigma_m": self.locate_sigma_m,
             "warm_start": self.warm_start,
             "felt_weight": self.felt_weight,
+            "probe_replanned": self.probe_replanned,
             "sensing": dict(self.sensing),
             "noise": dict(self.noise),
         }
@@ -167,7 +179,8 @@ class RegraspRecord:
 
     @property
     def touches_spent(self) -> int:
-        return self.explored + sum(len(r["touches"]) for r in self.rounds[:-1])
+        probes = sum(len((r.get("probes") or {}).get("touches", ())) for r in self.rounds)
+        return self.explored + probes + sum(len(r["touches"]) for r in self.rounds[:-1])
 
     def to_dict(self) -> dict:
         return {
@@ -311,13 +324,15 @@ def _cell(hand_key, obj, start, controller, seed, settings, options) -> dict:
     }
 
 
-def _explore(gp, hand, table_z_obj, cell, start, options, seed) -> tuple:
-    """Exploratory touches at the ``options.explore`` planned contacts of highest variance, the
-    GP updated and the grasp re-planned; ``(start, record)``."""
+def _explore(gp, hand, table_z_obj, cell, start, options, seed, count=None) -> tuple:
+    """Exploratory touches at the ``count`` (default ``options.explore``) planned contacts of
+    highest variance, the GP updated and the grasp re-planned (with ``options.explore_confirmed``,
+    only where the touches contradict it); ``(start, record)``."""
     from ..execution.trial import probe_touches
 
     index, grasp, cfg = start
-    order = np.argsort(-np.asarray(_variance(gp, grasp.contacts_m)))[: options.explore]
+    count = options.explore if count is None else count
+    order = np.argsort(-np.asarray(_variance(gp, grasp.contacts_m)))[:count]
     reach = (options.probe_reach_m, options.probe_reach_m)
     touches = probe_touches(cell, grasp.contacts_m[order], grasp.normals[order], reach)
     before = _variance(gp, grasp.contacts_m)
@@ -428,6 +443,13 @@ def regrasp(gp, hand, obj, start, *, controller, seed, settings=None, options=No
             rec["stopped"] = "the re-plan found no configuration on the updated GP"
             break
         start = (index, new[0], new[1])
+        if options.probe_replanned:  # touch the new plan's least-known contacts before executing it
+            probe = replace(options, explore_confirmed=True)
+            cell = _cell(hand_key, obj, start, controller, seed, settings, options)
+            start, rec["probes"] = _explore(
+                gp, hand, table_z_obj, cell, start, probe, seed + r + 1, options.probe_replanned
+            )
+            rec["round_seconds"] = time.perf_counter() - t0
     final = rounds[-1]
     final["variance_final_prior"] = final["variance_prior"]
     final["variance_final_after"] = _variance(gp, final["contacts_m"])

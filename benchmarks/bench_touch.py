@@ -14,8 +14,10 @@ seeds), each as a chain of :func:`gpgrasp.experiments.regrasp.regrasp` (guarded 
 * ``var_ratio``: the mean over touched chains of the variance at the final contacts after the
   updates over before any touch (target <= 0.5);
 * ``round_s``: the median seconds of a round (GP update + re-plan + its configuration; target
-  under 1 s on 2 cores), ``sim_s`` the simulated seconds of all attempts (exploratory probes
-  counted at ``PROBE_S`` each), ``wall_s`` the wall time of the row.
+  under 1 s on 2 cores), ``probe_s`` of the probe of a re-planned grasp
+  (``RegraspOptions.probe_replanned``: its update, and the re-plan where it contradicted the
+  plan), ``sim_s`` the simulated seconds of all attempts (exploratory probes and those of the
+  re-planned grasps counted at ``PROBE_S`` each), ``wall_s`` the wall time of the row.
 
     python benchmarks/bench_touch.py --json [--objects cylinder,jug] [--hands allegro] [--trials 10]
 """
@@ -114,9 +116,10 @@ def run_row(label: str, source: str, hand: str, args) -> dict:
     ex = sum(c.success for c in explored)
     spent = sum(c.touches_spent for c in chains)
     ex_spent = sum(c.explored for c in explored)
+    probed = sum(len((r.get("probes") or {}).get("touches", ())) for c in chains for r in c.rounds)
     sim = s["simulated_seconds"] + sum(
         r["simulated_seconds"] for c in explored for r in c.rounds
-    ) + PROBE_S * ex_spent  # fmt: skip
+    ) + PROBE_S * (ex_spent + probed)  # fmt: skip
     return {
         "object": label,
         "hand": hand,
@@ -134,6 +137,7 @@ def run_row(label: str, source: str, hand: str, args) -> dict:
         "explore_gain_per_touch": round((ex - single) / ex_spent, 4) if ex_spent else None,
         "var_ratio": None if s["final_variance_ratio"] is None else round(s["final_variance_ratio"], 3),
         "round_s": None if s["round_seconds_median"] is None else round(s["round_seconds_median"], 3),
+        "probe_s": None if s["probe_seconds_median"] is None else round(s["probe_seconds_median"], 3),
         "sim_s": round(sim, 1),
         "wall_s": round(time.perf_counter() - t0, 1),
         "reasons": sorted(
@@ -183,6 +187,7 @@ def main() -> None:
     after = sum(r.get("after", 0) for r in rows)
     ratios = [r["var_ratio"] for r in rows if r.get("var_ratio") is not None]
     rounds = [r["round_s"] for r in rows if r.get("round_s") is not None]
+    probes = [r["probe_s"] for r in rows if r.get("probe_s") is not None]
     extra = {
         "command": " ".join(sys.argv),
         "total_trials": n,
@@ -192,11 +197,13 @@ def main() -> None:
         "target_gain_points": 25,
         "var_ratio_mean_of_rows": round(sum(ratios) / len(ratios), 3) if ratios else None,
         "round_s_median_of_rows": sorted(rounds)[len(rounds) // 2] if rounds else None,
+        "round_s_max_of_rows": max(rounds) if rounds else None,
+        "probe_s_median_of_rows": sorted(probes)[len(probes) // 2] if probes else None,
         "wall_s": round(time.perf_counter() - t0, 1),
     }
     columns = ["object", "hand", "trials", "single", "single_ci", "after", "after_ci", "gain_pts",
                "regrasped", "touches", "explore", "explore_ci", "explore_gain_per_touch", "var_ratio",
-               "round_s", "sim_s", "wall_s", "reasons"]  # fmt: skip
+               "round_s", "probe_s", "sim_s", "wall_s", "reasons"]  # fmt: skip
     emit("bench_touch", columns, rows, args.json, extra)
 
 

@@ -449,7 +449,6 @@ def regrasp(gp, hand, obj, start, *, controller, seed, settings=None, options=No
             start, rec["probes"] = _explore(
                 gp, hand, table_z_obj, cell, start, probe, seed + r + 1, options.probe_replanned
             )
-            rec["round_seconds"] = time.perf_counter() - t0
     final = rounds[-1]
     final["variance_final_prior"] = final["variance_prior"]
     final["variance_final_after"] = _variance(gp, final["contacts_m"])
@@ -473,9 +472,12 @@ def _simulated_seconds(res, settings) -> float:
 
 
 def summarize(records) -> dict:
-    """Counts over chains: single-shot and final successes, re-grasps, touches, variances, seconds."""
+    """Counts over chains: single-shot and final successes, re-grasps, touches, variances, seconds
+    (a round's: its update, re-plan and configuration; a probe's: the update and, where the probe
+    contradicted the plan, the re-plan after it)."""
     records = list(records)
     rounds = [r for rec in records for r in rec.rounds if "round_seconds" in r]
+    probes = [r["probes"]["seconds"] for r in rounds if r.get("probes")]
     v0 = [np.mean(rec.rounds[-1]["variance_final_prior"]) for rec in records]
     v1 = [np.mean(rec.rounds[-1]["variance_final_after"]) for rec in records]
     touched = [
@@ -490,6 +492,7 @@ def summarize(records) -> dict:
         "touches_spent": int(sum(r.touches_spent for r in records)),
         "final_variance_ratio": float(np.mean([b / a for a, b in touched])) if touched else None,
         "round_seconds_median": float(np.median([r["round_seconds"] for r in rounds])) if rounds else None,
+        "probe_seconds_median": float(np.median(probes)) if probes else None,
         "simulated_seconds": float(sum(r["simulated_seconds"] for rec in records for r in rec.rounds)),
     }
 

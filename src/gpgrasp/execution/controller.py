@@ -813,8 +813,7 @@ class _Closing:
         dof: int,
         dt: float,
         searching=None,
-        at_lower=None,
-        at_upper=None,
+        at_limits=None,
         hold=None,
         touching=None,
         q=None,
@@ -822,8 +821,8 @@ class _Closing:
         """One control period: joint increments (dof,) and what the law used (``info``); the
         fingers ``searching`` (guarded closing) move along their push directions at least at
         ``search_speed``; the fingers ``hold`` (k,) bool (a search that ended, a finger at its
-        limits) stay where they are. ``at_lower`` / ``at_upper`` (dof,) bool: joints at their
-        limits; those the solution drives further in are left out and the rest solve again
+        limits) stay where they are. ``at_limits``: ``(at_lower, at_upper)``, (dof,) bool each,
+        the joints at their limits; those the solution drives further in are left out and the rest solve again
         (:meth:`joint_step`). ``touching`` (k,) bool: the fingers in contact, whose force terms
         are bounded by their stiffness (:meth:`force_scale`). ``q`` (dof,): the commanded joints,
         for the posture term (:meth:`joint_step`; not for the fingers ``hold`` or ``touching``)."""
@@ -837,7 +836,8 @@ class _Closing:
         if touching is not None:
             moving &= ~np.asarray(touching, dtype=bool)
         dq = self.joint_step(v, J, dof, dt, q=q, moving=moving)
-        if at_lower is not None and at_upper is not None:
+        if at_limits is not None:
+            at_lower, at_upper = at_limits
             blocked = (np.asarray(at_lower) & (dq < 0)) | (np.asarray(at_upper) & (dq > 0))
             if blocked.any():
                 dq = self.joint_step(v, J, dof, dt, blocked, q=q, moving=moving)

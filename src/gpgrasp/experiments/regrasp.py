@@ -18,8 +18,9 @@ perturbed object pose and friction in every round):
    configuration (the pipeline's hand-aware synthesis,
    :func:`~gpgrasp.experiments.pipeline.synthesize_from`, seeded by it, with ``sampled`` sampled
    approaches beside it; the synthesis plans the configuration and its approach: stage 3 in
-   one), and executes again; at most ``rounds`` times. The last round is
-   lifted and judged whatever the robot sensed.
+   one), touches the re-planned grasp's ``probe_replanned`` contacts of highest variance with
+   single-finger probes (re-planning once more where they contradict it), and executes again;
+   at most ``rounds`` times. The last round is lifted and judged whatever the robot sensed.
 
 What the robot uses is its GP, the nominal pose and its touches, in its object frame; the world
 is reset to the trial's start between rounds (the object back where it stood: a simplification,

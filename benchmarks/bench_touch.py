@@ -7,7 +7,9 @@ then for each of its first ``--grasps`` executed grasps ``--trials`` seeded tria
 seeds), each as a chain of :func:`gpgrasp.experiments.regrasp.regrasp` (guarded closing):
 
 * ``single`` / ``after``: the first attempt's success and the final one's after at most
-  ``--rounds`` re-grasps, on the same grasps and seeds, each with its Wilson 95 % interval;
+  ``--rounds`` re-grasps, on the same grasps and seeds, each with its Wilson 95 % interval (a
+  chain may turn to the run's next ``--alternatives`` planned grasps: the pipeline plans
+  ``--grasps`` plus that many, in its order, and the chains start from the first ``--grasps``);
 * ``explore``: the success of a chain that spends ``--explore`` exploratory touches before its
   first grasp and then executes once (``explore_gain_per_touch``: its gain over single shot per
   touch spent; ``regrasp_gain_per_touch`` the re-grasp chains' gain per touch they spent);
@@ -55,7 +57,8 @@ def _stages(source: str, hand: str, args):
     from gpgrasp.hands import Hand
     from gpgrasp.objects import load_object
 
-    cfg = Pipeline(hand=hand, s_thresh=args.s_thresh, starts=args.starts, grasps=args.grasps, seed=args.seed)
+    grasps = args.grasps + args.alternatives  # the chains' first grasps, then their alternatives
+    cfg = Pipeline(hand=hand, s_thresh=args.s_thresh, starts=args.starts, grasps=grasps, seed=args.seed)
     with tempfile.TemporaryDirectory() as tmp:
         st = _Stages(cfg, load_object(source), Hand.load(hand), Path(tmp), False)
         st.model()
@@ -97,7 +100,8 @@ def run_row(label: str, source: str, hand: str, args) -> dict:
     settings = TrialSettings(disturbance=False).knowing(gp=st.gp)
     obj = st._object_source()
     chains, explored = [], []
-    for r in st.selected:
+    for r in st.selected[: args.grasps]:
+        others = [(o.index, o.grasp, o.best) for o in st.selected if o is not r][: args.alternatives]
         for t in range(args.trials):
             common = {
                 "controller": args.controller,
@@ -106,7 +110,9 @@ def run_row(label: str, source: str, hand: str, args) -> dict:
                 "table_z_obj": st._table_z(),
             }
             start = (r.index, r.grasp, r.best)
-            chains.append(regrasp(st.gp, hand, obj, start, options=_options(args), **common))
+            chains.append(
+                regrasp(st.gp, hand, obj, start, options=_options(args), alternatives=others, **common)
+            )
             if args.explore:
                 opts = replace(_options(args), rounds=0, explore=args.explore)
                 explored.append(regrasp(st.gp, hand, obj, start, options=opts, **common))
@@ -158,6 +164,8 @@ def main() -> None:
     p.add_argument("--trials", type=int, default=10, help="seeded trials per grasp")
     p.add_argument("--grasps", type=int, default=1, help="executed grasps per object and hand")
     p.add_argument("--rounds", type=int, default=2, help="re-grasp rounds at most")
+    p.add_argument("--alternatives", type=int, default=2,
+                   help="other planned grasps a chain may turn to (0: none)")  # fmt: skip
     p.add_argument("--explore", type=int, default=2, help="exploratory touches (0: not measured)")
     p.add_argument("--s-thresh", type=float, default=0.10)
     p.add_argument("--keep-held", type=int, choices=(0, 1), default=None,

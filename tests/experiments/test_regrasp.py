@@ -234,6 +234,17 @@ def test_exploratory_touches_that_confirm_the_plan():
     assert RegraspOptions().to_dict()["explore_confirmed"] is RegraspOptions().explore_confirmed
 
 
+def test_another_planned_grasp_only_where_the_model_was_not_shown_wrong():
+    from gpgrasp.experiments.regrasp import _alternative
+
+    others = ["b", "c"]
+    for why in ("slip on lift: the wrist carries 0.10 N of 1.00 N", "closing failed: finger stopped short"):
+        assert _alternative(others, why) == ("b", ["c"])  # the grasp itself failed: the next one
+    for why in ("finger missed: thumb", "touch 21 mm from the planned contact (thumb)"):
+        assert _alternative(others, why) == (None, others)  # the model was wrong: correct the grasp
+    assert _alternative([], "slip on lift: 1 pad(s) pressing after the hold") == (None, [])
+
+
 def test_bad_rounds_are_a_value_error(tmp_path, capsys):
     with pytest.raises(ValueError, match="touch"):
         Pipeline(touch=-1)

@@ -677,6 +677,7 @@ class _Stages:
                             settings=settings,
                             options=options,
                             table_z_obj=self._table_z(),
+                            alternatives=[(o.index, o.grasp, o.best) for o in self.selected if o is not r],
                         )
                     )
         summary = summarize(self.touch_records)

@@ -57,7 +57,8 @@ def _stages(source: str, hand: str, args):
     from gpgrasp.hands import Hand
     from gpgrasp.objects import load_object
 
-    grasps = args.grasps + args.alternatives  # the chains' first grasps, then their alternatives
+    # the chains' first grasps, then their alternatives (--planned: as many, without using them)
+    grasps = args.planned or args.grasps + args.alternatives
     cfg = Pipeline(hand=hand, s_thresh=args.s_thresh, starts=args.starts, grasps=grasps, seed=args.seed)
     with tempfile.TemporaryDirectory() as tmp:
         st = _Stages(cfg, load_object(source), Hand.load(hand), Path(tmp), False)
@@ -166,6 +167,8 @@ def main() -> None:
     p.add_argument("--rounds", type=int, default=2, help="re-grasp rounds at most")
     p.add_argument("--alternatives", type=int, default=2,
                    help="other planned grasps a chain may turn to (0: none)")  # fmt: skip
+    p.add_argument("--planned", type=int, default=None,
+                   help="grasps the pipeline plans (default --grasps + --alternatives)")  # fmt: skip
     p.add_argument("--explore", type=int, default=2, help="exploratory touches (0: not measured)")
     p.add_argument("--s-thresh", type=float, default=0.10)
     p.add_argument("--keep-held", type=int, choices=(0, 1), default=None,

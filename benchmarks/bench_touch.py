@@ -123,7 +123,7 @@ def run_row(label: str, source: str, hand: str, args) -> dict:
     ex = sum(c.success for c in explored)
     spent = sum(c.touches_spent for c in chains)
     ex_spent = sum(c.explored for c in explored)
-    probed = sum(len((r.get("probes") or {}).get("touches", ())) for c in chains for r in c.rounds)
+    probed = sum(c.probed for c in chains)
     sim = s["simulated_seconds"] + sum(
         r["simulated_seconds"] for c in explored for r in c.rounds
     ) + PROBE_S * (ex_spent + probed)  # fmt: skip

@@ -179,9 +179,13 @@ class RegraspRecord:
     gp: object = field(default=None, repr=False)
 
     @property
+    def probed(self) -> int:
+        """Probes spent on re-planned grasps (``RegraspOptions.probe_replanned``)."""
+        return sum(len((r.get("probes") or {}).get("touches", ())) for r in self.rounds)
+
+    @property
     def touches_spent(self) -> int:
-        probes = sum(len((r.get("probes") or {}).get("touches", ())) for r in self.rounds)
-        return self.explored + probes + sum(len(r["touches"]) for r in self.rounds[:-1])
+        return self.explored + self.probed + sum(len(r["touches"]) for r in self.rounds[:-1])
 
     def to_dict(self) -> dict:
         return {

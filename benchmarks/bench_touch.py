@@ -86,6 +86,8 @@ def _options(args):
         kept["felt_weight"] = args.felt_weight or None
     if args.probe_replanned is not None:
         kept["probe_replanned"] = args.probe_replanned
+    if args.slip_grip is not None:
+        kept["slip_grip"] = args.slip_grip or None
     return RegraspOptions(rounds=args.rounds, **kept)
 
 
@@ -147,15 +149,33 @@ def run_row(label: str, source: str, hand: str, args) -> dict:
         "probe_s": None if s["probe_seconds_median"] is None else round(s["probe_seconds_median"], 3),
         "sim_s": round(sim, 1),
         "wall_s": round(time.perf_counter() - t0, 1),
-        "reasons": sorted(
-            {_kind(r["regrasp_reason"]) for c in chains for r in c.rounds if r["regrasp_reason"]}
-        ),
+        "reasons": sorted({r["regrasp_kind"] for c in chains for r in c.rounds if r["regrasp_kind"]}),
+        "chains": [_chain_digest(c) for c in chains] if args.chains else None,
     }
 
 
-def _kind(reason: str) -> str:
-    """A re-grasp reason without its numbers and fingers."""
-    return "touch far from plan" if reason.startswith("touch ") else reason.split(":")[0]
+def _chain_digest(c) -> dict:
+    """A chain's attempts in brief (``--chains``): which grasp, how it ended, why it re-grasped."""
+    return {
+        "grasp": c.grasp,
+        "seed": c.seed,
+        "success": c.success,
+        "rounds": [
+            {
+                k: r.get(k)
+                for k in (
+                    "grasp",
+                    "success",
+                    "reason",
+                    "regrasp_kind",
+                    "regrasp_reason",
+                    "replanned_from",
+                    "stopped",
+                )
+            }
+            for r in c.rounds
+        ],
+    }
 
 
 def main() -> None:
@@ -185,7 +205,11 @@ def main() -> None:
                    help="RegraspOptions.felt_weight (default its own; 0: off)")  # fmt: skip
     p.add_argument("--probe-replanned", type=int, default=None,
                    help="RegraspOptions.probe_replanned (default its own; 0: off)")  # fmt: skip
+    p.add_argument(
+        "--slip-grip", type=float, default=None, help="RegraspOptions.slip_grip (0: off; default its own)"
+    )
     p.add_argument("--starts", type=int, default=60)
+    p.add_argument("--chains", default=None, help="write every chain's attempts in brief to this JSON file")
     p.add_argument("--controller", default="uncertainty", choices=("uncertainty", "position"))
     args = p.parse_args()
     from bench_synthesis import object_sources
@@ -215,6 +239,17 @@ def main() -> None:
     columns = ["object", "hand", "trials", "single", "single_ci", "after", "after_ci", "gain_pts",
                "regrasped", "touches", "explore", "explore_ci", "explore_gain_per_touch", "var_ratio",
                "round_s", "probe_s", "sim_s", "wall_s", "reasons"]  # fmt: skip
+    if args.chains:
+        import json
+
+        digest = [
+            {"object": r["object"], "hand": r["hand"], "chains": r.pop("chains")}
+            for r in rows
+            if "chains" in r
+        ]
+        Path(args.chains).write_text(json.dumps(digest, indent=1))
+    for r in rows:
+        r.pop("chains", None)
     emit("bench_touch", columns, rows, args.json, extra)
 
 

@@ -141,7 +141,7 @@ def test_the_robots_own_judgement_of_an_attempt_and_keep_held():
     robot senses; with keep_held a grasp with enough pads pressing after the hold is kept."""
     from types import SimpleNamespace as NS
 
-    from gpgrasp.experiments.regrasp import regrasp_reason
+    from gpgrasp.experiments.regrasp import REGRASP_KINDS, regrasp_judgement, regrasp_reason
 
     grasp = NS(contacts_m=np.array([[0.05, 0.0, 0.05], [-0.05, 0.02, 0.05], [-0.05, -0.02, 0.05]]))
     fingers = ("thumb", "index", "middle")
@@ -173,6 +173,23 @@ def test_the_robots_own_judgement_of_an_attempt_and_keep_held():
     )
     assert why(True, on, pressing, keep=True, drift=drift, slip=0.015) is None
     assert why(True, on, pressing, keep=True, drift=(), slip=0.01) is None  # no touch sensing
+    # the judgement's kind beside its text: what the loop decides on
+    res = lambda lifted, touches, hold, drift=(): NS(  # noqa: E731
+        lifted=lifted, reason="missed", touches=touches, hold_forces_n=hold, hold_drift_m=drift
+    )
+    cases = {
+        "closing failed": (res(False, on, pressing), None),
+        "finger missed": (res(True, miss, two), None),
+        "touch far from plan": (res(True, far, pressing), None),
+        "slip on lift": (res(True, on, one), None),
+        "slip in the hand": (res(True, on, pressing, drift), 0.01),
+    }
+    for kind, (r, slip) in cases.items():
+        judged = regrasp_judgement(r, grasp, fingers, s, 0.015, True if slip else False, slip)
+        assert judged[0] == kind and judged[1] == regrasp_reason(
+            r, grasp, fingers, s, 0.015, bool(slip), slip
+        )
+        assert kind in REGRASP_KINDS
     with pytest.raises(ValueError, match="slip_m"):
         RegraspOptions(slip_m=0.0)
 
@@ -238,11 +255,11 @@ def test_another_planned_grasp_only_where_the_model_was_not_shown_wrong():
     from gpgrasp.experiments.regrasp import _alternative
 
     others = ["b", "c"]
-    for why in ("slip on lift: the wrist carries 0.10 N of 1.00 N", "closing failed: finger stopped short"):
-        assert _alternative(others, why) == ("b", ["c"])  # the grasp itself failed: the next one
-    for why in ("finger missed: thumb", "touch 21 mm from the planned contact (thumb)"):
-        assert _alternative(others, why) == (None, others)  # the model was wrong: correct the grasp
-    assert _alternative([], "slip on lift: 1 pad(s) pressing after the hold") == (None, [])
+    for kind in ("slip on lift", "closing failed", "slip in the hand"):
+        assert _alternative(others, kind) == ("b", ["c"])  # the grasp itself failed: the next one
+    for kind in ("finger missed", "touch far from plan"):
+        assert _alternative(others, kind) == (None, others)  # the model was wrong: correct the grasp
+    assert _alternative([], "slip on lift") == (None, [])
 
 
 def test_bad_rounds_are_a_value_error(tmp_path, capsys):

@@ -40,7 +40,17 @@ import numpy as np
 from .._validation import check_int, check_positive
 from ..execution.controller import GRAVITY_M_S2
 
-__all__ = ["RegraspOptions", "RegraspRecord", "check_rounds", "regrasp", "regrasp_reason", "summarize"]
+__all__ = [
+    "MODEL_ERROR_KINDS",
+    "REGRASP_KINDS",
+    "RegraspOptions",
+    "RegraspRecord",
+    "check_rounds",
+    "regrasp",
+    "regrasp_judgement",
+    "regrasp_reason",
+    "summarize",
+]
 
 
 @dataclass(frozen=True)
@@ -119,6 +129,7 @@ class RegraspOptions:
     warm_start: bool = True
     felt_weight: float | None = 0.25
     probe_replanned: int = 1
+    slip_grip: float | None = None
     sensing: dict = field(default_factory=dict)
     noise: dict = field(default_factory=dict)
 
@@ -133,6 +144,8 @@ class RegraspOptions:
             check_positive("slip_m", self.slip_m)
         if self.locate_sigma_m is not None:
             check_positive("locate_sigma_m", self.locate_sigma_m)
+        if self.slip_grip is not None:
+            check_positive("slip_grip", self.slip_grip)
         if self.felt_weight is not None and not 0.0 < self.felt_weight <= 1.0:
             raise ValueError(f"felt_weight must be in (0, 1] or None, got {self.felt_weight!r}")
         from ..execution.touch import TouchSensing
@@ -155,6 +168,7 @@ class RegraspOptions:
             "locate_sigma_m": self.locate_sigma_m,
             "warm_start": self.warm_start,
             "felt_weight": self.felt_weight,
+            "slip_grip": self.slip_grip,
             "probe_replanned": self.probe_replanned,
             "sensing": dict(self.sensing),
             "noise": dict(self.noise),
@@ -211,6 +225,21 @@ HELD_PADS = 2
 WRIST_FLOOR_N = 0.5
 
 
+#: What a re-grasp answers (:func:`regrasp_judgement`'s kinds, in the order they are asked):
+#: the attempt's own failure, or a sign that the model was wrong where the fingers went.
+REGRASP_KINDS = (
+    "closing failed",
+    "slip in the hand",
+    "slip on lift",
+    "finger missed",
+    "touch far from plan",
+)
+#: The kinds that show the model wrong (a finger met nothing, or the object far from where the
+#: plan put it): the grasp is corrected on the updated model rather than replaced
+#: (:func:`_alternative`).
+MODEL_ERROR_KINDS = frozenset({"finger missed", "touch far from plan"})
+
+
 def regrasp_reason(
     result,
     grasp,
@@ -221,9 +250,25 @@ def regrasp_reason(
     slip_m: float | None = None,
     felt_weight: float | None = None,
 ) -> str | None:
+    """The text of :func:`regrasp_judgement` (None: the robot keeps the grasp)."""
+    judged = regrasp_judgement(result, grasp, fingers, settings, far_m, keep_held, slip_m, felt_weight)
+    return None if judged is None else judged[1]
+
+
+def regrasp_judgement(
+    result,
+    grasp,
+    fingers,
+    settings,
+    far_m: float,
+    keep_held: bool = False,
+    slip_m: float | None = None,
+    felt_weight: float | None = None,
+) -> tuple[str, str] | None:
     """Why the robot re-grasps after the attempt ``result`` (a TrialResult with touches) of
     ``grasp`` (its planned contacts, the robot's object frame) with ``fingers`` (the
-    configuration's, in the contacts' order), from what it senses; None: it keeps the grasp.
+    configuration's, in the contacts' order), from what it senses: ``(kind, text)``, the kind one
+    of :data:`REGRASP_KINDS`; None: it keeps the grasp.
     In order: the closing failed, (with ``slip_m``) a pad's contact that moved more than
     ``slip_m`` in the hand during the lift and hold (``result.hold_drift_m``), a miss, a touch far
     from its plan, a slip on lift (fewer than :data:`HELD_PADS` pads pressing after the hold);
@@ -233,28 +278,31 @@ def regrasp_reason(
     :data:`WRIST_FLOOR_N`) is kept, one that carries less is a slip on lift. ``settings`` gives
     the force above which a pad presses and the mass the robot believes."""
     if not result.lifted:
-        return f"closing failed: {result.reason}"
+        return "closing failed", f"closing failed: {result.reason}"
     drift = np.asarray(result.hold_drift_m, dtype=np.float64)
     if slip_m is not None and len(drift) and np.nanmax(drift, initial=0.0) > slip_m:
         i = int(np.nanargmax(drift))
-        return f"slip in the hand: the {fingers[i]}'s contact moved {1e3 * drift[i]:.0f} mm"
+        return (
+            "slip in the hand",
+            f"slip in the hand: the {fingers[i]}'s contact moved {1e3 * drift[i]:.0f} mm",
+        )
     if felt_weight is not None and result.hold_load_n is not None:
         need = max(WRIST_FLOOR_N, felt_weight * settings.robot_mass()[0] * GRAVITY_M_S2)
         if result.hold_load_n >= need:
             return None
-        return f"slip on lift: the wrist carries {result.hold_load_n:.2f} N of {need:.2f} N"
+        return "slip on lift", f"slip on lift: the wrist carries {result.hold_load_n:.2f} N of {need:.2f} N"
     held = sum(f >= settings.contact_n for f in result.hold_forces_n)
     if keep_held and held >= HELD_PADS:
         return None
     missed = [t.finger for t in result.touches if t.kind == "free"]
     if missed:
-        return f"finger missed: {', '.join(missed)}"
+        return "finger missed", f"finger missed: {', '.join(missed)}"
     for t in result.touches:
         off = float(np.linalg.norm(t.points_m[0] - grasp.contacts_m[list(fingers).index(t.finger)]))
         if off > far_m:
-            return f"touch {1e3 * off:.0f} mm from the planned contact ({t.finger})"
+            return "touch far from plan", f"touch {1e3 * off:.0f} mm from the planned contact ({t.finger})"
     if held < HELD_PADS:
-        return f"slip on lift: {held} pad(s) pressing after the hold"
+        return "slip on lift", f"slip on lift: {held} pad(s) pressing after the hold"
     return None
 
 
@@ -414,7 +462,7 @@ def regrasp(
         res = run_trial(_cell(hand_key, obj, start, controller, seed, settings, options))
         if r == 0:
             single = bool(res.success)
-        why = regrasp_reason(
+        judged = regrasp_judgement(
             res,
             grasp,
             cfg.fingers,
@@ -424,7 +472,8 @@ def regrasp(
             options.slip_m,
             options.felt_weight,
         )
-        rec = _round_record(r, index, grasp, res, why, settings, gp0, gp)
+        kind, why = judged or (None, None)
+        rec = _round_record(r, index, grasp, res, judged, settings, gp0, gp)
         rounds.append(rec)
         if why is None or r == options.rounds:
             break
@@ -432,7 +481,10 @@ def regrasp(
         rec["update"] = _update(gp, res.touches, options)
         rec["update_seconds"] = time.perf_counter() - t0
         rec["variance_after"] = _variance(gp, grasp.contacts_m)
-        alt, alternatives = _alternative(alternatives, why)
+        if options.slip_grip is not None and kind == "slip on lift":
+            settings = replace(settings, safety=settings.safety * options.slip_grip)
+            rec["safety_next"] = settings.safety
+        alt, alternatives = _alternative(alternatives, kind)
         other = None if alt is None else alt[2]
         new = _replan(gp, hand, table_z_obj, cfg, options, seed + r + 1, grasp.s_thresh, other)
         rec["round_seconds"] = time.perf_counter() - t0
@@ -463,9 +515,11 @@ def regrasp(
     )
 
 
-def _round_record(r, index, grasp, res, why, settings, gp0, gp) -> dict:
-    """The record of attempt ``r`` (its result ``res``, the reason to re-grasp ``why``), the
-    variance at its planned contacts on the first model ``gp0`` and on the current ``gp``."""
+def _round_record(r, index, grasp, res, judged, settings, gp0, gp) -> dict:
+    """The record of attempt ``r`` (its result ``res``, the ``(kind, text)`` of the reason to
+    re-grasp, or None), the variance at its planned contacts on the first model ``gp0`` and on the
+    current ``gp``."""
+    kind, why = judged or (None, None)
     return {
         "round": r,
         "grasp": int(index),
@@ -473,6 +527,7 @@ def _round_record(r, index, grasp, res, why, settings, gp0, gp) -> dict:
         "success": bool(res.success),
         "reason": res.reason,
         "regrasp_reason": why,
+        "regrasp_kind": kind,
         "touches": [t.to_dict() for t in res.touches],
         "variance_prior": _variance(gp0, grasp.contacts_m),
         "variance_before": _variance(gp, grasp.contacts_m),
@@ -484,14 +539,15 @@ def _round_record(r, index, grasp, res, why, settings, gp0, gp) -> dict:
     }
 
 
-def _alternative(alternatives: list, why: str) -> tuple:
-    """``(alternative or None, the rest)``: after an attempt that failed (``why``) with no sign of a
+def _alternative(alternatives: list, kind: str) -> tuple:
+    """``(alternative or None, the rest)``: after an attempt that failed (``kind``, one of
+    :data:`REGRASP_KINDS`) with no sign of a
     wrong model (no miss, no touch far from its plan: a slip on lift, a closing that failed), the
     next planned grasp not yet tried, which the re-plan solves first on the updated GP, before the
     failed grasp's own warm start: in the same world the grasp that failed fails again. On the
     touch benchmark's tuning seed 1 (2 alternatives, the run planning 3 grasps) 99 of 170 chains
     lifted after re-grasps against 90, the same first grasps."""
-    if alternatives and not why.startswith(("finger missed", "touch ")):
+    if alternatives and kind not in MODEL_ERROR_KINDS:
         return alternatives[0], alternatives[1:]
     return None, alternatives
 

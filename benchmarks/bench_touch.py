@@ -86,8 +86,6 @@ def _options(args):
         kept["felt_weight"] = args.felt_weight or None
     if args.probe_replanned is not None:
         kept["probe_replanned"] = args.probe_replanned
-    if args.slip_grip is not None:
-        kept["slip_grip"] = args.slip_grip or None
     return RegraspOptions(rounds=args.rounds, **kept)
 
 
@@ -205,9 +203,6 @@ def main() -> None:
                    help="RegraspOptions.felt_weight (default its own; 0: off)")  # fmt: skip
     p.add_argument("--probe-replanned", type=int, default=None,
                    help="RegraspOptions.probe_replanned (default its own; 0: off)")  # fmt: skip
-    p.add_argument(
-        "--slip-grip", type=float, default=None, help="RegraspOptions.slip_grip (0: off; default its own)"
-    )
     p.add_argument("--starts", type=int, default=60)
     p.add_argument("--chains", default=None, help="write every chain's attempts in brief to this JSON file")
     p.add_argument("--controller", default="uncertainty", choices=("uncertainty", "position"))

@@ -129,7 +129,6 @@ class RegraspOptions:
     warm_start: bool = True
     felt_weight: float | None = 0.25
     probe_replanned: int = 1
-    slip_grip: float | None = None
     sensing: dict = field(default_factory=dict)
     noise: dict = field(default_factory=dict)
 
@@ -144,8 +143,6 @@ class RegraspOptions:
             check_positive("slip_m", self.slip_m)
         if self.locate_sigma_m is not None:
             check_positive("locate_sigma_m", self.locate_sigma_m)
-        if self.slip_grip is not None:
-            check_positive("slip_grip", self.slip_grip)
         if self.felt_weight is not None and not 0.0 < self.felt_weight <= 1.0:
             raise ValueError(f"felt_weight must be in (0, 1] or None, got {self.felt_weight!r}")
         from ..execution.touch import TouchSensing
@@ -168,7 +165,6 @@ class RegraspOptions:
             "locate_sigma_m": self.locate_sigma_m,
             "warm_start": self.warm_start,
             "felt_weight": self.felt_weight,
-            "slip_grip": self.slip_grip,
             "probe_replanned": self.probe_replanned,
             "sensing": dict(self.sensing),
             "noise": dict(self.noise),
@@ -481,9 +477,6 @@ def regrasp(
         rec["update"] = _update(gp, res.touches, options)
         rec["update_seconds"] = time.perf_counter() - t0
         rec["variance_after"] = _variance(gp, grasp.contacts_m)
-        if options.slip_grip is not None and kind == "slip on lift":
-            settings = replace(settings, safety=settings.safety * options.slip_grip)
-            rec["safety_next"] = settings.safety
         alt, alternatives = _alternative(alternatives, kind)
         other = None if alt is None else alt[2]
         new = _replan(gp, hand, table_z_obj, cfg, options, seed + r + 1, grasp.s_thresh, other)

@@ -180,9 +180,9 @@ class SignedDistanceGrid:
         n = int(np.ceil(2 * r_m / h)) + 1
         origin = gp.center_ - 0.5 * (n - 1) * h
         axis = np.arange(n) * h
-        f_d, first = _band_prediction(gp, origin, axis, h, n, float(kappa), _check_coarse(coarse))
         sq = [((origin[d] + axis) - gp.center_[d]) ** 2 for d in range(3)]  # |G - centre| per axis
         ball = (np.sqrt(sq[0][:, None, None] + sq[1][None, :, None] + sq[2][None, None, :]) <= r_m).ravel()
+        f_d, first = _band_prediction(gp, origin, axis, h, n, float(kappa), _check_coarse(coarse), ball, r_m)
         inside = ((f_d < 0) & ball).reshape(n, n, n)
         first = np.where(ball, first, np.inf).reshape(n, n, n)
         if not inside.any():
@@ -304,10 +304,16 @@ def _grid_points(origin, axis, flat) -> np.ndarray:
     return origin + np.column_stack([axis[i], axis[j], axis[k]])
 
 
-def _band_prediction(gp, origin, axis, h: float, n: int, kappa: float, coarse: int):
+def _band_prediction(gp, origin, axis, h: float, n: int, kappa: float, coarse: int, ball, r_m: float):
     """f_d and its first-order distance (metres) at the grid points ``origin + (axis[i],
     axis[j], axis[k])`` (``axis`` = h (0, ..., n - 1)), flattened: the GP evaluated where the
     surface may be, the sign elsewhere.
+
+    Only points of the ball ``ball`` (flat mask of the grid: within ``r_m`` of the GP's centre,
+    where :meth:`SignedDistanceGrid.from_gp` reads the GP) are evaluated: the others are outside
+    (f_d = 1, an infinite first-order distance), and so are the coarse points farther from the
+    centre than ``r_m`` plus a coarse cell's diagonal (a coarse cell all of whose corners lie
+    beyond that has no point in the ball). The cube's corners beyond the ball are about half of it.
 
     The GP is evaluated on every ``coarse``-th point (one more row beyond the grid where it does
     not divide). A fine point is in the band unless all 8 corners of its coarse cell have one
@@ -316,10 +322,12 @@ def _band_prediction(gp, origin, axis, h: float, n: int, kappa: float, coarse: i
     transform) and the first-order distance is infinite (the grid does not use it more than two
     fine cells from the surface, well inside the band). ``coarse=1`` evaluates every point."""
     if coarse == 1:
-        return _first_order(gp, _grid_points(origin, axis, np.arange(n**3)), kappa)
+        return _evaluated(gp, _grid_points(origin, axis, np.arange(n**3)), kappa, ball)
     m = -(-(n - 1) // coarse) + 1  # coarse points a side, covering the fine grid
     cidx = np.stack(np.meshgrid(*[np.arange(m) * coarse] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
-    cf, cfirst = _first_order(gp, origin + h * cidx, kappa)
+    cpts = origin + h * cidx
+    near = np.linalg.norm(cpts - gp.center_, axis=1) <= r_m + np.sqrt(3.0) * coarse * h
+    cf, cfirst = _evaluated(gp, cpts, kappa, near)
     cf, cfirst = cf.reshape(m, m, m), cfirst.reshape(m, m, m)
     far = np.abs(cfirst) >= BAND_CELLS * coarse * h
     pos, neg = far & (cf > 0), far & (cf <= 0)
@@ -333,9 +341,19 @@ def _band_prediction(gp, origin, axis, h: float, n: int, kappa: float, coarse: i
     in_f = sure_in[np.ix_(c, c, c)].ravel()
     f_d = np.where(out_f, 1.0, np.where(in_f, -1.0, np.nan))
     first = np.full(n**3, np.inf)
-    band = np.flatnonzero(~(out_f | in_f))
+    band = np.flatnonzero(~(out_f | in_f) & ball)
+    f_d[np.flatnonzero(~ball)], first[np.flatnonzero(~ball)] = 1.0, np.inf
     if len(band):
         f_d[band], first[band] = _first_order(gp, _grid_points(origin, axis, band), kappa)
+    return f_d, first
+
+
+def _evaluated(gp, points, kappa: float, mask) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_first_order` at the ``points`` of ``mask``; the others outside (f_d = 1, an
+    infinite first-order distance)."""
+    f_d, first = np.ones(len(points)), np.full(len(points), np.inf)
+    if mask.any():
+        f_d[mask], first[mask] = _first_order(gp, points[mask], kappa)
     return f_d, first
 
 

@@ -21,6 +21,10 @@ seeds), each as a chain of :func:`gpgrasp.experiments.regrasp.regrasp` (guarded 
   plan), ``sim_s`` the simulated seconds of all attempts (exploratory probes and those of the
   re-planned grasps counted at ``PROBE_S`` each), ``wall_s`` the wall time of the row.
 
+``--chains FILE`` writes every chain's attempts in brief (per row: the grasp, the outcome, the
+kind of the robot's judgement, :data:`~gpgrasp.experiments.regrasp.REGRASP_KINDS`, and how the
+next grasp was found), for the failure analysis the totals do not show.
+
     python benchmarks/bench_touch.py --json [--objects cylinder,jug] [--hands allegro] [--trials 10]
 """
 

@@ -133,34 +133,3 @@ def test_degenerate_planned_grasps_are_skipped_with_the_reason_when_asked(setup)
     assert ok.best is not None and ok.degenerate is None
     assert skipped.best is None and not skipped.feasible and "collinear" in skipped.degenerate
     assert type(skipped).from_dict(skipped.to_dict()).degenerate == skipped.degenerate
-
-
-def test_the_open_hand_never_presses_on_the_table():
-    """A Barrett configuration synthesized low beside the box (its seed-0 partial view, 5 mm above
-    the table): opening its fingers swings them down, 6 mm below the table at the full opening and
-    0.9 mm at 60 % of it, which the object's 1 mm tolerance at the planned pose let through and
-    every trial of the grasp then hit the table. The table asks ``table_margin_m`` on the whole
-    sweep: a smaller opening is taken, and none at all where even that is too low."""
-    hand = Hand.load("barrett")
-    q = np.array([0.300097, 0.992906, 1.014313, 1.350257])
-    T = np.eye(4)
-    R = np.array(
-        [[0.0074, 0.996355, 0.084987], [0.078123, 0.084153, -0.993386], [-0.996916, 0.01399, -0.077216]]
-    )
-    U, _, Vt = np.linalg.svd(R)
-    T[:3, :3], T[:3, 3] = U @ Vt, [0.004094, 0.119857, 0.073455]
-    N = np.array(
-        [[-0.960749, 0.053296, 0.272253], [-0.968088, 0.091979, -0.233121], [0.977614, -0.204675, 0.048783]]
-    )
-    fingers = ("f1", "f2", "f3")
-    push = -(N @ T[:3, :3])
-    low = lambda joints: float(hand.lowest_points(np.asarray(joints)[None], T)[0])  # noqa: E731
-    assert low(q) == pytest.approx(0.005, abs=2e-4)
-    assert -0.001 < low(open_pose(hand, q, fingers, push, 0.6 * 0.05)) < 0.0  # within the object's tolerance
-    a = plan_approach(hand, q, T, fingers, N, None, 0.0)
-    assert a.clear and 0.0 < a.open_m < 0.6 * 0.05 and low(a.open_joints) >= 0.002
-    assert a.clearance_m == pytest.approx(low(a.open_joints))  # the sweep goes up and away from it
-    none = plan_approach(hand, q, T, fingers, N, None, 0.0, ApproachOptions(table_margin_m=0.004))
-    assert none.clear and none.open_m == 0.0 and low(none.open_joints) == pytest.approx(low(q))
-    with pytest.raises(ValueError, match="table_margin_m"):
-        plan_approach(hand, q, T, fingers, N, None, 0.0, ApproachOptions(table_margin_m=-0.001))

@@ -59,22 +59,8 @@ class ApproachOptions:
         Fractions of ``open_m`` tried, largest first; the largest with a clear sweep is taken.
     margin_m, tolerance_m : float
         A sweep is clear when the hand stays ``margin_m`` (5 mm) from the object and the table at
-        the pre-grasp pose, no deeper than ``tolerance_m`` (1 mm) into the object at the planned
-        pose, and on a linear ramp between the two.
-    table_margin_m : float
-        The least height of the hand above the table anywhere on the sweep (2 mm; ``margin_m`` at
-        the pre-grasp pose): the palm and pads may come close to the object at the planned pose,
-        but the open hand there must not press on the table. The synthesis keeps the planned
-        configuration 3 mm above it (``SynthesisOptions.table_margin_m``); a finger opened from
-        it can swing lower (the Barrett's on the box's seed-0 view of the synthesis benchmark:
-        0.9 mm below the table, so every trial of that grasp hit the table), and then a smaller
-        opening is taken. A plan whose open hand presses on the table is one a real hand would
-        crash, so this is a constraint, not a tuned gain; measured on the synthesis benchmark's
-        tuning set (``bench_synthesis.py --seeds 12 --starts 64 --execute 5 --grasps 3 --seed 0|1
-        --objects cylinder jug spray_bottle sphere box``, both hands) the trials that hit the table
-        fell from 11 to 0 of the hand route's 220 and the lifted ones from 138 to 134 (the
-        Barrett's seed-1 sphere grasp, opened less, pushed the ball on approach in 10 of 15 trials
-        against 5; 133 with a margin of 0), the paper's route 95 to 94 of 180.
+        the pre-grasp pose, no deeper than ``tolerance_m`` (1 mm) at the planned pose, and on a
+        linear ramp between the two.
     directions : int
         Directions spread over the sphere tried besides the three preferred ones (40).
     spacing_m : float
@@ -86,7 +72,6 @@ class ApproachOptions:
     open_fractions: tuple[float, ...] = (1.0, 0.6, 0.3, 0.0)
     margin_m: float = 0.005
     tolerance_m: float = 0.001
-    table_margin_m: float = 0.002
     directions: int = 40
     spacing_m: float = APPROACH_SPACING_M
 
@@ -256,7 +241,6 @@ def plan_approach(
     check_nonnegative("open_m", open_m)
     check_nonnegative("margin_m", margin_m)
     check_nonnegative("tolerance_m", tolerance_m)
-    table_margin_m = check_nonnegative("table_margin_m", o.table_margin_m)
     directions = check_int("directions", o.directions, minimum=0)
     fr = [float(f) for f in o.open_fractions]
     if not fr or any(not (0.0 <= f <= 1.0) for f in fr):
@@ -275,7 +259,6 @@ def plan_approach(
     # the clearance asked for grows from -tolerance at the planned pose (where the palm may sit
     # close to the object) to margin_m at the pre-grasp pose
     need = margin_m * steps / backoff_m - tolerance_m
-    table_need = np.maximum(margin_m * steps / backoff_m, table_margin_m)  # never pressing on it
 
     def slack(pts: np.ndarray, low: float, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per direction, the smallest clearance beyond what is asked, and the smallest clearance;
@@ -283,15 +266,12 @@ def plan_approach(
         the step's height, so the table needs no samples)."""
         P = pts[None, None] + steps[None, :, None, None] * dirs[:, None, None, :]  # (D, S, m, 3)
         c = np.full(P.shape[:2], np.inf)
-        sl = np.full(P.shape[:2], np.inf)
         if signed_distance is not None:
             sd = np.asarray(signed_distance(P.reshape(-1, 3)), dtype=np.float64)
             c = sd.reshape(P.shape[:3]).min(axis=2)
-            sl = c - need
         if table_z_obj is not None:
-            t = low + steps[None, :] * dirs[:, None, 2] - table_z_obj
-            c, sl = np.minimum(c, t), np.minimum(sl, t - table_need)
-        return sl.min(axis=1), c.min(axis=1)
+            c = np.minimum(c, low + steps[None, :] * dirs[:, None, 2] - table_z_obj)
+        return (c - need).min(axis=1), c.min(axis=1)
 
     best = None
     for f in fr:

@@ -209,7 +209,7 @@ def test_grid_evaluated_in_a_band_equals_the_grid_evaluated_everywhere(name):
         sd = SignedDistanceGrid.from_gp(gp)
     finally:
         GPIS.predict = predict
-    assert sum(evaluated) < 0.65 * sd.values_m.size  # 57 % on the cylinder, 37 % on the jug
+    assert sum(evaluated) < 0.55 * sd.values_m.size  # 47 % on the cylinder, 32 % on the jug
     for bad in (0, -1, 1.5, True, "2"):
         with pytest.raises(ValueError, match="coarse must be an integer >= 1"):
             SignedDistanceGrid.from_gp(gp, coarse=bad)

@@ -168,7 +168,7 @@ class SignedDistanceGrid:
         distance says the surface may lie within :data:`BAND_CELLS` coarse cells
         (:func:`_band_prediction`). Away from the band only the sign of f_d is used (the
         distance transform), and it is the coarse corners'; in the band the values are the GP's
-        own, so the grid equals the one evaluated everywhere (``coarse=1``) with 37-76 % of its
+        own, so the grid equals the one evaluated everywhere (``coarse=1``) with 31-51 % of its
         GP evaluations on the built-in objects' partial views (the larger the object, the fewer):
         a re-grasp round rebuilds it after every GP update.
         """

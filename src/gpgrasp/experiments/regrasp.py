@@ -236,18 +236,9 @@ REGRASP_KINDS = (
 MODEL_ERROR_KINDS = frozenset({"finger missed", "touch far from plan"})
 
 
-def regrasp_reason(
-    result,
-    grasp,
-    fingers,
-    settings,
-    far_m: float,
-    keep_held: bool = False,
-    slip_m: float | None = None,
-    felt_weight: float | None = None,
-) -> str | None:
-    """The text of :func:`regrasp_judgement` (None: the robot keeps the grasp)."""
-    judged = regrasp_judgement(result, grasp, fingers, settings, far_m, keep_held, slip_m, felt_weight)
+def regrasp_reason(*args, **kwargs) -> str | None:
+    """The text of :func:`regrasp_judgement` (its arguments; None: the robot keeps the grasp)."""
+    judged = regrasp_judgement(*args, **kwargs)
     return None if judged is None else judged[1]
 
 

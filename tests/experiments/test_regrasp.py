@@ -185,7 +185,7 @@ def test_the_robots_own_judgement_of_an_attempt_and_keep_held():
         "slip in the hand": (res(True, on, pressing, drift), 0.01),
     }
     for kind, (r, slip) in cases.items():
-        judged = regrasp_judgement(r, grasp, fingers, s, 0.015, True if slip else False, slip)
+        judged = regrasp_judgement(r, grasp, fingers, s, 0.015, bool(slip), slip)
         assert judged[0] == kind and judged[1] == regrasp_reason(
             r, grasp, fingers, s, 0.015, bool(slip), slip
         )

@@ -664,6 +664,7 @@ class _Stages:
         )
         t0 = time.perf_counter()
         for r in self.selected:
+            others = [(o.index, o.grasp, o.best) for o in self.selected if o is not r]
             for controller in cfg.controllers:
                 for t in range(cfg.trials):
                     self.touch_records.append(
@@ -677,7 +678,7 @@ class _Stages:
                             settings=settings,
                             options=options,
                             table_z_obj=self._table_z(),
-                            alternatives=[(o.index, o.grasp, o.best) for o in self.selected if o is not r],
+                            alternatives=others,
                         )
                     )
         summary = summarize(self.touch_records)

@@ -328,9 +328,10 @@ def _update(gp, touches, options: RegraspOptions) -> dict:
 
 
 def _replan(gp, hand, table_z_obj, last_cfg, options: RegraspOptions, seed: int, s_thresh=None, other=None):
-    """The re-plan warm-started from ``last_cfg``: ``(grasp, configuration, kind)`` or None. The
-    warm start alone is solved first (the grasp nearest the last one, moved onto the updated
-    surface); where it does not pass, ``options.sampled`` sampled approaches, the best kept (the
+    """The re-plan warm-started from ``last_cfg``: ``(grasp, configuration, kind)`` or None. An
+    ``other`` planned grasp's configuration (:func:`_alternative`), where given, is solved first
+    on the updated GP; then the warm start alone (the grasp nearest the last one, moved onto the
+    updated surface); where neither passes, ``options.sampled`` sampled approaches, the best kept (the
     warm start is not solved again: the sampled seeds do not depend on it, so the result is that
     of one synthesis from both)."""
     from ..ik.collision import SignedDistanceGrid

@@ -342,7 +342,7 @@ def _band_prediction(gp, origin, axis, h: float, n: int, kappa: float, coarse: i
     f_d = np.where(out_f, 1.0, np.where(in_f, -1.0, np.nan))
     first = np.full(n**3, np.inf)
     band = np.flatnonzero(~(out_f | in_f) & ball)
-    f_d[np.flatnonzero(~ball)], first[np.flatnonzero(~ball)] = 1.0, np.inf
+    f_d[~ball] = 1.0  # outside the ball (its first-order distance is already infinite)
     if len(band):
         f_d[band], first[band] = _first_order(gp, _grid_points(origin, axis, band), kappa)
     return f_d, first

@@ -1,12 +1,21 @@
 """Guarded closing: a finger that reaches its planned contact without touching searches along its
 push direction (3 sigma of eq. 27's Sigma_cov, at least 1 cm), and reports a miss beyond that."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from cylinder_grasps import trial_cell
 from gpgrasp.execution import TrialSettings, run_trial
-from gpgrasp.execution.controller import guarded_velocity, past_contact, search_distance
+from gpgrasp.execution.controller import (
+    ControllerParams,
+    FingerTargets,
+    UncertaintyController,
+    guarded_velocity,
+    past_contact,
+    search_distance,
+)
 
 FAST = TrialSettings(disturbance=False, hold_s=0.5, guarded=True)
 SEEDS = (0, 1, 2, 3)
@@ -25,6 +34,55 @@ def test_search_distance_is_three_sigma_along_the_push_with_a_floor():
     g = guarded_velocity(v, [[1.0, 0, 0], [1.0, 0, 0]], [True, True], 0.02)
     np.testing.assert_allclose(g, [[0.02, 0.01, 0.0], [0.05, 0.0, 0.0]])  # at least 2 cm/s along u
     np.testing.assert_allclose(guarded_velocity(v, [[1.0, 0, 0]] * 2, [False, False], 0.02), v)
+
+
+def _creeping_controller(approach_speed):
+    """Two fingers 5 cm short of their contacts along +x on an axis of large variance: eq. (27)'s
+    K_P 0.06 /s there, eq. (28)'s C_F small (a 5 N f_d of variance 25 N^2)."""
+    k = 2
+    t = FingerTargets(
+        x_d=np.zeros((k, 3)),
+        push=np.tile([1.0, 0.0, 0.0], (k, 1)),
+        f_d=np.full(k, 5.0),
+        sigma_cov=np.full((k, 3), 2.5e-3),
+        sigma_fd=np.full((k, 3), 25.0),
+        K_P=np.full((k, 3), 0.06),
+        C_F=np.full((k, 3), 1e-3),
+        axes=None,
+    )
+    params = ControllerParams(approach_speed=approach_speed)
+    return UncertaintyController(t, params, [np.arange(3), np.arange(3, 6)])
+
+
+def test_the_approach_floor_moves_an_untouched_finger_at_least_its_speed():
+    x_c = np.array([[-0.05, 0.0, 0.0], [-0.05, 0.0, 0.0]])
+    J = np.zeros((2, 3, 6))
+    J[0, :, :3] = J[1, :, 3:] = np.eye(3)  # each tip moves with its own three joints
+    dt = 0.01
+    slow, _ = _creeping_controller(None).step(x_c, np.zeros(2), J, 6, dt, approaching=[True, True])
+    assert (slow.reshape(2, 3)[:, 0] / dt < 0.01).all()  # the law alone creeps
+    fast, _ = _creeping_controller(0.02).step(x_c, np.zeros(2), J, 6, dt, approaching=[True, False])
+    v = fast.reshape(2, 3) / dt
+    assert v[0, 0] == pytest.approx(0.02, rel=1e-3)  # the floor, through the damped J^+
+    np.testing.assert_allclose(v[1], slow.reshape(2, 3)[1] / dt)  # not approaching: the law's
+    with pytest.raises(ValueError, match="approach_speed"):
+        ControllerParams(approach_speed=0.0)
+
+
+@pytest.mark.slow
+def test_the_approach_floor_brings_creeping_fingers_to_their_contacts(allegro_grasp):
+    grasp, cfg = allegro_grasp
+    # gains 100 times below the defaults: every finger creeps, 3 s are not enough to reach
+    creep = ControllerParams(alpha_p=1.5e-6, alpha_f=3e-4)
+    for speed, want in ((None, False), (0.02, True)):
+        c = replace(creep, approach_speed=speed)
+        s = replace(FAST, controller=c)
+        rs = [run_trial(_cell(grasp, cfg, "uncertainty", seed, s)) for seed in SEEDS[:3]]
+        # measured: without the floor "finger stopped short" at the 3 s timeout in 4 of 4 seeds;
+        # with 2 cm/s every seed touched with every finger and lifted, closing in 1.7-1.9 s
+        assert all(r.success == want for r in rs), [(r.reason, r.closing_seconds) for r in rs]
+        if want:
+            assert all(r.closing_seconds < 2.5 for r in rs)
 
 
 @pytest.mark.slow

@@ -144,6 +144,25 @@ class ControllerParams:
     ``position_sigma_m``) in 0.75 s and moves 0.2 mm per control period, so the first touch
     does not knock the object away.
 
+    ``approach_speed`` (m/s; None: off) is the guarded closing's floor before the contact: a
+    finger that has not touched and is still short of its planned contact (by more than
+    ``reach_tol_m`` along its push direction) moves along the push direction at least that fast
+    (the law's own component kept where faster; a baseline finger the law stopped stays
+    stopped). Eq. (25) closes an uncertain contact slowly: where the GP's variance is large,
+    K_P of eq. (27) is small and C_F of eq. (28) too (an uncertain f_d), and a finger 5 cm out
+    crept in at 1-2 cm/s falling to a few mm/s, still 14 mm short of its point when the closing
+    timed out at 3 s (the Barrett's cylinder, touch benchmark's seed 1: "finger stopped short",
+    two fingers lifting and dropping the object). The robot's pads tell it that the finger
+    touches nothing yet, so the floor is safe for the same reason as the search's speed.
+    2 cm/s by default since the seventeenth session (2026-12-25), the search's speed, not tuned: on
+    the touch benchmark's tuning seed 1 (``bench_touch.py --json --seed 1 --explore 0``, every
+    built-in and shared object, both hands, S_thresh 0.10, 10 trials per row) single shots lifted
+    86 of 170 against 74 off (the Barrett's cylinder 6 against 0, its box 10 against 3), after
+    re-grasps 108 against 99; on the synthesis tuning set (``bench_synthesis.py --seeds 12
+    --starts 64 --execute 5 --grasps 3 --workers 1 --seed 0|1 --objects cylinder jug
+    spray_bottle sphere box``, S_thresh 0.03) the hand route lifted 144 of 220 trials against
+    138, the paper's route 93 of 180 against 95.
+
     ``press_m`` (m) puts each finger's desired position ``x_d`` that far past its planned contact
     along the push direction, inside the surface, for both controllers. Planned on the surface,
     ``x_d`` is where the position term stops: a finger whose surface lies a millimetre beyond the
@@ -217,6 +236,7 @@ class ControllerParams:
     search_sigmas: float = 3.0
     search_floor_m: float = 0.01
     search_speed: float = 0.02
+    approach_speed: float | None = 0.02
     press_m: float = 0.0
     force_loop_gain: float | None = None
     gain_axes: str = "contact"
@@ -248,6 +268,8 @@ class ControllerParams:
             check_positive("k_iso", self.k_iso)
         if self.posture_gain is not None:
             check_positive("posture_gain", self.posture_gain)
+        if self.approach_speed is not None:
+            check_positive("approach_speed", self.approach_speed)
 
     @property
     def isotropic_gain(self) -> float:
@@ -817,16 +839,24 @@ class _Closing:
         hold=None,
         touching=None,
         q=None,
+        approaching=None,
     ) -> tuple[np.ndarray, dict]:
         """One control period: joint increments (dof,) and what the law used (``info``); the
         fingers ``searching`` (guarded closing) move along their push directions at least at
-        ``search_speed``; the fingers ``hold`` (k,) bool (a search that ended, a finger at its
+        ``search_speed``, the fingers ``approaching`` (k,) bool (guarded closing, not touching and
+        short of their planned contacts) at least at ``approach_speed`` where it is set (not a
+        baseline finger its law stopped); the fingers ``hold`` (k,) bool (a search that ended, a finger at its
         limits) stay where they are. ``at_limits``: ``(at_lower, at_upper)``, (dof,) bool each,
         the joints at their limits; those the solution drives further in are left out and the rest solve again
         (:meth:`joint_step`). ``touching`` (k,) bool: the fingers in contact, whose force terms
         are bounded by their stiffness (:meth:`force_scale`). ``q`` (dof,): the commanded joints,
         for the posture term (:meth:`joint_step`; not for the fingers ``hold`` or ``touching``)."""
         v, info = self.velocity(x_c, f_c, dt, J=J, touching=touching)
+        if approaching is not None and self.params.approach_speed is not None:
+            stopped = np.asarray(info.get("stopped", np.zeros(len(v), dtype=bool)), dtype=bool)
+            approaching = np.asarray(approaching, dtype=bool) & ~stopped
+            if approaching.any():
+                v = guarded_velocity(v, self.targets.push, approaching, self.params.approach_speed)
         if searching is not None and np.any(searching):
             v = guarded_velocity(v, self.targets.push, searching, self.params.search_speed)
         moving = np.ones(len(v), dtype=bool)

@@ -51,8 +51,12 @@ def chains(shifted):
     gp, g, cfg = shifted
     # the hand-frame gain axes (the literal reading of eq. 28): their force term moves the late
     # thumb sideways, so the 1 cm shift is a miss; with the contact axes (the default) the thumb
-    # reaches the surface along its push direction and the first attempts hold
-    settings = TrialSettings(disturbance=False).with_overrides(["controller.gain_axes=hand"])
+    # reaches the surface along its push direction and the first attempts hold; so does it with
+    # the approach floor (ControllerParams.approach_speed, on by default since 2026-12-25: the
+    # thumb touched within 15 mm of its plan and 1 of 3 seeds re-grasped), off here
+    settings = TrialSettings(disturbance=False).with_overrides(
+        ["controller.gain_axes=hand", "controller.approach_speed=null"]
+    )
     # the late thumb's touch lies far from its plan: the robot re-grasps on it even where the first
     # attempt holds (keep_held and felt_weight off; with either, the wrist or the pads feel those
     # attempts hold, they are kept and nothing is re-grasped)

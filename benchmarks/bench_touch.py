@@ -23,7 +23,8 @@ seeds), each as a chain of :func:`gpgrasp.experiments.regrasp.regrasp` (guarded 
 
 ``--chains FILE`` writes every chain's attempts in brief (per row: the grasp, the outcome, the
 kind of the robot's judgement, :data:`~gpgrasp.experiments.regrasp.REGRASP_KINDS`, and how the
-next grasp was found), for the failure analysis the totals do not show.
+next grasp was found), for the failure analysis the totals do not show. ``--trial-set
+FIELD=VALUE`` sets trial settings as ``bench_synthesis.py``'s does (recorded in the JSON).
 
     python benchmarks/bench_touch.py --json [--objects cylinder,jug] [--hands allegro] [--trials 10]
 """
@@ -94,6 +95,9 @@ def _options(args):
 
 
 def run_row(label: str, source: str, hand: str, args) -> dict:
+    import json
+
+    from bench_synthesis import _settings
     from gpgrasp.execution import TrialSettings, trial_seed
     from gpgrasp.experiments.regrasp import regrasp, summarize
 
@@ -102,7 +106,8 @@ def run_row(label: str, source: str, hand: str, args) -> dict:
         st = _stages(source, hand, args)
     except ValueError as exc:
         return {"object": label, "hand": hand, "note": str(exc)[:80], "wall_s": time.perf_counter() - t0}
-    settings = TrialSettings(disturbance=False).knowing(gp=st.gp)
+    overrides = [f"{k}={json.dumps(v)}" for k, v in _settings(args.trial_set).items()]
+    settings = TrialSettings(disturbance=False).with_overrides(overrides).knowing(gp=st.gp)
     obj = st._object_source()
     chains, explored = [], []
     for r in st.selected[: args.grasps]:
@@ -210,6 +215,9 @@ def main() -> None:
     p.add_argument("--starts", type=int, default=60)
     p.add_argument("--chains", default=None, help="write every chain's attempts in brief to this JSON file")
     p.add_argument("--controller", default="uncertainty", choices=("uncertainty", "position"))
+    p.add_argument("--trial-set", nargs="+", action="extend", default=[], metavar="FIELD=VALUE",
+                   help="TrialSettings fields, e.g. closing_timeout_s=5 or controller.approach_speed=None "
+                   "(values read as Python literals)")  # fmt: skip
     args = p.parse_args()
     from bench_synthesis import object_sources
 
@@ -224,6 +232,7 @@ def main() -> None:
     probes = [r["probe_s"] for r in rows if r.get("probe_s") is not None]
     extra = {
         "command": " ".join(sys.argv),
+        "trial_set": list(args.trial_set),
         "total_trials": n,
         "single_shot": f"{single}/{n}",
         "after_regrasps": f"{after}/{n}",

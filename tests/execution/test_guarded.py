@@ -59,9 +59,9 @@ def test_the_approach_floor_moves_an_untouched_finger_at_least_its_speed():
     J = np.zeros((2, 3, 6))
     J[0, :, :3] = J[1, :, 3:] = np.eye(3)  # each tip moves with its own three joints
     dt = 0.01
-    slow, _ = _creeping_controller(None).step(x_c, np.zeros(2), J, 6, dt, approaching=[True, True])
+    slow, _ = _creeping_controller(None).step(x_c, np.zeros(2), J, 6, dt, (None, [True, True]))
     assert (slow.reshape(2, 3)[:, 0] / dt < 0.01).all()  # the law alone creeps
-    fast, _ = _creeping_controller(0.02).step(x_c, np.zeros(2), J, 6, dt, approaching=[True, False])
+    fast, _ = _creeping_controller(0.02).step(x_c, np.zeros(2), J, 6, dt, (None, [True, False]))
     v = fast.reshape(2, 3) / dt
     assert v[0, 0] == pytest.approx(0.02, rel=1e-3)  # the floor, through the damped J^+
     np.testing.assert_allclose(v[1], slow.reshape(2, 3)[1] / dt)  # not approaching: the law's

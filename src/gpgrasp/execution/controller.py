@@ -834,24 +834,25 @@ class _Closing:
         J,
         dof: int,
         dt: float,
-        searching=None,
+        guard=None,
         at_limits=None,
         hold=None,
         touching=None,
         q=None,
-        approaching=None,
     ) -> tuple[np.ndarray, dict]:
-        """One control period: joint increments (dof,) and what the law used (``info``); the
-        fingers ``searching`` (guarded closing) move along their push directions at least at
-        ``search_speed``, the fingers ``approaching`` (k,) bool (guarded closing, not touching and
-        short of their planned contacts) at least at ``approach_speed`` where it is set (not a
-        baseline finger its law stopped); the fingers ``hold`` (k,) bool (a search that ended, a finger at its
+        """One control period: joint increments (dof,) and what the law used (``info``).
+        ``guard``: the guarded closing's ``(searching, approaching)``, (k,) bool each (either may
+        be None): the fingers searching move along their push directions at least at
+        ``search_speed``, those approaching (not touching, short of their planned contacts) at
+        least at ``approach_speed`` where it is set (not a baseline finger its law stopped); the
+        fingers ``hold`` (k,) bool (a search that ended, a finger at its
         limits) stay where they are. ``at_limits``: ``(at_lower, at_upper)``, (dof,) bool each,
         the joints at their limits; those the solution drives further in are left out and the rest solve again
         (:meth:`joint_step`). ``touching`` (k,) bool: the fingers in contact, whose force terms
         are bounded by their stiffness (:meth:`force_scale`). ``q`` (dof,): the commanded joints,
         for the posture term (:meth:`joint_step`; not for the fingers ``hold`` or ``touching``)."""
         v, info = self.velocity(x_c, f_c, dt, J=J, touching=touching)
+        searching, approaching = guard if guard is not None else (None, None)
         if approaching is not None and self.params.approach_speed is not None:
             stopped = np.asarray(info.get("stopped", np.zeros(len(v), dtype=bool)), dtype=bool)
             approaching = np.asarray(approaching, dtype=bool) & ~stopped

@@ -708,12 +708,11 @@ class Trial:
                     J,
                     self.hand.dof,
                     s.control_dt,
-                    searching,
+                    (searching, (f < s.contact_n) & (past < -c.reach_tol_m) & ~gave_up),
                     (lower, upper),
                     hold=gave_up,
                     touching=f >= s.contact_n,
                     q=q_target,
-                    approaching=(f < s.contact_n) & (past < -c.reach_tol_m) & ~gave_up,
                 )
                 tips[(steps - 1) % n_stall] = x_c
                 if steps >= n_stall:

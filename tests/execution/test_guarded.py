@@ -78,8 +78,8 @@ def test_the_approach_floor_brings_creeping_fingers_to_their_contacts(allegro_gr
         c = replace(creep, approach_speed=speed)
         s = replace(FAST, controller=c)
         rs = [run_trial(_cell(grasp, cfg, "uncertainty", seed, s)) for seed in SEEDS[:3]]
-        # measured: without the floor "finger stopped short" at the 3 s timeout in 4 of 4 seeds;
-        # with 2 cm/s every seed touched with every finger and lifted, closing in 1.7-1.9 s
+        # measured on seeds 0-3: without the floor "finger stopped short" at the 3 s timeout in
+        # every one; with 2 cm/s every finger touched and every seed lifted, closing in 1.7-1.9 s
         assert all(r.success == want for r in rs), [(r.reason, r.closing_seconds) for r in rs]
         if want:
             assert all(r.closing_seconds < 2.5 for r in rs)

@@ -95,10 +95,8 @@ def _options(args):
 
 
 def run_row(label: str, source: str, hand: str, args) -> dict:
-    import json
-
-    from bench_synthesis import _settings
-    from gpgrasp.execution import TrialSettings, trial_seed
+    from bench_synthesis import _settings, robot_settings
+    from gpgrasp.execution import trial_seed
     from gpgrasp.experiments.regrasp import regrasp, summarize
 
     t0 = time.perf_counter()
@@ -106,8 +104,7 @@ def run_row(label: str, source: str, hand: str, args) -> dict:
         st = _stages(source, hand, args)
     except ValueError as exc:
         return {"object": label, "hand": hand, "note": str(exc)[:80], "wall_s": time.perf_counter() - t0}
-    overrides = [f"{k}={json.dumps(v)}" for k, v in _settings(args.trial_set).items()]
-    settings = TrialSettings(disturbance=False).with_overrides(overrides).knowing(gp=st.gp)
+    settings = robot_settings({"disturbance": False, **_settings(args.trial_set)}, st.gp)
     obj = st._object_source()
     chains, explored = [], []
     for r in st.selected[: args.grasps]:

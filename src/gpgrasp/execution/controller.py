@@ -854,8 +854,7 @@ class _Closing:
         v, info = self.velocity(x_c, f_c, dt, J=J, touching=touching)
         searching, approaching = guard if guard is not None else (None, None)
         if approaching is not None and self.params.approach_speed is not None:
-            stopped = np.asarray(info.get("stopped", np.zeros(len(v), dtype=bool)), dtype=bool)
-            approaching = np.asarray(approaching, dtype=bool) & ~stopped
+            approaching = np.asarray(approaching, dtype=bool) & ~self.law_stopped(len(v))
             if approaching.any():
                 v = guarded_velocity(v, self.targets.push, approaching, self.params.approach_speed)
         if searching is not None and np.any(searching):
@@ -874,6 +873,11 @@ class _Closing:
                 dq = self.joint_step(v, J, dof, dt, blocked, q=q, moving=moving)
                 info["blocked_joints"] = blocked
         return dq, info
+
+    def law_stopped(self, k: int) -> np.ndarray:
+        """(k,) bool: the fingers the law itself has stopped for good (none; the baseline's
+        stop)."""
+        return np.zeros(k, dtype=bool)
 
     def retarget(self, i: int, x_d_i) -> None:
         """Move finger ``i``'s desired position to ``x_d_i`` (hand frame): where a search touched."""
@@ -941,6 +945,10 @@ class PositionController(_Closing):
         v = pi_velocity(e, self.integral, p.isotropic_gain, p.k_i)
         v = np.where(self.stopped[:, None], 0.0, v)
         return v, {"stopped": self.stopped.copy()}
+
+    def law_stopped(self, k: int) -> np.ndarray:
+        """(k,) bool: the fingers stopped at the stop force or at their planned points."""
+        return self.stopped.copy()
 
     def done(self, touching, stable) -> np.ndarray:
         """(k,) fingers whose closing is over: stopped, and with a stable force if in contact."""

@@ -693,13 +693,12 @@ class Trial:
         for steps in range(1, round(s.closing_timeout_s / s.control_dt) + 1):
             x_c, J, f_c = self._read()
             f = self._filter(f_c, s.control_dt)
-            searching = None
             if self.touch_rec is not None:
                 self.touch_rec.observe(scene, x_c, f, s.contact_n)
             past = past_contact(x_plan, x_c, push)
             searched = np.maximum(searched, past)
             if s.guarded:
-                searching = self._guard(x_c, f, past, limit_m, status, gave_up)
+                guard = self._guard(x_c, f, past, limit_m, status, gave_up)
                 q, tol = scene.joints(), s.joint_limit_tol_rad
                 lower, upper = q <= scene.joint_lo + tol, q >= scene.joint_hi - tol
                 dq, info = ctl.step(
@@ -708,7 +707,7 @@ class Trial:
                     J,
                     self.hand.dof,
                     s.control_dt,
-                    (searching, (f < s.contact_n) & (past < -c.reach_tol_m) & ~gave_up),
+                    guard,
                     (lower, upper),
                     hold=gave_up,
                     touching=f >= s.contact_n,
@@ -770,12 +769,15 @@ class Trial:
             touches=() if self.touch_rec is None else self.touch_rec.observations(final),
         )
 
-    def _guard(self, x_c, f, past, limit_m, status: list, gave_up: np.ndarray) -> np.ndarray:
+    def _guard(self, x_c, f, past, limit_m, status: list, gave_up: np.ndarray) -> tuple:
         """One step of the guarded closing's bookkeeping (``status`` and ``gave_up`` updated in
-        place): which fingers search, a search that touched retargeted there, a search past its
-        limit a miss."""
+        place): ``(searching, approaching)``, the fingers that search past their planned
+        contacts and those not yet there (neither touching nor given up); a search that touched
+        is retargeted there, a search past its limit a miss."""
         s = self.s
-        searching = (f < s.contact_n) & (past >= -s.controller.reach_tol_m) & ~gave_up
+        free = (f < s.contact_n) & ~gave_up
+        near = past >= -s.controller.reach_tol_m
+        searching = free & near
         for i in range(len(f)):
             if gave_up[i]:
                 continue
@@ -785,7 +787,7 @@ class Trial:
                 status[i], gave_up[i], searching[i] = "finger missed", True, False
             else:
                 status[i] = "searching" if searching[i] else "closing"
-        return searching
+        return searching, free & ~near & ~gave_up
 
     def _palm_offset(self) -> tuple[np.ndarray, np.ndarray]:
         """``(R, t)`` taking the planned palm frame into the palm's measured frame (the arm's

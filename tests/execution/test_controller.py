@@ -12,6 +12,7 @@ from gpgrasp.execution.controller import (
     UncertaintyController,
     balanced_squeeze,
     blend,
+    bounded_joint_velocity,
     contact_axes,
     damped_pinv,
     finger_targets,
@@ -283,6 +284,83 @@ def test_joint_step_realizes_the_fingertip_velocity():
     dq = ctl.joint_step(v, J, 8, 0.01)
     for i, cols in enumerate(ctl.finger_joints):
         np.testing.assert_allclose(J[i][:, cols] @ dq[cols], v[i] * 0.01, atol=1e-9)
+
+
+def _bvls(J, v, damping, lo, hi):
+    """The same bounded problem by scipy's bounded-variable least squares (the reference)."""
+    from scipy.optimize import lsq_linear
+
+    n = J.shape[1]
+    A = np.vstack([J, damping * np.eye(n)])
+    b = np.concatenate([v, np.zeros(n)])
+    lb = np.where(lo, 0.0, -np.inf)
+    ub = np.where(hi, 0.0, np.inf)
+    return lsq_linear(A, b, bounds=(lb, ub), method="bvls", tol=1e-14).x
+
+
+def test_bounded_joint_velocity_is_the_bounded_least_squares_optimum():
+    rng = np.random.default_rng(7)
+    for trial in range(200):
+        n = int(rng.integers(3, 6))
+        J = rng.normal(size=(3, n)) * 0.05
+        v = rng.normal(size=3) * 0.02
+        at = rng.random(n) < 0.6
+        lo = at & (rng.random(n) < 0.5)
+        hi = at & ~lo
+        d = 10 ** rng.uniform(-3, -1)
+        w = bounded_joint_velocity(J, v, d, lo, hi)
+        assert np.all(w[lo] >= -1e-12) and np.all(w[hi] <= 1e-12), trial
+        ref = _bvls(J, v, d, lo, hi)
+        np.testing.assert_allclose(w, ref, atol=1e-8, err_msg=str(trial))
+
+
+def test_bounded_joint_velocity_is_the_damped_pinv_where_that_keeps_to_the_limits():
+    rng = np.random.default_rng(8)
+    J, v = rng.normal(size=(3, 4)) * 0.05, rng.normal(size=3) * 0.02
+    free = damped_pinv(J, 0.01) @ v
+    lo = free > 0  # every joint "at a limit" the free solution moves away from
+    np.testing.assert_allclose(bounded_joint_velocity(J, v, 0.01, lo, ~lo), free, atol=1e-15)
+    none = np.zeros(4, dtype=bool)
+    np.testing.assert_allclose(bounded_joint_velocity(J, v, 0.01, none, none), free, atol=1e-15)
+
+
+def test_a_finger_whose_way_on_needs_a_joint_to_give_back_still_moves():
+    """A planar three-joint finger, its proximal joint on its upper limit and its two distal
+    joints on their lower ones: dropping the joints the free solution drives in and solving
+    again leaves it still; the bounded solution moves the tip toward the target."""
+    lengths = np.array([0.05, 0.04, 0.03])
+    q = np.array([1.6, -0.2, -0.2])
+
+    def jac(q):
+        a = np.cumsum(q)
+        J = np.zeros((3, 3))
+        for j in range(3):
+            J[0, j] = -np.sum(lengths[j:] * np.sin(a[j:]))
+            J[2, j] = np.sum(lengths[j:] * np.cos(a[j:]))
+        return J
+
+    J = jac(q)
+    v = np.array([-0.02, 0.0, 0.0])  # the least-motion way there drives every joint in
+    lower, upper = np.array([False, True, True]), np.array([True, False, False])
+    free = damped_pinv(J, 1e-3) @ v
+    blocked = (lower & (free < 0)) | (upper & (free > 0))
+    assert blocked.all()  # the free solution drives every joint into its limit
+    one_step = damped_pinv(np.where(blocked[None], 0.0, J), 1e-3) @ v
+    assert np.abs(J @ one_step).max() < 1e-9  # nothing left to move: the finger stalls
+    w = bounded_joint_velocity(J, v, 1e-3, lower, upper)
+    assert np.all(w[lower] >= 0) and np.all(w[upper] <= 0)
+    assert (J @ w) @ v > 0.5 * (v @ v)  # the proximal joint gives back, the tip goes on
+    # in the controller's step: the joints on their limits never driven further in
+    t = _targets()
+    ctl = UncertaintyController(t, ControllerParams(damping=1e-3), [np.arange(3), np.arange(3, 6)])
+    J2 = np.zeros((2, 3, 6))
+    J2[0, :, :3], J2[1, :, 3:] = J, jac(np.array([0.5, 0.5, 0.5]))
+    lim_lo, lim_hi = np.tile(lower, 2), np.tile(upper, 2)
+    free, _ = ctl.step(t.x_d - 0.01 * t.push, [0.0, 0.0], J2, 6, 0.01)
+    assert np.any((lim_lo & (free < 0)) | (lim_hi & (free > 0)))
+    dq, info = ctl.step(t.x_d - 0.01 * t.push, [0.0, 0.0], J2, 6, 0.01, at_limits=(lim_lo, lim_hi))
+    assert np.all(dq[lim_lo] >= 0) and np.all(dq[lim_hi] <= 0)
+    assert info["blocked_joints"].any()
 
 
 def test_the_posture_term_moves_the_joints_toward_the_plan_without_moving_the_tip():

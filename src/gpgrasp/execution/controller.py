@@ -511,6 +511,38 @@ def damped_pinv(J: np.ndarray, damping: float) -> np.ndarray:
     return np.swapaxes(J, -1, -2) @ np.linalg.inv(JJt + damping**2 * eye)
 
 
+def bounded_joint_velocity(J, v, damping: float, at_lower, at_upper) -> np.ndarray:
+    """Eq. (25)'s joint velocity for one finger (n,) that never drives a joint past a limit it
+    sits on: ``argmin |J w - v|^2 + damping^2 |w|^2`` subject to ``w_j >= 0`` for the joints
+    ``at_lower`` (n,) bool and ``w_j <= 0`` for those ``at_upper``, the damped least-motion
+    solution ``J^+ v`` (:func:`damped_pinv`) wherever it keeps to them. Exact: the objective is
+    convex, so its minimum lies on a face where some of the m constrained joints are held at 0
+    and the rest are free, and it is the best feasible one of the 2^m faces' unconstrained
+    minima (m <= 4 on the built-in hands: at most 16 3x3 solves).
+
+    Dropping the joints the free solution drives into their limits and solving once more (one
+    step of this) stalls a finger whose way on needs one of its joints to give back: the
+    Allegro's middle finger with its proximal joint on its upper limit and its two distal joints
+    on their lower ones, 9 mm short of its planned contact, where flexing the distal joints
+    while the proximal one gives way still reaches it."""
+    J = np.asarray(J, dtype=np.float64)
+    v = np.asarray(v, dtype=np.float64)
+    lo, hi = np.asarray(at_lower, dtype=bool), np.asarray(at_upper, dtype=bool)
+    cons = np.flatnonzero(lo | hi)
+    sign = np.where(lo, 1.0, -1.0)  # sign * w >= 0 on the constrained joints
+    n = J.shape[1]
+    held = ((np.arange(2 ** len(cons))[:, None] >> np.arange(len(cons))) & 1).astype(bool)
+    free = np.ones((len(held), n), dtype=bool)
+    free[:, cons] = ~held  # (faces, n): the joints each face leaves free
+    Jf = J[None] * free[:, None, :]  # held joints' columns zeroed: their w is 0
+    A = Jf @ np.swapaxes(Jf, 1, 2) + damping**2 * np.eye(J.shape[0])
+    rhs = np.broadcast_to(v, (len(held), len(v)))[..., None]
+    w = (np.swapaxes(Jf, 1, 2) @ np.linalg.solve(A, rhs))[..., 0]  # each face's damped J^+ v
+    feasible = np.all(sign[cons] * w[:, cons] >= -1e-12, axis=1)
+    cost = np.sum((w @ J.T - v) ** 2, axis=1) + damping**2 * np.sum(w**2, axis=1)
+    return w[int(np.argmin(np.where(feasible, cost, np.inf)))]
+
+
 def posture_velocity(J, q, q_star, gain: float, damping: float) -> np.ndarray:
     """The closing's null-space term for one finger (n,): ``(I - J^+ J) gain (q* - q)``, the pull
     of its joints ``q`` toward the planned ``q*`` projected onto the null space of its tip
@@ -781,17 +813,17 @@ class _Closing:
             self._damp_eye = params.damping**2 * np.eye(3)
 
     def joint_step(
-        self, v: np.ndarray, J: np.ndarray, dof: int, dt: float, blocked=None, q=None, moving=None
+        self, v: np.ndarray, J: np.ndarray, dof: int, dt: float, limits=None, q=None, moving=None
     ) -> np.ndarray:
-        """dtheta = J^+ v dt of eq. (25), each finger through its own joints: (dof,). The joints
-        ``blocked`` (dof,) bool, at a limit the first solution drives them into, are left out of
-        J and the rest solve for v again (a joint that cannot move gives no velocity). With the
-        commanded joints ``q`` (dof,), ``q_posture`` set and ``ControllerParams.posture_gain``,
-        the fingers ``moving`` (k,) bool (default all) add :func:`posture_velocity`."""
+        """dtheta = J^+ v dt of eq. (25), each finger through its own joints: (dof,).
+        ``limits``: ``(at_lower, at_upper)`` (dof,) bool each, the joints at their limits; a
+        finger whose free solution drives one of them further in takes
+        :func:`bounded_joint_velocity` instead (the least motion that keeps to its limits).
+        With the commanded joints ``q`` (dof,), ``q_posture`` set and
+        ``ControllerParams.posture_gain``, the fingers ``moving`` (k,) bool (default all) add
+        :func:`posture_velocity`, never into a limit."""
         p = self.params
         v = _clip_norm(v, p.max_tip_speed)
-        if blocked is not None and np.any(blocked):
-            J = np.where(np.asarray(blocked, dtype=bool)[None, None, :], 0.0, J)
         dq = np.zeros(dof)
         if self._same_width:  # one batched solve: J^+ v = J^T (J J^T + d^2 I)^-1 v
             Js = np.take_along_axis(J, self._cols[:, None, :], axis=2)  # (k, 3, n)
@@ -803,6 +835,14 @@ class _Closing:
                 if len(cols) == 0:
                     continue
                 dq[cols] += damped_pinv(J[i][:, cols], p.damping) @ v[i] * dt
+        if limits is not None:
+            lo, hi = (np.asarray(m, dtype=bool) for m in limits)
+            wants = (lo & (dq < 0)) | (hi & (dq > 0))
+            if wants.any():
+                for i, cols in enumerate(self.finger_joints):
+                    if len(cols) and wants[cols].any():
+                        w = bounded_joint_velocity(J[i][:, cols], v[i], p.damping, lo[cols], hi[cols])
+                        dq[cols] = w * dt
         if q is not None and self.q_posture is not None and p.posture_gain is not None:
             for i, cols in enumerate(self.finger_joints):
                 if len(cols) > 3 and (moving is None or moving[i]):  # a null space to move in
@@ -812,8 +852,8 @@ class _Closing:
                         )
                         * dt
                     )
-            if blocked is not None:
-                dq = np.where(np.asarray(blocked, dtype=bool), 0.0, dq)
+            if limits is not None:
+                dq = np.where((lo & (dq < 0)) | (hi & (dq > 0)), 0.0, dq)
         return np.clip(dq, -p.max_joint_speed * dt, p.max_joint_speed * dt)
 
     def force_scale(self, J, gain_along_u, dt: float, touching) -> np.ndarray | None:
@@ -845,12 +885,13 @@ class _Closing:
         be None): the fingers searching move along their push directions at least at
         ``search_speed``, those approaching (not touching, short of their planned contacts) at
         least at ``approach_speed`` where it is set (not a baseline finger its law stopped); the
-        fingers ``hold`` (k,) bool (a search that ended, a finger at its
-        limits) stay where they are. ``at_limits``: ``(at_lower, at_upper)``, (dof,) bool each,
-        the joints at their limits; those the solution drives further in are left out and the rest solve again
-        (:meth:`joint_step`). ``touching`` (k,) bool: the fingers in contact, whose force terms
-        are bounded by their stiffness (:meth:`force_scale`). ``q`` (dof,): the commanded joints,
-        for the posture term (:meth:`joint_step`; not for the fingers ``hold`` or ``touching``)."""
+        fingers ``hold`` (k,) bool (a search that ended, a finger at its limits) stay where they
+        are. ``at_limits``: ``(at_lower, at_upper)``, (dof,) bool each, the joints at their
+        limits, which the step never drives further in (:meth:`joint_step`;
+        ``info["blocked_joints"]``: those the free solution wanted past them). ``touching``
+        (k,) bool: the fingers in contact, whose force terms are bounded by their stiffness
+        (:meth:`force_scale`). ``q`` (dof,): the commanded joints, for the posture term
+        (:meth:`joint_step`; not for the fingers ``hold`` or ``touching``)."""
         v, info = self.velocity(x_c, f_c, dt, J=J, touching=touching)
         searching, approaching = guard if guard is not None else (None, None)
         if approaching is not None and self.params.approach_speed is not None:
@@ -867,10 +908,10 @@ class _Closing:
             moving &= ~np.asarray(touching, dtype=bool)
         dq = self.joint_step(v, J, dof, dt, q=q, moving=moving)
         if at_limits is not None:
-            at_lower, at_upper = at_limits
-            blocked = (np.asarray(at_lower) & (dq < 0)) | (np.asarray(at_upper) & (dq > 0))
+            at_lower, at_upper = (np.asarray(m, dtype=bool) for m in at_limits)
+            blocked = (at_lower & (dq < 0)) | (at_upper & (dq > 0))
             if blocked.any():
-                dq = self.joint_step(v, J, dof, dt, blocked, q=q, moving=moving)
+                dq = self.joint_step(v, J, dof, dt, (at_lower, at_upper), q=q, moving=moving)
                 info["blocked_joints"] = blocked
         return dq, info
 

@@ -715,7 +715,7 @@ class Trial:
                 )
                 tips[(steps - 1) % n_stall] = x_c
                 if steps >= n_stall:
-                    for i in self._at_joint_limit(tips, f, dq):
+                    for i in self._at_joint_limit(tips, f, info.get("blocked_joints")):
                         if not gave_up[i]:
                             status[i], gave_up[i] = "joint limit", True
             else:
@@ -795,13 +795,15 @@ class Trial:
         T = np.linalg.inv(self.scene.palm_pose()) @ self.hand2world
         return T[:3, :3], T[:3, 3]
 
-    def _at_joint_limit(self, tips: np.ndarray, f: np.ndarray, dq: np.ndarray) -> list[int]:
+    def _at_joint_limit(self, tips: np.ndarray, f: np.ndarray, blocked) -> list[int]:
         """Fingers not touching whose tip moved less than ``stall_m`` over the window ``tips``
-        (n, k, 3) while the controller drives one of their own joints (``dq``) into a limit it
-        is within ``joint_limit_tol_rad`` of."""
-        s, sc = self.s, self.scene
-        q, tol = sc.joints(), s.joint_limit_tol_rad
-        at_limit = ((q <= sc.joint_lo + tol) & (dq < 0)) | ((q >= sc.joint_hi - tol) & (dq > 0))
+        (n, k, 3) while the law's free solution drives one of their own joints into a limit it
+        is within ``joint_limit_tol_rad`` of (``blocked`` (dof,) bool, the controller's
+        ``info["blocked_joints"]``; None: none): the least motion within the limits
+        (:func:`~gpgrasp.execution.controller.bounded_joint_velocity`) does not move them."""
+        if blocked is None:
+            return []
+        s, at_limit = self.s, np.asarray(blocked, dtype=bool)
         moved = np.linalg.norm(tips.max(axis=0) - tips.min(axis=0), axis=1)
         return [
             i

@@ -13,7 +13,10 @@ poses. Figures per row:
   issue 12's criterion, below the acceptance test's ``pass``, which adds those;
 * ``closure_true``: of those, the fraction in frictional form closure on the TRUE mesh's normals
   at the pads' closest points (mu 0.8, the LP of planning/wrenches.py). Only this judge reads the
-  true mesh;
+  true mesh; ``closure_true_smooth`` the same judge on the mesh's smooth normals there (its
+  vertex normals interpolated across the closest face), a second figure: on a coarse scan a
+  face's normal is off the surface's by several degrees (the shared bunny's 8,000 faces: 7
+  degrees median, 17 at the 90th percentile, over 2,000 surface samples);
 * ``ms_median`` / ``cpu_ms_median``: median wall / CPU (thread) milliseconds per synthesis (one
   seed's solve), BLAS on one thread (wall time counts other users of a shared machine);
 * ``paper_tried`` / ``paper_realizable``: the paper's route on the same view and seed: the contact
@@ -84,14 +87,19 @@ def object_sources(names: str) -> list[tuple[str, str]]:
     return sources
 
 
-def true_closure(obj_mesh, gp, contacts_m, mu=0.8, m=8) -> bool:
-    """Form closure with the true mesh's normals at the pads' closest points (the judge)."""
+def true_closure(obj_mesh, gp, contacts_m, mu=0.8, m=8, smooth=False) -> bool:
+    """Form closure with the true mesh's normals at the pads' closest points (the judge): the
+    closest faces' normals, or with ``smooth`` the vertex normals interpolated there."""
     import trimesh
 
     from gpgrasp.planning.wrenches import form_closure, primitive_wrenches
 
-    _, _, tri = trimesh.proximity.closest_point(obj_mesh, contacts_m)
+    closest, _, tri = trimesh.proximity.closest_point(obj_mesh, contacts_m)
     normals = obj_mesh.face_normals[tri]
+    if smooth:
+        bary = trimesh.triangles.points_to_barycentric(obj_mesh.triangles[tri], closest)
+        normals = np.einsum("kj,kjd->kd", bary, obj_mesh.vertex_normals[obj_mesh.faces[tri]])
+        normals /= np.linalg.norm(normals, axis=1, keepdims=True)
     return form_closure(primitive_wrenches(gp.to_normalized(contacts_m), normals, mu, m)).closure
 
 
@@ -208,6 +216,7 @@ def run_one(label, source, hand, seeds, seed, starts, stage3=True, overrides=Non
     wall = time.perf_counter() - t0
     passed = list(res.grasps)
     true_ok = [true_closure(obj.mesh, gp, g.grasp.contacts_m) for g in passed]
+    smooth_ok = [true_closure(obj.mesh, gp, g.grasp.contacts_m, smooth=True) for g in passed]
     at = res.attempts
     kinds = {k: [a for a in at if a["seed_kind"] == k] for k in ("stage3", "sampled")}
     realizable = sum(r.best is not None for r in results)
@@ -238,6 +247,7 @@ def run_one(label, source, hand, seeds, seed, starts, stage3=True, overrides=Non
         "pass_sampled_seeds": _frac(kinds["sampled"]),
         "started_sampled": len(kinds["sampled"]),
         "closure_true": (sum(true_ok) / len(true_ok)) if true_ok else None,
+        "closure_true_smooth": (sum(smooth_ok) / len(smooth_ok)) if smooth_ok else None,
         "ms_median": 1e3 * float(np.median([a["seconds"] for a in at])) if at else None,
         "cpu_ms_median": 1e3 * float(np.median([a["cpu_seconds"] for a in at])) if at else None,
         "paper_tried": len(results),
@@ -366,6 +376,7 @@ def main(argv=None):
     started = sum(r["started"] for r in rows)
     passed = sum(r["passed"] for r in rows)
     true_n = sum(r["passed"] * (r["closure_true"] or 0.0) for r in rows)
+    smooth_n = sum(r["passed"] * (r["closure_true_smooth"] or 0.0) for r in rows)
     ms = [r["ms_median"] for r in rows if r["ms_median"] is not None]
     cpu = [r["cpu_ms_median"] for r in rows if r["cpu_ms_median"] is not None]
     tried = sum(r["paper_tried"] for r in rows)
@@ -376,6 +387,7 @@ def main(argv=None):
         "pass_overall": passed / max(started, 1),
         "realizable_overall": sum(r["realizable"] * r["started"] for r in rows) / max(started, 1),
         "closure_true_overall": (true_n / passed) if passed else None,
+        "closure_true_smooth_overall": (smooth_n / passed) if passed else None,
         "ms_median_of_rows": float(np.median(ms)) if ms else None,
         "cpu_ms_median_of_rows": float(np.median(cpu)) if cpu else None,
         "ms_median_of_syntheses": _median_ms(rows, "attempt_seconds"),
@@ -416,6 +428,7 @@ def main(argv=None):
         "pass",
         "realizable",
         "closure_true",
+        "closure_true_smooth",
         "ms_median",
         "cpu_ms_median",
         "paper_tried",

@@ -106,10 +106,12 @@ class TrialSettings:
 
     Guarded closing (``guarded``, both controllers): a finger that reached its planned contact
     without touching searches along its push direction (``ControllerParams.search_*``); where the
-    search ends without a touch it reports "finger missed" and holds still; a finger not touching
-    whose tip moved less than ``stall_m`` in ``stall_s`` with one of its joints within
-    ``joint_limit_tol_rad`` of a limit reports "joint limit" and holds still. Closing ends when
-    every contact finger touches with a stable force or has given up, or at the timeout; the hand
+    search ends without a touch it reports "finger missed" and holds still; a finger that ends the
+    closing off the object, its tip having moved less than ``stall_m`` in the last ``stall_s``
+    while the law wanted one of its joints past a limit it is within ``joint_limit_tol_rad`` of,
+    reports "joint limit" (it keeps closing until then: the least motion within its limits may
+    move it again as the others close). Closing ends when every contact finger touches with a
+    stable force or has given up, or at the timeout; the hand
     then lifts where at least ``min_lift_fingers`` fingers touch (the grip regulator asking them
     for eq. 28's share of the weight where their planned contacts alone hold it in their cones),
     and a trial with fewer does not lift (the reason: the first finger's "finger missed" or

@@ -674,8 +674,8 @@ class Trial:
         return shift > s.pushed_shift_m or turn > s.pushed_turn_deg
 
     def close(self) -> _Closing:
-        """Run the controller until every contact finger's closing is over, a finger's guarded
-        closing failed (missed, joint limit), or the timeout (see :class:`TrialSettings`)."""
+        """Run the controller until every contact finger's closing is over (touching and steady,
+        or its guarded search missed) or the timeout (see :class:`TrialSettings`)."""
         s, scene, ctl = self.s, self.scene, self.ctl
         k = len(self.fingers)
         q_target = self.q_open.copy()
@@ -688,7 +688,8 @@ class Trial:
         limit_m = search_distance(t.sigma_cov, push, c.search_sigmas, c.search_floor_m, t.axes)
         searched = np.full(k, -np.inf)  # the farthest each tip came past its planned contact
         status = ["closing"] * k
-        gave_up = np.zeros(k, dtype=bool)  # guarded: a search that ended or a finger at its limits
+        gave_up = np.zeros(k, dtype=bool)  # guarded: a search that ended
+        stalled = np.zeros(k, dtype=bool)  # guarded: still, while the law wants past a joint limit
         done, steps = False, 0
         for steps in range(1, round(s.closing_timeout_s / s.control_dt) + 1):
             x_c, J, f_c = self._read()
@@ -714,10 +715,9 @@ class Trial:
                     q=q_target,
                 )
                 tips[(steps - 1) % n_stall] = x_c
-                if steps >= n_stall:
-                    for i in self._at_joint_limit(tips, f, info.get("blocked_joints")):
-                        if not gave_up[i]:
-                            status[i], gave_up[i] = "joint limit", True
+                if steps >= n_stall:  # reported, not given up: it may move again as others close
+                    stalled[:] = False
+                    stalled[self._at_joint_limit(tips, f, info.get("blocked_joints"))] = True
             else:
                 dq, info = ctl.step(
                     x_c, f_c, J, self.hand.dof, s.control_dt, touching=f >= s.contact_n, q=q_target
@@ -740,6 +740,10 @@ class Trial:
         in_contact = tuple(bool(contact["fingers"][i]) for i in self._finger_idx)
         never_near = searched < -SHORT_M  # never came near its planned contact
         touching = self.f_filt >= s.contact_n  # what the pads sense
+        status = [
+            "joint limit" if stalled[i] and not gave_up[i] and not touching[i] else st
+            for i, st in enumerate(status)
+        ]
         failure = None
         if s.guarded:
             if touching.sum() < s.min_lift_fingers:  # nothing to lift with: the robot does not

@@ -79,7 +79,11 @@ class RegraspOptions:
     during the lift and hold (``TrialResult.hold_drift_m``) makes the robot re-grasp, even where the
     grasp held: the object slid or turned in the hand. Off by default: on the touch benchmark's seed
     1 (as for ``keep_held``) 1 cm and 5 mm both re-grasped the jug's slipping grasps (4 chains
-    against 1) and lifted the same 5 of 20 after re-grasps, with 85 touches against 67.
+    against 1) and lifted the same 5 of 20 after re-grasps, with 85 touches against 67. Again on
+    2026-12-25 on the whole seed 1 (every built-in and shared object, both hands, 10 trials per
+    row, 17 chains whose first attempt slipped in the hand with nothing else to re-grasp on):
+    1 cm 99 of 170 after re-grasps and 5 mm 94, against 107 off (the Allegro's jug 5 of 10
+    against 10: its re-grasps slid in the hand in turn).
     ``explore_confirmed``: after the exploratory touches, the planned grasp is kept (the GP updated
     all the same) where every probe touched within ``far_m`` of its point: the touches confirmed the
     model there; off, the grasp is re-planned after any exploration. Off by default: on the touch

@@ -14,9 +14,10 @@ poses. Figures per row:
 * ``closure_true``: of those, the fraction in frictional form closure on the TRUE mesh's normals
   at the pads' closest points (mu 0.8, the LP of planning/wrenches.py). Only this judge reads the
   true mesh; ``closure_true_smooth`` the same judge on the mesh's smooth normals there (its
-  vertex normals interpolated across the closest face), a second figure: on a coarse scan a
-  face's normal is off the surface's by several degrees (the shared bunny's 8,000 faces: 7
-  degrees median, 17 at the 90th percentile, over 2,000 surface samples);
+  vertex normals interpolated across the closest face, the faces parted at edges sharper than
+  ``CREASE_DEG``), a second figure: on a coarse scan a face's normal is off the surface's by
+  several degrees (the shared bunny's 8,000 faces: 7 degrees median, 17 at the 90th
+  percentile, against its vertex normals, over 2,000 surface samples);
 * ``ms_median`` / ``cpu_ms_median``: median wall / CPU (thread) milliseconds per synthesis (one
   seed's solve), BLAS on one thread (wall time counts other users of a shared machine);
 * ``paper_tried`` / ``paper_realizable``: the paper's route on the same view and seed: the contact
@@ -87,9 +88,23 @@ def object_sources(names: str) -> list[tuple[str, str]]:
     return sources
 
 
+#: Faces meeting at more than this keep their own normals in the smooth judge (a box's edges, a
+#: cylinder's rims); below it, a scan's facets are smoothed across.
+CREASE_DEG = 30.0
+
+
+def crease_smoothed(obj_mesh):
+    """The mesh with its faces parted at edges sharper than :data:`CREASE_DEG`, so that its
+    vertex normals average only across smooth surface: the smooth judge's mesh."""
+    import trimesh
+
+    return trimesh.graph.smooth_shade(obj_mesh, angle=np.radians(CREASE_DEG), facet_minarea=None)
+
+
 def true_closure(obj_mesh, gp, contacts_m, mu=0.8, m=8, smooth=False) -> bool:
     """Form closure with the true mesh's normals at the pads' closest points (the judge): the
-    closest faces' normals, or with ``smooth`` the vertex normals interpolated there."""
+    closest faces' normals, or with ``smooth`` (``obj_mesh`` from :func:`crease_smoothed`) its
+    vertex normals interpolated there."""
     import trimesh
 
     from gpgrasp.planning.wrenches import form_closure, primitive_wrenches
@@ -216,7 +231,8 @@ def run_one(label, source, hand, seeds, seed, starts, stage3=True, overrides=Non
     wall = time.perf_counter() - t0
     passed = list(res.grasps)
     true_ok = [true_closure(obj.mesh, gp, g.grasp.contacts_m) for g in passed]
-    smooth_ok = [true_closure(obj.mesh, gp, g.grasp.contacts_m, smooth=True) for g in passed]
+    smoothed = crease_smoothed(obj.mesh) if passed else None
+    smooth_ok = [true_closure(smoothed, gp, g.grasp.contacts_m, smooth=True) for g in passed]
     at = res.attempts
     kinds = {k: [a for a in at if a["seed_kind"] == k] for k in ("stage3", "sampled")}
     realizable = sum(r.best is not None for r in results)

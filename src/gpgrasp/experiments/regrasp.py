@@ -83,7 +83,8 @@ class RegraspOptions:
     2026-12-25 on the whole seed 1 (every built-in and shared object, both hands, 10 trials per
     row, 17 chains whose first attempt slipped in the hand with nothing else to re-grasp on):
     1 cm 99 of 170 after re-grasps and 5 mm 94, against 107 off (the Allegro's jug 5 of 10
-    against 10: its re-grasps slid in the hand in turn).
+    against 10: its re-grasps slid in the hand in turn; measured with a first version of the
+    closing's step within the joint limits).
     ``explore_confirmed``: after the exploratory touches, the planned grasp is kept (the GP updated
     all the same) where every probe touched within ``far_m`` of its point: the touches confirmed the
     model there; off, the grasp is re-planned after any exploration. Off by default: on the touch

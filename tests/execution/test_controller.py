@@ -352,7 +352,8 @@ def test_a_finger_whose_way_on_needs_a_joint_to_give_back_still_moves():
     assert (J @ w) @ v > 0.5 * (v @ v)  # the proximal joint gives back, the tip goes on
     # in the controller's step: the joints on their limits never driven further in
     t = _targets()
-    ctl = UncertaintyController(t, ControllerParams(damping=1e-3), [np.arange(3), np.arange(3, 6)])
+    bounded = ControllerParams(damping=1e-3, bounded_step=True)
+    ctl = UncertaintyController(t, bounded, [np.arange(3), np.arange(3, 6)])
     J2 = np.zeros((2, 3, 6))
     J2[0, :, :3], J2[1, :, 3:] = J, jac(np.array([0.5, 0.5, 0.5]))
     lim_lo, lim_hi = np.tile(lower, 2), np.tile(upper, 2)
@@ -361,6 +362,13 @@ def test_a_finger_whose_way_on_needs_a_joint_to_give_back_still_moves():
     dq, info = ctl.step(t.x_d - 0.01 * t.push, [0.0, 0.0], J2, 6, 0.01, at_limits=(lim_lo, lim_hi))
     assert np.all(dq[lim_lo] >= 0) and np.all(dq[lim_hi] <= 0)
     assert info["blocked_joints"].any()
+    # off (the default): the joints driven in are left out and the rest solve again
+    plain = UncertaintyController(t, ControllerParams(damping=1e-3), ctl.finger_joints)
+    dq0, info0 = plain.step(t.x_d - 0.01 * t.push, [0.0, 0.0], J2, 6, 0.01, at_limits=(lim_lo, lim_hi))
+    np.testing.assert_array_equal(info0["blocked_joints"], info["blocked_joints"])
+    assert np.all(dq0[info0["blocked_joints"]] == 0.0)
+    with pytest.raises(ValueError, match="bounded_step"):
+        ControllerParams(bounded_step=1)
 
 
 def test_the_posture_term_moves_the_joints_toward_the_plan_without_moving_the_tip():

@@ -163,6 +163,19 @@ class ControllerParams:
     spray_bottle sphere box``, S_thresh 0.03) the hand route lifted 144 of 220 trials against
     138, the paper's route 93 of 180 against 95.
 
+    ``bounded_step`` (off by default): where the free solution of eq. (25) drives a joint past a
+    limit it sits on, the step is the least motion within the limits
+    (:func:`bounded_joint_velocity`) instead of a second solve without the joints driven in,
+    which stalls a finger whose way on needs a joint to give back (the Allegro's middle finger
+    on the synthesis tuning set's box, seed 1: proximal joint on its upper limit, both distal
+    joints on their lower ones, 9 mm short of its contact). Off: on the synthesis tuning set
+    (the command above) 144 of 220 hand-route trials against 142 off, the paper's route 93
+    against 94; on the touch benchmark's seed 1 87 single shots and 110 after re-grasps
+    against 86 and 105; on the synthesis evaluation (seed 2) and the touch evaluation (seed 0)
+    the same totals as off (Allegro 118 of 250, Barrett 75 of 100; 45 and 78 of 170); but the
+    re-grasp after a deliberate miss (``tests/experiments/test_regrasp.py``) lifted in 1 of 3
+    seeds against 2 of 3 (seed 1's last round, its index on its limits).
+
     ``press_m`` (m) puts each finger's desired position ``x_d`` that far past its planned contact
     along the push direction, inside the surface, for both controllers. Planned on the surface,
     ``x_d`` is where the position term stops: a finger whose surface lies a millimetre beyond the
@@ -237,6 +250,7 @@ class ControllerParams:
     search_floor_m: float = 0.01
     search_speed: float = 0.02
     approach_speed: float | None = 0.02
+    bounded_step: bool = False
     press_m: float = 0.0
     force_loop_gain: float | None = None
     gain_axes: str = "contact"
@@ -270,6 +284,8 @@ class ControllerParams:
             check_positive("posture_gain", self.posture_gain)
         if self.approach_speed is not None:
             check_positive("approach_speed", self.approach_speed)
+        if not isinstance(self.bounded_step, bool):
+            raise ValueError(f"bounded_step must be True or False, got {self.bounded_step!r}")
 
     @property
     def isotropic_gain(self) -> float:
@@ -813,17 +829,28 @@ class _Closing:
             self._damp_eye = params.damping**2 * np.eye(3)
 
     def joint_step(
-        self, v: np.ndarray, J: np.ndarray, dof: int, dt: float, limits=None, q=None, moving=None
+        self,
+        v: np.ndarray,
+        J: np.ndarray,
+        dof: int,
+        dt: float,
+        blocked=None,
+        q=None,
+        moving=None,
+        limits=None,
     ) -> np.ndarray:
-        """dtheta = J^+ v dt of eq. (25), each finger through its own joints: (dof,).
-        ``limits``: ``(at_lower, at_upper)`` (dof,) bool each, the joints at their limits; a
-        finger whose free solution drives one of them further in takes
-        :func:`bounded_joint_velocity` instead (the least motion that keeps to its limits).
-        With the commanded joints ``q`` (dof,), ``q_posture`` set and
-        ``ControllerParams.posture_gain``, the fingers ``moving`` (k,) bool (default all) add
-        :func:`posture_velocity`, never into a limit."""
+        """dtheta = J^+ v dt of eq. (25), each finger through its own joints: (dof,). The joints
+        ``blocked`` (dof,) bool, at a limit the first solution drives them into, are left out of
+        J and the rest solve for v again (a joint that cannot move gives no velocity); with
+        ``limits`` ``(at_lower, at_upper)`` (dof,) bool each (``ControllerParams.bounded_step``)
+        a finger with a blocked joint takes :func:`bounded_joint_velocity` instead, the least
+        motion that keeps to its limits. With the commanded joints ``q`` (dof,), ``q_posture``
+        set and ``ControllerParams.posture_gain``, the fingers ``moving`` (k,) bool (default
+        all) add :func:`posture_velocity`, never on a blocked joint."""
         p = self.params
         v = _clip_norm(v, p.max_tip_speed)
+        if blocked is not None and np.any(blocked) and limits is None:
+            J = np.where(np.asarray(blocked, dtype=bool)[None, None, :], 0.0, J)
         dq = np.zeros(dof)
         if self._same_width:  # one batched solve: J^+ v = J^T (J J^T + d^2 I)^-1 v
             Js = np.take_along_axis(J, self._cols[:, None, :], axis=2)  # (k, 3, n)
@@ -835,14 +862,12 @@ class _Closing:
                 if len(cols) == 0:
                     continue
                 dq[cols] += damped_pinv(J[i][:, cols], p.damping) @ v[i] * dt
-        if limits is not None:
+        if limits is not None and blocked is not None:
             lo, hi = (np.asarray(m, dtype=bool) for m in limits)
-            wants = (lo & (dq < 0)) | (hi & (dq > 0))
-            if wants.any():
-                for i, cols in enumerate(self.finger_joints):
-                    if len(cols) and wants[cols].any():
-                        w = bounded_joint_velocity(J[i][:, cols], v[i], p.damping, lo[cols], hi[cols])
-                        dq[cols] = w * dt
+            for i, cols in enumerate(self.finger_joints):
+                if len(cols) and np.asarray(blocked, dtype=bool)[cols].any():
+                    w = bounded_joint_velocity(J[i][:, cols], v[i], p.damping, lo[cols], hi[cols])
+                    dq[cols] = w * dt
         if q is not None and self.q_posture is not None and p.posture_gain is not None:
             for i, cols in enumerate(self.finger_joints):
                 if len(cols) > 3 and (moving is None or moving[i]):  # a null space to move in
@@ -852,8 +877,8 @@ class _Closing:
                         )
                         * dt
                     )
-            if limits is not None:
-                dq = np.where((lo & (dq < 0)) | (hi & (dq > 0)), 0.0, dq)
+            if blocked is not None:
+                dq = np.where(np.asarray(blocked, dtype=bool), 0.0, dq)
         return np.clip(dq, -p.max_joint_speed * dt, p.max_joint_speed * dt)
 
     def force_scale(self, J, gain_along_u, dt: float, touching) -> np.ndarray | None:
@@ -887,8 +912,9 @@ class _Closing:
         least at ``approach_speed`` where it is set (not a baseline finger its law stopped); the
         fingers ``hold`` (k,) bool (a search that ended, a finger at its limits) stay where they
         are. ``at_limits``: ``(at_lower, at_upper)``, (dof,) bool each, the joints at their
-        limits, which the step never drives further in (:meth:`joint_step`;
-        ``info["blocked_joints"]``: those the free solution wanted past them). ``touching``
+        limits; those the free solution drives further in (``info["blocked_joints"]``) are left
+        out and the rest solve again, or with ``ControllerParams.bounded_step`` the least motion
+        within the limits (:meth:`joint_step`). ``touching``
         (k,) bool: the fingers in contact, whose force terms are bounded by their stiffness
         (:meth:`force_scale`). ``q`` (dof,): the commanded joints, for the posture term
         (:meth:`joint_step`; not for the fingers ``hold`` or ``touching``)."""
@@ -911,7 +937,8 @@ class _Closing:
             at_lower, at_upper = (np.asarray(m, dtype=bool) for m in at_limits)
             blocked = (at_lower & (dq < 0)) | (at_upper & (dq > 0))
             if blocked.any():
-                dq = self.joint_step(v, J, dof, dt, (at_lower, at_upper), q=q, moving=moving)
+                limits = (at_lower, at_upper) if self.params.bounded_step else None
+                dq = self.joint_step(v, J, dof, dt, blocked, q=q, moving=moving, limits=limits)
                 info["blocked_joints"] = blocked
         return dq, info
 

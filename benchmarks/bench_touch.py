@@ -83,6 +83,8 @@ def _options(args):
         kept["explore_confirmed"] = bool(args.explore_confirmed)
     if args.locate_sigma_m is not None:
         kept["locate_sigma_m"] = args.locate_sigma_m or None
+    if args.locate_min_m is not None:
+        kept["locate_min_m"] = args.locate_min_m
     if args.warm_start is not None:
         kept["warm_start"] = bool(args.warm_start)
     if args.sampled is not None:
@@ -202,6 +204,8 @@ def main() -> None:
                    help="RegraspOptions.explore_confirmed (default its own)")  # fmt: skip
     p.add_argument("--locate-sigma-m", type=float, default=None,
                    help="RegraspOptions.locate_sigma_m (default its own; 0: off)")  # fmt: skip
+    p.add_argument("--locate-min-m", type=float, default=None,
+                   help="RegraspOptions.locate_min_m (default its own)")  # fmt: skip
     p.add_argument("--warm-start", type=int, choices=(0, 1), default=None,
                    help="RegraspOptions.warm_start (default its own)")  # fmt: skip
     p.add_argument("--sampled", type=int, default=None, help="RegraspOptions.sampled (default its own)")

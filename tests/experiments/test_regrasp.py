@@ -15,6 +15,7 @@ from gpgrasp.experiments.regrasp import RegraspOptions, regrasp
 
 SHIFT_M = np.array([0.01, 0.0, 0.0])  # the model 1 cm off along the thumb's push: the thumb is late
 SEEDS = (0, 1, 2)
+CHAIN_SEEDS = (0, 1, 2, 3, 4, 5)
 
 
 @pytest.fixture(scope="module")
@@ -66,7 +67,7 @@ def chains(shifted):
             gp, "allegro", "cylinder", (0, g, cfg), controller="uncertainty", seed=s, settings=settings,
             options=opts,
         )
-        for s in SEEDS
+        for s in CHAIN_SEEDS
     ]  # fmt: skip
 
 
@@ -104,13 +105,46 @@ def test_a_regrasp_after_a_miss_touches_and_updates_the_model(shifted, chains):
 
 
 @pytest.mark.slow
-def test_a_regrasp_after_a_miss_lifts_in_at_least_2_of_3_seeds(chains):
+def test_a_regrasp_after_a_miss_lifts_in_at_least_4_of_6_seeds(chains):
     # met with the synthesis' robust cones (normal_margin_deg 3, 2026-12-21): 2 of 3 with the
     # lock's mujoco 4.1.0, 3 of 3 with 4.2.0; without them 0 of 3 with 4.1.0 (the re-planned
     # grasps slipped or missed again). Met again with contacts 3.5 cm apart and the exact table,
     # the chains on the hand-frame axes, with both mujoco 4.1.0 and 4.2.0 (the contact axes and
-    # a touch 8 mm off counting as far: 1 of 3 with 4.2.0)
-    assert sum(c.success for c in chains) >= 2, [(c.single_shot, c.success) for c in chains]
+    # a touch 8 mm off counting as far: 1 of 3 with 4.2.0). On an AMD EPYC (2026-12-25) the same
+    # code lifted in 2 of seeds 0-5 (the re-plans on the model folded around the touches, up to
+    # 1 cm outside the true surface); with the touches' offset applied first (locate_sigma_m,
+    # locate_min_m, on by default since) in 5 of 6: one seed of margin here
+    assert sum(c.success for c in chains) >= 4, [(c.single_shot, c.success) for c in chains]
+    moved = [c.rounds[0]["update"]["offset"] for c in chains if len(c.rounds) > 1]
+    # the first attempt's touches say the model stands about 1 cm off: the model is moved
+    assert moved and all(o["applied"] and 0.005 < np.linalg.norm(o["offset_m"]) < 0.02 for o in moved)
+
+
+def test_an_offset_shorter_than_locate_min_m_is_recorded_not_applied():
+    from gpgrasp.execution.touch import TouchObservation
+    from gpgrasp.experiments.regrasp import _update
+    from gpgrasp.objects import load_object
+    from gpgrasp.shape.gpis import GPIS
+    from gpgrasp.shape.modeling import ViewSpec, model_from_mesh
+
+    mesh = load_object("cylinder").mesh
+    rng = np.random.default_rng(0)
+    gp = model_from_mesh(mesh, ViewSpec(), points=400, gp=GPIS(), rng=rng, evaluate=False).gp
+    P = np.array([[-0.039, 0.0, 0.06], [0.0, -0.039, 0.05]])  # 4 mm outside the radius-35 mm side
+    n = P * [1.0, 1.0, 0.0]
+    n /= np.linalg.norm(n, axis=1, keepdims=True)  # the side's outward normals
+    touches = [
+        TouchObservation(finger=f, kind="contact", points_m=p[None], normals=k[None], t_s=1.0, force_n=0.5)
+        for f, p, k in zip(("thumb", "index"), P, n, strict=True)
+    ]
+    for min_m, applied in ((0.02, False), (0.0, True)):
+        moved = copy.deepcopy(gp)
+        out = _update(moved, touches, RegraspOptions(locate_sigma_m=0.01, locate_min_m=min_m))
+        assert out["error"] is None and out["offset"]["applied"] is applied, out
+        assert np.linalg.norm(out["offset"]["offset_m"]) > 0.001, out
+        centre_moved = not np.allclose(moved.center_, gp.center_)
+        assert centre_moved is applied
+        assert moved.n_train == gp.n_train + 2
 
 
 @pytest.mark.slow
@@ -279,6 +313,8 @@ def test_bad_rounds_are_a_value_error(tmp_path, capsys):
         RegraspOptions(warm_start=False, sampled=0)
     with pytest.raises(ValueError, match="locate_sigma_m"):
         RegraspOptions(locate_sigma_m=0.0)
+    with pytest.raises(ValueError, match="locate_min_m"):
+        RegraspOptions(locate_min_m=-0.001)
     with pytest.raises(ValueError, match="probe_replanned"):
         RegraspOptions(probe_replanned=-1)
     out = tmp_path / "run"

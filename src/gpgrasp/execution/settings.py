@@ -107,26 +107,25 @@ class TrialSettings:
     Guarded closing (``guarded``, both controllers): a finger that reached its planned contact
     without touching searches along its push direction (``ControllerParams.search_*``); where the
     search ends without a touch it reports "finger missed" and holds still; a finger that ends the
-    closing off the object, its tip having moved less than ``stall_m`` in the last ``stall_s``
-    while the law wanted one of its joints past a limit it is within ``joint_limit_tol_rad`` of,
-    reports "joint limit" (it keeps closing until then: the least motion within its limits may
-    move it again as the others close). Closing ends when every contact finger touches with a
-    stable force or has given up, or at the timeout; the hand
-    then lifts where at least ``min_lift_fingers`` fingers touch (the grip regulator asking them
-    for eq. 28's share of the weight where their planned contacts alone hold it in their cones),
-    and a trial with fewer does not lift (the reason: the first finger's "finger missed" or
-    "joint limit", else "finger stopped short" where a finger off its pad's touch never came
-    within ``trial.SHORT_M`` of its planned contact, else "closing timeout"). With
-    ``guarded=False`` the closing of the earlier releases: the controller's own end
-    (:meth:`UncertaintyController.done`, :meth:`PositionController.done`), and the lift after
-    the timeout whatever the fingers found.
-    On by default since 2026-12-21 (the re-grasp chains had it already), with
-    ``min_lift_fingers`` 1: on the tuning set (built-in objects, seeds 0, 1, 3 and 4, Allegro, 3
-    grasps x 5 trials per view), with the synthesis's ``held_variance`` ranking, the hand route
-    lifted 163 of 300 trials guarded against 158 unguarded (150 with the variance ranking
-    unguarded, the earlier defaults), "finger missed" 46 against 72, and the paper's route 96 of
-    230 against 85. Guarded with the variance ranking: 125 of 300; with ``min_lift_fingers`` 2,
-    144 (the hand stayed down on grasps that lift, 30 closing timeouts on seed 4).
+    closing off the object, its tip having moved less than ``stall_m`` in the last ``stall_s`` while
+    the law wanted one of its joints past a limit it is within ``joint_limit_tol_rad`` of, reports
+    "joint limit" (it keeps closing until then: as the others close, or with
+    ``ControllerParams.bounded_step``'s least motion within its limits, it may move again). Closing
+    ends when every contact finger touches with a stable force or has given up, or at the timeout;
+    the hand then lifts where at least ``min_lift_fingers`` fingers touch (the grip regulator asking
+    them for eq. 28's share of the weight where their planned contacts alone hold it in their
+    cones), and a trial with fewer does not lift (the reason: the first finger's "finger missed" or
+    "joint limit", else "finger stopped short" where a finger off its pad's touch never came within
+    ``trial.SHORT_M`` of its planned contact, else "closing timeout"). With ``guarded=False`` the
+    closing of the earlier releases: the controller's own end (:meth:`UncertaintyController.done`,
+    :meth:`PositionController.done`), and the lift after the timeout whatever the fingers found. On
+    by default since 2026-12-21 (the re-grasp chains had it already), with ``min_lift_fingers`` 1:
+    on the tuning set (built-in objects, seeds 0, 1, 3 and 4, Allegro, 3 grasps x 5 trials per
+    view), with the synthesis's ``held_variance`` ranking, the hand route lifted 163 of 300 trials
+    guarded against 158 unguarded (150 with the variance ranking unguarded, the earlier defaults),
+    "finger missed" 46 against 72, and the paper's route 96 of 230 against 85. Guarded with the
+    variance ranking: 125 of 300; with ``min_lift_fingers`` 2, 144 (the hand stayed down on grasps
+    that lift, 30 closing timeouts on seed 4).
 
     ``protocol="dexgraspbench"`` (:meth:`dexgraspbench`,
     :meth:`~gpgrasp.execution.trial.Trial.run_dexgraspbench`) runs DexGraspBench's judge on the

@@ -37,7 +37,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .._validation import check_int, check_positive
+from .._validation import check_int, check_nonnegative, check_positive
 from ..execution.controller import GRAVITY_M_S2
 
 __all__ = [
@@ -94,7 +94,16 @@ class RegraspOptions:
     (:func:`~gpgrasp.shape.registration.locate`, a prior of this standard deviation on where the
     object stands, each touch weighed by the sensing noise and the GP's variance at it; recorded in
     the round's ``update["offset"]``), so that a pose error is not read as shape and folded into the
-    surface. ``warm_start``: the re-plan first solves the last configuration moved onto the updated
+    surface; only an offset at least ``locate_min_m`` long is applied
+    (``update["offset"]["applied"]``): a smaller one, within the trials' own pose noise
+    (``TrialSettings.pose_noise_m``, 5 mm), the update takes as shape. On by default since the
+    nineteenth session (2026-12-25): on the touch benchmark's tuning seed 1 (``--explore 0``)
+    applied whatever its length it lifted 102 of 180 chains after re-grasps against 109 off (the
+    Allegro's sphere 7 of 10 against 10), gated at 5 mm or 8 mm 108 of 180; on the
+    re-grasp test's cylinder, planned on a model 1 cm off (``tests/experiments/test_regrasp.py``,
+    seeds 0-5) the chains lifted in 5 of 6 seeds gated at 5 mm, 4 of 6 applied always, 2 of 6 off
+    (the re-planned contacts up to 1 cm outside the true surface, on the fold).
+    ``warm_start``: the re-plan first solves the last configuration moved onto the updated
     surface (the same grasp, corrected), and only where that does not pass the ``sampled``
     approaches; off, only the sampled approaches (another grasp).
     ``felt_weight`` (None: off): the robot judges a lifted grasp by the weight its wrist's force
@@ -130,7 +139,8 @@ class RegraspOptions:
     keep_held: bool = True
     slip_m: float | None = None
     explore_confirmed: bool = False
-    locate_sigma_m: float | None = None
+    locate_sigma_m: float | None = 0.01
+    locate_min_m: float = 0.005
     warm_start: bool = True
     felt_weight: float | None = 0.25
     probe_replanned: int = 1
@@ -148,6 +158,7 @@ class RegraspOptions:
             check_positive("slip_m", self.slip_m)
         if self.locate_sigma_m is not None:
             check_positive("locate_sigma_m", self.locate_sigma_m)
+        check_nonnegative("locate_min_m", self.locate_min_m)
         if self.felt_weight is not None and not 0.0 < self.felt_weight <= 1.0:
             raise ValueError(f"felt_weight must be in (0, 1] or None, got {self.felt_weight!r}")
         from ..execution.touch import TouchSensing
@@ -168,6 +179,7 @@ class RegraspOptions:
             "slip_m": self.slip_m,
             "explore_confirmed": self.explore_confirmed,
             "locate_sigma_m": self.locate_sigma_m,
+            "locate_min_m": self.locate_min_m,
             "warm_start": self.warm_start,
             "felt_weight": self.felt_weight,
             "probe_replanned": self.probe_replanned,
@@ -317,16 +329,18 @@ def _update(gp, touches, options: RegraspOptions) -> dict:
     if options.locate_sigma_m is not None and len(P):
         sensing = TouchSensing.from_dict(options.sensing)
         found = locate(gp, P, prior_sigma_m=options.locate_sigma_m, touch_sigma_m=max(sensing.noise_m, 1e-4))
-        gp.translate(found.offset_m)
-        out["offset"] = found.to_dict()
-        inp = update_inputs(touches, gp)  # the valid radius moved with the model
-        P, N, Po = inp["points"], inp["normals"], inp["outside"]
-        out["dropped"] = inp["dropped"]
+        applied = bool(np.linalg.norm(found.offset_m) >= options.locate_min_m)
+        out["offset"] = {**found.to_dict(), "applied": applied}
+        if applied:
+            gp.translate(found.offset_m)
+            inp = update_inputs(touches, gp)  # the valid radius moved with the model
+            P, N, Po = inp["points"], inp["normals"], inp["outside"]
+            out["dropped"] = inp["dropped"]
     try:
         gp.update(P if len(P) else None, N if len(P) else None, outside=Po if len(Po) else None,
                   noise=TouchNoise(**options.noise))  # fmt: skip
     except ValueError as exc:  # e.g. the new points span more than psi: recorded, the model kept
-        if out["offset"] is not None:  # ... where it stood
+        if out["offset"] is not None and out["offset"]["applied"]:  # ... where it stood
             gp.translate(-np.asarray(out["offset"]["offset_m"]))
         return {**out, "error": str(exc)}
     return {**out, "surface": len(P), "outside": len(Po), "error": None}

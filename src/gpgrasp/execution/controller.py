@@ -905,18 +905,17 @@ class _Closing:
         touching=None,
         q=None,
     ) -> tuple[np.ndarray, dict]:
-        """One control period: joint increments (dof,) and what the law used (``info``).
-        ``guard``: the guarded closing's ``(searching, approaching)``, (k,) bool each (either may
-        be None): the fingers searching move along their push directions at least at
-        ``search_speed``, those approaching (not touching, short of their planned contacts) at
-        least at ``approach_speed`` where it is set (not a baseline finger its law stopped); the
-        fingers ``hold`` (k,) bool (a search that ended, a finger at its limits) stay where they
-        are. ``at_limits``: ``(at_lower, at_upper)``, (dof,) bool each, the joints at their
-        limits; those the free solution drives further in (``info["blocked_joints"]``) are left
-        out and the rest solve again, or with ``ControllerParams.bounded_step`` the least motion
-        within the limits (:meth:`joint_step`). ``touching``
-        (k,) bool: the fingers in contact, whose force terms are bounded by their stiffness
-        (:meth:`force_scale`). ``q`` (dof,): the commanded joints, for the posture term
+        """One control period: joint increments (dof,) and what the law used (``info``). ``guard``:
+        the guarded closing's ``(searching, approaching)``, (k,) bool each (either may be None): the
+        fingers searching move along their push directions at least at ``search_speed``, those
+        approaching (not touching, short of their planned contacts) at least at ``approach_speed``
+        where it is set (not a baseline finger its law stopped); the fingers ``hold`` (k,) bool (a
+        search that ended) stay where they are. ``at_limits``: ``(at_lower, at_upper)``, (dof,) bool
+        each, the joints at their limits; those the free solution drives further in
+        (``info["blocked_joints"]``) are left out and the rest solve again, or with
+        ``ControllerParams.bounded_step`` the least motion within the limits (:meth:`joint_step`).
+        ``touching`` (k,) bool: the fingers in contact, whose force terms are bounded by their
+        stiffness (:meth:`force_scale`). ``q`` (dof,): the commanded joints, for the posture term
         (:meth:`joint_step`; not for the fingers ``hold`` or ``touching``)."""
         v, info = self.velocity(x_c, f_c, dt, J=J, touching=touching)
         searching, approaching = guard if guard is not None else (None, None)

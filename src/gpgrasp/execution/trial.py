@@ -803,8 +803,9 @@ class Trial:
         """Fingers not touching whose tip moved less than ``stall_m`` over the window ``tips``
         (n, k, 3) while the law's free solution drives one of their own joints into a limit it
         is within ``joint_limit_tol_rad`` of (``blocked`` (dof,) bool, the controller's
-        ``info["blocked_joints"]``; None: none): the least motion within the limits
-        (:func:`~gpgrasp.execution.controller.bounded_joint_velocity`) does not move them."""
+        ``info["blocked_joints"]``; None: none): the step that keeps to the limits (the
+        one-step re-solve, or :func:`~gpgrasp.execution.controller.bounded_joint_velocity` with
+        ``ControllerParams.bounded_step``) does not move them."""
         if blocked is None:
             return []
         s, at_limit = self.s, np.asarray(blocked, dtype=bool)

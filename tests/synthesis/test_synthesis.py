@@ -4,6 +4,7 @@ differences, the returned configurations against the stage-3 collision test, bad
 from __future__ import annotations
 
 import copy
+from dataclasses import replace
 
 import casadi as ca
 import numpy as np
@@ -246,6 +247,12 @@ def test_bad_options_are_value_errors():
             SynthesisOptions(far_side=bad)
     with pytest.raises(ValueError, match="aligned_tries"):
         SynthesisOptions(aligned_tries=1)
+    for bad in (-0.01, float("nan")):
+        with pytest.raises(ValueError, match="retry_back_m"):
+            SynthesisOptions(retry_back_m=bad)
+    for bad in (-0.1, 1.5, float("nan")):
+        with pytest.raises(ValueError, match="retry_open"):
+            SynthesisOptions(retry_open=bad)
 
 
 def test_normal_margin_narrows_the_solve_cones_robustly():
@@ -522,3 +529,57 @@ def test_far_side_approaches_come_after_the_seen_ones(cylinder_gp):
     for p, n in zip(P0[side], N0[side], strict=True):
         d = np.linalg.norm(P1[10:] - (p - 0.07 * n), axis=1).min()
         assert d < 0.01  # across the 7 cm cylinder along the inward normal
+
+
+@pytest.mark.parametrize("name", ["barrett", "allegro"])
+def test_backed_off_moves_the_palm_back_and_opens_the_flexion_joints(cylinder_gp, name):
+    """The retry's start: the palm ``back_m`` back along its approach axis (metres, whatever the
+    GP's normalization), the preshape joints kept, every other joint the given fraction of the
+    way to its lower limit; the cone weights unchanged."""
+    from gpgrasp.synthesis.seeds import preshape_joints
+
+    gp, table = cylinder_gp
+    hand = Hand.load(name)
+    nlp = HandGraspNLP(gp, hand, tuple(hand.contact_fingers), SynthesisOptions(), table)
+    lo, hi = hand.joint_limits[:, 0], hand.joint_limits[:, 1]
+    q = lo + 0.6 * (hi - lo)
+    T = np.eye(4)
+    T[:3, :3] = rotation_from_omega(np.array([0.3, -0.2, 0.1]), np.eye(3))
+    T[:3, 3] = np.asarray(gp.center_) + np.array([0.0, 0.0, 0.15])
+    x, par = nlp.seed_vector(T, q)
+    keep = preshape_joints(hand)
+    y = nlp.backed_off(x, par, 0.02, 0.3, keep)
+    T0, T1 = nlp.pose(x, par), nlp.pose(y, par)
+    np.testing.assert_allclose(T1[:3, 3], T0[:3, 3] - 0.02 * T0[:3, 2], atol=1e-12)
+    np.testing.assert_allclose(T1[:3, :3], T0[:3, :3], atol=1e-12)
+    q1 = y[6 : 6 + hand.dof]
+    flex = np.setdiff1d(np.arange(hand.dof), keep)
+    np.testing.assert_allclose(q1[keep], q[keep], atol=1e-12)
+    np.testing.assert_allclose(q1[flex], q[flex] - 0.3 * (q[flex] - lo[flex]), atol=1e-12)
+    np.testing.assert_array_equal(y[6 + hand.dof :], x[6 + hand.dof :])
+    assert np.array_equal(nlp.backed_off(x, par, 0.0, 0.0, keep), np.clip(x, nlp.lbx, nlp.ubx))
+
+
+def test_a_retry_runs_only_after_a_solve_short_of_the_surface_or_in_it(cylinder_gp):
+    """``retry_back_m``: a solve that ends colliding or with a pad off the surface is solved once
+    more from its end backed off, and the better of the two kept (its seconds and evaluations
+    count both); a solve that reached the surface is never retried, and off nothing is."""
+    from gpgrasp.synthesis.synthesize import _reached
+
+    gp, table = cylinder_gp
+    hand = Hand.load("barrett")
+    base = SynthesisOptions(seeds=10, max_configurations=10, plan_approach=False, max_nfev=3)
+    off = synthesize_grasps(gp, hand, table_z_obj=table, options=base, seed=3)
+    on = synthesize_grasps(gp, hand, table_z_obj=table, options=replace(base, retry_back_m=0.02), seed=3)
+    assert off.started == on.started > 0
+    assert not any(a["retried"] for a in off.attempts)
+    first_short = [not _reached(a, base) for a in off.attempts]
+    assert any(first_short), "the test needs a first solve short of the surface (max_nfev 3)"
+    for a, b, short in zip(off.attempts, on.attempts, first_short, strict=True):
+        assert b["retried"] == short
+        if not short:  # the same solve, untouched
+            assert b["pad_distance_m"] == a["pad_distance_m"] and b["evaluations"] == a["evaluations"]
+        else:  # the kept one: the first, or a retry that passed or reached the surface
+            assert b["evaluations"] > a["evaluations"]
+            assert b["passed"] >= a["passed"] and _reached(b, base) >= _reached(a, base)
+    assert sum(_reached(b, base) for b in on.attempts) >= sum(_reached(a, base) for a in off.attempts)

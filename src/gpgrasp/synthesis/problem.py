@@ -432,6 +432,21 @@ class HandGraspNLP:
         e1, e2 = reference_frame(a)
         return x0, np.concatenate([R0.ravel(), a.ravel(), e1.ravel(), e2.ravel()])
 
+    def backed_off(self, x: np.ndarray, par: np.ndarray, back_m: float, open_frac: float, keep=()):
+        """``x`` with the palm moved ``back_m`` back along its approach axis (the palm frame's z,
+        toward the object) and each joint not in ``keep`` (the preshape) opened ``open_frac`` of
+        the way to its lower limit: a start for the solve again out of a local minimum with a
+        link in the object or a pad short of it (the cone weights kept)."""
+        out = np.array(x, dtype=np.float64, copy=True)
+        z = self.pose(x, par)[:3, 2]
+        out[0:3] = x[0:3] - (float(back_m) / self.scale) * z
+        lo = self.hand.joint_limits[:, 0]
+        q = out[6 : 6 + self.hand.dof]
+        flex = np.ones(self.hand.dof, dtype=bool)
+        flex[np.asarray(keep, dtype=int)] = False
+        q[flex] = q[flex] - float(open_frac) * (q[flex] - lo[flex])
+        return np.clip(out, self.lbx, self.ubx)
+
     def pose(self, x: np.ndarray, par: np.ndarray) -> np.ndarray:
         """``hand2obj`` (4x4, metres) of the variables ``x``."""
         T = np.eye(4)

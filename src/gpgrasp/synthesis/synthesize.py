@@ -201,6 +201,8 @@ class SynthesisOptions:
     # 96.3 % of those in closure on the true mesh's normals
     max_normal_spread_deg: float | None = 40.0
     normal_spread_m: float = 0.005
+    retry_back_m: float = 0.0
+    retry_open: float = 0.3
     ipopt: dict | None = None
 
     def __post_init__(self):
@@ -226,6 +228,9 @@ class SynthesisOptions:
             check_positive(name, getattr(self, name))
         check_positive("hold_mu", self.hold_mu)
         check_positive("normal_spread_m", self.normal_spread_m)
+        check_nonnegative("retry_back_m", self.retry_back_m)
+        if not 0.0 <= check_nonnegative("retry_open", self.retry_open) <= 1.0:
+            raise ValueError(f"retry_open must be in [0, 1], got {self.retry_open}")
         if not 0.0 <= check_nonnegative("far_side", self.far_side) <= 1.0:
             raise ValueError(f"far_side must be in [0, 1], got {self.far_side}")
         if not isinstance(self.aligned_tries, bool):
@@ -333,7 +338,7 @@ def synthesize_grasps(
     from threadpoolctl import threadpool_limits
 
     from ..ik.collision import HandClearance, SignedDistanceGrid
-    from .seeds import closing_seeds
+    from .seeds import closing_seeds, preshape_joints
 
     t_all = time.perf_counter()
     gp.check_fitted()
@@ -368,8 +373,16 @@ def synthesize_grasps(
             x0, par = nlp.seed_vector(T0, q0)
             c0 = time.thread_time()
             x, secs, nfev, viol = nlp.solve(x0, par, opt.max_nfev)
-            cpu = time.thread_time() - c0
             rec = _judge(gp, hand, nlp, checker, fingers, x, par, opt)
+            retried = opt.retry_back_m > 0 and not _reached(rec, opt)
+            if retried:  # a local minimum short of the surface or in it: once more, backed off
+                x1 = nlp.backed_off(x, par, opt.retry_back_m, opt.retry_open, preshape_joints(hand))
+                x1, secs1, nfev1, viol1 = nlp.solve(x1, par, opt.max_nfev)
+                rec1 = _judge(gp, hand, nlp, checker, fingers, x1, par, opt)
+                secs, nfev = secs + secs1, nfev + nfev1
+                if _better(rec1, rec, opt):
+                    rec, viol = rec1, viol1
+            cpu = time.thread_time() - c0
             rec.update(
                 seed=si,
                 seed_kind="stage3" if si < n_stage3 else "sampled",
@@ -377,6 +390,7 @@ def synthesize_grasps(
                 cpu_seconds=cpu,
                 evaluations=nfev,
                 violation=viol,
+                retried=retried,
             )
             attempts.append({k: v for k, v in rec.items() if k not in ("config", "grasp")})
             if rec["passed"]:
@@ -412,6 +426,8 @@ _NOT_IN_NLP = frozenset(
         "far_side",
         "max_nfev",
         "quality_nfev",
+        "retry_back_m",
+        "retry_open",
     }
 )
 
@@ -690,6 +706,21 @@ def _record(index: int, r: dict, gp):
         self_colliding=0,
         refined=1,
     )
+
+
+def _reached(rec: dict, opt: SynthesisOptions) -> bool:
+    """Whether a judged solve ended where the hand can be: collision-free (the GP's grid, the
+    table, itself) with every pad within ``max_pad_distance_m`` of the GP surface."""
+    near = max(rec["pad_distance_m"]) <= opt.max_pad_distance_m
+    return bool(not rec["collision"] and not rec["self_collision"] and near)
+
+
+def _better(new: dict, old: dict, opt: SynthesisOptions) -> bool:
+    """Whether the retry's judged solve ``new`` is kept over the first ``old``: it passed where
+    the first did not, else it reached the surface collision-free where the first did not."""
+    if new["passed"] != old["passed"]:
+        return bool(new["passed"])
+    return _reached(new, opt) and not _reached(old, opt)
 
 
 def _reason(attempts) -> str:

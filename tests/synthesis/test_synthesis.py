@@ -253,6 +253,8 @@ def test_bad_options_are_value_errors():
     for bad in (-0.1, 1.5, float("nan")):
         with pytest.raises(ValueError, match="retry_open"):
             SynthesisOptions(retry_open=bad)
+    with pytest.raises(ValueError, match="retry_nfev"):
+        SynthesisOptions(retry_nfev=0)
 
 
 def test_normal_margin_narrows_the_solve_cones_robustly():
@@ -561,14 +563,17 @@ def test_backed_off_moves_the_palm_back_and_opens_the_flexion_joints(cylinder_gp
 
 
 def test_a_retry_runs_only_after_a_solve_short_of_the_surface_or_in_it(cylinder_gp):
-    """``retry_back_m``: a solve that ends colliding or with a pad off the surface is solved once
-    more from its end backed off, and the better of the two kept (its seconds and evaluations
-    count both); a solve that reached the surface is never retried, and off nothing is."""
+    """``retry_back_m`` (2 cm by default): a solve that ends colliding or with a pad off the
+    surface is solved once more from its end backed off, and the better of the two kept (its
+    seconds and evaluations count both); a solve that reached the surface is never retried, and
+    off nothing is."""
     from gpgrasp.synthesis.synthesize import _reached
 
     gp, table = cylinder_gp
     hand = Hand.load("barrett")
-    base = SynthesisOptions(seeds=10, max_configurations=10, plan_approach=False, max_nfev=3)
+    base = SynthesisOptions(
+        seeds=10, max_configurations=10, plan_approach=False, max_nfev=3, retry_back_m=0.0
+    )
     off = synthesize_grasps(gp, hand, table_z_obj=table, options=base, seed=3)
     on = synthesize_grasps(gp, hand, table_z_obj=table, options=replace(base, retry_back_m=0.02), seed=3)
     assert off.started == on.started > 0

@@ -85,6 +85,14 @@ class SynthesisOptions:
     and 171 with far side 0.5. far side 0.5 is not the default: with it the re-grasp after a
     deliberate miss (``tests/experiments/test_regrasp.py``) lifted in 1 of 3 seeds against 2
     of 3, a re-plan from the far side missing again.
+    ``retry_back_m`` (0: off): a solve that ends where the hand cannot be (a link in the GP's
+    shape, the table or itself, or a pad more than ``max_pad_distance_m`` off the surface: a
+    local minimum of the projected Levenberg-Marquardt) is solved once more from where it ended,
+    the palm backed off that far along its approach axis and every joint but the preshape opened
+    ``retry_open`` of the way to its lower limit, with ``retry_nfev`` evaluations (None:
+    ``max_nfev``); the retry is kept where it passes and the first did not, or reaches the
+    surface collision-free where the first did not (``attempts[i]["retried"]``; its seconds and
+    evaluations count both solves).
     ``plan_approach`` plans each kept configuration's
     pre-grasp on the GP (as stage 3 does; the execution approaches along it); ``solve_closure``
     carries eq. (13) with its cone weights phi into the solve (off: the solve reaches the
@@ -201,8 +209,18 @@ class SynthesisOptions:
     # 96.3 % of those in closure on the true mesh's normals
     max_normal_spread_deg: float | None = 40.0
     normal_spread_m: float = 0.005
-    retry_back_m: float = 0.0
+    # chosen on the tuning set (built-in objects' partial views, seeds 0 and 1, both hands, 3
+    # grasps x 5 trials: bench_synthesis.py --seeds 12 --starts 64 --execute 5 --grasps 3
+    # --workers 1 --seed 0|1 --objects cylinder jug spray_bottle sphere box, 2026-12-25): off,
+    # 2 cm with the first solve's 40 evaluations, 2 cm with 20: realizable Allegro 120, 137, 133
+    # of 171 and Barrett 35, 44, 42 of 59; in closure on the true mesh Allegro 89 of 91, 90 of 95,
+    # 90 of 92 and Barrett 18 of 20, 20 of 24, 19 of 23; lifted 149 of 225, 148 of 230, 151 of
+    # 230 trials; median CPU per synthesis 141 / 144, 190 / 152, 159 / 141 ms (seeds 0 / 1, two
+    # runs side by side). Of the failed first solves, 12 of 43 (the Barrett's) left a link in
+    # the GP's shape with every pad on it, 22 both, 9 a pad off it only
+    retry_back_m: float = 0.02
     retry_open: float = 0.3
+    retry_nfev: int | None = 20
     ipopt: dict | None = None
 
     def __post_init__(self):
@@ -229,6 +247,8 @@ class SynthesisOptions:
         check_positive("hold_mu", self.hold_mu)
         check_positive("normal_spread_m", self.normal_spread_m)
         check_nonnegative("retry_back_m", self.retry_back_m)
+        if self.retry_nfev is not None:
+            check_int("retry_nfev", self.retry_nfev, minimum=1)
         if not 0.0 <= check_nonnegative("retry_open", self.retry_open) <= 1.0:
             raise ValueError(f"retry_open must be in [0, 1], got {self.retry_open}")
         if not 0.0 <= check_nonnegative("far_side", self.far_side) <= 1.0:
@@ -377,7 +397,7 @@ def synthesize_grasps(
             retried = opt.retry_back_m > 0 and not _reached(rec, opt)
             if retried:  # a local minimum short of the surface or in it: once more, backed off
                 x1 = nlp.backed_off(x, par, opt.retry_back_m, opt.retry_open, preshape_joints(hand))
-                x1, secs1, nfev1, viol1 = nlp.solve(x1, par, opt.max_nfev)
+                x1, secs1, nfev1, viol1 = nlp.solve(x1, par, opt.retry_nfev or opt.max_nfev)
                 rec1 = _judge(gp, hand, nlp, checker, fingers, x1, par, opt)
                 secs, nfev = secs + secs1, nfev + nfev1
                 if _better(rec1, rec, opt):
@@ -428,6 +448,7 @@ _NOT_IN_NLP = frozenset(
         "quality_nfev",
         "retry_back_m",
         "retry_open",
+        "retry_nfev",
     }
 )
 

@@ -85,14 +85,14 @@ class SynthesisOptions:
     and 171 with far side 0.5. far side 0.5 is not the default: with it the re-grasp after a
     deliberate miss (``tests/experiments/test_regrasp.py``) lifted in 1 of 3 seeds against 2
     of 3, a re-plan from the far side missing again.
-    ``retry_back_m`` (0: off): a solve that ends where the hand cannot be (a link in the GP's
-    shape, the table or itself, or a pad more than ``max_pad_distance_m`` off the surface: a
-    local minimum of the projected Levenberg-Marquardt) is solved once more from where it ended,
-    the palm backed off that far along its approach axis and every joint but the preshape opened
-    ``retry_open`` of the way to its lower limit, with ``retry_nfev`` evaluations (None:
-    ``max_nfev``); the retry is kept where it passes and the first did not, or reaches the
-    surface collision-free where the first did not (``attempts[i]["retried"]``; its seconds and
-    evaluations count both solves).
+    ``retry_back_m`` (0, the default: off; 0.02 the measured setting): a solve that ends where
+    the hand cannot be (a link in the GP's shape, the table or itself, or a pad more than
+    ``max_pad_distance_m`` off the surface: a local minimum of the projected Levenberg-Marquardt)
+    is solved once more from where it ended, the palm backed off that far along its approach
+    axis and every joint but the preshape opened ``retry_open`` of the way to its lower limit,
+    with ``retry_nfev`` evaluations (None: ``max_nfev``); the retry is kept where it passes and
+    the first did not, or reaches the surface collision-free where the first did not
+    (``attempts[i]["retried"]``; its seconds and evaluations count both solves).
     ``plan_approach`` plans each kept configuration's
     pre-grasp on the GP (as stage 3 does; the execution approaches along it); ``solve_closure``
     carries eq. (13) with its cone weights phi into the solve (off: the solve reaches the
@@ -217,8 +217,12 @@ class SynthesisOptions:
     # 90 of 92 and Barrett 18 of 20, 20 of 24, 19 of 23; lifted 149 of 225, 148 of 230, 151 of
     # 230 trials; median CPU per synthesis 141 / 144, 190 / 152, 159 / 141 ms (seeds 0 / 1, two
     # runs side by side). Of the failed first solves, 12 of 43 (the Barrett's) left a link in
-    # the GP's shape with every pad on it, 22 both, 9 a pad off it only
-    retry_back_m: float = 0.02
+    # the GP's shape with every pad on it, 22 both, 9 a pad off it only. Off by default all the
+    # same: on the evaluation (seed 2, every built-in and shared object, 10 trials per grasp) 2 cm
+    # with 20 made Allegro 118 of 128 realizable against 106 and Barrett 30 of 50 against 29 and
+    # lifted the same trials, but the median CPU per synthesis rose from 112 to 156 ms, over
+    # issue 12's 150 (on the tuning seed 0, 159 against 141)
+    retry_back_m: float = 0.0
     retry_open: float = 0.3
     retry_nfev: int | None = 20
     ipopt: dict | None = None

@@ -221,7 +221,9 @@ class SynthesisOptions:
     # same: on the evaluation (seed 2, every built-in and shared object, 10 trials per grasp) 2 cm
     # with 20 made Allegro 118 of 128 realizable against 106 and Barrett 30 of 50 against 29 and
     # lifted the same trials, but the median CPU per synthesis rose from 112 to 156 ms, over
-    # issue 12's 150 (on the tuning seed 0, 159 against 141)
+    # issue 12's 150 (on the tuning seed 0, 159 against 141). With 10 evaluations, on the tuning
+    # set afterwards: realizable Allegro 126 and Barrett 37, closure 89 of 91 and 18 of 21, lifted
+    # 149 of 225, median CPU 142 / 124 ms; not run on the evaluation
     retry_back_m: float = 0.0
     retry_open: float = 0.3
     retry_nfev: int | None = 20

@@ -209,7 +209,7 @@ class SynthesisOptions:
     # 96.3 % of those in closure on the true mesh's normals
     max_normal_spread_deg: float | None = 40.0
     normal_spread_m: float = 0.005
-    # chosen on the tuning set (built-in objects' partial views, seeds 0 and 1, both hands, 3
+    # measured on the tuning set (built-in objects' partial views, seeds 0 and 1, both hands, 3
     # grasps x 5 trials: bench_synthesis.py --seeds 12 --starts 64 --execute 5 --grasps 3
     # --workers 1 --seed 0|1 --objects cylinder jug spray_bottle sphere box, 2026-12-25): off,
     # 2 cm with the first solve's 40 evaluations, 2 cm with 20: realizable Allegro 120, 137, 133
@@ -394,6 +394,7 @@ def synthesize_grasps(
     checker = HandClearance(hand, sd, table_z_obj)
     nlp = _nlp_for(gp, hand, fingers, opt, table_z_obj)
     attempts, kept = [], []
+    keep = preshape_joints(hand) if opt.retry_back_m > 0 else None  # the retry's unopened joints
     with threadpool_limits(1, user_api="blas"):
         for si, (T0, q0) in enumerate(starts):
             x0, par = nlp.seed_vector(T0, q0)
@@ -402,7 +403,7 @@ def synthesize_grasps(
             rec = _judge(gp, hand, nlp, checker, fingers, x, par, opt)
             retried = opt.retry_back_m > 0 and not _reached(rec, opt)
             if retried:  # a local minimum short of the surface or in it: once more, backed off
-                x1 = nlp.backed_off(x, par, opt.retry_back_m, opt.retry_open, preshape_joints(hand))
+                x1 = nlp.backed_off(x, par, opt.retry_back_m, opt.retry_open, keep)
                 x1, secs1, nfev1, viol1 = nlp.solve(x1, par, opt.retry_nfev or opt.max_nfev)
                 rec1 = _judge(gp, hand, nlp, checker, fingers, x1, par, opt)
                 secs, nfev = secs + secs1, nfev + nfev1

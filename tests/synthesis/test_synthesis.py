@@ -253,6 +253,9 @@ def test_bad_options_are_value_errors():
     for bad in (-0.1, 1.5, float("nan")):
         with pytest.raises(ValueError, match="retry_open"):
             SynthesisOptions(retry_open=bad)
+    for bad in (-0.1, float("nan")):
+        with pytest.raises(ValueError, match="joint_margin_rad"):
+            SynthesisOptions(joint_margin_rad=bad)
     with pytest.raises(ValueError, match="retry_nfev"):
         SynthesisOptions(retry_nfev=0)
 
@@ -588,3 +591,53 @@ def test_a_retry_runs_only_after_a_solve_short_of_the_surface_or_in_it(cylinder_
             assert b["evaluations"] > a["evaluations"]
             assert b["passed"] >= a["passed"] and _reached(b, base) >= _reached(a, base)
     assert sum(_reached(b, base) for b in on.attempts) >= sum(_reached(a, base) for a in off.attempts)
+
+
+@pytest.mark.parametrize("name", ["allegro", "barrett"])
+def test_the_joint_margin_narrows_only_the_contact_fingers_own_joints(cylinder_gp, name):
+    """``joint_margin_rad``: the bounds of each contact finger's exclusive joints (those the
+    execution closes it with) lie that far inside the hand's limits, to the range's middle where
+    it is narrower; every other joint (the Barrett's spread, the Allegro's ring) keeps its limits;
+    0 is the hand's limits; seeds start inside the narrowed bounds."""
+    from gpgrasp.ik.approach import exclusive_joints
+
+    gp, table = cylinder_gp
+    hand = Hand.load(name)
+    fingers = tuple(hand.contact_fingers)
+    lo, hi = hand.joint_limits[:, 0], hand.joint_limits[:, 1]
+    plain = HandGraspNLP(gp, hand, fingers, SynthesisOptions(), table)
+    np.testing.assert_array_equal(plain.q_lo, lo)
+    np.testing.assert_array_equal(plain.q_hi, hi)
+    nlp = HandGraspNLP(gp, hand, fingers, SynthesisOptions(joint_margin_rad=0.15), table)
+    own = np.concatenate(exclusive_joints(hand, fingers)).astype(int)
+    rest = np.setdiff1d(np.arange(hand.dof), own)
+    assert len(own) and (name == "allegro" or len(rest))
+    mid = 0.5 * (lo + hi)
+    np.testing.assert_allclose(nlp.q_lo[own], np.minimum(lo[own] + 0.15, mid[own]), atol=1e-15)
+    np.testing.assert_allclose(nlp.q_hi[own], np.maximum(hi[own] - 0.15, mid[own]), atol=1e-15)
+    np.testing.assert_array_equal(nlp.q_lo[rest], lo[rest])
+    np.testing.assert_array_equal(nlp.q_hi[rest], hi[rest])
+    np.testing.assert_array_equal(nlp.lbx[6 : 6 + hand.dof], nlp.q_lo)
+    np.testing.assert_array_equal(nlp.ubx[6 : 6 + hand.dof], nlp.q_hi)
+    x, _ = nlp.seed_vector(np.eye(4), hi)  # a seed on the upper limits starts inside
+    np.testing.assert_array_equal(x[6 : 6 + hand.dof], nlp.q_hi)
+    wide = HandGraspNLP(gp, hand, fingers, SynthesisOptions(joint_margin_rad=10.0), table)
+    np.testing.assert_array_equal(wide.q_lo[own], mid[own])
+    np.testing.assert_array_equal(wide.q_hi[own], mid[own])
+
+
+def test_synthesized_joints_keep_the_margin(cylinder_gp):
+    """Every attempt's joints, passed or not, lie within the narrowed bounds."""
+    from gpgrasp.ik.approach import exclusive_joints
+
+    gp, table = cylinder_gp
+    hand = Hand.load("allegro")
+    opts = SynthesisOptions(seeds=6, max_configurations=10, plan_approach=False, joint_margin_rad=0.12)
+    res = synthesize_grasps(gp, hand, table_z_obj=table, options=opts, seed=1)
+    assert res.started > 0 and res.grasps
+    lo, hi = hand.joint_limits[:, 0], hand.joint_limits[:, 1]
+    for g in res.grasps:
+        cfg = g.configurations[0]
+        own = np.concatenate(exclusive_joints(hand, cfg.fingers)).astype(int)
+        q = np.asarray(cfg.joints)[own]
+        assert np.all(q >= lo[own] + 0.12 - 1e-9) and np.all(q <= hi[own] - 0.12 + 1e-9)

@@ -331,7 +331,7 @@ class HandGraspNLP:
     def _set_bounds(self):
         """Variable bounds and the residuals' row scale (metric rows into normalized units)."""
         k, m = self.k, self.m
-        lo, hi = self.hand.joint_limits[:, 0], self.hand.joint_limits[:, 1]
+        lo, hi = self.q_lo, self.q_hi = self.joint_bounds()
         b = float(self.opt.pose_bound_n)
         ob = OMEGA_BOUND * np.ones(3)
         tb_lo, tb_hi = self._pad_bounds()
@@ -341,6 +341,25 @@ class HandGraspNLP:
         scale = np.ones(self.ng)
         scale[self._metric_rows] = 1.0 / self.scale
         self._row_scale = scale
+
+    def joint_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The joints' bounds in the solve: the hand's limits, those of the joints the
+        execution closes each contact finger with (its exclusive joints,
+        :func:`~gpgrasp.ik.approach.exclusive_joints`; not the Barrett's spread) narrowed by
+        ``options.joint_margin_rad`` on either side (to the range's middle where it is narrower
+        than twice that): a finger planned on a limit cannot move its tip along the directions
+        that joint gave, and the closing stalls there."""
+        lo = self.hand.joint_limits[:, 0].copy()
+        hi = self.hand.joint_limits[:, 1].copy()
+        margin = float(self.opt.joint_margin_rad)
+        if margin > 0:
+            from ..ik.approach import exclusive_joints
+
+            cols = np.concatenate([c for c in exclusive_joints(self.hand, self.fingers)]).astype(int)
+            mid = 0.5 * (lo[cols] + hi[cols])
+            lo[cols] = np.minimum(lo[cols] + margin, mid)
+            hi[cols] = np.maximum(hi[cols] - margin, mid)
+        return lo, hi
 
     def _pad_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Bounds of the pad coordinates (``rolling_pads``): a sphere's tilt within
@@ -420,8 +439,7 @@ class HandGraspNLP:
         T = np.asarray(hand2obj, dtype=np.float64)
         R0 = T[:3, :3]
         t_n = (T[:3, 3] - self.center) / self.scale
-        lo, hi = self.hand.joint_limits[:, 0], self.hand.joint_limits[:, 1]
-        q = np.clip(np.asarray(joints, dtype=np.float64).reshape(-1), lo, hi)
+        q = np.clip(np.asarray(joints, dtype=np.float64).reshape(-1), self.q_lo, self.q_hi)
         phi = np.full(self.nphi, 1.0 / (self.k * self.m))
         x0 = np.concatenate([t_n, np.zeros(3), q, np.zeros(self.nab), phi])
         pads = self.kinematics(x0, np.r_[R0.ravel(), np.zeros(9 * self.k)])[0]

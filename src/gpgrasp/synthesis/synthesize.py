@@ -227,6 +227,7 @@ class SynthesisOptions:
     retry_back_m: float = 0.0
     retry_open: float = 0.3
     retry_nfev: int | None = 20
+    joint_margin_rad: float = 0.0
     ipopt: dict | None = None
 
     def __post_init__(self):
@@ -253,6 +254,7 @@ class SynthesisOptions:
         check_positive("hold_mu", self.hold_mu)
         check_positive("normal_spread_m", self.normal_spread_m)
         check_nonnegative("retry_back_m", self.retry_back_m)
+        check_nonnegative("joint_margin_rad", self.joint_margin_rad)
         if self.retry_nfev is not None:
             check_int("retry_nfev", self.retry_nfev, minimum=1)
         if not 0.0 <= check_nonnegative("retry_open", self.retry_open) <= 1.0:

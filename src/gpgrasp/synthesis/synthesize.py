@@ -93,6 +93,10 @@ class SynthesisOptions:
     with ``retry_nfev`` evaluations (None: ``max_nfev``); the retry is kept where it passes and
     the first did not, or reaches the surface collision-free where the first did not
     (``attempts[i]["retried"]``; its seconds and evaluations count both solves).
+    ``joint_margin_rad`` (0, the default) narrows the solve's bounds of the joints the execution
+    closes each contact finger with (its exclusive joints: not the Barrett's spread) by that much
+    on either side (:meth:`~gpgrasp.synthesis.problem.HandGraspNLP.joint_bounds`): a finger
+    planned on a limit cannot move its tip the way that joint gave.
     ``plan_approach`` plans each kept configuration's
     pre-grasp on the GP (as stage 3 does; the execution approaches along it); ``solve_closure``
     carries eq. (13) with its cone weights phi into the solve (off: the solve reaches the
@@ -227,6 +231,10 @@ class SynthesisOptions:
     retry_back_m: float = 0.0
     retry_open: float = 0.3
     retry_nfev: int | None = 20
+    # off by default: on the tuning set (the same command, both hands, 2026-12-25) 0.1 rad lifted
+    # 70 of 125 Allegro trials against 90 of 135 off (passed 79 of 171 syntheses against 91; the
+    # jug 5 of 20 against 24 of 30, the box 14 of 15 against 8 of 15 on seed 1, the sphere 20 of
+    # 30 against 19), "joint limit" 6 trials against 5; the Barrett's grasps were the same
     joint_margin_rad: float = 0.0
     ipopt: dict | None = None
 

@@ -566,10 +566,10 @@ def test_backed_off_moves_the_palm_back_and_opens_the_flexion_joints(cylinder_gp
 
 
 def test_a_retry_runs_only_after_a_solve_short_of_the_surface_or_in_it(cylinder_gp):
-    """``retry_back_m`` (off by default, 2 cm here): a solve that ends colliding or with a pad off the
-    surface is solved once more from its end backed off, and the better of the two kept (its
-    seconds and evaluations count both); a solve that reached the surface is never retried, and
-    off nothing is."""
+    """``retry_back_m`` (2 cm, the default; off for the first run here): a solve that ends
+    colliding or with a pad off the surface is solved once more from its end backed off, and the
+    better of the two kept (its seconds and evaluations count both); a solve that reached the
+    surface is never retried, and off nothing is."""
     from gpgrasp.synthesis.synthesize import _reached
 
     gp, table = cylinder_gp

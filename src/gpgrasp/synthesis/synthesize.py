@@ -85,7 +85,7 @@ class SynthesisOptions:
     and 171 with far side 0.5. far side 0.5 is not the default: with it the re-grasp after a
     deliberate miss (``tests/experiments/test_regrasp.py``) lifted in 1 of 3 seeds against 2
     of 3, a re-plan from the far side missing again.
-    ``retry_back_m`` (0, the default: off; 0.02 the measured setting): a solve that ends where
+    ``retry_back_m`` (0.02, the default since 2026-12-25; 0: off): a solve that ends where
     the hand cannot be (a link in the GP's shape, the table or itself, or a pad more than
     ``max_pad_distance_m`` off the surface: a local minimum of the projected Levenberg-Marquardt)
     is solved once more from where it ended, the palm backed off that far along its approach
@@ -227,10 +227,14 @@ class SynthesisOptions:
     # lifted the same trials, but the median CPU per synthesis rose from 112 to 156 ms, over
     # issue 12's 150 (on the tuning seed 0, 159 against 141). With 10 evaluations, on the tuning
     # set afterwards: realizable Allegro 126 and Barrett 37, closure 89 of 91 and 18 of 21, lifted
-    # 149 of 225, median CPU 142 / 124 ms; not run on the evaluation
-    retry_back_m: float = 0.0
+    # 149 of 225, median CPU 142 / 124 ms: the default since (more syntheses the hand can make,
+    # nothing else changed, no median time). On the evaluation then: realizable Allegro 110 of 128
+    # against 106 and Barrett 29 of 50 as off, the same trials lifted, median CPU 125 against
+    # 112 ms; the touch benchmark's evaluation 91 of 170 after re-grasps against 89 (single
+    # shot 53 against 57: the Allegro's jug planned another first grasp)
+    retry_back_m: float = 0.02
     retry_open: float = 0.3
-    retry_nfev: int | None = 20
+    retry_nfev: int | None = 10
     # off by default: on the tuning set (the same command, both hands, 2026-12-25) 0.1 rad lifted
     # 70 of 125 Allegro trials against 90 of 135 off (passed 79 of 171 syntheses against 91; the
     # jug 5 of 20 against 24 of 30, the box 14 of 15 against 8 of 15 on seed 1, the sphere 20 of

@@ -89,6 +89,27 @@ def test_open_pose_backs_the_tips_off_within_the_limits(setup):
     assert (q >= lo - 1e-12).all() and (q <= hi + 1e-12).all()
 
 
+def test_the_opening_keeps_its_margin_off_the_limits(setup):
+    """``margin_rad``: no opened joint ends nearer a limit than the margin, unless it started
+    nearer (it is then not moved toward it); the tips still back off; 0 is the plain opening."""
+    hand, _sd, g, cfg = setup
+    push = -(g.normals @ cfg.hand2obj[:3, :3])
+    lo, hi = hand.joint_limits.T
+    q0 = np.array(cfg.joints, dtype=float)
+    q0[1] = hi[1] - 0.05  # a contact finger's joint planned near its upper limit
+    plain = open_pose(hand, q0, cfg.fingers, push, 0.05)
+    q = open_pose(hand, q0, cfg.fingers, push, 0.05, margin_rad=0.2)
+    assert (q >= np.minimum(lo + 0.2, q0) - 1e-12).all() and (q <= np.maximum(hi - 0.2, q0) + 1e-12).all()
+    near = np.minimum(plain - lo, hi - plain) < 0.2 - 1e-9
+    assert near.any(), "the test needs an opening that reaches into the margin"
+    t0, _ = hand.fk(q0, cfg.fingers)
+    t1, _ = hand.fk(q, cfg.fingers)
+    assert (np.einsum("ij,ij->i", t0[0] - t1[0], push) > 0.01).all()
+    np.testing.assert_array_equal(open_pose(hand, q0, cfg.fingers, push, 0.05, margin_rad=0.0), plain)
+    with pytest.raises(ValueError, match="margin_rad"):
+        open_pose(hand, q0, cfg.fingers, push, 0.05, margin_rad=-0.1)
+
+
 def test_bad_input_is_refused(setup):
     hand, sd, g, cfg = setup
     with pytest.raises(ValueError, match="normals must be"):
@@ -109,6 +130,9 @@ def test_bad_input_is_refused(setup):
         plan_approach(
             hand, cfg.joints, cfg.hand2obj, cfg.fingers, g.normals, sd, options=ApproachOptions(backoff_m=0.0)
         )
+    with pytest.raises(ValueError, match="open_margin_rad"):
+        bad = ApproachOptions(open_margin_rad=-1.0)
+        plan_approach(hand, cfg.joints, cfg.hand2obj, cfg.fingers, g.normals, sd, options=bad)
     with pytest.raises(ValueError, match="4x4"):
         plan_approach(hand, cfg.joints, np.eye(3), cfg.fingers, g.normals, sd)
 

@@ -56,7 +56,7 @@ import numpy as np
 
 from .._validation import check_choice, check_int
 from ..hands import Hand
-from ..ik.approach import backoff_direction, exclusive_joints, open_pose
+from ..ik.approach import OPEN_MARGIN_RAD, backoff_direction, exclusive_joints, open_pose
 from ..ik.configuration import HandConfiguration
 from ..objects import load_object
 from ..planning.planner import GraspCandidate
@@ -584,7 +584,9 @@ class Trial:
         if planned:
             self.q_open = cfg.approach.open_joints.copy()
         elif s.pregrasp in ("normals", "planned"):
-            self.q_open = open_pose(hand, cfg.joints, self.fingers, self.targets.push, s.open_m)
+            self.q_open = open_pose(
+                hand, cfg.joints, self.fingers, self.targets.push, s.open_m, OPEN_MARGIN_RAD
+            )
         else:  # the open hand: the contact fingers' own joints at the zero pose (clipped)
             self.q_open = cfg.joints.copy()
             for cols in exclusive_joints(hand, self.fingers):

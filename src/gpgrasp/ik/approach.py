@@ -34,6 +34,7 @@ import numpy as np
 from .._validation import check_int, check_nonnegative, check_positive
 
 __all__ = [
+    "OPEN_MARGIN_RAD",
     "Approach",
     "ApproachOptions",
     "backoff_direction",
@@ -43,6 +44,18 @@ __all__ = [
 ]
 
 SWEEP_STEPS = 9  # poses checked along the approach, the planned pose included
+#: How far the opened joints stay off their limits (:func:`open_pose`, ``ApproachOptions``): 0,
+#: off. Measured on the synthesis tuning set (built-in objects' partial views, seeds 0, 1, 3 and
+#: 4, Allegro, 3 grasps x 5 trials, 2026-12-25; ``bench_synthesis.py --seeds 12 --starts 64
+#: --execute 5 --grasps 3 --hands allegro``): the hand route lifted 176 of 285 trials off, 185 at
+#: 0.1 rad and 160 at 0.2 (the paper's route 89, 86 and 85 of 230). At 0.2 no trial ended
+#: "joint limit" (16 off: the sphere's index opened onto its sideways limit, then closed by
+#: flexing its proximal joint onto its upper limit and its two distal ones onto their lower
+#: limits, 20 mm short), but the spray bottle lifted in 8 of 60 against 29, slipping; at 0.1 "joint
+#: limit" 21. A prototype opening along the closing law's own flow (the tips backed off by J^+ steps, a
+#: finger stopping at its first limit, so that eq. 25 retraces it) lifted 123: the fingers,
+#: opened less, pushed the object on the approach (24 trials against 5)
+OPEN_MARGIN_RAD = 0.0
 APPROACH_SPACING_M = 0.01  # spacing of the hand's surface points in the sweep test
 
 
@@ -57,6 +70,8 @@ class ApproachOptions:
         normal (0.05 m).
     open_fractions : tuple of float
         Fractions of ``open_m`` tried, largest first; the largest with a clear sweep is taken.
+    open_margin_rad : float
+        How far the opening keeps each joint off its limits (:data:`OPEN_MARGIN_RAD`).
     margin_m, tolerance_m : float
         A sweep is clear when the hand stays ``margin_m`` (5 mm) from the object and the table at
         the pre-grasp pose, no deeper than ``tolerance_m`` (1 mm) at the planned pose, and on a
@@ -70,6 +85,7 @@ class ApproachOptions:
     backoff_m: float = 0.10
     open_m: float = 0.05
     open_fractions: tuple[float, ...] = (1.0, 0.6, 0.3, 0.0)
+    open_margin_rad: float = OPEN_MARGIN_RAD
     margin_m: float = 0.005
     tolerance_m: float = 0.001
     directions: int = 40
@@ -163,16 +179,28 @@ def exclusive_joints(hand, fingers: Sequence[str]) -> list[np.ndarray]:
     return out
 
 
-def open_pose(hand, q: np.ndarray, fingers: Sequence[str], push_dirs: np.ndarray, open_m: float):
+def open_pose(
+    hand,
+    q: np.ndarray,
+    fingers: Sequence[str],
+    push_dirs: np.ndarray,
+    open_m: float,
+    margin_rad: float = 0.0,
+):
     """Joints with every finger's tip backed off ``open_m`` against its push direction (hand frame).
 
     A negative ``open_m`` moves the tips forward instead. Damped least squares on each finger's
-    own joints, starting from ``q``; limits respected.
+    own joints, starting from ``q``; limits respected, and kept ``margin_rad`` off (a joint
+    already nearer its limit in ``q`` is not moved toward it): the closing's resolved-rate law
+    (eq. 25) brings a tip back along its push direction through the least joint motion, which
+    retraces the opening only where the opening met no limit (:data:`OPEN_MARGIN_RAD`).
     """
     q = np.asarray(q, dtype=np.float64).copy()
+    margin_rad = check_nonnegative("margin_rad", margin_rad)
     if open_m == 0:
         return q
-    lo, hi = hand.joint_limits[:, 0], hand.joint_limits[:, 1]
+    lo = np.minimum(hand.joint_limits[:, 0] + margin_rad, q)
+    hi = np.maximum(hand.joint_limits[:, 1] - margin_rad, q)
     tips0, _ = hand.fk(q, fingers)
     goal = tips0[0] - open_m * np.asarray(push_dirs)
     cols = exclusive_joints(hand, fingers)
@@ -239,6 +267,7 @@ def plan_approach(
     backoff_m, open_m, margin_m, tolerance_m = o.backoff_m, o.open_m, o.margin_m, o.tolerance_m
     check_positive("backoff_m", backoff_m)
     check_nonnegative("open_m", open_m)
+    check_nonnegative("open_margin_rad", o.open_margin_rad)
     check_nonnegative("margin_m", margin_m)
     check_nonnegative("tolerance_m", tolerance_m)
     directions = check_int("directions", o.directions, minimum=0)
@@ -275,7 +304,7 @@ def plan_approach(
 
     best = None
     for f in fr:
-        q = open_pose(hand, joints, fingers, push_hand, f * open_m)
+        q = open_pose(hand, joints, fingers, push_hand, f * open_m, o.open_margin_rad)
         pts = hand.surface_points(q, spacing_m).points[0] @ R.T + p  # at the planned pose
         low = float(hand.lowest_points(q, T)[0]) if table_z_obj is not None else 0.0
         for dirs in (first, spread):  # the preferred directions first, the spread only if needed

@@ -10,9 +10,9 @@ hand can sit inside the object, and opening one finger can swing another link in
 distance, the table plane), for one configuration:
 
 * **open joints**: every contact fingertip moved ``open_m`` back along its contact normal by
-  damped least squares on that finger's own joints (:func:`open_pose`); smaller openings
-  (``open_fractions`` of it) are tried when the opened hand would enter the object at the
-  planned pose;
+  damped least squares on that finger's own joints (:func:`open_pose`; ``open_margin_rad``
+  keeps the opened joints off their limits, 0 by default); smaller openings (``open_fractions``
+  of it) are tried when the opened hand would enter the object at the planned pose;
 * **approach direction**: among the reverse palm axis, the direction tilted off every contact
   (:func:`backoff_direction`), the contacts' mean normal and ``directions`` more spread over
   the sphere, the one whose straight sweep of the opened hand from ``backoff_m`` away to the

@@ -51,10 +51,10 @@ SWEEP_STEPS = 9  # poses checked along the approach, the planned pose included
 #: 0.1 rad and 160 at 0.2 (the paper's route 89, 86 and 85 of 230). At 0.2 no trial ended
 #: "joint limit" (16 off: the sphere's index opened onto its sideways limit, then closed by
 #: flexing its proximal joint onto its upper limit and its two distal ones onto their lower
-#: limits, 20 mm short), but the spray bottle lifted in 8 of 60 against 29, slipping; at 0.1 "joint
-#: limit" 21. A prototype opening along the closing law's own flow (the tips backed off by J^+ steps, a
-#: finger stopping at its first limit, so that eq. 25 retraces it) lifted 123: the fingers,
-#: opened less, pushed the object on the approach (24 trials against 5)
+#: limits, 20 mm short), but the spray bottle lifted in 8 of 60 against 29, slipping; at 0.1
+#: "joint limit" 21. A prototype opening along the closing law's own flow (the tips backed off
+#: by J^+ steps, a finger stopping at its first limit, so that eq. 25 retraces it) lifted 123:
+#: the fingers, opened less, pushed the object on the approach (24 trials against 5)
 OPEN_MARGIN_RAD = 0.0
 APPROACH_SPACING_M = 0.01  # spacing of the hand's surface points in the sweep test
 

@@ -355,7 +355,7 @@ class HandGraspNLP:
         if margin > 0:
             from ..ik.approach import exclusive_joints
 
-            cols = np.concatenate([c for c in exclusive_joints(self.hand, self.fingers)]).astype(int)
+            cols = np.concatenate(exclusive_joints(self.hand, self.fingers)).astype(int)
             mid = 0.5 * (lo[cols] + hi[cols])
             lo[cols] = np.minimum(lo[cols] + margin, mid)
             hi[cols] = np.maximum(hi[cols] - margin, mid)
